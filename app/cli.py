@@ -1,0 +1,166 @@
+"""The ``telesdm`` command line: one entry point, one subcommand per process or job.
+
+Usage::
+
+    telesdm demo                          # server + intention service + browser viewer
+    telesdm demo --headless --task top_object
+    telesdm server --listen tcp/127.0.0.1:7447
+    telesdm client --device browser --connect tcp/127.0.0.1:7447
+    telesdm operator --task bottom_object --skill unskilled --connect tcp/127.0.0.1:7447
+    telesdm intent --connect tcp/127.0.0.1:7447
+    telesdm record --out data/recordings
+    telesdm eval memory | telesdm eval intention
+    telesdm bench ik
+
+Every subcommand's settings are a typed dataclass (see :mod:`telesdm.config`). They come, in
+increasing precedence, from the dataclass defaults, from the table named after the subcommand in
+the TOML file given by ``--config`` (plus a shared ``[bus]`` table), and from the flags. The
+Zenoh flags ``--robot``, ``--connect``, ``--listen``, ``--zenoh-config`` and ``--mode`` are the
+same on every subcommand (:class:`telesdm.server.bus.BusConfig`). Mains are pure: ``main(cfg)``
+takes the built configuration and returns an exit code; parsing happens only here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import importlib
+import logging
+import signal
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from telesdm import __version__
+from telesdm.config import add_arguments, build, load_toml
+from telesdm.errors import TelesdmError
+
+__all__ = ["COMMANDS", "main"]
+
+
+@dataclass(frozen=True)
+class Command:
+    """A subcommand: where its config dataclass and its ``main(cfg) -> int`` live."""
+
+    module: str
+    help: str
+    config: str = "Config"
+    entry: str = "main"
+
+
+COMMANDS: dict[str, Command] = {
+    "server": Command("telesdm.server.app", "run the simulated PA10 robot server", "ServerConfig"),
+    "client": Command("telesdm.client.app", "serve the browser viewer and drive the arm", "ClientConfig"),
+    "operator": Command(
+        "telesdm.client.operator", "drive the arm headless (scripted operator or replay)", "OperatorConfig"
+    ),
+    "intent": Command("telesdm.memory.service", "run the live intention service", "IntentConfig"),
+    "record": Command("telesdm.client.record", "record the demonstration data set", "RecordConfig"),
+    "eval memory": Command(
+        "telesdm.memory.eval_memory", "the thesis' SDM experiments (Tables 5.2, 5.3)", "EvalMemoryConfig"
+    ),
+    "eval intention": Command(
+        "telesdm.memory.eval_intention", "Experiments A-E and baselines (Ch. 7)", "EvalIntentionConfig"
+    ),
+    "bench": Command("telesdm.bench", "run a benchmark script from benchmarks/", "BenchConfig"),
+    "demo": Command("telesdm.demo", "the whole system in one command", "DemoConfig"),
+}
+
+LOG_FORMAT = "%(asctime)s %(levelname)-7s %(name)s: %(message)s"
+
+
+def _load(cmd: Command) -> tuple[type, Any]:
+    module = importlib.import_module(cmd.module)
+    return getattr(module, cmd.config), getattr(module, cmd.entry)
+
+
+def _common(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", metavar="FILE", help="TOML file with settings (flags override it)")
+    parser.add_argument(
+        "--log-level",
+        default="INFO",
+        choices=["DEBUG", "INFO", "WARNING", "ERROR"],
+        help="logging level (default: INFO)",
+    )
+
+
+def _parser_for(name: str, cmd: Command, prog: str) -> tuple[argparse.ArgumentParser, type, Any]:
+    cfg_cls, entry = _load(cmd)
+    doc = (sys.modules[cmd.module].__doc__ or cmd.help).strip()
+    parser = argparse.ArgumentParser(
+        prog=f"{prog} {name}", description=doc, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    _common(parser)
+    add_arguments(parser, cfg_cls)
+    return parser, cfg_cls, entry
+
+
+def _top_parser(prog: str) -> argparse.ArgumentParser:
+    lines = [f"  {name:<16} {cmd.help}" for name, cmd in COMMANDS.items()]
+    parser = argparse.ArgumentParser(
+        prog=prog,
+        description="telesdm: teleoperation with intention detection by sparse distributed memories.",
+        epilog="subcommands:\n" + "\n".join(lines) + f"\n\nRun '{prog} <subcommand> --help' for its flags.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--version", action="version", version=f"telesdm {__version__}")
+    parser.add_argument("subcommand", nargs="?", help=argparse.SUPPRESS)
+    return parser
+
+
+def _terminate(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
+def _section(data: dict[str, Any], name: str, cfg_cls: type) -> dict[str, Any]:
+    section: dict[str, Any] = data
+    for part in name.split():
+        section = section.get(part, {})
+    section = dict(section)
+    names = {f.name for f in dataclasses.fields(cfg_cls)}
+    if "bus" in names and "bus" in data and "bus" not in section:
+        section["bus"] = data["bus"]
+    return section
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``telesdm`` console script."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    prog = "telesdm"
+    name = argv[0] if argv and not argv[0].startswith("-") else None
+    if name == "eval" and len(argv) > 1 and not argv[1].startswith("-"):
+        name, argv = f"eval {argv[1]}", argv[1:]
+    if name is None or name not in COMMANDS:
+        top = _top_parser(prog)
+        if name is None:
+            top.parse_args(argv)
+            top.print_help()
+            return 0 if not argv else 2
+        top.error(f"unknown subcommand {name!r}; choose from {', '.join(COMMANDS)}")
+    cmd = COMMANDS[name]
+    try:
+        parser, cfg_cls, entry = _parser_for(name, cmd, prog)
+    except ImportError as exc:
+        print(f"{prog} {name}: cannot load {cmd.module}: {exc}", file=sys.stderr)
+        return 2
+    args = parser.parse_args(argv[1:])
+    logging.basicConfig(level=args.log_level, format=LOG_FORMAT)
+    try:
+        data = load_toml(args.config) if args.config else {}
+        cfg = build(cfg_cls, args, _section(data, name, cfg_cls))
+    except TelesdmError as exc:
+        parser.error(str(exc))
+    signal.signal(signal.SIGTERM, _terminate)
+    try:
+        return int(entry(cfg) or 0)
+    except KeyboardInterrupt:
+        logging.getLogger(prog).info("interrupted; shut down cleanly")
+        return 130
+    except TelesdmError as exc:
+        logging.getLogger(prog).error("%s", exc)
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""telesdm.server"""

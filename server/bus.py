@@ -1,0 +1,123 @@
+"""The Zenoh bus: the one module in telesdm that opens Zenoh sessions.
+
+Every process (server, client, intention service, viewer) opens its session through
+:func:`open_session` with a :class:`BusConfig`. The defaults suit a machine without a network:
+peer mode, multicast scouting and gossip off, explicit ``tcp/127.0.0.1`` endpoints. Anything a
+deployment needs beyond that -- a ``zenohd`` router, TLS, user/password authentication, access
+control -- is plain Zenoh configuration in a JSON5 file passed as ``--zenoh-config``; the
+explicit flags are applied on top of it.
+
+Example::
+
+    from telesdm.server.bus import BusConfig, open_session
+
+    with open_session(BusConfig(listen=("tcp/127.0.0.1:7447",))) as session:
+        session.declare_publisher("telesdm/pa10/state").put(b"...")
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import secrets
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import zenoh
+
+from telesdm.errors import ConfigError
+
+__all__ = ["DEFAULT_ENDPOINT", "BusConfig", "make_zenoh_config", "open_session", "zenoh"]
+
+log = logging.getLogger(__name__)
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+
+
+@dataclass(frozen=True, kw_only=True)
+class BusConfig:
+    """How a process joins the Zenoh bus. The same four flags on every subcommand.
+
+    Attributes:
+        robot: Robot id; every key lives under ``telesdm/<robot>/``.
+        connect: Endpoints to connect to (routers or a listening peer).
+        listen: Endpoints to listen on. Empty: listen nowhere (a pure client of the bus).
+        zenoh_config: A Zenoh JSON5 configuration file (TLS, auth, routers); flags override it.
+        mode: Zenoh session mode.
+    """
+
+    __cli_flat__ = True
+
+    robot: str = field(default="pa10", metadata={"help": "robot id (key prefix telesdm/<robot>/)"})
+    connect: tuple[str, ...] = field(
+        default=(), metadata={"help": "Zenoh endpoints to connect to, e.g. tcp/127.0.0.1:7447"}
+    )
+    listen: tuple[str, ...] = field(
+        default=(), metadata={"help": "Zenoh endpoints to listen on, e.g. tcp/127.0.0.1:7447"}
+    )
+    zenoh_config: Path | None = field(
+        default=None, metadata={"help": "Zenoh JSON5 configuration file (routers, TLS, auth)"}
+    )
+    mode: Literal["peer", "client"] = field(default="peer", metadata={"help": "Zenoh session mode"})
+
+    def __post_init__(self) -> None:
+        if not self.robot or "/" in self.robot or any(c in self.robot for c in "*$#?"):
+            raise ConfigError("robot", self.robot, "must be a non-empty key chunk without / * $ # ?")
+        for name in ("connect", "listen"):
+            for ep in getattr(self, name):
+                if "/" not in ep:
+                    raise ConfigError(name, ep, "expected an endpoint like tcp/127.0.0.1:7447")
+
+    def with_endpoints(
+        self, *, connect: tuple[str, ...] | None = None, listen: tuple[str, ...] | None = None
+    ) -> BusConfig:
+        """Return a copy with other endpoints (used by ``telesdm demo`` and the tests)."""
+        return BusConfig(
+            robot=self.robot,
+            connect=self.connect if connect is None else connect,
+            listen=self.listen if listen is None else listen,
+            zenoh_config=self.zenoh_config,
+            mode=self.mode,
+        )
+
+
+def make_zenoh_config(cfg: BusConfig) -> zenoh.Config:
+    """Translate a :class:`BusConfig` into a ``zenoh.Config``."""
+    if cfg.zenoh_config is not None:
+        try:
+            zcfg = zenoh.Config.from_file(str(cfg.zenoh_config))
+        except Exception as exc:  # zenoh raises its own ZError with the parse message
+            raise ConfigError("zenoh_config", str(cfg.zenoh_config), str(exc)) from exc
+        from_file = True
+    else:
+        zcfg = zenoh.Config()
+        from_file = False
+    if not from_file or cfg.mode != "peer":
+        zcfg.insert_json5("mode", json.dumps(cfg.mode))
+    if not from_file:
+        zcfg.insert_json5("scouting/multicast/enabled", "false")
+        zcfg.insert_json5("scouting/gossip/enabled", "false")
+    if cfg.connect or not from_file:
+        zcfg.insert_json5("connect/endpoints", json.dumps(list(cfg.connect)))
+    if cfg.listen or not from_file:
+        # In peer mode the default listen endpoint binds every interface: be explicit.
+        zcfg.insert_json5("listen/endpoints", json.dumps(list(cfg.listen)))
+    return zcfg
+
+
+def open_session(cfg: BusConfig) -> zenoh.Session:
+    """Open a Zenoh session. Use it as a context manager (or ``close()`` it): a session with
+    callback subscribers left open keeps the interpreter from exiting."""
+    zcfg = make_zenoh_config(cfg)
+    try:
+        session = zenoh.open(zcfg)
+    except Exception as exc:
+        raise ConfigError("zenoh", f"connect={list(cfg.connect)} listen={list(cfg.listen)}", str(exc)) from exc
+    log.debug("zenoh session %s open (connect=%s listen=%s)", session.info.zid(), cfg.connect, cfg.listen)
+    return session
+
+
+def new_client_id(prefix: str) -> str:
+    """A short random id naming one process on the bus (``operator-3fa2c1``)."""
+    return f"{prefix}-{secrets.token_hex(3)}"

@@ -1,0 +1,487 @@
+"""The wire contract every telesdm process shares: key expressions, messages, msgpack codec.
+
+No transport code lives here (that is :mod:`telesdm.server.bus`): this module only says *what*
+travels on *which* key. Every message is a msgpack map with a common header -- protocol version
+``v``, message type ``t``, robot id ``r``, sequence number ``s``, timestamp ``ns`` (Unix time in
+nanoseconds) -- and a body whose float arrays travel as little-endian float32 bytes, as the
+thesis' transmission protocol does (App. B.1: package type, manipulator id, counts, timestamp,
+4-byte floats, used to re-order and drop outdated packets).
+
+Decoding is strict: :func:`decode` refuses oversized payloads, unknown versions or types,
+missing or mistyped fields, arrays of the wrong length and non-finite values by raising
+:class:`ProtocolError`, whose ``reason`` is one of :data:`REJECT_REASONS`'s keys' vocabulary.
+
+Example:
+    >>> msg = JointCommand(robot="pa10", seq=1, stamp_ns=0, client="op", q=np.zeros(6, np.float32))
+    >>> decode(encode(msg), JointCommand).seq
+    1
+
+See ``docs/protocol.md`` for the field-by-field description.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Literal, TypeVar
+
+import msgpack
+import numpy as np
+
+from telesdm.errors import TelesdmError
+
+__all__ = [
+    "MAX_MESSAGE_BYTES",
+    "N_JOINTS",
+    "PROTOCOL_VERSION",
+    "ArmState",
+    "AssistReply",
+    "AssistRequest",
+    "Health",
+    "IntentEstimate",
+    "JointCommand",
+    "Keys",
+    "LeaseReply",
+    "LeaseRequest",
+    "Message",
+    "ProtocolError",
+    "RobotInfo",
+    "decode",
+    "encode",
+    "now_ns",
+]
+
+PROTOCOL_VERSION = 1
+"""Bumped on any change a peer must know about. Decoders refuse other versions."""
+
+N_JOINTS = 6
+"""The PA10-6C has six joints; every joint array on the wire has this length."""
+
+MAX_MESSAGE_BYTES = 1 << 20
+"""Largest payload any decoder accepts (1 MiB; the info reply with its URDF is the largest)."""
+
+Mode = Literal["idle", "teleop", "assist", "hold"]
+MODES: tuple[str, ...] = ("idle", "teleop", "assist", "hold")
+
+
+def now_ns() -> int:
+    """Wall-clock time in nanoseconds, the unit of every ``stamp_ns`` on the wire."""
+    return time.time_ns()
+
+
+class ProtocolError(TelesdmError, ValueError):
+    """A payload that does not follow the wire contract.
+
+    Attributes:
+        reason: A short machine-readable cause (``"too_large"``, ``"bad_version"``, ``"not_finite"``, ...).
+        raw_size: The payload's size in bytes.
+        detail: Human-readable detail, e.g. the offending field.
+    """
+
+    def __init__(self, reason: str, raw_size: int, detail: str = "") -> None:
+        super().__init__(f"{reason}: {detail} ({raw_size} bytes)" if detail else f"{reason} ({raw_size} bytes)")
+        self.reason = reason
+        self.raw_size = raw_size
+        self.detail = detail
+
+
+class Keys:
+    """Zenoh key expressions of one robot, all under ``telesdm/<robot>/``.
+
+    ========================  ===========  ==============================================
+    key                       kind         payload
+    ========================  ===========  ==============================================
+    ``state``                 pub/sub      :class:`ArmState`, server -> all
+    ``command``               pub/sub      :class:`JointCommand`, lease holder -> server
+    ``info``                  queryable    reply :class:`RobotInfo` (URDF, limits, scene)
+    ``lease``                 queryable    :class:`LeaseRequest` -> :class:`LeaseReply`
+    ``intent``                pub/sub      :class:`IntentEstimate`, intention service -> all
+    ``intent/query``          queryable    reply :class:`IntentEstimate` s (``?history=N``)
+    ``assist``                queryable    :class:`AssistRequest` -> :class:`AssistReply`
+    ``assist/status``         pub/sub      :class:`AssistReply`, on every change
+    ``health``                pub/sub      :class:`Health`, about once a second
+    ``alive/<role>/<id>``     liveliness   presence of each process (server, client, intent)
+    ========================  ===========  ==============================================
+    """
+
+    def __init__(self, robot: str) -> None:
+        self.robot = robot
+        base = f"telesdm/{robot}"
+        self.base = base
+        self.state = f"{base}/state"
+        self.command = f"{base}/command"
+        self.info = f"{base}/info"
+        self.lease = f"{base}/lease"
+        self.intent = f"{base}/intent"
+        self.intent_query = f"{base}/intent/query"
+        self.assist = f"{base}/assist"
+        self.assist_status = f"{base}/assist/status"
+        self.health = f"{base}/health"
+        self.alive_all = f"{base}/alive/**"
+
+    def alive(self, role: str, ident: str) -> str:
+        """Liveliness token key of one process, e.g. ``telesdm/pa10/alive/client/op-1a2b3c``."""
+        return f"{self.base}/alive/{role}/{ident}"
+
+
+# --------------------------------------------------------------------------------------------
+# Field codecs
+
+
+_F32 = np.dtype("<f4")
+
+
+def _pack_array(a: np.ndarray) -> bytes:
+    return np.ascontiguousarray(a, dtype=_F32).tobytes()
+
+
+class _Vec:
+    """A float32 vector field of fixed (or, with ``n=None``, any) length, sent as raw bytes."""
+
+    def __init__(self, n: int | None, finite: bool = True) -> None:
+        self.n = n
+        self.finite = finite
+
+
+class _Mat:
+    """A float32 matrix field of shape (any, m), sent as raw bytes plus a row count."""
+
+    def __init__(self, m: int) -> None:
+        self.m = m
+
+
+def _vec(n: int | None) -> Any:
+    return field(metadata={"codec": _Vec(n)})
+
+
+# --------------------------------------------------------------------------------------------
+# Messages
+
+
+@dataclass(kw_only=True)
+class Message:
+    """Common header of every message."""
+
+    TYPE: ClassVar[str] = ""
+    robot: str
+    seq: int
+    stamp_ns: int
+
+
+@dataclass(kw_only=True)
+class JointCommand(Message):
+    """A joint-position target from the lease holder.
+
+    Attributes:
+        client: Id of the sender; must hold the control lease.
+        q: Joint targets, array of shape (6,), radians.
+    """
+
+    TYPE: ClassVar[str] = "cmd"
+    client: str
+    q: np.ndarray = _vec(N_JOINTS)
+
+
+@dataclass(kw_only=True)
+class ArmState(Message):
+    """The arm as the server sees it, published at the state rate.
+
+    Attributes:
+        q, dq, tau: Joint positions (rad), velocities (rad/s), torques (N m); shape (6,).
+        q_cmd: The joint target the controller is tracking; shape (6,).
+        tool_pos: Tool-tip position in the world (= robot base) frame, metres; shape (3,).
+        tool_quat: Tool-tip orientation, quaternion (w, x, y, z); shape (4,).
+        force: Contact force on the tool tip, world frame, newtons; shape (3,).
+        touched: Name of the scene object the tool touches, or ``""``.
+        side: The side it is touched from (``front``, ``left``, ``top``, ...), or ``""``.
+        mode: ``idle`` (no controller), ``teleop``, ``assist`` or ``hold`` (watchdog holds).
+        controller: Id of the lease holder, or ``""``.
+        cmd_seq: Sequence number of the last command applied (for round-trip measurement).
+    """
+
+    TYPE: ClassVar[str] = "state"
+    q: np.ndarray = _vec(N_JOINTS)
+    dq: np.ndarray = _vec(N_JOINTS)
+    tau: np.ndarray = _vec(N_JOINTS)
+    q_cmd: np.ndarray = _vec(N_JOINTS)
+    tool_pos: np.ndarray = _vec(3)
+    tool_quat: np.ndarray = _vec(4)
+    force: np.ndarray = _vec(3)
+    touched: str = ""
+    side: str = ""
+    mode: str = "idle"
+    controller: str = ""
+    cmd_seq: int = -1
+
+
+@dataclass(kw_only=True)
+class LeaseRequest(Message):
+    """Ask for, renew or give back the control lease.
+
+    Attributes:
+        client: Id of the asking process (its liveliness token must exist).
+        action: ``acquire``, ``renew`` or ``release``.
+        duration_ms: Requested lease length; the server may shorten it.
+        role: ``teleop`` or ``assist``; becomes the server's mode while the lease is held.
+    """
+
+    TYPE: ClassVar[str] = "lease_req"
+    client: str
+    action: str
+    duration_ms: int = 2000
+    role: str = "teleop"
+
+
+@dataclass(kw_only=True)
+class LeaseReply(Message):
+    """The server's answer to a :class:`LeaseRequest`.
+
+    Attributes:
+        granted: Whether the asking client holds the lease now.
+        holder: Current holder, or ``""``.
+        expires_ns: When the lease runs out unless renewed (0 if none).
+        reason: Why a request was refused, or ``""``.
+    """
+
+    TYPE: ClassVar[str] = "lease_rep"
+    granted: bool
+    holder: str = ""
+    expires_ns: int = 0
+    reason: str = ""
+
+
+@dataclass(kw_only=True)
+class RobotInfo(Message):
+    """Static description served by the ``info`` queryable.
+
+    Attributes:
+        joint_names: The six joint names.
+        q_min, q_max, v_max: Joint limits (rad) and velocity limits (rad/s); shape (6,).
+        q_home: The neutral configuration the server starts in; shape (6,).
+        urdf: The robot's URDF text, so a remote viewer can render it.
+        scene: The task scene as a mapping (objects, tasks, approach sides; ``docs/server.md``).
+        state_rate_hz: The rate states are published at.
+    """
+
+    TYPE: ClassVar[str] = "info"
+    joint_names: list[str]
+    q_min: np.ndarray = _vec(N_JOINTS)
+    q_max: np.ndarray = _vec(N_JOINTS)
+    v_max: np.ndarray = _vec(N_JOINTS)
+    q_home: np.ndarray = _vec(N_JOINTS)
+    urdf: str = ""
+    scene: dict[str, Any] = field(default_factory=dict)
+    state_rate_hz: float = 100.0
+
+
+@dataclass(kw_only=True)
+class IntentEstimate(Message):
+    """The intention service's current belief about the operator's task.
+
+    Attributes:
+        classes: Task names; the arrays below follow this order.
+        proba: Calibrated probability per task; shape (n_tasks,), sums to 1.
+        belief: Belief value per task (thesis Eq. 8.5); shape (n_tasks,).
+        label: The most probable task.
+        confidence: Probability of ``label``.
+        progress: Estimated share of the task done, 0..1.
+        decided: Confident enough to offer completion.
+        unknown: The motion is unlike every learnt task.
+        novelty: Higher = less like any learnt task.
+        offer: Completion of ``label`` is offered now.
+    """
+
+    TYPE: ClassVar[str] = "intent"
+    classes: list[str]
+    proba: np.ndarray = _vec(None)
+    belief: np.ndarray = _vec(None)
+    label: str = ""
+    confidence: float = 0.0
+    progress: float = 0.0
+    decided: bool = False
+    unknown: bool = False
+    novelty: float = 0.0
+    offer: bool = False
+
+
+@dataclass(kw_only=True)
+class AssistRequest(Message):
+    """Accept or cancel the offered completion.
+
+    Attributes:
+        client: Who asks (the viewer or operator).
+        action: ``accept`` or ``cancel``.
+        task: The task being accepted (must match the current offer), or ``""`` for any.
+    """
+
+    TYPE: ClassVar[str] = "assist_req"
+    client: str
+    action: str
+    task: str = ""
+
+
+@dataclass(kw_only=True)
+class AssistReply(Message):
+    """State of the completion, replied to requests and published on ``assist/status``.
+
+    Attributes:
+        state: ``idle``, ``offered``, ``running``, ``done``, ``cancelled`` or ``failed``.
+        task: The task concerned.
+        success: Whether the task's object was touched from its required side (``done``).
+        detail: Human-readable detail (why it failed or was cancelled).
+    """
+
+    TYPE: ClassVar[str] = "assist_rep"
+    state: str
+    task: str = ""
+    success: bool = False
+    detail: str = ""
+
+
+@dataclass(kw_only=True)
+class Health(Message):
+    """Health figures of one process, about once a second.
+
+    Attributes:
+        source: ``server``, ``client-<id>``, ``intent``.
+        counters: Named counters (commands accepted, rejected by reason, loop overruns, ...).
+        figures: Named float figures (publish jitter p99 ms, loop time p50 ms, ...).
+    """
+
+    TYPE: ClassVar[str] = "health"
+    source: str
+    counters: dict[str, int] = field(default_factory=dict)
+    figures: dict[str, float] = field(default_factory=dict)
+
+
+MESSAGE_TYPES: dict[str, type[Message]] = {
+    cls.TYPE: cls
+    for cls in (
+        JointCommand,
+        ArmState,
+        LeaseRequest,
+        LeaseReply,
+        RobotInfo,
+        IntentEstimate,
+        AssistRequest,
+        AssistReply,
+        Health,
+    )
+}
+
+_HEADER = {"robot": "r", "seq": "s", "stamp_ns": "ns"}
+
+# --------------------------------------------------------------------------------------------
+# Codec
+
+M = TypeVar("M", bound=Message)
+
+
+def encode(msg: Message) -> bytes:
+    """Encode a message to msgpack bytes (header keys ``v t r s ns``, then its fields)."""
+    out: dict[str, Any] = {"v": PROTOCOL_VERSION, "t": msg.TYPE}
+    for f in dataclasses.fields(msg):
+        value = getattr(msg, f.name)
+        key = _HEADER.get(f.name, f.name)
+        if "codec" in f.metadata:
+            out[key] = _pack_array(value)
+        else:
+            out[key] = value
+    return msgpack.packb(out, use_bin_type=True)
+
+
+_SCALAR_CHECK: dict[Any, Callable[[Any], bool]] = {
+    int: lambda v: isinstance(v, int) and not isinstance(v, bool),
+    float: lambda v: isinstance(v, int | float) and not isinstance(v, bool),
+    str: lambda v: isinstance(v, str),
+    bool: lambda v: isinstance(v, bool),
+    "list[str]": lambda v: isinstance(v, list) and all(isinstance(x, str) for x in v),
+    "dict[str, int]": lambda v: isinstance(v, dict)
+    and all(isinstance(k, str) and isinstance(x, int) and not isinstance(x, bool) for k, x in v.items()),
+    "dict[str, float]": lambda v: isinstance(v, dict)
+    and all(isinstance(k, str) and isinstance(x, int | float) and not isinstance(x, bool) for k, x in v.items()),
+    "dict[str, Any]": lambda v: isinstance(v, dict),
+}
+_TYPE_NAMES = {"int": int, "float": float, "str": str, "bool": bool}
+
+
+def _check_scalar(f: dataclasses.Field[Any], value: Any, size: int) -> Any:
+    tname = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", str(f.type))
+    check = _SCALAR_CHECK.get(_TYPE_NAMES.get(tname, tname))
+    if check is None or not check(value):
+        raise ProtocolError("bad_field", size, f"{f.name}: expected {tname}, got {type(value).__name__}")
+    if tname == "float":
+        if not math.isfinite(value):
+            raise ProtocolError("not_finite", size, f"{f.name}={value}")
+        return float(value)
+    if tname == "dict[str, float]" and not all(math.isfinite(x) for x in value.values()):
+        raise ProtocolError("not_finite", size, f.name)
+    return value
+
+
+def _check_array(name: str, codec: _Vec, value: Any, size: int) -> np.ndarray:
+    if not isinstance(value, bytes):
+        raise ProtocolError("bad_field", size, f"{name}: expected float32 bytes, got {type(value).__name__}")
+    if len(value) % 4:
+        raise ProtocolError("bad_shape", size, f"{name}: {len(value)} bytes is not a float32 array")
+    arr = np.frombuffer(value, dtype=_F32)
+    if codec.n is not None and arr.shape[0] != codec.n:
+        raise ProtocolError("bad_shape", size, f"{name}: expected {codec.n} values, got {arr.shape[0]}")
+    if codec.finite and not np.isfinite(arr).all():
+        raise ProtocolError("not_finite", size, f"{name} has NaN or inf")
+    return arr.astype(np.float64)
+
+
+def decode(payload: bytes | bytearray | memoryview, expected: type[M] | None = None) -> M:
+    """Decode and validate one message.
+
+    Args:
+        payload: The raw bytes received.
+        expected: If given, the message must be of this type.
+
+    Returns:
+        The message; float arrays come back as float64 numpy arrays.
+
+    Raises:
+        ProtocolError: With ``reason`` one of ``too_large``, ``not_msgpack``, ``bad_header``,
+            ``bad_version``, ``unknown_type``, ``wrong_type``, ``missing_field``,
+            ``unknown_field``, ``bad_field``, ``bad_shape``, ``not_finite``.
+    """
+    size = len(payload)
+    if size > MAX_MESSAGE_BYTES:
+        raise ProtocolError("too_large", size, f"limit {MAX_MESSAGE_BYTES}")
+    try:
+        raw = msgpack.unpackb(bytes(payload), raw=False, strict_map_key=True, max_bin_len=MAX_MESSAGE_BYTES)
+    except Exception as exc:  # msgpack raises several unrelated exception types
+        raise ProtocolError("not_msgpack", size, type(exc).__name__) from exc
+    if not isinstance(raw, dict):
+        raise ProtocolError("bad_header", size, "not a map")
+    version = raw.get("v")
+    if version != PROTOCOL_VERSION:
+        raise ProtocolError("bad_version", size, f"version {version!r}, expected {PROTOCOL_VERSION}")
+    cls = MESSAGE_TYPES.get(raw.get("t"))  # type: ignore[arg-type]
+    if cls is None:
+        raise ProtocolError("unknown_type", size, f"type {raw.get('t')!r}")
+    if expected is not None and cls is not expected:
+        raise ProtocolError("wrong_type", size, f"got {cls.TYPE!r}, expected {expected.TYPE!r}")
+    kwargs: dict[str, Any] = {}
+    known = {"v", "t"}
+    for f in dataclasses.fields(cls):
+        key = _HEADER.get(f.name, f.name)
+        known.add(key)
+        if key not in raw:
+            if f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING:
+                continue
+            raise ProtocolError("missing_field", size, f.name)
+        value = raw[key]
+        codec = f.metadata.get("codec")
+        kwargs[f.name] = _check_array(f.name, codec, value, size) if codec else _check_scalar(f, value, size)
+    extra = set(raw) - known
+    if extra:
+        raise ProtocolError("unknown_field", size, ", ".join(sorted(map(str, extra))))
+    if kwargs["seq"] < 0:
+        raise ProtocolError("bad_field", size, "seq must be >= 0")
+    return cls(**kwargs)  # type: ignore[return-value]
