@@ -20,7 +20,9 @@ class BenchConfig:
     """Which benchmark to run, and where the ``benchmarks/`` folder is."""
 
     name: str = field(default="ik", metadata={"help": "benchmark: ik, memory, loop or intent"})
-    dir: Path = field(default=Path("benchmarks"), metadata={"help": "folder of bench_<name>.py scripts"})
+    dir: Path = field(
+        default=Path("benchmarks"), metadata={"help": "folder of bench_<name>.py scripts"}
+    )
     args: tuple[str, ...] = field(default=(), metadata={"help": "arguments passed to the script"})
 
 
@@ -29,7 +31,11 @@ def main(cfg: BenchConfig) -> int:
     script = cfg.dir / f"bench_{cfg.name}.py"
     if not script.is_file():
         known = sorted(p.stem.removeprefix("bench_") for p in cfg.dir.glob("bench_*.py"))
-        raise ConfigError("name", cfg.name, f"no {script}; known: {known or 'none (run from the repository root)'}")
+        raise ConfigError(
+            "name",
+            cfg.name,
+            f"no {script}; known: {known or 'none (run from the repository root)'}",
+        )
     sys.argv = [str(script), *cfg.args]
     runpy.run_path(str(script), run_name="__main__")
     return 0

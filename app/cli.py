@@ -51,17 +51,25 @@ class Command:
 
 COMMANDS: dict[str, Command] = {
     "server": Command("telesdm.server.app", "run the simulated PA10 robot server", "ServerConfig"),
-    "client": Command("telesdm.client.app", "serve the browser viewer and drive the arm", "ClientConfig"),
+    "client": Command(
+        "telesdm.client.app", "serve the browser viewer and drive the arm", "ClientConfig"
+    ),
     "operator": Command(
-        "telesdm.client.operator", "drive the arm headless (scripted operator or replay)", "OperatorConfig"
+        "telesdm.client.operator",
+        "drive the arm headless (scripted operator or replay)",
+        "OperatorConfig",
     ),
     "intent": Command("telesdm.memory.service", "run the live intention service", "IntentConfig"),
     "record": Command("telesdm.client.record", "record the demonstration data set", "RecordConfig"),
     "eval memory": Command(
-        "telesdm.memory.eval_memory", "the thesis' SDM experiments (Tables 5.2, 5.3)", "EvalMemoryConfig"
+        "telesdm.memory.eval_memory",
+        "the thesis' SDM experiments (Tables 5.2, 5.3)",
+        "EvalMemoryConfig",
     ),
     "eval intention": Command(
-        "telesdm.memory.eval_intention", "Experiments A-E and baselines (Ch. 7)", "EvalIntentionConfig"
+        "telesdm.memory.eval_intention",
+        "Experiments A-E and baselines (Ch. 7)",
+        "EvalIntentionConfig",
     ),
     "bench": Command("telesdm.bench", "run a benchmark script from benchmarks/", "BenchConfig"),
     "demo": Command("telesdm.demo", "the whole system in one command", "DemoConfig"),
@@ -76,7 +84,9 @@ def _load(cmd: Command) -> tuple[type, Any]:
 
 
 def _common(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--config", metavar="FILE", help="TOML file with settings (flags override it)")
+    parser.add_argument(
+        "--config", metavar="FILE", help="TOML file with settings (flags override it)"
+    )
     parser.add_argument(
         "--log-level",
         default="INFO",
@@ -101,7 +111,9 @@ def _top_parser(prog: str) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog=prog,
         description="telesdm: teleoperation with intention detection by sparse distributed memories.",
-        epilog="subcommands:\n" + "\n".join(lines) + f"\n\nRun '{prog} <subcommand> --help' for its flags.",
+        epilog="subcommands:\n"
+        + "\n".join(lines)
+        + f"\n\nRun '{prog} <subcommand> --help' for its flags.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--version", action="version", version=f"telesdm {__version__}")

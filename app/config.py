@@ -126,7 +126,9 @@ def _coerce(field_name: str, tp: Any, value: Any) -> Any:
             try:
                 value = inner(value)
             except (TypeError, ValueError) as exc:
-                raise ConfigError(field_name, value, f"expected a number ({inner.__name__})") from exc
+                raise ConfigError(
+                    field_name, value, f"expected a number ({inner.__name__})"
+                ) from exc
         if inner is int and isinstance(value, float) and not value.is_integer():
             raise ConfigError(field_name, value, "expected an integer")
         return inner(value)
@@ -143,7 +145,9 @@ def from_dict(cls: type[T], data: dict[str, Any], prefix: str = "") -> T:
     names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
     unknown = set(data) - names
     if unknown:
-        raise ConfigError(f"{prefix}{sorted(unknown)[0]}", data[sorted(unknown)[0]], "unknown setting")
+        raise ConfigError(
+            f"{prefix}{sorted(unknown)[0]}", data[sorted(unknown)[0]], "unknown setting"
+        )
     kwargs = {k: _coerce(f"{prefix}{k}", hints[k], v) for k, v in data.items()}
     try:
         return cls(**kwargs)

@@ -63,7 +63,9 @@ class BusConfig:
 
     def __post_init__(self) -> None:
         if not self.robot or "/" in self.robot or any(c in self.robot for c in "*$#?"):
-            raise ConfigError("robot", self.robot, "must be a non-empty key chunk without / * $ # ?")
+            raise ConfigError(
+                "robot", self.robot, "must be a non-empty key chunk without / * $ # ?"
+            )
         for name in ("connect", "listen"):
             for ep in getattr(self, name):
                 if "/" not in ep:
@@ -113,8 +115,12 @@ def open_session(cfg: BusConfig) -> zenoh.Session:
     try:
         session = zenoh.open(zcfg)
     except Exception as exc:
-        raise ConfigError("zenoh", f"connect={list(cfg.connect)} listen={list(cfg.listen)}", str(exc)) from exc
-    log.debug("zenoh session %s open (connect=%s listen=%s)", session.info.zid(), cfg.connect, cfg.listen)
+        raise ConfigError(
+            "zenoh", f"connect={list(cfg.connect)} listen={list(cfg.listen)}", str(exc)
+        ) from exc
+    log.debug(
+        "zenoh session %s open (connect=%s listen=%s)", session.info.zid(), cfg.connect, cfg.listen
+    )
     return session
 
 

@@ -82,7 +82,9 @@ class ProtocolError(TelesdmError, ValueError):
     """
 
     def __init__(self, reason: str, raw_size: int, detail: str = "") -> None:
-        super().__init__(f"{reason}: {detail} ({raw_size} bytes)" if detail else f"{reason} ({raw_size} bytes)")
+        super().__init__(
+            f"{reason}: {detail} ({raw_size} bytes)" if detail else f"{reason} ({raw_size} bytes)"
+        )
         self.reason = reason
         self.raw_size = raw_size
         self.detail = detail
@@ -153,8 +155,9 @@ class _Mat:
         self.m = m
 
 
-def _vec(n: int | None) -> Any:
-    return field(metadata={"codec": _Vec(n)})
+def _f32(n: int | None) -> dict[str, Any]:
+    """Field metadata of a float32 vector of length ``n`` (``None``: any length)."""
+    return {"codec": _Vec(n)}
 
 
 # --------------------------------------------------------------------------------------------
@@ -182,7 +185,7 @@ class JointCommand(Message):
 
     TYPE: ClassVar[str] = "cmd"
     client: str
-    q: np.ndarray = _vec(N_JOINTS)
+    q: np.ndarray = field(metadata=_f32(N_JOINTS))
 
 
 @dataclass(kw_only=True)
@@ -203,13 +206,13 @@ class ArmState(Message):
     """
 
     TYPE: ClassVar[str] = "state"
-    q: np.ndarray = _vec(N_JOINTS)
-    dq: np.ndarray = _vec(N_JOINTS)
-    tau: np.ndarray = _vec(N_JOINTS)
-    q_cmd: np.ndarray = _vec(N_JOINTS)
-    tool_pos: np.ndarray = _vec(3)
-    tool_quat: np.ndarray = _vec(4)
-    force: np.ndarray = _vec(3)
+    q: np.ndarray = field(metadata=_f32(N_JOINTS))
+    dq: np.ndarray = field(metadata=_f32(N_JOINTS))
+    tau: np.ndarray = field(metadata=_f32(N_JOINTS))
+    q_cmd: np.ndarray = field(metadata=_f32(N_JOINTS))
+    tool_pos: np.ndarray = field(metadata=_f32(3))
+    tool_quat: np.ndarray = field(metadata=_f32(4))
+    force: np.ndarray = field(metadata=_f32(3))
     touched: str = ""
     side: str = ""
     mode: str = "idle"
@@ -268,10 +271,10 @@ class RobotInfo(Message):
 
     TYPE: ClassVar[str] = "info"
     joint_names: list[str]
-    q_min: np.ndarray = _vec(N_JOINTS)
-    q_max: np.ndarray = _vec(N_JOINTS)
-    v_max: np.ndarray = _vec(N_JOINTS)
-    q_home: np.ndarray = _vec(N_JOINTS)
+    q_min: np.ndarray = field(metadata=_f32(N_JOINTS))
+    q_max: np.ndarray = field(metadata=_f32(N_JOINTS))
+    v_max: np.ndarray = field(metadata=_f32(N_JOINTS))
+    q_home: np.ndarray = field(metadata=_f32(N_JOINTS))
     urdf: str = ""
     scene: dict[str, Any] = field(default_factory=dict)
     state_rate_hz: float = 100.0
@@ -296,8 +299,8 @@ class IntentEstimate(Message):
 
     TYPE: ClassVar[str] = "intent"
     classes: list[str]
-    proba: np.ndarray = _vec(None)
-    belief: np.ndarray = _vec(None)
+    proba: np.ndarray = field(metadata=_f32(None))
+    belief: np.ndarray = field(metadata=_f32(None))
     label: str = ""
     confidence: float = 0.0
     progress: float = 0.0
@@ -399,10 +402,20 @@ _SCALAR_CHECK: dict[Any, Callable[[Any], bool]] = {
     str: lambda v: isinstance(v, str),
     bool: lambda v: isinstance(v, bool),
     "list[str]": lambda v: isinstance(v, list) and all(isinstance(x, str) for x in v),
-    "dict[str, int]": lambda v: isinstance(v, dict)
-    and all(isinstance(k, str) and isinstance(x, int) and not isinstance(x, bool) for k, x in v.items()),
-    "dict[str, float]": lambda v: isinstance(v, dict)
-    and all(isinstance(k, str) and isinstance(x, int | float) and not isinstance(x, bool) for k, x in v.items()),
+    "dict[str, int]": lambda v: (
+        isinstance(v, dict)
+        and all(
+            isinstance(k, str) and isinstance(x, int) and not isinstance(x, bool)
+            for k, x in v.items()
+        )
+    ),
+    "dict[str, float]": lambda v: (
+        isinstance(v, dict)
+        and all(
+            isinstance(k, str) and isinstance(x, int | float) and not isinstance(x, bool)
+            for k, x in v.items()
+        )
+    ),
     "dict[str, Any]": lambda v: isinstance(v, dict),
 }
 _TYPE_NAMES = {"int": int, "float": float, "str": str, "bool": bool}
@@ -412,7 +425,9 @@ def _check_scalar(f: dataclasses.Field[Any], value: Any, size: int) -> Any:
     tname = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", str(f.type))
     check = _SCALAR_CHECK.get(_TYPE_NAMES.get(tname, tname))
     if check is None or not check(value):
-        raise ProtocolError("bad_field", size, f"{f.name}: expected {tname}, got {type(value).__name__}")
+        raise ProtocolError(
+            "bad_field", size, f"{f.name}: expected {tname}, got {type(value).__name__}"
+        )
     if tname == "float":
         if not math.isfinite(value):
             raise ProtocolError("not_finite", size, f"{f.name}={value}")
@@ -424,12 +439,16 @@ def _check_scalar(f: dataclasses.Field[Any], value: Any, size: int) -> Any:
 
 def _check_array(name: str, codec: _Vec, value: Any, size: int) -> np.ndarray:
     if not isinstance(value, bytes):
-        raise ProtocolError("bad_field", size, f"{name}: expected float32 bytes, got {type(value).__name__}")
+        raise ProtocolError(
+            "bad_field", size, f"{name}: expected float32 bytes, got {type(value).__name__}"
+        )
     if len(value) % 4:
         raise ProtocolError("bad_shape", size, f"{name}: {len(value)} bytes is not a float32 array")
     arr = np.frombuffer(value, dtype=_F32)
     if codec.n is not None and arr.shape[0] != codec.n:
-        raise ProtocolError("bad_shape", size, f"{name}: expected {codec.n} values, got {arr.shape[0]}")
+        raise ProtocolError(
+            "bad_shape", size, f"{name}: expected {codec.n} values, got {arr.shape[0]}"
+        )
     if codec.finite and not np.isfinite(arr).all():
         raise ProtocolError("not_finite", size, f"{name} has NaN or inf")
     return arr.astype(np.float64)
@@ -454,14 +473,18 @@ def decode(payload: bytes | bytearray | memoryview, expected: type[M] | None = N
     if size > MAX_MESSAGE_BYTES:
         raise ProtocolError("too_large", size, f"limit {MAX_MESSAGE_BYTES}")
     try:
-        raw = msgpack.unpackb(bytes(payload), raw=False, strict_map_key=True, max_bin_len=MAX_MESSAGE_BYTES)
+        raw = msgpack.unpackb(
+            bytes(payload), raw=False, strict_map_key=True, max_bin_len=MAX_MESSAGE_BYTES
+        )
     except Exception as exc:  # msgpack raises several unrelated exception types
         raise ProtocolError("not_msgpack", size, type(exc).__name__) from exc
     if not isinstance(raw, dict):
         raise ProtocolError("bad_header", size, "not a map")
     version = raw.get("v")
     if version != PROTOCOL_VERSION:
-        raise ProtocolError("bad_version", size, f"version {version!r}, expected {PROTOCOL_VERSION}")
+        raise ProtocolError(
+            "bad_version", size, f"version {version!r}, expected {PROTOCOL_VERSION}"
+        )
     cls = MESSAGE_TYPES.get(raw.get("t"))  # type: ignore[arg-type]
     if cls is None:
         raise ProtocolError("unknown_type", size, f"type {raw.get('t')!r}")
@@ -478,7 +501,9 @@ def decode(payload: bytes | bytearray | memoryview, expected: type[M] | None = N
             raise ProtocolError("missing_field", size, f.name)
         value = raw[key]
         codec = f.metadata.get("codec")
-        kwargs[f.name] = _check_array(f.name, codec, value, size) if codec else _check_scalar(f, value, size)
+        kwargs[f.name] = (
+            _check_array(f.name, codec, value, size) if codec else _check_scalar(f, value, size)
+        )
     extra = set(raw) - known
     if extra:
         raise ProtocolError("unknown_field", size, ", ".join(sorted(map(str, extra))))

@@ -1,0 +1,32 @@
+"""Shared fixtures: free loopback ports and Zenoh bus configurations for tests.
+
+Every test that opens Zenoh sessions uses its own free port on 127.0.0.1 with multicast
+scouting off (see ``telesdm.server.bus``), so tests never see each other's traffic.
+"""
+
+from __future__ import annotations
+
+import socket
+
+import pytest
+
+from telesdm.server.bus import BusConfig
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.fixture
+def endpoint() -> str:
+    """A fresh ``tcp/127.0.0.1:<port>`` endpoint."""
+    return f"tcp/127.0.0.1:{free_port()}"
+
+
+@pytest.fixture
+def bus_pair(endpoint: str) -> tuple[BusConfig, BusConfig]:
+    """A listening bus config (the server side) and a connecting one, on a fresh port."""
+    return BusConfig(listen=(endpoint,)), BusConfig(connect=(endpoint,))
