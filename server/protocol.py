@@ -148,13 +148,6 @@ class _Vec:
         self.finite = finite
 
 
-class _Mat:
-    """A float32 matrix field of shape (any, m), sent as raw bytes plus a row count."""
-
-    def __init__(self, m: int) -> None:
-        self.m = m
-
-
 def _f32(n: int | None) -> dict[str, Any]:
     """Field metadata of a float32 vector of length ``n`` (``None``: any length)."""
     return {"codec": _Vec(n)}
