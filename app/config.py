@@ -151,6 +151,10 @@ def from_dict(cls: type[T], data: dict[str, Any], prefix: str = "") -> T:
     kwargs = {k: _coerce(f"{prefix}{k}", hints[k], v) for k, v in data.items()}
     try:
         return cls(**kwargs)
+    except ConfigError as exc:
+        if prefix and not exc.field.startswith(prefix):
+            raise ConfigError(f"{prefix}{exc.field}", exc.value, exc.reason) from exc
+        raise
     except TypeError as exc:
         raise ConfigError(prefix.rstrip(".") or cls.__name__, data, str(exc)) from exc
 
