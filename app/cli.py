@@ -36,7 +36,7 @@ from telesdm import __version__
 from telesdm.config import add_arguments, build, load_toml
 from telesdm.errors import TelesdmError
 
-__all__ = ["COMMANDS", "main"]
+__all__ = ["COMMANDS", "main", "parse"]
 
 
 @dataclass(frozen=True)
@@ -136,9 +136,13 @@ def _section(data: dict[str, Any], name: str, cfg_cls: type) -> dict[str, Any]:
     return section
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``telesdm`` console script."""
-    argv = list(sys.argv[1:] if argv is None else argv)
+def parse(argv: Sequence[str]) -> tuple[str, Any, Any, argparse.Namespace]:
+    """Parse a command line into ``(subcommand, config, main, args)`` without running anything.
+
+    Exits (as argparse does) on ``--help`` and on errors. Used by :func:`main` and by the tests
+    that check the deployment files' command lines.
+    """
+    argv = list(argv)
     prog = "telesdm"
     name = argv[0] if argv and not argv[0].startswith("-") else None
     if name == "eval" and len(argv) > 1 and not argv[1].startswith("-"):
@@ -148,29 +152,39 @@ def main(argv: Sequence[str] | None = None) -> int:
         if name is None:
             top.parse_args(argv)
             top.print_help()
-            return 0 if not argv else 2
+            raise SystemExit(0 if not argv else 2)
         top.error(f"unknown subcommand {name!r}; choose from {', '.join(COMMANDS)}")
     cmd = COMMANDS[name]
-    try:
-        parser, cfg_cls, entry = _parser_for(name, cmd, prog)
-    except ImportError as exc:
-        print(f"{prog} {name}: cannot load {cmd.module}: {exc}", file=sys.stderr)
-        return 2
+    parser, cfg_cls, entry = _parser_for(name, cmd, prog)
     args = parser.parse_args(argv[1:])
-    logging.basicConfig(level=args.log_level, format=LOG_FORMAT)
     try:
         data = load_toml(args.config) if args.config else {}
         cfg = build(cfg_cls, args, _section(data, name, cfg_cls))
     except TelesdmError as exc:
         parser.error(str(exc))
+    return name, cfg, entry, args
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``telesdm`` console script."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        _name, cfg, entry, args = parse(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0) if isinstance(exc.code, int | None) else 2
+    except ImportError as exc:
+        print(f"telesdm: cannot load a component: {exc}", file=sys.stderr)
+        return 2
+    logging.basicConfig(level=args.log_level, format=LOG_FORMAT)
+    log = logging.getLogger("telesdm")
     signal.signal(signal.SIGTERM, _terminate)
     try:
         return int(entry(cfg) or 0)
     except KeyboardInterrupt:
-        logging.getLogger(prog).info("interrupted; shut down cleanly")
+        log.info("interrupted; shut down cleanly")
         return 130
     except TelesdmError as exc:
-        logging.getLogger(prog).error("%s", exc)
+        log.error("%s", exc)
         return 1
 
 

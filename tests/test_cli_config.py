@@ -49,14 +49,16 @@ def test_defaults_file_then_flags_precedence() -> None:
 
 def test_types_are_coerced_and_checked() -> None:
     cfg = build(_Cfg, _parse(["--fast", "--kind", "b", "--out", "f.txt", "--tags", "p", "q"]))
-    assert cfg.fast is True and cfg.kind == "b" and cfg.out == Path("f.txt") and cfg.tags == ("p", "q")
+    assert (
+        cfg.fast is True and cfg.kind == "b" and cfg.out == Path("f.txt") and cfg.tags == ("p", "q")
+    )
     with pytest.raises(ConfigError, match="steps"):
         from_dict(_Cfg, {"steps": 1.5})
     with pytest.raises(ConfigError, match="kind"):
         from_dict(_Cfg, {"kind": "c"})
     with pytest.raises(ConfigError, match="unknown setting"):
         from_dict(_Cfg, {"rate": 1})
-    with pytest.raises(ConfigError, match="bus.robot"):
+    with pytest.raises(ConfigError, match=r"bus\.robot"):
         from_dict(_Cfg, {"bus": {"robot": "a/b"}})
 
 
@@ -82,9 +84,7 @@ def test_top_level_help_lists_every_subcommand(capsys: pytest.CaptureFixture[str
 
 
 def test_unknown_subcommand_is_an_error() -> None:
-    with pytest.raises(SystemExit) as exc:
-        main(["frobnicate"])
-    assert exc.value.code == 2
+    assert main(["frobnicate"]) == 2
 
 
 @pytest.mark.parametrize("name", sorted(COMMANDS))
