@@ -1,0 +1,77 @@
+"""Static checks of docker/: no Docker engine runs here, so validate what can be validated.
+
+The images are thin wrappers around the CLI: every compose command must parse with the very
+parser `telesdm` uses, every Zenoh configuration must load in Zenoh, and the Dockerfile must
+build from files that exist, run as a non-root user and declare a health check.
+"""
+
+from __future__ import annotations
+
+import re
+import tomllib
+from pathlib import Path
+
+import pytest
+import yaml
+
+from telesdm.cli import parse
+from telesdm.healthcheck import is_alive
+from telesdm.server.bus import BusConfig, open_session, zenoh
+from telesdm.server.protocol import Keys
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCKER = ROOT / "docker"
+_VAR = re.compile(r"\$\{(\w+)(?::-([^}]*))?\}")
+
+
+def _defaults(value: str) -> str:
+    """Substitute ``${VAR:-default}`` with its default, as compose does with VAR unset."""
+    return _VAR.sub(lambda m: m.group(2) or "", value)
+
+
+def _compose() -> dict:
+    return yaml.safe_load((DOCKER / "compose.yaml").read_text())
+
+
+def test_compose_runs_router_server_intent_and_viewer() -> None:
+    services = _compose()["services"]
+    assert {"zenohd", "server", "intent", "viewer"} <= set(services)
+    assert services["zenohd"]["image"].startswith("eclipse/zenoh")
+
+
+@pytest.mark.parametrize("service", ["server", "intent", "viewer"])
+def test_compose_commands_parse_with_the_cli(service: str) -> None:
+    svc = _compose()["services"][service]
+    argv = [_defaults(a) for a in svc["command"]]
+    name, cfg, _entry, _args = parse(argv)
+    assert name == argv[0]
+    assert cfg.bus.connect == ("tcp/zenohd:7447",)
+    assert cfg.bus.mode == "client"
+    assert svc["environment"]["TELESDM_HEALTH_ROLE"]
+
+
+@pytest.mark.parametrize("path", sorted((DOCKER / "zenoh").glob("*.json5")), ids=lambda p: p.name)
+def test_zenoh_configs_load(path: Path) -> None:
+    zenoh.Config.from_file(str(path))
+
+
+def test_dockerfile_is_a_thin_non_root_wrapper() -> None:
+    text = (DOCKER / "Dockerfile").read_text()
+    assert re.search(r"^USER\s+(?!root)\w+", text, re.M)
+    assert "HEALTHCHECK" in text
+    assert 'ENTRYPOINT ["telesdm"]' in text
+    for src in re.findall(r"^COPY\s+(\S+)\s", text, re.M):
+        assert (ROOT / src).exists(), src
+    scripts = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
+    assert "telesdm-healthcheck" in scripts
+
+
+def test_healthcheck_sees_a_liveliness_token(endpoint: str) -> None:
+    with open_session(BusConfig(listen=(endpoint,))) as session:
+        probe = BusConfig(connect=(endpoint,))
+        assert not is_alive(probe, "server", timeout_s=0.5)
+        token = session.liveliness().declare_token(Keys("pa10").alive("server", "test"))
+        try:
+            assert is_alive(probe, "server", timeout_s=1.0)
+        finally:
+            token.undeclare()
