@@ -159,7 +159,7 @@ def parse(argv: Sequence[str]) -> tuple[str, Any, Any, argparse.Namespace]:
     args = parser.parse_args(argv[1:])
     try:
         data = load_toml(args.config) if args.config else {}
-        cfg = build(cfg_cls, args, _section(data, name, cfg_cls))
+        cfg: Any = build(cfg_cls, args, _section(data, name, cfg_cls))
     except TelesdmError as exc:
         parser.error(str(exc))
     return name, cfg, entry, args
