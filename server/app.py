@@ -1,0 +1,534 @@
+"""The robot server: the simulated PA10-6C on the Zenoh bus (``telesdm server``).
+
+Usage::
+
+    telesdm server                                   # listens on tcp/127.0.0.1:7447
+    telesdm server --listen tcp/0.0.0.0:7447 --rate-hz 1000
+    telesdm server --lockstep                        # one control period per command (tests)
+    telesdm server --zenoh-config deploy/server.json5  # routers, TLS, user/password
+
+The server publishes :class:`~telesdm.server.protocol.ArmState` on ``telesdm/<robot>/state``,
+executes :class:`~telesdm.server.protocol.JointCommand` s of the control-lease holder from
+``telesdm/<robot>/command``, answers ``info``, ``lease`` and ``health`` queries, publishes
+:class:`~telesdm.server.protocol.Health` about once a second and declares the liveliness
+token ``telesdm/<robot>/alive/server/<id>``. See ``docs/server.md``.
+
+Timing. In real-time mode the loop is paced to the wall clock: every control period
+(``1 / rate_hz``) it advances the physics to the current time and publishes the state; an
+accepted command is applied at once and a state reflecting it (``cmd_seq``) is published
+immediately, restarting the period. In lockstep mode the server advances exactly one control
+period (``physics_hz / rate_hz`` physics steps) per accepted command and then publishes the
+state: deterministic and as fast as the client drives it. The loop always waits by sleeping
+on an event, so other components in the same process keep the GIL.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import signal
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+from typing import Any, Literal
+
+import numpy as np
+
+from telesdm.errors import ConfigError
+from telesdm.server.bus import DEFAULT_ENDPOINT, BusConfig, new_client_id, open_session, zenoh
+from telesdm.server.health import LoopStats
+from telesdm.server.lease import LeaseManager
+from telesdm.server.protocol import (
+    ArmState,
+    Health,
+    JointCommand,
+    Keys,
+    LeaseReply,
+    LeaseRequest,
+    ProtocolError,
+    RobotInfo,
+    decode,
+    encode,
+    now_ns,
+)
+from telesdm.server.safety import CommandFilter, Counters
+from telesdm.server.scene import Scene
+from telesdm.server.sim import DEFAULT_Q_HOME, ArmSim
+
+__all__ = ["RobotServer", "ServerConfig", "main"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ServerConfig:
+    """Settings of ``telesdm server``.
+
+    A bus with neither ``listen`` nor ``connect`` endpoints listens on
+    ``tcp/127.0.0.1:7447`` (a server must be reachable somewhere).
+    """
+
+    bus: BusConfig = field(default_factory=BusConfig)
+    rate_hz: float = field(default=100.0, metadata={"help": "state publish / control rate"})
+    physics_hz: float = field(default=1000.0, metadata={"help": "physics step rate"})
+    lockstep: bool = field(
+        default=False, metadata={"help": "advance one control period per command (deterministic)"}
+    )
+    watchdog_ms: float = field(
+        default=200.0, metadata={"help": "hold the arm when commands stop this long"}
+    )
+    lease_max_ms: int = field(default=10_000, metadata={"help": "longest lease granted"})
+    max_command_age_ms: float = field(
+        default=500.0, metadata={"help": "reject older commands (0: no check)"}
+    )
+    scene: Path | None = field(default=None, metadata={"help": "scene TOML (default: thesis)"})
+    urdf: Path | None = field(default=None, metadata={"help": "robot URDF (default: PA10-6C)"})
+    q_home: tuple[float, ...] = field(
+        default=DEFAULT_Q_HOME, metadata={"help": "start joint configuration, rad"}
+    )
+    health_period_s: float = field(default=1.0, metadata={"help": "health publication period"})
+    state_congestion: Literal["drop", "block"] = field(
+        default="drop",
+        metadata={"help": "state publisher congestion control (block never loses a state)"},
+    )
+
+    def __post_init__(self) -> None:
+        if not self.rate_hz > 0:
+            raise ConfigError("rate_hz", self.rate_hz, "must be > 0")
+        if not self.physics_hz >= self.rate_hz:
+            raise ConfigError("physics_hz", self.physics_hz, f"must be >= rate_hz={self.rate_hz}")
+        if not self.watchdog_ms > 0:
+            raise ConfigError("watchdog_ms", self.watchdog_ms, "must be > 0")
+        if len(self.q_home) != 6:
+            raise ConfigError("q_home", self.q_home, "expected 6 joint angles")
+        if not self.health_period_s > 0:
+            raise ConfigError("health_period_s", self.health_period_s, "must be > 0")
+
+    @property
+    def steps_per_period(self) -> int:
+        """Physics steps per control period."""
+        return max(1, round(self.physics_hz / self.rate_hz))
+
+
+class RobotServer:
+    """The robot server. A context manager; :meth:`start` runs it in a background thread.
+
+    Args:
+        cfg: Settings.
+        session: An open Zenoh session to use (it is left open on :meth:`stop`); ``None``
+            opens one from ``cfg.bus`` and closes it on :meth:`stop`.
+
+    Example::
+
+        with RobotServer(ServerConfig(lockstep=True), session) as server:
+            ...   # clients talk to it over the bus
+    """
+
+    def __init__(self, cfg: ServerConfig, session: zenoh.Session | None = None) -> None:
+        self.cfg = cfg
+        self.keys = Keys(cfg.bus.robot)
+        self.server_id = new_client_id("server")
+        self.scene = Scene.load(cfg.scene)
+        self.sim = ArmSim(
+            self.scene, physics_hz=cfg.physics_hz, urdf_path=cfg.urdf, q_home=cfg.q_home
+        )
+        lim = self.sim.limits
+        self.counters = Counters()
+        self.leases = LeaseManager(max_ms=cfg.lease_max_ms)
+        self.filter = CommandFilter(
+            robot=cfg.bus.robot,
+            leases=self.leases,
+            q_min=lim.q_min,
+            q_max=lim.q_max,
+            counters=self.counters,
+            max_age_ms=cfg.max_command_age_ms,
+        )
+        self.stats = LoopStats()
+        self._session = session
+        self._own_session = session is None
+        self._entities: list[Any] = []
+        self._publisher: Any = None
+        self._health_pub: Any = None
+        self._stop = threading.Event()
+        self._wake = threading.Event()
+        self._pending: JointCommand | None = None
+        self._pending_lock = threading.Lock()
+        self._queue: queue.Queue[JointCommand] = queue.Queue(maxsize=1024)
+        self._thread: threading.Thread | None = None
+        self._state_seq = 0
+        self._cmd_seq = -1
+        self._holder = ""
+        self._held = False
+        self._last_cmd_t = 0.0
+        self._epoch = -1
+        self._info_payload = encode(
+            RobotInfo(
+                robot=cfg.bus.robot,
+                seq=0,
+                stamp_ns=now_ns(),
+                joint_names=list(self.sim.joint_names),
+                q_min=lim.q_min,
+                q_max=lim.q_max,
+                v_max=lim.v_max,
+                q_home=self.sim.q_home,
+                urdf=self.sim.urdf_path.read_text(),
+                scene=self.scene.to_dict(),
+                state_rate_hz=cfg.rate_hz,
+            )
+        )
+
+    # -- life cycle --------------------------------------------------------------------------
+
+    def __enter__(self) -> RobotServer:
+        return self.start()
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.stop()
+
+    @property
+    def running(self) -> bool:
+        """Whether the loop thread runs."""
+        return self._thread is not None and self._thread.is_alive()
+
+    def start(self) -> RobotServer:
+        """Declare the Zenoh entities and run the loop in a background thread."""
+        if self.running:
+            return self
+        if self._session is None:
+            bus = self.cfg.bus
+            if not bus.listen and not bus.connect:
+                bus = bus.with_endpoints(listen=(DEFAULT_ENDPOINT,))
+            self._session = open_session(bus)
+        s, k = self._session, self.keys
+        congestion = (
+            zenoh.CongestionControl.BLOCK
+            if self.cfg.state_congestion == "block" or self.cfg.lockstep
+            else zenoh.CongestionControl.DROP
+        )
+        self._publisher = s.declare_publisher(
+            k.state, express=True, congestion_control=congestion, priority=zenoh.Priority.REAL_TIME
+        )
+        self._health_pub = s.declare_publisher(k.health)
+        self._entities = [
+            self._publisher,
+            self._health_pub,
+            s.liveliness().declare_subscriber(k.alive_all, self._on_alive, history=True),
+            s.declare_subscriber(k.command, self._on_command),
+            s.declare_queryable(k.lease, self._on_lease),
+            s.declare_queryable(k.info, self._on_info),
+            s.declare_queryable(k.health, self._on_health_query),
+            s.liveliness().declare_token(k.alive("server", self.server_id)),
+        ]
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="robot-server", daemon=True)
+        self._thread.start()
+        log.info(
+            "robot server %s up: robot=%s rate=%g Hz physics=%g Hz %s",
+            self.server_id,
+            self.cfg.bus.robot,
+            self.cfg.rate_hz,
+            self.cfg.physics_hz,
+            "lockstep" if self.cfg.lockstep else "real-time",
+        )
+        return self
+
+    def serve_forever(self) -> None:
+        """Start (if needed) and block until :meth:`stop` is called or the loop dies."""
+        self.start()
+        while not self._stop.wait(0.2):
+            if not self.running:
+                break
+
+    def stop(self) -> None:
+        """Stop the loop, undeclare everything, close the session if it is ours."""
+        self._stop.set()
+        self._wake.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+            self._thread = None
+        for ent in reversed(self._entities):
+            try:
+                ent.undeclare()
+            except Exception:  # already closed with its session
+                pass
+        self._entities = []
+        if self._own_session and self._session is not None:
+            self._session.close()
+            self._session = None
+        self.sim.close()
+        log.info("robot server %s stopped: %s", self.server_id, self.counters.snapshot())
+
+    # -- Zenoh callbacks (Zenoh threads) -----------------------------------------------------
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        parts = str(sample.key_expr).split("/")
+        if len(parts) < 5:
+            return
+        ident = parts[-1]
+        if sample.kind == zenoh.SampleKind.DELETE:
+            if self.leases.client_gone(ident):
+                log.warning("lease holder %s vanished: lease revoked", ident)
+                self._wake.set()
+        else:
+            self.leases.client_alive(ident)
+
+    def _on_command(self, sample: zenoh.Sample) -> None:
+        try:
+            verdict = self.filter.check(sample.payload.to_bytes())
+            if verdict.command is None:
+                return
+            if self.cfg.lockstep:
+                try:
+                    self._queue.put_nowait(verdict.command)
+                except queue.Full:
+                    self.counters.add("rejected/overflow")
+                    self.counters.add("accepted", -1)
+                return
+            with self._pending_lock:
+                if self._pending is not None:
+                    self.counters.add("superseded")
+                self._pending = verdict.command
+            self._wake.set()
+        except Exception:  # a callback must never die silently
+            log.exception("command callback failed")
+
+    def _on_lease(self, query: zenoh.Query) -> None:
+        try:
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+            try:
+                req = decode(payload, LeaseRequest)
+            except ProtocolError as exc:
+                self.counters.add(f"lease_rejected/{exc.reason}")
+                reply = LeaseReply(
+                    robot=self.keys.robot,
+                    seq=0,
+                    stamp_ns=now_ns(),
+                    granted=False,
+                    holder=self.leases.holder,
+                    reason=f"protocol:{exc.reason}",
+                )
+            else:
+                if req.robot != self.keys.robot:
+                    d_granted, d_holder, d_exp, d_reason = (
+                        False,
+                        self.leases.holder,
+                        0,
+                        "wrong_robot",
+                    )
+                else:
+                    d = self.leases.handle(req.client, req.action, req.duration_ms, req.role)
+                    d_granted, d_holder, d_exp, d_reason = (
+                        d.granted,
+                        d.holder,
+                        d.expires_ns,
+                        d.reason,
+                    )
+                if not d_granted and d_reason != "released":
+                    self.counters.add(f"lease_rejected/{d_reason}")
+                reply = LeaseReply(
+                    robot=self.keys.robot,
+                    seq=req.seq,
+                    stamp_ns=now_ns(),
+                    granted=d_granted,
+                    holder=d_holder,
+                    expires_ns=d_exp,
+                    reason=d_reason,
+                )
+                if d_granted != (self._holder == req.client) or d_reason == "released":
+                    self._wake.set()
+            query.reply(query.key_expr, encode(reply))
+        except Exception:
+            log.exception("lease query failed")
+
+    def _on_info(self, query: zenoh.Query) -> None:
+        try:
+            query.reply(query.key_expr, self._info_payload)
+        except Exception:
+            log.exception("info query failed")
+
+    def _on_health_query(self, query: zenoh.Query) -> None:
+        try:
+            query.reply(query.key_expr, encode(self._health(figures={})))
+        except Exception:
+            log.exception("health query failed")
+
+    # -- the loop (its own thread; the only user of the simulation) --------------------------
+
+    def _run(self) -> None:
+        try:
+            if self.cfg.lockstep:
+                self._run_lockstep()
+            else:
+                self._run_realtime()
+        except Exception:
+            log.exception("robot server loop died")
+            raise
+        finally:
+            self._stop.set()
+
+    def _run_lockstep(self) -> None:
+        period = 1.0 / self.cfg.rate_hz
+        next_health = time.perf_counter() + self.cfg.health_period_s
+        self._publish()
+        while not self._stop.is_set():
+            try:
+                cmd: JointCommand | None = self._queue.get(timeout=period)
+            except queue.Empty:
+                cmd = None
+            self._supervise(time.perf_counter(), watchdog=False)
+            if cmd is not None:
+                self._apply(cmd, time.perf_counter())
+                self.sim.step(self.cfg.steps_per_period)
+            self._publish()
+            if time.perf_counter() >= next_health:
+                next_health += self.cfg.health_period_s
+                self._publish_health()
+
+    def _run_realtime(self) -> None:
+        cfg = self.cfg
+        period = 1.0 / cfg.rate_hz
+        t0 = time.perf_counter()
+        next_tick = t0 + period
+        next_health = t0 + cfg.health_period_s
+        steps_done = 0
+        max_catch_up = 4 * cfg.steps_per_period
+        self._publish()
+        while not self._stop.is_set():
+            timeout = next_tick - time.perf_counter()
+            if timeout > 0:
+                self._wake.wait(timeout)
+            self._wake.clear()
+            now = time.perf_counter()
+            periodic = now >= next_tick
+            lateness = now - next_tick
+            with self._pending_lock:
+                cmd, self._pending = self._pending, None
+            if cmd is not None:
+                self._apply(cmd, now)
+            changed = self._supervise(now, watchdog=True)
+            due = int((now - t0) * cfg.physics_hz) - steps_done
+            if due > max_catch_up:
+                self.counters.add("physics_skipped", due - max_catch_up)
+                steps_done += due - max_catch_up
+                due = max_catch_up
+            if due > 0:
+                self.sim.step(due)
+                steps_done += due
+            if periodic or cmd is not None or changed:
+                self._publish()
+            if periodic:
+                work = time.perf_counter() - now
+                self.stats.tick(max(lateness, 0.0), work)
+                if lateness > period:
+                    self.counters.add("overruns")
+            if periodic or cmd is not None:
+                next_tick = (next_tick + period) if periodic else (now + period)
+                if next_tick < now:
+                    next_tick = now + period
+            if now >= next_health:
+                next_health += cfg.health_period_s
+                self._publish_health()
+
+    def _apply(self, cmd: JointCommand, now: float) -> None:
+        self.sim.set_goal(cmd.q)
+        self._cmd_seq = cmd.seq
+        self._last_cmd_t = now
+        if self._held:
+            log.info("commands resumed: watchdog released")
+        self._held = False
+
+    def _supervise(self, now: float, *, watchdog: bool) -> bool:
+        """Lease expiry and watchdog; returns True when the mode changed."""
+        holder = self.leases.check()
+        changed = False
+        if holder != self._holder or self.leases.epoch != self._epoch:
+            if self._holder and not holder:
+                log.info("lease of %s ended: holding the arm", self._holder)
+                self.sim.hold()
+            self._holder, self._epoch = holder, self.leases.epoch
+            self._last_cmd_t = now
+            self._held = False
+            changed = True
+        if watchdog and holder and not self._held:
+            if now - self._last_cmd_t > self.cfg.watchdog_ms * 1e-3:
+                self.sim.hold()
+                self._held = True
+                self.counters.add("watchdog_trips")
+                log.warning("no command from %s for %.0f ms: holding", holder, self.cfg.watchdog_ms)
+                changed = True
+        return changed
+
+    @property
+    def mode(self) -> str:
+        """``idle``, ``teleop``, ``assist`` or ``hold``."""
+        if not self._holder:
+            return "idle"
+        if self._held:
+            return "hold"
+        return self.leases.role or "teleop"
+
+    def _publish(self) -> None:
+        r = self.sim.read()
+        self._state_seq += 1
+        msg = ArmState(
+            robot=self.keys.robot,
+            seq=self._state_seq,
+            stamp_ns=now_ns(),
+            q=r.q,
+            dq=r.dq,
+            tau=r.tau,
+            q_cmd=self.sim.goal,
+            tool_pos=r.tool_pos,
+            tool_quat=r.tool_quat,
+            force=r.force,
+            touched=r.touched,
+            side=r.side,
+            mode=self.mode,
+            controller=self._holder,
+            cmd_seq=self._cmd_seq,
+        )
+        self._publisher.put(encode(msg))
+        self.counters.add("states_published")
+        if r.touched:
+            self.counters.add(f"touched/{r.touched}/{r.side or '-'}")
+
+    def _health(self, figures: dict[str, float]) -> Health:
+        return Health(
+            robot=self.keys.robot,
+            seq=self._state_seq,
+            stamp_ns=now_ns(),
+            source="server",
+            counters=self.counters.snapshot(),
+            figures=figures,
+        )
+
+    def _publish_health(self) -> None:
+        figures = self.stats.figures(self.counters.get("states_published"))
+        figures["sim_time_s"] = self.sim.steps * self.sim.dt
+        msg = self._health(figures)
+        self._health_pub.put(encode(msg))
+        log.debug("health %s %s", msg.counters, figures)
+
+    # -- direct access (same process) -------------------------------------------------------
+
+    def joint_positions(self) -> np.ndarray:
+        """The goal the arm tracks, shape (6,) (for tests in the same process)."""
+        return self.sim.goal
+
+
+def main(cfg: ServerConfig) -> int:
+    """Run the server until SIGINT or SIGTERM; returns the exit code."""
+    server = RobotServer(cfg)
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda signum, frame: server._stop.set())
+    with server:
+        server.serve_forever()
+    return 0

@@ -1,0 +1,61 @@
+"""Loop health figures: publish lateness (jitter), loop work time, overruns, CPU.
+
+:class:`LoopStats` keeps a bounded window of per-tick figures and turns them into the
+``figures`` of a :class:`~telesdm.server.protocol.Health` message.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+
+import numpy as np
+
+__all__ = ["LoopStats"]
+
+
+class LoopStats:
+    """Rolling statistics of the server loop.
+
+    Args:
+        window: How many recent ticks the percentiles cover.
+    """
+
+    def __init__(self, window: int = 2000) -> None:
+        self.lateness_s: deque[float] = deque(maxlen=window)
+        self.work_s: deque[float] = deque(maxlen=window)
+        self._wall0 = time.perf_counter()
+        self._cpu0 = time.process_time()
+        self._thread_cpu0 = time.thread_time()
+        self._states0 = 0
+
+    def tick(self, lateness_s: float, work_s: float) -> None:
+        """Record one periodic tick: how late it woke and how long its work took (s)."""
+        self.lateness_s.append(lateness_s)
+        self.work_s.append(work_s)
+
+    def figures(self, states_published: int) -> dict[str, float]:
+        """Figures since the previous call (CPU, rate) and over the window (percentiles).
+
+        Must be called from the loop thread (``loop_cpu_percent`` is that thread's CPU time).
+        """
+        wall, cpu, tcpu = time.perf_counter(), time.process_time(), time.thread_time()
+        dt = max(wall - self._wall0, 1e-9)
+        out = {
+            "process_cpu_percent": 100.0 * (cpu - self._cpu0) / dt,
+            "loop_cpu_percent": 100.0 * (tcpu - self._thread_cpu0) / dt,
+            "state_rate_hz": (states_published - self._states0) / dt,
+        }
+        self._wall0, self._cpu0, self._thread_cpu0 = wall, cpu, tcpu
+        self._states0 = states_published
+        if self.lateness_s:
+            late_ms = np.asarray(self.lateness_s) * 1e3
+            work_ms = np.asarray(self.work_s) * 1e3
+            out |= {
+                "publish_jitter_p50_ms": float(np.percentile(late_ms, 50)),
+                "publish_jitter_p99_ms": float(np.percentile(late_ms, 99)),
+                "publish_jitter_max_ms": float(late_ms.max()),
+                "loop_work_p50_ms": float(np.percentile(work_ms, 50)),
+                "loop_work_p99_ms": float(np.percentile(work_ms, 99)),
+            }
+        return out

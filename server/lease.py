@@ -1,0 +1,145 @@
+"""The control lease: one controller at a time, any number of observers.
+
+A client acquires the lease through the ``lease`` queryable, renews it before it expires and
+releases it when done. The lease also ends when it expires unrenewed, or at once when the
+holder's liveliness token vanishes (its process died or lost the network). Only the holder's
+commands are executed. Pure logic with an injectable clock, so it is tested without a bus.
+
+Example:
+    >>> leases = LeaseManager(clock_ns=lambda: 0)
+    >>> leases.client_alive("op-1")
+    >>> leases.handle("op-1", "acquire", 2000, "teleop").granted
+    True
+    >>> leases.handle("op-2", "acquire", 2000, "teleop").reason
+    'held_by_other'
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from telesdm.server.protocol import now_ns
+
+__all__ = ["LEASE_ACTIONS", "LEASE_ROLES", "LeaseDecision", "LeaseManager"]
+
+LEASE_ACTIONS = ("acquire", "renew", "release")
+LEASE_ROLES = ("teleop", "assist")
+
+
+@dataclass(frozen=True)
+class LeaseDecision:
+    """The outcome of one lease request (mirrors :class:`~telesdm.server.protocol.LeaseReply`)."""
+
+    granted: bool
+    holder: str
+    expires_ns: int
+    reason: str = ""
+
+
+class LeaseManager:
+    """Grants, renews, expires and revokes the one control lease. Thread-safe.
+
+    Args:
+        min_ms: Shortest lease granted (shorter requests are lengthened).
+        max_ms: Longest lease granted (longer requests are shortened).
+        clock_ns: Time source in nanoseconds (default: wall clock, as on the wire).
+        require_alive: Grant only to clients whose liveliness token the server has seen.
+    """
+
+    def __init__(
+        self,
+        *,
+        min_ms: int = 100,
+        max_ms: int = 10_000,
+        clock_ns: Callable[[], int] = now_ns,
+        require_alive: bool = True,
+    ) -> None:
+        self.min_ms = min_ms
+        self.max_ms = max_ms
+        self._clock = clock_ns
+        self.require_alive = require_alive
+        self._lock = threading.Lock()
+        self._alive: set[str] = set()
+        self.holder = ""
+        self.role = ""
+        self.expires_ns = 0
+        self.epoch = 0
+        """Incremented on every change of holder (a new holder starts a new sequence)."""
+
+    # -- presence ----------------------------------------------------------------------------
+
+    def client_alive(self, client: str) -> None:
+        """A liveliness token of ``client`` appeared."""
+        with self._lock:
+            self._alive.add(client)
+
+    def client_gone(self, client: str) -> bool:
+        """``client``'s liveliness token vanished; revoke its lease. Returns True if revoked."""
+        with self._lock:
+            self._alive.discard(client)
+            if client and client == self.holder:
+                self._clear()
+                return True
+            return False
+
+    # -- requests ----------------------------------------------------------------------------
+
+    def handle(self, client: str, action: str, duration_ms: int, role: str) -> LeaseDecision:
+        """Apply one request; never raises for a bad request, it is refused with a reason."""
+        with self._lock:
+            now = self._clock()
+            self._expire(now)
+            if not client:
+                return self._refuse("bad_client")
+            if action not in LEASE_ACTIONS:
+                return self._refuse("bad_action")
+            if action == "release":
+                if client != self.holder:
+                    return self._refuse("not_holder")
+                self._clear()
+                return LeaseDecision(False, "", 0, "released")
+            if role not in LEASE_ROLES:
+                return self._refuse("bad_role")
+            if self.require_alive and client not in self._alive:
+                return self._refuse("not_alive")
+            if self.holder and client != self.holder:
+                return self._refuse("held_by_other")
+            if action == "renew" and client != self.holder:
+                return self._refuse("not_holder")
+            if client != self.holder:
+                self.epoch += 1
+            length_ms = min(max(int(duration_ms), self.min_ms), self.max_ms)
+            self.holder = client
+            self.role = role
+            self.expires_ns = now + length_ms * 1_000_000
+            return LeaseDecision(True, client, self.expires_ns)
+
+    def check(self) -> str:
+        """Expire the lease if its time is up; returns the holder now (``""``: none)."""
+        with self._lock:
+            self._expire(self._clock())
+            return self.holder
+
+    def is_holder(self, client: str) -> bool:
+        """Whether ``client`` holds an unexpired lease now."""
+        with self._lock:
+            self._expire(self._clock())
+            return bool(client) and client == self.holder
+
+    # -- internals ---------------------------------------------------------------------------
+
+    def _expire(self, now: int) -> None:
+        if self.holder and now >= self.expires_ns:
+            self._clear()
+
+    def _clear(self) -> None:
+        if self.holder:
+            self.epoch += 1
+        self.holder = ""
+        self.role = ""
+        self.expires_ns = 0
+
+    def _refuse(self, reason: str) -> LeaseDecision:
+        return LeaseDecision(False, self.holder, self.expires_ns, reason)

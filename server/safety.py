@@ -1,0 +1,142 @@
+"""Command intake: every joint command is validated before it may move the arm.
+
+The checks, in order (the first that fails names the rejection reason):
+
+* the payload decodes as a :class:`~telesdm.server.protocol.JointCommand` (size, msgpack,
+  version, type, fields, shape (6,), finite values) -- reasons from :class:`ProtocolError`;
+* ``robot`` is this server's robot id (``wrong_robot``);
+* the sender holds the control lease (``no_lease``);
+* its sequence number is larger than the last accepted one of this lease (``seq_not_increasing``);
+* its stamp is not older than ``max_age_ms`` (``stale``) nor in the future by more than
+  ``max_future_ms`` (``future``).
+
+An accepted target is clamped into the joint limits (counted as ``clamped``, not a rejection);
+the simulation then approaches it under the joint velocity limits. Rejected commands never
+reach the arm. :class:`Counters` counts accepted commands and rejections by reason.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from telesdm.server.lease import LeaseManager
+from telesdm.server.protocol import JointCommand, ProtocolError, decode, now_ns
+
+__all__ = ["CommandFilter", "Counters", "Verdict"]
+
+
+class Counters:
+    """Thread-safe named counters (``accepted``, ``rejected/<reason>``, ``overruns``, ...)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._c: Counter[str] = Counter()
+
+    def add(self, name: str, n: int = 1) -> None:
+        """Add ``n`` to counter ``name``."""
+        with self._lock:
+            self._c[name] += n
+
+    def get(self, name: str) -> int:
+        """Current value of ``name`` (0 if never counted)."""
+        with self._lock:
+            return self._c[name]
+
+    def snapshot(self) -> dict[str, int]:
+        """A copy of all counters."""
+        with self._lock:
+            return dict(self._c)
+
+    def rejected(self) -> dict[str, int]:
+        """Rejections by reason."""
+        with self._lock:
+            return {k[9:]: v for k, v in self._c.items() if k.startswith("rejected/")}
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """Outcome of validating one command payload."""
+
+    command: JointCommand | None
+    reason: str = ""
+    clamped: bool = False
+
+    @property
+    def accepted(self) -> bool:
+        return self.command is not None
+
+
+class CommandFilter:
+    """Validates command payloads against the lease, order, age and joint limits.
+
+    Args:
+        robot: This server's robot id.
+        leases: The lease manager deciding who may command.
+        q_min, q_max: Joint limits, shape (6,), rad.
+        counters: Where accepted and rejected commands are counted.
+        max_age_ms: Oldest command stamp accepted (0 disables the check).
+        max_future_ms: How far in the future a stamp may lie (clock skew).
+        clock_ns: Time source, nanoseconds.
+    """
+
+    def __init__(
+        self,
+        *,
+        robot: str,
+        leases: LeaseManager,
+        q_min: np.ndarray,
+        q_max: np.ndarray,
+        counters: Counters,
+        max_age_ms: float = 500.0,
+        max_future_ms: float = 100.0,
+        clock_ns: Callable[[], int] = now_ns,
+    ) -> None:
+        self.robot = robot
+        self.leases = leases
+        self.q_min = np.asarray(q_min, dtype=float)
+        self.q_max = np.asarray(q_max, dtype=float)
+        self.counters = counters
+        self.max_age_ns = int(max_age_ms * 1e6)
+        self.max_future_ns = int(max_future_ms * 1e6)
+        self._clock = clock_ns
+        self._lock = threading.Lock()
+        self._last_seq = -1
+        self._epoch = -1
+
+    def check(self, payload: bytes) -> Verdict:
+        """Decode and validate one command payload; counts the outcome."""
+        try:
+            cmd = decode(payload, JointCommand)
+        except ProtocolError as exc:
+            return self._reject(exc.reason)
+        if cmd.robot != self.robot:
+            return self._reject("wrong_robot")
+        with self._lock:
+            if not self.leases.is_holder(cmd.client):
+                return self._reject("no_lease")
+            if self.leases.epoch != self._epoch:
+                self._epoch, self._last_seq = self.leases.epoch, -1
+            if cmd.seq <= self._last_seq:
+                return self._reject("seq_not_increasing")
+            now = self._clock()
+            if self.max_age_ns and now - cmd.stamp_ns > self.max_age_ns:
+                return self._reject("stale")
+            if cmd.stamp_ns - now > self.max_future_ns:
+                return self._reject("future")
+            self._last_seq = cmd.seq
+        q = np.clip(cmd.q, self.q_min, self.q_max)
+        clamped = not np.array_equal(q, cmd.q)
+        if clamped:
+            self.counters.add("clamped")
+            cmd.q = q
+        self.counters.add("accepted")
+        return Verdict(cmd, clamped=clamped)
+
+    def _reject(self, reason: str) -> Verdict:
+        self.counters.add(f"rejected/{reason}")
+        return Verdict(None, reason)

@@ -1,0 +1,52 @@
+"""Smoke test: a RobotServer and a RobotLink over real Zenoh on loopback, both modes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from telesdm.server.app import RobotServer, ServerConfig
+from telesdm.server.bus import BusConfig, open_session
+from telesdm.server.link import RobotLink
+
+
+@pytest.mark.parametrize("lockstep", [True, False])
+def test_link_drives_server(bus_pair: tuple[BusConfig, BusConfig], lockstep: bool) -> None:
+    server_bus, client_bus = bus_pair
+    with (
+        RobotServer(ServerConfig(bus=server_bus, lockstep=lockstep)),
+        open_session(client_bus) as session,
+        RobotLink(session, client_id="op-smoke") as link,
+    ):
+        assert link.wait_for_server(5.0)
+        info = link.info()
+        assert info.joint_names == ["S1", "S2", "E1", "E2", "W1", "W2"]
+        assert "<robot" in info.urdf and info.scene["tasks"]
+        assert link.acquire().granted and link.holds_lease
+        q = info.q_home.copy()
+        for _ in range(50):
+            q[0] += 0.002
+            st = link.step(q, timeout_s=2.0)
+        assert st.controller == "op-smoke" and st.mode == "teleop"
+        np.testing.assert_allclose(st.q_cmd, q, atol=1e-6)
+        if lockstep:
+            # One control period (10 ms) per command at 1 rad/s: the arm keeps up.
+            assert abs(st.q[0] - q[0]) < 1e-3
+        assert link.health().counters["accepted"] == 50
+        link.release()
+        assert not link.holds_lease
+        st = link.wait_state(timeout_s=1.0)
+        assert st is not None and st.mode == "idle" and st.controller == ""
+
+
+def test_server_on_shared_session(endpoint: str) -> None:
+    """The demo runs server and clients on one session."""
+    with open_session(BusConfig(listen=(endpoint,))) as session:
+        with RobotServer(ServerConfig(lockstep=True), session=session) as server:
+            with RobotLink(session, client_id="op-shared") as link:
+                assert link.wait_for_server(5.0)
+                assert link.acquire().granted
+                st = link.step(link.info().q_home, timeout_s=2.0)
+                assert st.cmd_seq == 1
+            assert server.running
+        assert not session.is_closed()
