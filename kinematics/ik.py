@@ -1,0 +1,152 @@
+"""Gradient-descent inverse kinematics after Jockel (2009), App. B.2, Eq. B.1 and B.2.
+
+The cost of a configuration q is the weighted pose error
+
+    e(q) = 1/2 |p* - p(q)|^2 + 1/2 w^2 |log(R* R(q)^T)|^2          (m^2)
+
+and each iteration moves the joints against its gradient, plus a perturbation (Eq. B.2):
+
+    q_{t+1} = clip(q_t - c_t grad e(q_t) + r_t),   grad e = -J^T W err,   r_t in [-eps, eps]^n
+
+The thesis lets the step c depend on the iteration t and on the gradient; here c_t is either
+
+* ``"gauss-newton"`` (default): the matrix c_t = (J^T W J + mu_t I)^-1 — the gradient seen in
+  the local metric of the arm (a Levenberg-Marquardt step). mu_t adapts: x0.3 after a step that
+  lowered the cost, x4 after one that did not (which is then rejected); for large mu_t the step
+  is plain steepest descent with length 1/mu_t, for small mu_t a Gauss-Newton step; or
+* ``"none"``: a scalar c_t = alpha_t |g|^2 / |W^1/2 J g|^2 (exact line search on the
+  linearised cost, times an adaptive factor alpha_t) — textbook steepest descent, slow on the
+  ill-conditioned arm but faithful to Eq. B.1.
+
+r_t is drawn only when the search stalls (the cost stopped falling: a vanishing gradient at a
+singularity or a local minimum), and never in the last ``settle_iters`` iterations
+(epsilon = 0), which restart from the best point and settle on a stable solution. Joints at a
+limit whose gradient points outwards are held (projected gradient), so every output lies
+within the limits. The best configuration seen is returned, with its errors, also when the
+target is unreachable.
+
+>>> from telesdm.kinematics import RobotModel
+>>> model = RobotModel.pa10()
+>>> ik = GradientDescentIK(model, seed=0)
+>>> target, _ = model.fk(model.q_home + 0.2)
+>>> res = ik.solve(target)
+>>> res.converged, res.pos_err_m < 1e-4, model.within_limits(res.q)
+(True, True, True)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from telesdm.errors import ConfigError
+from telesdm.kinematics import _descent
+from telesdm.kinematics.model import RobotModel
+from telesdm.kinematics.solver import IKResult, IKSolver, _Raw
+
+__all__ = ["GDConfig", "GradientDescentIK", "IKResult"]
+
+Preconditioner = Literal["gauss-newton", "none"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class GDConfig:
+    """Parameters of :class:`GradientDescentIK` (defaults in parentheses in the docs)."""
+
+    pos_tol_m: float = field(default=1e-4, metadata={"help": "position tolerance, m"})
+    rot_tol_rad: float = field(default=1e-3, metadata={"help": "orientation tolerance, rad"})
+    rot_weight_m_per_rad: float = field(
+        default=0.1, metadata={"help": "orientation weight w in the cost, m/rad"}
+    )
+    preconditioner: Preconditioner = field(
+        default="gauss-newton", metadata={"help": "step metric c_t: gauss-newton or none"}
+    )
+    max_iters: int = field(default=40, metadata={"help": "iterations per cold-start attempt"})
+    track_max_iters: int = field(default=20, metadata={"help": "iterations per tracking call"})
+    settle_iters: int = field(
+        default=8, metadata={"help": "final iterations without perturbation (epsilon = 0)"}
+    )
+    eps_rad: float = field(default=0.1, metadata={"help": "perturbation amplitude epsilon, rad"})
+    max_perturbations: int = field(default=10, metadata={"help": "perturbations per attempt"})
+    damping: float = field(default=1e-3, metadata={"help": "initial mu_0 of the metric, m^2"})
+    damping_max: float = field(default=1e2, metadata={"help": "mu above which a step stalls"})
+    stall_ratio: float = field(
+        default=1e-3, metadata={"help": "relative cost decrease below which a step stalls"}
+    )
+    n_restarts: int = field(default=30, metadata={"help": "random restarts of a cold start"})
+    max_time_ms: float | None = field(
+        default=None, metadata={"help": "stop restarting after this time, ms (None: no limit)"}
+    )
+
+    def __post_init__(self) -> None:
+        positive = ("pos_tol_m", "rot_tol_rad", "rot_weight_m_per_rad", "damping", "damping_max")
+        for name in positive:
+            if not getattr(self, name) > 0.0:
+                raise ConfigError(f"GDConfig.{name}", getattr(self, name), "must be > 0")
+        for name in ("max_iters", "track_max_iters"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"GDConfig.{name}", getattr(self, name), "must be >= 1")
+        for name in ("settle_iters", "max_perturbations", "n_restarts"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"GDConfig.{name}", getattr(self, name), "must be >= 0")
+        if self.eps_rad < 0.0:
+            raise ConfigError("GDConfig.eps_rad", self.eps_rad, "must be >= 0")
+        if self.preconditioner not in ("gauss-newton", "none"):
+            raise ConfigError(
+                "GDConfig.preconditioner", self.preconditioner, "must be 'gauss-newton' or 'none'"
+            )
+
+
+class GradientDescentIK(IKSolver):
+    """Gradient-descent IK (Eq. B.2) with an adaptive step, perturbation and restarts.
+
+    Args:
+        model: The arm.
+        config: Parameters; default :class:`GDConfig()`.
+        seed: Seed of the perturbations and restarts (deterministic per seed).
+    """
+
+    def __init__(self, model: RobotModel, config: GDConfig | None = None, seed: int = 0) -> None:
+        super().__init__(model, seed=seed)
+        self.config = config or GDConfig()
+        cfg = self.config
+        self.pos_tol_m = cfg.pos_tol_m
+        self.rot_tol_rad = cfg.rot_tol_rad
+        self.n_restarts = cfg.n_restarts
+        self.max_iters = cfg.max_iters
+        self.track_max_iters = cfg.track_max_iters
+        self.max_time_ms = cfg.max_time_ms
+        self._precond = (
+            _descent.PRECOND_GAUSS_NEWTON
+            if cfg.preconditioner == "gauss-newton"
+            else _descent.PRECOND_NONE
+        )
+
+    def _attempt(
+        self, q0: np.ndarray, pos: np.ndarray, rot: np.ndarray, use_rot: bool, max_iters: int
+    ) -> _Raw:
+        cfg, model = self.config, self.model
+        noise = self._rng.uniform(
+            -cfg.eps_rad, cfg.eps_rad, size=(cfg.max_perturbations, model.n_joints)
+        )
+        return _descent.gradient_descent(  # type: ignore[no-any-return]
+            q0,
+            model.q_min,
+            model.q_max,
+            *model.chain,
+            pos,
+            rot,
+            use_rot,
+            cfg.rot_weight_m_per_rad,
+            cfg.pos_tol_m,
+            cfg.rot_tol_rad,
+            max_iters,
+            min(cfg.settle_iters, max_iters),
+            self._precond,
+            cfg.damping,
+            cfg.damping_max,
+            cfg.stall_ratio,
+            noise,
+        )
