@@ -1,0 +1,203 @@
+"""The scripted operator as a device: a :class:`ScriptedOperator`'s plan, delivered as stylus
+samples in the device frame.
+
+On the first read after the teleop loop has shown it the arm's tool pose (:meth:`observe`), the
+device asks its operator for a tool path from that pose and turns it into stylus poses through
+the inverse of the teleop loop's mapping (:class:`~telesdm.client.inverse_mapping.MappingInverse`).
+Where the stylus would leave the device's workspace it *clutches*, as PHANToM users do: it holds
+the clutch button, brings the stylus back towards the workspace centre without moving the arm,
+and re-engages (the mapping re-anchors without a jump). Then it plays the samples -- one per
+read (lockstep, ``realtime=False``) or against the wall clock -- and stops (``read`` returns
+``None``) at the end unless ``hold_end``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Literal
+
+import numpy as np
+
+from telesdm.client.devices.base import (
+    BUTTON_CLUTCH,
+    BUTTON_ENABLE,
+    DeviceConfig,
+    StylusDevice,
+    StylusSample,
+    matrix_to_quat,
+    quat_to_matrix,
+)
+from telesdm.client.inverse_mapping import MappingInverse
+from telesdm.client.operators import ScriptedOperator, ToolPath, minimum_jerk
+from telesdm.client.stylus_file import StylusRecording
+
+__all__ = ["ScriptedConfig", "ScriptedDevice", "default_mapping_factory"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class ScriptedConfig(DeviceConfig):
+    """Settings of the scripted-operator device."""
+
+    name: ClassVar[str] = "scripted"
+    task: str = field(default="top_object", metadata={"help": "task to perform"})
+    skill: Literal["skilled", "unskilled"] = field(
+        default="skilled", metadata={"help": "skill profile"}
+    )
+    seed: int = field(default=0, metadata={"help": "run seed"})
+    operator: str = field(default="A", metadata={"help": "subject name (personal style)"})
+    realtime: bool = field(default=False, metadata={"help": "pace by the wall clock"})
+    dt_s: float = field(default=0.01, metadata={"help": "time per sample (= per read)"})
+    workspace_half_m: tuple[float, ...] = field(
+        default=(0.08, 0.06, 0.06),
+        metadata={"help": "half extents of the stylus workspace box, m (PHANToM Desktop)"},
+    )
+    clutch_margin_m: float = field(
+        default=0.005, metadata={"help": "clutch this close to the workspace boundary"}
+    )
+    clutch_s: float = field(default=0.4, metadata={"help": "duration of one clutch stroke"})
+    hold_end: bool = field(default=False, metadata={"help": "keep the last pose at the end"})
+
+
+def default_mapping_factory() -> Any:
+    """A fresh :class:`~telesdm.kinematics.StylusMapping` with its default configuration."""
+    from telesdm.kinematics import MappingConfig, StylusMapping
+
+    return StylusMapping(MappingConfig())
+
+
+class ScriptedDevice(StylusDevice):
+    """A :class:`StylusDevice` driven by a :class:`ScriptedOperator`.
+
+    Args:
+        config: Device settings (task, skill, seed, operator name, clock).
+        operator: An operator to use instead of one built from ``config``.
+        mapping_factory: Builds a mapping configured like the teleop loop's (default:
+            :func:`default_mapping_factory`); the teleop loop passes its own.
+    """
+
+    name: ClassVar[str] = "scripted"
+    config_class: ClassVar[type[DeviceConfig]] = ScriptedConfig
+
+    def __init__(
+        self,
+        config: DeviceConfig | None = None,
+        operator: ScriptedOperator | None = None,
+        mapping_factory: Callable[[], Any] | None = None,
+    ) -> None:
+        super().__init__(config)
+        self.cfg: ScriptedConfig = self.config  # type: ignore[assignment]
+        self.operator = operator
+        self.mapping_factory = mapping_factory or default_mapping_factory
+        self.path: ToolPath | None = None
+        self.stylus: StylusRecording | None = None
+        self.n_clutches = 0
+        self._tool: tuple[np.ndarray, np.ndarray] | None = None
+        self._i = 0
+        self._t0 = 0.0
+
+    def observe(self, tool_pos: np.ndarray, tool_rot: np.ndarray) -> None:
+        """Remember the arm's tool pose; the plan starts from the first one seen."""
+        self._tool = (np.asarray(tool_pos, float).copy(), np.asarray(tool_rot, float).copy())
+
+    def _connect(self) -> None:
+        if self.operator is None:
+            self.operator = ScriptedOperator(
+                self.cfg.task, self.cfg.skill, self.cfg.seed, operator=self.cfg.operator
+            )
+        self.path, self.stylus, self._i = None, None, 0
+
+    def _read(self) -> StylusSample | None:
+        if self.stylus is None:
+            if self._tool is None:
+                return None  # not seen the arm yet: nothing to plan from
+            self.plan(*self._tool)
+            self._t0 = time.monotonic()
+        rec = self.stylus
+        assert rec is not None
+        if self.cfg.realtime:
+            self._i = int(np.searchsorted(rec.t, time.monotonic() - self._t0, side="right")) - 1
+        i = self._i
+        if i >= len(rec):
+            if not self.cfg.hold_end:
+                return None
+            i = len(rec) - 1
+        self._i += 0 if self.cfg.realtime else 1
+        return StylusSample(
+            t=float(rec.t[i]),
+            pos=rec.pos[i].copy(),
+            quat=rec.quat[i].copy(),
+            buttons=int(rec.buttons[i]),
+        )
+
+    def _send_feedback(self, force: np.ndarray) -> None:
+        # A scripted hand is stiff: it does not yield to the force (the force is logged by
+        # the teleop loop and the recording).
+        self.last_force = force
+
+    def _disconnect(self) -> None:
+        self._i = 0
+
+    def _workspace_half(self) -> np.ndarray:
+        """Half extents of the stylus box: the mapping's workspace, else ``workspace_half_m``."""
+        ws = getattr(getattr(self.mapping_factory(), "config", None), "workspace", None)
+        if ws is not None and hasattr(ws, "size_m"):
+            return 0.5 * np.asarray(ws.size_m, float)
+        return np.asarray(self.cfg.workspace_half_m, float)
+
+    # ---------------------------------------------------------------------------------------
+    def plan(self, tool_pos: np.ndarray, tool_rot: np.ndarray) -> StylusRecording:
+        """Plan from the tool pose and convert the tool path to stylus samples (with clutching)."""
+        assert self.operator is not None
+        cfg = self.cfg
+        path = self.operator.plan(tool_pos, tool_rot, dt_s=cfg.dt_s)
+        half = self._workspace_half() - cfg.clutch_margin_m
+        s_rot0 = np.eye(3)
+        inv = MappingInverse(
+            self.mapping_factory, path.pos[0], quat_to_matrix(path.quat[0]), np.zeros(3), s_rot0
+        )
+        ts: list[float] = []
+        ps: list[np.ndarray] = []
+        qs: list[np.ndarray] = []
+        bs: list[int] = []
+        shift = 0.0
+        n_stroke = max(2, round(cfg.clutch_s / cfg.dt_s))
+        for k in range(len(path.t)):
+            sp = inv.stylus_pos_for(path.pos[k])
+            if k > 0 and np.any(np.abs(sp) > half):
+                # Clutch stroke: stylus back towards the centre, opposite to the motion so the
+                # coming motion has room; the arm holds.
+                last_p, last_q = ps[-1], qs[-1]
+                ahead = inv.stylus_pos_for(path.pos[min(k + 50, len(path.t) - 1)]) - last_p
+                goal = np.clip(-0.6 * half * np.sign(ahead) * (np.abs(ahead) > 1e-3), -half, half)
+                goal = np.where(np.abs(ahead) > 1e-3, goal, last_p)
+                s = minimum_jerk(np.linspace(0.0, 1.0, n_stroke))
+                for j in range(n_stroke):
+                    shift += cfg.dt_s
+                    ts.append(path.t[k - 1] + shift)
+                    ps.append(last_p + s[j] * (goal - last_p))
+                    qs.append(last_q)
+                    bs.append(BUTTON_ENABLE | BUTTON_CLUTCH)
+                # Re-engage where the stroke ended: that sample maps to the frozen tool pose.
+                shift += cfg.dt_s
+                ts.append(path.t[k - 1] + shift)
+                ps.append(ps[-1])
+                qs.append(last_q)
+                bs.append(BUTTON_ENABLE)
+                inv = inv.reanchored(path.pos[k - 1], ps[-1])
+                self.n_clutches += 1
+                sp = inv.stylus_pos_for(path.pos[k])
+            ts.append(float(path.t[k]) + shift)
+            ps.append(sp)
+            qs.append(matrix_to_quat(inv.stylus_rot_for(quat_to_matrix(path.quat[k]))))
+            bs.append(BUTTON_ENABLE)
+        self.path = path
+        self.stylus = StylusRecording(
+            t=np.asarray(ts),
+            pos=np.asarray(ps),
+            quat=np.asarray(qs),
+            buttons=np.asarray(bs),
+            meta={**path.meta, "strategy": path.strategy, "seed": self.operator.seed},
+        )
+        return self.stylus
