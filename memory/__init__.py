@@ -1,1 +1,32 @@
-"""telesdm.memory"""
+"""telesdm.memory: sparse distributed memories (thesis Ch. 3, 5) and the intention service.
+
+The SDM library (no zenoh, no msgpack)::
+
+    from telesdm.memory import SDM, SequenceMemory, save_archive, load_archive
+"""
+
+from telesdm.memory.allocation import DynamicAllocation
+from telesdm.memory.encoders import Encoder, Field, RealEncoder
+from telesdm.memory.errors import CorruptMemoryFile, FieldRangeError, MemoryInputError
+from telesdm.memory.persistence import load_archive, save_archive
+from telesdm.memory.sdm import SDM, IterativeRead
+from telesdm.memory.sequence import Completion, SequenceMemory
+from telesdm.memory.spaces import BinarySpace, RealSpace
+
+__all__ = [
+    "SDM",
+    "BinarySpace",
+    "Completion",
+    "CorruptMemoryFile",
+    "DynamicAllocation",
+    "Encoder",
+    "Field",
+    "FieldRangeError",
+    "IterativeRead",
+    "MemoryInputError",
+    "RealEncoder",
+    "RealSpace",
+    "SequenceMemory",
+    "load_archive",
+    "save_archive",
+]

@@ -1,0 +1,144 @@
+"""Where hard locations come from: fixed at random (Kanerva) or allocated on demand.
+
+:class:`DynamicAllocation` is the randomised reallocation of Ratitch and Precup (2004) used by
+the thesis (Sect. 3.5.3, 5.1.1). The memory starts empty. When an input address ``x`` activates
+fewer than ``F = min_active`` locations within the allocation radius ``r``, up to ``F - F'``
+locations are added: first one centred at ``x``, then random points of the ball of radius
+``r`` around ``x``, each only if it respects the similarity condition (Eq. 3.11) with every
+existing location. With the similarity ``mu(a, b) = max(0, 1 - d(a, b) / r)`` the condition
+``mu <= 1 - 1/(F-1)`` (F >= 3) or ``mu <= 0.5`` (F = 2) reads ``d(a, b) >= r / (F - 1)``
+(``r / 2`` for F = 2); for F = 1 a location is only added where none lies within ``r`` (and
+never on top of an existing one).
+
+At the size cap ``max_locations`` room is made first, with one of two policies:
+
+- ``"remove"``: a random *inactive* location (outside the ball of ``x``) is dropped with its
+  contents (Ratitch and Precup's random removal);
+- ``"merge"``: a random location and its nearest neighbour are replaced by their midpoint,
+  whose content is the write-weighted average of theirs (their merge rule).
+
+Both forget gradually: knowledge spread over many locations degrades, it is not cut off.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from telesdm.memory.errors import MemoryInputError
+
+if TYPE_CHECKING:
+    from telesdm.memory.sdm import SDM
+
+__all__ = ["CapacityPolicy", "DynamicAllocation", "min_separation"]
+
+CapacityPolicy = Literal["remove", "merge"]
+
+
+def min_separation(min_active: int, radius: float) -> float:
+    """Smallest distance two hard locations may have under Eq. 3.11 (see module docstring)."""
+    if min_active >= 3:
+        return radius / (min_active - 1)
+    if min_active == 2:
+        return radius / 2
+    return 0.0
+
+
+@dataclass
+class DynamicAllocation:
+    """Ratitch and Precup's randomised reallocation (see the module docstring).
+
+    Attributes:
+        min_active: F, the least number of locations each input should activate (>= 1).
+        radius: Allocation radius r, in the distance units of the address space (>= 0).
+        max_locations: Size cap (>= 1).
+        at_capacity: ``"remove"`` or ``"merge"``.
+        tries: Random candidates drawn per missing location before giving up.
+    """
+
+    min_active: int = 1
+    radius: float = 0.0
+    max_locations: int = 10_000
+    at_capacity: CapacityPolicy = "remove"
+    tries: int = 8
+
+    def __post_init__(self) -> None:
+        if self.min_active < 1:
+            raise MemoryInputError("min_active", f"must be >= 1, got {self.min_active}")
+        if self.radius < 0 or not np.isfinite(self.radius):
+            raise MemoryInputError("radius", f"must be finite and >= 0, got {self.radius}")
+        if self.max_locations < 1:
+            raise MemoryInputError("max_locations", f"must be >= 1, got {self.max_locations}")
+        if self.at_capacity not in ("remove", "merge"):
+            raise MemoryInputError(
+                "at_capacity", f"must be remove or merge, got {self.at_capacity!r}"
+            )
+
+    def allocate(
+        self, sdm: SDM, row: NDArray[Any], dist: NDArray[Any], rng: np.random.Generator
+    ) -> NDArray[Any]:
+        """Add locations for input ``row`` if it activates fewer than F; return new distances.
+
+        Args:
+            sdm: The memory to grow.
+            row: The input address in storage form, shape ``space.row_shape``.
+            dist: Distances from ``row`` to the current locations, shape (n_locations,).
+            rng: The memory's random generator.
+
+        Returns:
+            Distances from ``row`` to the locations after allocation, shape (n_locations',).
+        """
+        have = int(np.count_nonzero(dist <= self.radius))
+        need = self.min_active - have
+        if need <= 0:
+            return dist
+        sep = min_separation(self.min_active, self.radius)
+        space = sdm.space
+        candidates = [row[None, ...]]
+        if self.radius > 0 and self.min_active > 1:
+            candidates.append(space.near_rows(row, self.radius, need * self.tries, rng))
+        pool = np.concatenate(candidates)
+        accepted: list[NDArray[Any]] = []
+        for cand in pool:
+            if len(accepted) == need:
+                break
+            d_old = space.distances(sdm.rows, cand) if sdm.n_locations else np.empty(0)
+            if self.min_active == 1:
+                ok = d_old.size == 0 or d_old.min() > self.radius
+            else:
+                ok = d_old.size == 0 or d_old.min() >= sep
+            if ok and accepted:
+                d_new = space.distances(np.stack(accepted), cand)
+                ok = bool(d_new.min() >= sep and d_new.min() > 0)
+            if ok:
+                accepted.append(cand)
+        if not accepted:
+            return dist
+        for _ in accepted:
+            if sdm.n_locations >= self.max_locations:
+                if not self._make_room(sdm, row, rng):
+                    break
+        room = self.max_locations - sdm.n_locations
+        if room <= 0:
+            return space.distances(sdm.rows, row)
+        sdm.add_locations(np.stack(accepted[:room]))
+        return space.distances(sdm.rows, row)
+
+    def _make_room(self, sdm: SDM, row: NDArray[Any], rng: np.random.Generator) -> bool:
+        dist = sdm.space.distances(sdm.rows, row)
+        if self.at_capacity == "remove":
+            inactive = np.flatnonzero(dist > self.radius)
+            if inactive.size == 0:
+                return False
+            sdm.remove_location(int(rng.choice(inactive)))
+            return True
+        if sdm.n_locations < 2:
+            return False
+        i = int(rng.integers(sdm.n_locations))
+        d_i = sdm.space.distances(sdm.rows, sdm.rows[i])
+        d_i[i] = np.inf
+        sdm.merge_locations(i, int(np.argmin(d_i)), rng)
+        return True

@@ -1,0 +1,248 @@
+"""Encoders from named, ranged fields to SDM vectors (Eq. 5.1, 5.2, 5.4; Table 5.1).
+
+A state such as ``x_i = <j1..j6, x, y, z, chi, psi, omega, seq_id, i>`` (Eq. 5.2) is a list of
+:class:`Field` s, each with a declared range ``[low, high]`` and a number of quantisation
+``levels``. A value ``v`` becomes the integer ``u = round((v - low) / (high - low) * (levels-1))``
+in ``[a, b] = [0, levels - 1]``, which is written as
+
+- ``"binary"``: natural binary code, ``ceil(log2(levels))`` bits, most significant first
+  (Sect. 5.2.1.1: the Hamming distance is not proportional to ``|u - u'|``);
+- ``"gray"``: reflected Gray code ``u ^ (u >> 1)``, same width (successive values differ in
+  one bit);
+- ``"sum"``: sum (thermometer) code, ``b - a = levels - 1`` bits of which ``sc(u) = u - a`` are
+  ones, right-aligned as in Table 5.1 (Eq. 5.4): the Hamming distance equals ``|u - u'|``.
+
+The field codes are concatenated in field order. :class:`RealEncoder` maps the same fields to
+a real vector for the arithmetic mode (each field scaled to ``[0, scale]``).
+
+>>> enc = Encoder([Field("u", 0, 8, levels=9)], code="sum")
+>>> "".join(map(str, enc.encode([3])))
+'00000111'
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from telesdm.memory.errors import FieldRangeError, MemoryInputError
+
+__all__ = ["Code", "Encoder", "Field", "RealEncoder"]
+
+Code = Literal["binary", "gray", "sum"]
+
+
+@dataclass(frozen=True)
+class Field:
+    """One named, ranged quantity of a state vector.
+
+    Attributes:
+        name: Field name (``"j1"``, ``"x"``, ``"seq_id"``).
+        low: Lower bound of the declared range (units of the field: rad, m, ...).
+        high: Upper bound (> low).
+        levels: Number of quantisation levels (>= 2).
+    """
+
+    name: str
+    low: float
+    high: float
+    levels: int = 256
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.low) and np.isfinite(self.high) and self.high > self.low):
+            raise MemoryInputError(
+                self.name, f"needs finite low < high, got [{self.low}, {self.high}]"
+            )
+        if self.levels < 2:
+            raise MemoryInputError(self.name, f"needs levels >= 2, got {self.levels}")
+
+    def width(self, code: Code) -> int:
+        """Number of bits of this field in ``code``."""
+        if code == "sum":
+            return self.levels - 1
+        return max(1, int(np.ceil(np.log2(self.levels))))
+
+
+def _check_values(
+    fields: Sequence[Field], values: ArrayLike | Mapping[str, float]
+) -> NDArray[np.float64]:
+    if isinstance(values, Mapping):
+        missing = [f.name for f in fields if f.name not in values]
+        if missing:
+            raise MemoryInputError(missing[0], "missing from the values")
+        arr = np.array([[values[f.name] for f in fields]], dtype=np.float64)
+    else:
+        arr = np.asarray(values, dtype=np.float64)
+        arr = arr[None, :] if arr.ndim == 1 else arr
+        if arr.ndim != 2 or arr.shape[1] != len(fields):
+            raise MemoryInputError(
+                "values", f"expected (..., {len(fields)}) values, got {np.shape(values)}"
+            )
+    for k, f in enumerate(fields):
+        col = arr[:, k]
+        bad = ~np.isfinite(col)
+        if bad.any():
+            raise MemoryInputError(f.name, f"not finite: {col[bad][0]}")
+        eps = 1e-9 * (f.high - f.low)
+        out = (col < f.low - eps) | (col > f.high + eps)
+        if out.any():
+            raise FieldRangeError(f.name, float(col[out][0]), f.low, f.high)
+    return arr
+
+
+class Encoder:
+    """Fields to bits in natural binary, Gray or sum code (see the module docstring).
+
+    Args:
+        fields: The fields, in vector order; names must be unique.
+        code: ``"binary"``, ``"gray"`` or ``"sum"``.
+    """
+
+    def __init__(self, fields: Sequence[Field], code: Code = "binary") -> None:
+        names = [f.name for f in fields]
+        if not fields or len(set(names)) != len(names):
+            raise MemoryInputError("fields", f"need unique, non-empty field names, got {names}")
+        if code not in ("binary", "gray", "sum"):
+            raise MemoryInputError("code", f"must be binary, gray or sum, got {code!r}")
+        self.fields = tuple(fields)
+        self.code: Code = code
+        widths = [f.width(code) for f in fields]
+        starts = np.concatenate([[0], np.cumsum(widths)])
+        self.slices = {
+            f.name: slice(int(starts[k]), int(starts[k + 1])) for k, f in enumerate(fields)
+        }
+        self.n_bits = int(starts[-1])
+
+    @property
+    def n_fields(self) -> int:
+        return len(self.fields)
+
+    def quantise(self, values: ArrayLike | Mapping[str, float]) -> NDArray[np.int64]:
+        """Integer levels ``u`` of shape (n, n_fields) (range-checked, naming the field)."""
+        arr = _check_values(self.fields, values)
+        low = np.array([f.low for f in self.fields])
+        span = np.array([f.high - f.low for f in self.fields])
+        top = np.array([f.levels - 1 for f in self.fields])
+        return np.clip(np.rint((arr - low) / span * top), 0, top).astype(np.int64)
+
+    def encode_many(self, values: ArrayLike) -> NDArray[np.uint8]:
+        """Encode states of shape (n, n_fields) to bits of shape (n, n_bits), uint8."""
+        u = self.quantise(values)
+        out = np.zeros((len(u), self.n_bits), dtype=np.uint8)
+        for k, f in enumerate(self.fields):
+            sl = self.slices[f.name]
+            width = sl.stop - sl.start
+            col = u[:, k]
+            if self.code == "sum":  # ones right-aligned (Table 5.1): bit p set iff p >= width - u
+                out[:, sl] = np.arange(width)[None, :] >= (width - col)[:, None]
+            else:
+                code = col ^ (col >> 1) if self.code == "gray" else col
+                shifts = np.arange(width - 1, -1, -1)  # most significant bit first
+                out[:, sl] = (code[:, None] >> shifts[None, :]) & 1
+        return out
+
+    def encode(self, values: ArrayLike | Mapping[str, float]) -> NDArray[np.uint8]:
+        """Encode one state (n_fields,) or a mapping name -> value to bits (n_bits,)."""
+        return self.encode_many(_check_values(self.fields, values))[0]
+
+    def decode_levels(self, bits: ArrayLike) -> NDArray[np.int64]:
+        """Integer levels of shape (n_fields,) from bits (n_bits,) (clipped into range)."""
+        b = np.asarray(bits).astype(np.int64)
+        if b.shape != (self.n_bits,):
+            raise MemoryInputError("bits", f"expected shape ({self.n_bits},), got {b.shape}")
+        u = np.empty(self.n_fields, dtype=np.int64)
+        for k, f in enumerate(self.fields):
+            part = b[self.slices[f.name]]
+            if self.code == "sum":
+                u[k] = int(part.sum())  # the number of ones: robust to where they are
+                continue
+            val = 0
+            for bit in part:
+                val = (val << 1) | int(bit)
+            if self.code == "gray":
+                shift = val >> 1
+                while shift:
+                    val ^= shift
+                    shift >>= 1
+            u[k] = min(val, f.levels - 1)
+        return u
+
+    def decode(self, bits: ArrayLike) -> NDArray[np.float64]:
+        """Field values of shape (n_fields,) (quantised) from bits of shape (n_bits,)."""
+        u = self.decode_levels(bits)
+        low = np.array([f.low for f in self.fields])
+        span = np.array([f.high - f.low for f in self.fields])
+        top = np.array([f.levels - 1 for f in self.fields])
+        return low + u / top * span
+
+    def bit_weights(self, field_weights: ArrayLike | Mapping[str, float]) -> NDArray[np.float64]:
+        """Per-bit weights (n_bits,) from per-field weights (n_fields,) or a name mapping.
+
+        A field missing from a mapping gets weight 0 (a partial cue, Sect. 5.2); a weight > 1
+        strengthens a field or modality (Eq. 8.4).
+        """
+        if isinstance(field_weights, Mapping):
+            unknown = set(field_weights) - set(self.slices)
+            if unknown:
+                raise MemoryInputError(sorted(unknown)[0], "no such field")
+            fw = np.array([float(field_weights.get(f.name, 0.0)) for f in self.fields])
+        else:
+            fw = np.asarray(field_weights, dtype=np.float64)
+            if fw.shape != (self.n_fields,):
+                raise MemoryInputError("weights", f"expected ({self.n_fields},), got {fw.shape}")
+        if np.any(fw < 0) or not np.all(np.isfinite(fw)):
+            raise MemoryInputError("weights", "must be finite and >= 0")
+        out = np.zeros(self.n_bits)
+        for k, f in enumerate(self.fields):
+            out[self.slices[f.name]] = fw[k]
+        return out
+
+    def mask(self, names: Sequence[str]) -> NDArray[np.float64]:
+        """Per-bit weights with 1 on the named fields and 0 elsewhere (a partial cue)."""
+        return self.bit_weights(dict.fromkeys(names, 1.0))
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able description (for persistence)."""
+        return {"code": self.code, "fields": [asdict(f) for f in self.fields]}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> Encoder:
+        return cls([Field(**f) for f in d["fields"]], code=d["code"])
+
+
+class RealEncoder:
+    """Fields to a real vector for the arithmetic mode: each field scaled to ``[0, scale]``.
+
+    Args:
+        fields: The fields, in vector order.
+        scale: Length of every field's range after scaling (1.0: unit ranges).
+    """
+
+    def __init__(self, fields: Sequence[Field], scale: float = 1.0) -> None:
+        if not fields:
+            raise MemoryInputError("fields", "need at least one field")
+        self.fields = tuple(fields)
+        self.scale = float(scale)
+        self._low = np.array([f.low for f in fields])
+        self._span = np.array([f.high - f.low for f in fields])
+
+    @property
+    def n_fields(self) -> int:
+        return len(self.fields)
+
+    def encode_many(self, values: ArrayLike) -> NDArray[np.float64]:
+        """States (n, n_fields) to scaled vectors (n, n_fields) (range-checked per field)."""
+        arr = _check_values(self.fields, values)
+        return (arr - self._low) / self._span * self.scale
+
+    def encode(self, values: ArrayLike | Mapping[str, float]) -> NDArray[np.float64]:
+        """One state (n_fields,) or mapping to a vector (n_fields,)."""
+        return self.encode_many(_check_values(self.fields, values))[0]
+
+    def decode(self, vector: ArrayLike) -> NDArray[np.float64]:
+        """Inverse of :meth:`encode`: shape (n_fields,)."""
+        return self._low + np.asarray(vector, dtype=np.float64) / self.scale * self._span

@@ -1,0 +1,275 @@
+"""Distance scans over hard locations: compiled (numba) kernels and a pure-numpy fallback.
+
+The scan is the cost of every SDM access (Sect. 5.1.5: a read or write is O(|N'|)); storage
+updates are a few percent of it. Two metrics:
+
+- Hamming distance between bit-packed binary addresses, ``(n_locations, n_words)`` uint64
+  rows, optionally restricted by bit masks and weighted per mask (partial cues, Eq. 8.4).
+- Weighted squared Euclidean distance between real addresses (arithmetic mode).
+
+Each public function checks dtype and shape, then calls a branch-free kernel. ``backend``
+chooses ``"numba"`` (compiled, parallel over locations for large memories), ``"numpy"``
+(the fallback, cross-checked bit for bit in the tests) or ``"auto"`` (numba when importable).
+
+>>> import numpy as np
+>>> a = np.array([[0b1011], [0b0000]], dtype=np.uint64)
+>>> hamming_distances(a, np.array([0b0001], dtype=np.uint64)).tolist()
+[2, 1]
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from telesdm.memory.errors import MemoryInputError
+
+try:  # numba is a declared dependency; the fallback keeps the library importable without it
+    import numba
+    from numba import types
+    from numba.extending import intrinsic
+
+    HAVE_NUMBA = True
+except ImportError:  # pragma: no cover - exercised only where numba is missing
+    HAVE_NUMBA = False
+
+__all__ = [
+    "HAVE_NUMBA",
+    "Backend",
+    "hamming_distances",
+    "knn_indices",
+    "radius_indices",
+    "scan_chunks",
+    "sq_euclidean_distances",
+]
+
+Backend = Literal["auto", "numba", "numpy"]
+
+#: Below this many address bytes a scan runs on one thread (thread start-up costs ~10 us).
+PARALLEL_MIN_BYTES = 1 << 20
+
+if HAVE_NUMBA:
+
+    @intrinsic
+    def _popcount(typingctx, x):  # type: ignore[no-untyped-def]
+        """LLVM's ctpop on a uint64: one POPCNT instruction on x86-64."""
+        sig = types.uint64(types.uint64)
+
+        def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+            return builder.ctpop(args[0])
+
+        return sig, codegen
+
+    def _hamming_body(addresses, query, out):  # type: ignore[no-untyped-def]
+        n, n_words = addresses.shape  # (n_locations, n_words) uint64
+        for i in numba.prange(n):
+            s = 0
+            for w in range(n_words):
+                s += _popcount(addresses[i, w] ^ query[w])
+            out[i] = s
+
+    def _hamming_masked_body(addresses, query, masks, weights, out):  # type: ignore[no-untyped-def]
+        n, n_words = addresses.shape
+        n_classes = masks.shape[0]  # masks (n_classes, n_words) uint64, weights (n_classes,)
+        for i in numba.prange(n):
+            s = 0.0
+            for c in range(n_classes):
+                sc = 0
+                for w in range(n_words):
+                    sc += _popcount((addresses[i, w] ^ query[w]) & masks[c, w])
+                s += weights[c] * sc
+            out[i] = s
+
+    def _sqeuclid_body(addresses, query, weights, out):  # type: ignore[no-untyped-def]
+        n, d = addresses.shape  # (n_locations, n_dims) float
+        for i in numba.prange(n):
+            s = 0.0
+            for j in range(d):
+                diff = addresses[i, j] - query[j]
+                s += weights[j] * diff * diff
+            out[i] = s
+
+    _hamming_par = numba.njit(parallel=True, cache=True)(_hamming_body)
+    _hamming_ser = numba.njit(cache=True)(_hamming_body)
+    _hamming_masked_par = numba.njit(parallel=True, cache=True)(_hamming_masked_body)
+    _hamming_masked_ser = numba.njit(cache=True)(_hamming_masked_body)
+    _sqeuclid_par = numba.njit(parallel=True, cache=True)(_sqeuclid_body)
+    _sqeuclid_ser = numba.njit(cache=True)(_sqeuclid_body)
+
+    @numba.njit(cache=True)
+    def _knn(dist, k):  # type: ignore[no-untyped-def]
+        """Indices of the k smallest of ``dist`` (n,), nearest first; ties to the lower index."""
+        n = dist.shape[0]
+        k = min(k, n)
+        best_d = np.empty(k, dtype=np.float64)
+        best_i = np.empty(k, dtype=np.int64)
+        m = 0
+        for i in range(n):
+            d = dist[i]
+            if m < k:
+                j = m
+                m += 1
+            elif d < best_d[k - 1]:
+                j = k - 1
+            else:
+                continue
+            while j > 0 and best_d[j - 1] > d:  # insertion keeps (distance, index) order
+                best_d[j] = best_d[j - 1]
+                best_i[j] = best_i[j - 1]
+                j -= 1
+            best_d[j] = d
+            best_i[j] = i
+        return best_i[:m]
+
+
+def _use_numba(backend: Backend) -> bool:
+    if backend == "numpy":
+        return False
+    if backend == "numba" and not HAVE_NUMBA:
+        raise MemoryInputError("backend", "numba is not installed")
+    return HAVE_NUMBA
+
+
+def _check_packed(addresses: NDArray[np.uint64], query: NDArray[np.uint64]) -> None:
+    if addresses.dtype != np.uint64 or query.dtype != np.uint64:
+        raise MemoryInputError(
+            "address", f"expected uint64 packed bits, got {addresses.dtype}/{query.dtype}"
+        )
+    if addresses.ndim != 2 or query.shape != (addresses.shape[1],):
+        raise MemoryInputError(
+            "address", f"shapes {addresses.shape} and {query.shape} do not match (n, n_words)"
+        )
+
+
+def hamming_distances(
+    addresses: NDArray[np.uint64],
+    query: NDArray[np.uint64],
+    *,
+    masks: NDArray[np.uint64] | None = None,
+    weights: NDArray[np.float64] | None = None,
+    backend: Backend = "auto",
+) -> NDArray[np.int32] | NDArray[np.float64]:
+    """Hamming distance from ``query`` to every row of ``addresses``.
+
+    Args:
+        addresses: Array of shape (n_locations, n_words), uint64, bit-packed addresses.
+        query: Array of shape (n_words,), uint64.
+        masks: Optional array of shape (n_classes, n_words), uint64: only masked bits count,
+            class ``c`` weighted by ``weights[c]`` (Eq. 8.4 weighting of fields / modalities).
+        weights: Array of shape (n_classes,), float64; required with ``masks``.
+        backend: ``"auto"``, ``"numba"`` or ``"numpy"``.
+
+    Returns:
+        Array of shape (n_locations,): int32 bit counts, or float64 weighted counts with masks.
+    """
+    _check_packed(addresses, query)
+    addresses = np.ascontiguousarray(addresses)
+    n = addresses.shape[0]
+    parallel = addresses.nbytes >= PARALLEL_MIN_BYTES
+    if masks is None:
+        out_i = np.empty(n, dtype=np.int32)
+        if _use_numba(backend):
+            (_hamming_par if parallel else _hamming_ser)(addresses, query, out_i)
+        else:
+            for lo, hi in scan_chunks(n, addresses.shape[1] * 8 * 2):
+                np.sum(np.bitwise_count(addresses[lo:hi] ^ query), axis=1, out=out_i[lo:hi])
+        return out_i
+    masks = np.ascontiguousarray(masks, dtype=np.uint64)
+    if weights is None or masks.ndim != 2 or masks.shape != (len(weights), addresses.shape[1]):
+        raise MemoryInputError("masks", "masks (n_classes, n_words) need weights (n_classes,)")
+    weights = np.ascontiguousarray(weights, dtype=np.float64)
+    out_f = np.empty(n, dtype=np.float64)
+    if _use_numba(backend):
+        (_hamming_masked_par if parallel else _hamming_masked_ser)(
+            addresses, query, masks, weights, out_f
+        )
+    else:
+        out_f[:] = 0.0
+        for lo, hi in scan_chunks(n, addresses.shape[1] * 8 * 2):
+            diff = addresses[lo:hi] ^ query  # (chunk, n_words)
+            for c in range(masks.shape[0]):
+                counts = np.bitwise_count(diff & masks[c]).sum(axis=1, dtype=np.int64)
+                out_f[lo:hi] += weights[c] * counts
+    return out_f
+
+
+def sq_euclidean_distances(
+    addresses: NDArray[np.floating],
+    query: NDArray[np.floating],
+    weights: NDArray[np.float64] | None = None,
+    *,
+    backend: Backend = "auto",
+) -> NDArray[np.float64]:
+    """Weighted squared Euclidean distance ``sum_j w_j (a_ij - q_j)^2`` to every row.
+
+    Computed as differences (never as ``|a|^2 - 2 a.q + |q|^2``), so a distance of zero is
+    exactly zero: radius-0 activation stays exact.
+
+    Args:
+        addresses: Array of shape (n_locations, n_dims), float32 or float64.
+        query: Array of shape (n_dims,), same dtype as ``addresses``.
+        weights: Array of shape (n_dims,), float64, >= 0 (0 masks a dimension); default all 1.
+        backend: ``"auto"``, ``"numba"`` or ``"numpy"``.
+
+    Returns:
+        Array of shape (n_locations,), float64.
+    """
+    if addresses.ndim != 2 or query.shape != (addresses.shape[1],):
+        raise MemoryInputError(
+            "address", f"shapes {addresses.shape} and {query.shape} do not match (n, n_dims)"
+        )
+    query = np.ascontiguousarray(query, dtype=addresses.dtype)
+    n, d = addresses.shape
+    w = np.ones(d) if weights is None else np.ascontiguousarray(weights, dtype=np.float64)
+    out = np.empty(n, dtype=np.float64)
+    if _use_numba(backend):
+        kernel = _sqeuclid_par if addresses.nbytes >= PARALLEL_MIN_BYTES else _sqeuclid_ser
+        kernel(np.ascontiguousarray(addresses), query, w, out)
+    else:
+        for lo, hi in scan_chunks(n, d * 8 * 2):
+            diff = addresses[lo:hi].astype(np.float64) - query  # (chunk, n_dims)
+            np.dot(diff * diff, w, out=out[lo:hi])
+    return out
+
+
+def knn_indices(dist: NDArray[np.floating], k: int, *, backend: Backend = "auto") -> NDArray:
+    """Indices of the ``k`` smallest distances, nearest first (ties: lower index first).
+
+    Args:
+        dist: Array of shape (n_locations,).
+        k: Number of neighbours (>= 1); fewer come back when ``n_locations < k``.
+        backend: ``"auto"``, ``"numba"`` or ``"numpy"``.
+
+    Returns:
+        Array of shape (min(k, n_locations),), int64.
+    """
+    if k < 1:
+        raise MemoryInputError("k_active", f"must be >= 1, got {k}")
+    if _use_numba(backend):
+        return _knn(np.ascontiguousarray(dist, dtype=np.float64), k)  # type: ignore[no-any-return]
+    order = np.argsort(dist, kind="stable")
+    return order[:k].astype(np.int64)
+
+
+def radius_indices(dist: NDArray[np.floating], radius: float) -> NDArray[np.int64]:
+    """Indices of every location with ``dist <= radius`` (the activation sphere, Sect. 5.1.3)."""
+    return np.flatnonzero(dist <= radius)
+
+
+def scan_chunks(
+    n_rows: int, bytes_per_row: int, working_memory_mb: float = 16.0
+) -> Iterator[tuple[int, int]]:
+    """Split ``range(n_rows)`` into ``(lo, hi)`` chunks of at most ``working_memory_mb`` MB.
+
+    Like scikit-learn's ``pairwise_distances_chunked``: temporaries of a scan (XOR results,
+    query-by-location tiles) never exceed the bound, whatever the memory size.
+
+    >>> list(scan_chunks(10, 1 << 20, working_memory_mb=4))
+    [(0, 4), (4, 8), (8, 10)]
+    """
+    step = max(1, int(working_memory_mb * (1 << 20)) // max(1, bytes_per_row))
+    for lo in range(0, n_rows, step):
+        yield lo, min(n_rows, lo + step)

@@ -1,0 +1,140 @@
+"""A versioned, checksummed, atomically written archive of named arrays plus metadata.
+
+Layout of a ``.tsdm`` file (all integers little-endian)::
+
+    magic      8 bytes   b"TELESDM\\x00"
+    version    uint32    FORMAT_VERSION
+    header_len uint64    length of the JSON header
+    header     JSON      {"meta": ..., "arrays": [{"name", "dtype", "shape", "offset", "nbytes"}]}
+    payload    bytes     the arrays' raw C-order bytes, at the offsets named in the header
+    digest     32 bytes  SHA-256 of everything before it
+
+:func:`save_archive` writes to a temporary file in the same folder, flushes and fsyncs it,
+then renames it over the target (``os.replace`` is atomic on POSIX and Windows), so a crash
+or a full disk leaves the previous file intact. :func:`load_archive` refuses a truncated,
+corrupted or unknown-version file with :class:`CorruptMemoryFile` naming the problem.
+Only numeric and boolean dtypes are stored; nothing is unpickled.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import struct
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from telesdm.memory.errors import CorruptMemoryFile, MemoryInputError
+
+__all__ = ["FORMAT_VERSION", "MAGIC", "CorruptMemoryFile", "load_archive", "save_archive"]
+
+MAGIC = b"TELESDM\x00"
+FORMAT_VERSION = 1
+_PREFIX = struct.Struct("<8sIQ")  # magic, version, header length
+_DIGEST = 32
+
+
+def _check_arrays(arrays: dict[str, NDArray[Any]]) -> None:
+    for name, arr in arrays.items():
+        if not isinstance(name, str) or not name:
+            raise MemoryInputError("arrays", f"array names must be non-empty strings, got {name!r}")
+        if not isinstance(arr, np.ndarray) or arr.dtype.kind not in "biuf":
+            raise MemoryInputError(name, f"must be a numeric numpy array, got {type(arr).__name__}")
+
+
+def save_archive(
+    path: str | os.PathLike[str], arrays: dict[str, NDArray[Any]], meta: dict[str, Any]
+) -> None:
+    """Write ``arrays`` and JSON-able ``meta`` to ``path`` atomically.
+
+    Args:
+        path: Target file; its folder must exist.
+        arrays: Named numeric arrays.
+        meta: JSON-serialisable metadata (hyper-parameters, versions).
+
+    Raises:
+        MemoryInputError: An array is not numeric or ``meta`` is not JSON-serialisable.
+    """
+    _check_arrays(arrays)
+    entries, blobs, offset = [], [], 0
+    for name, arr in arrays.items():
+        data = np.ascontiguousarray(arr)
+        raw = data.tobytes()
+        entries.append(
+            {
+                "name": name,
+                "dtype": data.dtype.str,
+                "shape": list(data.shape),
+                "offset": offset,
+                "nbytes": len(raw),
+            }
+        )
+        blobs.append(raw)
+        offset += len(raw)
+    try:
+        header = json.dumps({"meta": meta, "arrays": entries}, allow_nan=True).encode()
+    except (TypeError, ValueError) as exc:
+        raise MemoryInputError("meta", f"not JSON-serialisable: {exc}") from exc
+    target = Path(path)
+    digest = hashlib.sha256()
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            for chunk in (_PREFIX.pack(MAGIC, FORMAT_VERSION, len(header)), header, *blobs):
+                digest.update(chunk)
+                f.write(chunk)
+            f.write(digest.digest())
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, target)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def load_archive(path: str | os.PathLike[str]) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
+    """Read an archive written by :func:`save_archive`.
+
+    Returns:
+        ``(arrays, meta)``.
+
+    Raises:
+        CorruptMemoryFile: The file is missing, truncated, corrupted (checksum), not an
+            archive, or of another format version.
+    """
+    name = str(path)
+    try:
+        blob = Path(path).read_bytes()
+    except OSError as exc:
+        raise CorruptMemoryFile(name, f"cannot read: {exc.strerror or exc}") from exc
+    if len(blob) < _PREFIX.size + _DIGEST:
+        raise CorruptMemoryFile(name, f"truncated: {len(blob)} bytes is shorter than any archive")
+    magic, version, header_len = _PREFIX.unpack_from(blob)
+    if magic != MAGIC:
+        raise CorruptMemoryFile(name, "not a telesdm memory archive (bad magic)")
+    if version != FORMAT_VERSION:
+        raise CorruptMemoryFile(
+            name, f"format version {version}, this telesdm reads {FORMAT_VERSION}"
+        )
+    body, digest = blob[:-_DIGEST], blob[-_DIGEST:]
+    if hashlib.sha256(body).digest() != digest:
+        raise CorruptMemoryFile(name, "checksum mismatch: the file is truncated or corrupted")
+    start = _PREFIX.size + header_len
+    try:
+        header = json.loads(body[_PREFIX.size : start])
+        payload = body[start:]
+        arrays = {}
+        for e in header["arrays"]:
+            dtype = np.dtype(e["dtype"])
+            if dtype.kind not in "biuf":
+                raise ValueError(f"dtype {dtype} not allowed")
+            raw = payload[e["offset"] : e["offset"] + e["nbytes"]]
+            arrays[e["name"]] = np.frombuffer(raw, dtype=dtype).reshape(e["shape"]).copy()
+        return arrays, header["meta"]
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CorruptMemoryFile(name, f"malformed header: {exc}") from exc
