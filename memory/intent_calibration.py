@@ -1,0 +1,200 @@
+"""Calibration of the tracker's probabilities, commit rule and unknown-task threshold.
+
+Everything here is fitted on the *training* data only, by cross-validation: the classifier learns
+its memories on k-1 folds of the training trajectories, tracks the held-out fold, and records
+per keyframe the weighted mean prediction errors ``E_c`` of every task (Eq. 7.1 over the
+weighted sample count) and the raw Eq. 7.2 quantity. From these records:
+
+- ``error_ref``: the median error of the true task (the scale of "a known motion");
+- ``beta``: the temperature of ``softmax(-beta * log E)``, by minimum log loss -- calibrated
+  probabilities whose Brier score the evaluation reports;
+- ``commit_threshold``: the smallest probability threshold whose commits on the held-out
+  trajectories are right with at least ``commit_precision``; then the remaining error mass is
+  halved (``1 - (1 - t) / 2``) as a safety margin for users the training data never saw;
+- ``novelty_threshold`` (``xi`` of Eq. 7.2): 1.5 times the 99th percentile of the largest
+  novelty each held-out known trajectory reaches.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+__all__ = ["Calibration", "KeyframeRecord", "fit_calibration"]
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """Fitted constants of the tracker (see the module docstring)."""
+
+    beta: float = 2.0
+    beta_motion: float = 2.0
+    eps: float = 1e-12
+    eps_motion: float = 1e-12
+    error_ref: float = 1.0
+    motion_ref: float = 1.0
+    commit_threshold: float = 0.95
+    novelty_threshold: float = math.inf
+    cv_brier: float = math.nan
+    cv_log_loss: float = math.nan
+    cv_commit_precision: float = math.nan
+    n_trajectories: int = 0
+
+    def logits(self, errors: np.ndarray, motion: np.ndarray) -> np.ndarray:
+        """Log-probabilities up to a constant from the mean absolute and motion errors.
+
+        ``-beta * log(E + eps) - beta_motion * log(E_motion + eps_motion)``; works on arrays
+        of shape (..., n_classes).
+        """
+        return -self.beta * np.log(errors + self.eps) - self.beta_motion * np.log(
+            motion + self.eps_motion
+        )
+
+    def to_meta(self) -> dict[str, Any]:
+        """JSON-able form (infinities as strings)."""
+        return {
+            k: (repr(v) if isinstance(v, float) and not math.isfinite(v) else v)
+            for k, v in asdict(self).items()
+        }
+
+    @classmethod
+    def from_meta(cls, meta: dict[str, Any]) -> Calibration:
+        """Inverse of :meth:`to_meta`."""
+        return cls(**{k: (float(v) if isinstance(v, str) else v) for k, v in meta.items()})
+
+
+@dataclass(frozen=True)
+class KeyframeRecord:
+    """Per-keyframe record of one held-out trajectory.
+
+    Attributes:
+        errors: Weighted mean error per task, array of shape (n_keyframes, n_classes).
+        motion: Weighted mean motion error per task, same shape.
+        novelty: Raw Eq. 7.2 quantity with ``error_ref = 1``, shape (n_keyframes,).
+        label: Index of the true task.
+    """
+
+    errors: np.ndarray
+    motion: np.ndarray
+    novelty: np.ndarray
+    label: int
+
+
+def _softmax(logits: np.ndarray) -> np.ndarray:
+    logits = logits - logits.max(axis=-1, keepdims=True)
+    p = np.exp(logits)
+    return p / p.sum(axis=-1, keepdims=True)
+
+
+def commit_index(proba: np.ndarray, threshold: float, n_stable: int) -> int | None:
+    """First keyframe at which the commit rule fires, or ``None``.
+
+    Args:
+        proba: Probabilities per keyframe, array of shape (n_keyframes, n_classes).
+        threshold: Probability the top task must reach.
+        n_stable: Consecutive keyframes with the same top task above the threshold.
+    """
+    top = np.argmax(proba, axis=1)
+    ok = proba[np.arange(len(top)), top] >= threshold
+    run = 0
+    for j in range(len(top)):
+        run = run + 1 if ok[j] and (run == 0 or top[j] == top[j - 1]) else (1 if ok[j] else 0)
+        if run >= n_stable:
+            return j
+    return None
+
+
+def fit_calibration(
+    records: list[KeyframeRecord],
+    *,
+    commit_precision: float,
+    commit_keyframes: int,
+    min_keyframes: int,
+) -> Calibration:
+    """Fit the :class:`Calibration` from cross-validation records (see the module docstring)."""
+    usable = [r for r in records if len(r.errors) and np.any(r.errors.sum(axis=1) > 0)]
+    if not usable:
+        return Calibration()
+    keep = [r.errors.sum(axis=1) > 0 for r in usable]
+    rows = [r.errors[k] for r, k in zip(usable, keep, strict=True)]
+    mrows = [r.motion[k] for r, k in zip(usable, keep, strict=True)]
+    labels = np.concatenate([np.full(len(e), r.label) for e, r in zip(rows, usable, strict=True)])
+    weight = np.concatenate([np.full(len(e), 1.0 / len(e)) for e in rows])
+    E, M = np.concatenate(rows), np.concatenate(mrows)  # (n_rows, n_classes)
+    idx = np.arange(len(labels))
+    error_ref = _positive(float(np.median(E[idx, labels])))
+    motion_ref = _positive(float(np.median(M[idx, labels])))
+    eps, eps_m = 1e-6 * error_ref, 1e-6 * motion_ref
+    la, lm = -np.log(E + eps), -np.log(M + eps_m)
+
+    def loss(ba: float, bm: float) -> float:
+        logits = ba * la + bm * lm
+        logits -= logits.max(axis=1, keepdims=True)
+        lse = np.log(np.exp(logits).sum(axis=1))
+        return float(np.sum(weight * (lse - logits[idx, labels])) / weight.sum())
+
+    # Temperatures by minimum log loss on a log grid (every trajectory weighs the same).
+    grid = np.concatenate([[0.0], np.exp(np.linspace(np.log(0.05), np.log(30.0), 24))])
+    best = min((loss(a, m), a, m) for a in grid for m in grid if a + m > 0)
+    _, beta, beta_m = best
+    cal = Calibration(
+        beta=float(beta),
+        beta_motion=float(beta_m),
+        eps=eps,
+        eps_motion=eps_m,
+        error_ref=error_ref,
+        motion_ref=motion_ref,
+    )
+    probas = [_softmax(cal.logits(e, m)) for e, m in zip(rows, mrows, strict=True)]
+    brier = float(
+        np.mean(
+            [
+                np.mean(np.sum((p - np.eye(p.shape[1])[r.label]) ** 2, axis=1))
+                for p, r in zip(probas, usable, strict=True)
+            ]
+        )
+    )
+    # Commit threshold: smallest grid value meeting the precision target, then a margin.
+    chosen, chosen_prec = 0.999, math.nan
+    for t in np.linspace(0.5, 0.999, 100):
+        right = wrong = 0
+        for p, r in zip(probas, usable, strict=True):
+            j = commit_index(p, float(t), commit_keyframes)
+            if j is None:
+                continue
+            if int(np.argmax(p[j])) == r.label:
+                right += 1
+            else:
+                wrong += 1
+        if right + wrong and right / (right + wrong) >= commit_precision:
+            chosen, chosen_prec = float(t), right / (right + wrong)
+            break
+    threshold = 1.0 - (1.0 - chosen) / 2.0
+    # Unknown-task threshold xi of Eq. 7.2.
+    peaks = [
+        float(np.max(r.novelty[min_keyframes:]) / error_ref)
+        for r in usable
+        if len(r.novelty) > min_keyframes
+    ]
+    xi = 1.5 * float(np.quantile(peaks, 0.99)) if peaks else math.inf
+    return Calibration(
+        beta=float(beta),
+        beta_motion=float(beta_m),
+        eps=eps,
+        eps_motion=eps_m,
+        error_ref=error_ref,
+        motion_ref=motion_ref,
+        commit_threshold=threshold,
+        novelty_threshold=xi,
+        cv_brier=brier,
+        cv_log_loss=float(best[0]),
+        cv_commit_precision=chosen_prec,
+        n_trajectories=len(usable),
+    )
+
+
+def _positive(v: float) -> float:
+    return v if v > 0 and math.isfinite(v) else 1.0

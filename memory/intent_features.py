@@ -1,0 +1,202 @@
+"""Feature handling for the multi-SDM classifier: modality blocks, scaling and keyframes.
+
+A trajectory is an array of shape (n_steps, n_features) in its own units (joint angles in rad,
+tool position in m, forces in N, ...). Before it reaches the SDMs it is
+
+1. split into *modality blocks* (joints, tool pose, stylus, force; thesis Sect. 8.2.3), each with
+   a weight, so that a block of many columns does not drown a block of few and a subset of
+   blocks can be masked out at prediction time;
+2. standardised per feature with the centre and scale learnt from the training data, and divided
+   by the square root of its block's width (every block then weighs the same by default);
+3. low-pass filtered (an exponential moving average) and resampled by arc length into
+   *keyframes*: a new keyframe whenever the weighted distance to the last one reaches ``step``.
+   Keyframes make the memories indifferent to the operator's speed (a skilled operator is
+   faster than an unskilled one, Table 7.1) and to pauses; the horizon ``h`` of Algorithms 2
+   and 3 then counts keyframes.
+
+Example:
+    >>> import numpy as np
+    >>> blocks = Blocks.from_spec(None, None, n_features=2)
+    >>> scaler = Scaler.fit([np.array([[0.0, 0.0], [2.0, 4.0]])], blocks)
+    >>> scaler.transform(np.array([[1.0, 2.0]])).round(3).tolist()
+    [[0.0, 0.0]]
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from telesdm.memory.intent_errors import IntentInputError
+
+__all__ = ["ARM_BLOCKS", "Blocks", "Keyframer", "Scaler", "keyframes"]
+
+ARM_BLOCKS: dict[str, tuple[int, ...]] = {
+    "joints": tuple(range(0, 6)),
+    "tool_pose": tuple(range(6, 13)),
+    "stylus": tuple(range(13, 20)),
+    "force": tuple(range(20, 23)),
+}
+"""Column layout of :func:`telesdm.memory.intent_data.arm_features` with every modality:
+joints (6, rad), tool pose (position 3 m + quaternion 4), stylus pose (3 + 4), force (3, N)."""
+
+
+@dataclass(frozen=True)
+class Blocks:
+    """Modality blocks: names, their columns and weights.
+
+    Attributes:
+        names: Block names, e.g. ``("joints", "force")``.
+        columns: One tuple of column indices per block; together they cover every column once.
+        weights: One non-negative weight per block (Sect. 8.2.3's weighting factor).
+    """
+
+    names: tuple[str, ...]
+    columns: tuple[tuple[int, ...], ...]
+    weights: tuple[float, ...]
+
+    @classmethod
+    def from_spec(
+        cls,
+        blocks: Mapping[str, Sequence[int]] | None,
+        weights: Mapping[str, float] | None,
+        n_features: int,
+    ) -> Blocks:
+        """Build from a mapping ``name -> columns`` (``None``: one block ``"all"``)."""
+        if blocks is None:
+            blocks = {"all": tuple(range(n_features))}
+        names = tuple(blocks)
+        cols = tuple(tuple(int(c) for c in blocks[n]) for n in names)
+        flat = sorted(c for group in cols for c in group)
+        if flat != list(range(n_features)):
+            raise IntentInputError(
+                "blocks", f"columns {flat} must cover 0..{n_features - 1} exactly once"
+            )
+        weights = dict(weights or {})
+        unknown = set(weights) - set(names)
+        if unknown:
+            raise IntentInputError("weights", f"unknown blocks {sorted(unknown)}; have {names}")
+        w = tuple(float(weights.get(n, 1.0)) for n in names)
+        if any(not np.isfinite(x) or x < 0 for x in w) or not any(x > 0 for x in w):
+            raise IntentInputError("weights", f"{w}: must be finite, >= 0, not all 0")
+        return cls(names, cols, w)
+
+    def feature_weights(self, mask: Sequence[str] | None = None) -> np.ndarray:
+        """Per-column block weights, array of shape (n_features,), zero for blocks not in
+        ``mask`` (``None``: every block). Scaled features already carry 1/sqrt(block width)."""
+        if mask is not None:
+            unknown = set(mask) - set(self.names)
+            if unknown:
+                raise IntentInputError(
+                    "mask", f"unknown blocks {sorted(unknown)}; have {self.names}"
+                )
+        n = sum(len(c) for c in self.columns)
+        out = np.zeros(n)
+        for name, cols, w in zip(self.names, self.columns, self.weights, strict=True):
+            if mask is None or name in mask:
+                out[list(cols)] = w
+        return out
+
+
+@dataclass(frozen=True)
+class Scaler:
+    """Per-feature standardisation learnt from training trajectories.
+
+    Attributes:
+        center: Mean of every feature, array of shape (n_features,).
+        scale: Standard deviation (floored), array of shape (n_features,).
+        block_scale: ``1 / sqrt(block width)`` per column, array of shape (n_features,).
+    """
+
+    center: np.ndarray
+    scale: np.ndarray
+    block_scale: np.ndarray
+
+    @classmethod
+    def fit(cls, X: Sequence[np.ndarray], blocks: Blocks) -> Scaler:
+        """Learn centre and scale from trajectories of shape (n_steps_i, n_features)."""
+        data = np.concatenate([np.asarray(x, dtype=float) for x in X], axis=0)
+        center = data.mean(axis=0)
+        scale = data.std(axis=0)
+        floor = max(1e-9, 1e-6 * float(scale.max(initial=0.0)))
+        scale = np.where(scale > floor, scale, 1.0)  # constant columns: leave them unscaled
+        block_scale = np.zeros(data.shape[1])
+        for cols in blocks.columns:
+            block_scale[list(cols)] = 1.0 / np.sqrt(len(cols))
+        return cls(center, scale, block_scale)
+
+    def transform(self, x: np.ndarray) -> np.ndarray:
+        """Scaled features: ``(x - center) / scale / sqrt(block width)``; same shape as ``x``."""
+        return (np.asarray(x, dtype=float) - self.center) / self.scale * self.block_scale
+
+    def inverse(self, z: np.ndarray) -> np.ndarray:
+        """Back to the caller's units: the inverse of :meth:`transform`."""
+        return np.asarray(z, dtype=float) / self.block_scale * self.scale + self.center
+
+
+class Keyframer:
+    """Streaming low-pass filter and arc-length resampler (one per trajectory).
+
+    Args:
+        step: Weighted distance between consecutive keyframes (scaled units).
+        alpha: EMA factor in (0, 1]; 1 = no filtering.
+        weights: Per-column weights used for the distance, array of shape (n_features,)
+            (zero for masked columns). Block weights are applied here, not in the memories.
+    """
+
+    def __init__(self, step: float, alpha: float, weights: np.ndarray) -> None:
+        self.step = float(step)
+        self.alpha = float(alpha)
+        self.weights = np.asarray(weights, dtype=float)
+        self._y: np.ndarray | None = None
+        self._last: np.ndarray | None = None
+        self.path_length = 0.0
+
+    def push(self, z: np.ndarray) -> np.ndarray | None:
+        """Feed one scaled sample (n_features,); return a keyframe (n_features,) or ``None``."""
+        if self._y is None:
+            self._y = z.copy()
+            self._last = z.copy()
+            return self._y.copy()
+        self._y += self.alpha * (z - self._y)
+        assert self._last is not None
+        d = float(np.sqrt(np.sum((self.weights * (self._y - self._last)) ** 2)))
+        if d >= self.step:
+            self.path_length += d
+            self._last = self._y.copy()
+            return self._y.copy()
+        return None
+
+    @property
+    def current(self) -> np.ndarray | None:
+        """The filtered current sample (n_features,), or ``None`` before the first one."""
+        return None if self._y is None else self._y.copy()
+
+
+def keyframes(
+    z: np.ndarray, step: float, alpha: float, weights: np.ndarray, close: bool = True
+) -> np.ndarray:
+    """Keyframes of a whole scaled trajectory, array of shape (n_keyframes, n_features).
+
+    Args:
+        z: Scaled trajectory, array of shape (n_steps, n_features).
+        step, alpha, weights: As :class:`Keyframer`.
+        close: Append the filtered last sample if it is not already the last keyframe (the
+            learnt end of the task; training uses it, online tracking does not).
+    """
+    kf = Keyframer(step, alpha, weights)
+    out = [k for k in (kf.push(row) for row in z) if k is not None]
+    if close:
+        # Let the filter settle on the final sample, then end exactly there.
+        for _ in range(int(np.ceil(np.log(1e-3) / np.log(max(1e-9, 1.0 - alpha)))) + 1):
+            k = kf.push(z[-1])
+            if k is not None:
+                out.append(k)
+        last = np.asarray(z[-1], dtype=float)
+        if np.sqrt(np.sum((weights * (last - out[-1])) ** 2)) > 1e-3 * step:
+            out.append(last.copy())
+        else:
+            out[-1] = last.copy()
+    return np.asarray(out)
