@@ -23,7 +23,7 @@ Example:
 
 from __future__ import annotations
 
-import importlib.resources
+import importlib.util
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -36,16 +36,22 @@ from telesdm.server.scene import Scene
 
 __all__ = ["DEFAULT_Q_HOME", "ArmReading", "ArmSim", "default_urdf_path"]
 
-DEFAULT_Q_HOME = (0.0, 0.35, 1.45, 0.0, 1.0, 0.0)
-"""A neutral, non-singular start pose (rad): elbow bent, tool pointing forward and down."""
+DEFAULT_Q_HOME = (0.0, 0.5235987755982988, 1.5707963267948966, 0.0, 1.0471975511965976, 0.0)
+"""The neutral, non-singular start pose (rad): S2 30°, E1 90°, W1 60° -- the tool points straight
+down, its tip about 0.64 m in front of the base (the same pose as ``RobotModel.pa10().q_home``)."""
 
 _TOOL_LINKS = ("tool", "tool_tip")
 
 
 def default_urdf_path() -> Path:
-    """Path of the PA10-6C URDF shipped with :mod:`telesdm.kinematics`."""
-    res = importlib.resources.files("telesdm.kinematics") / "data" / "pa10_6c.urdf"
-    return Path(str(res))
+    """Path of the PA10-6C URDF shipped with :mod:`telesdm.kinematics`.
+
+    Found through the package's import spec, without importing it (and Pinocchio with it).
+    """
+    spec = importlib.util.find_spec("telesdm.kinematics")
+    if spec is None or not spec.submodule_search_locations:
+        raise ConfigError("urdf", "telesdm.kinematics", "package not found")
+    return Path(next(iter(spec.submodule_search_locations))) / "data" / "pa10_6c.urdf"
 
 
 @dataclass(frozen=True, kw_only=True)
