@@ -78,59 +78,61 @@ class DynamicAllocation:
             )
 
     def allocate(
-        self, sdm: SDM, row: NDArray[Any], dist: NDArray[Any], rng: np.random.Generator
+        self, sdm: SDM, row: NDArray[Any], keys: NDArray[Any], rng: np.random.Generator
     ) -> NDArray[Any]:
-        """Add locations for input ``row`` if it activates fewer than F; return new distances.
+        """Add locations for input ``row`` if it activates fewer than F.
+
+        Distances are compared as the space's monotone keys (squared for Euclidean) under the
+        memory's default weights.
 
         Args:
             sdm: The memory to grow.
             row: The input address in storage form, shape ``space.row_shape``.
-            dist: Distances from ``row`` to the current locations, shape (n_locations,).
+            keys: Distance keys from ``row`` to the current locations, shape (n_locations,).
             rng: The memory's random generator.
 
         Returns:
-            Distances from ``row`` to the locations after allocation, shape (n_locations',).
+            Distance keys from ``row`` to the locations after allocation.
         """
-        have = int(np.count_nonzero(dist <= self.radius))
+        space, masks = sdm.space, sdm._default_masks
+        r_key = space.key_of(self.radius)
+        have = int(np.count_nonzero(keys <= r_key))
         need = self.min_active - have
         if need <= 0:
-            return dist
-        sep = min_separation(self.min_active, self.radius)
-        space = sdm.space
+            return keys
+        sep_key = space.key_of(min_separation(self.min_active, self.radius))
         candidates = [row[None, ...]]
         if self.radius > 0 and self.min_active > 1:
             candidates.append(space.near_rows(row, self.radius, need * self.tries, rng))
-        pool = np.concatenate(candidates)
         accepted: list[NDArray[Any]] = []
-        for cand in pool:
+        for cand in np.concatenate(candidates):
             if len(accepted) == need:
                 break
-            d_old = space.distances(sdm.rows, cand) if sdm.n_locations else np.empty(0)
+            k_old = space.keys(sdm.rows, cand, masks) if sdm.n_locations else np.empty(0)
             if self.min_active == 1:
-                ok = d_old.size == 0 or d_old.min() > self.radius
+                ok = k_old.size == 0 or k_old.min() > r_key
             else:
-                ok = d_old.size == 0 or d_old.min() >= sep
+                ok = k_old.size == 0 or k_old.min() >= sep_key
             if ok and accepted:
-                d_new = space.distances(np.stack(accepted), cand)
-                ok = bool(d_new.min() >= sep and d_new.min() > 0)
+                k_new = space.keys(np.stack(accepted), cand, masks)
+                ok = bool(k_new.min() >= sep_key and k_new.min() > 0)
             if ok:
                 accepted.append(cand)
         if not accepted:
-            return dist
+            return keys
         for _ in accepted:
-            if sdm.n_locations >= self.max_locations:
-                if not self._make_room(sdm, row, rng):
-                    break
+            if sdm.n_locations >= self.max_locations and not self._make_room(sdm, row, rng):
+                break
         room = self.max_locations - sdm.n_locations
-        if room <= 0:
-            return space.distances(sdm.rows, row)
-        sdm.add_locations(np.stack(accepted[:room]))
-        return space.distances(sdm.rows, row)
+        if room > 0:
+            sdm.add_locations(np.stack(accepted[:room]))
+        return space.keys(sdm.rows, row, masks)
 
     def _make_room(self, sdm: SDM, row: NDArray[Any], rng: np.random.Generator) -> bool:
-        dist = sdm.space.distances(sdm.rows, row)
+        space, masks = sdm.space, sdm._default_masks
         if self.at_capacity == "remove":
-            inactive = np.flatnonzero(dist > self.radius)
+            keys = space.keys(sdm.rows, row, masks)
+            inactive = np.flatnonzero(keys > space.key_of(self.radius))
             if inactive.size == 0:
                 return False
             sdm.remove_location(int(rng.choice(inactive)))
@@ -138,7 +140,7 @@ class DynamicAllocation:
         if sdm.n_locations < 2:
             return False
         i = int(rng.integers(sdm.n_locations))
-        d_i = sdm.space.distances(sdm.rows, sdm.rows[i])
-        d_i[i] = np.inf
-        sdm.merge_locations(i, int(np.argmin(d_i)), rng)
+        k_i = space.keys(sdm.rows, sdm.rows[i], masks)
+        k_i[i] = np.inf
+        sdm.merge_locations(i, int(np.argmin(k_i)), rng)
         return True

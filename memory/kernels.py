@@ -96,8 +96,10 @@ if HAVE_NUMBA:
     _hamming_ser = numba.njit(cache=True)(_hamming_body)
     _hamming_masked_par = numba.njit(parallel=True, cache=True)(_hamming_masked_body)
     _hamming_masked_ser = numba.njit(cache=True)(_hamming_masked_body)
-    _sqeuclid_par = numba.njit(parallel=True, cache=True)(_sqeuclid_body)
-    _sqeuclid_ser = numba.njit(cache=True)(_sqeuclid_body)
+    # fastmath lets LLVM vectorise the reduction (2x); sums may differ from numpy's in the
+    # last bits, but a zero distance stays exactly zero.
+    _sqeuclid_par = numba.njit(parallel=True, cache=True, fastmath=True)(_sqeuclid_body)
+    _sqeuclid_ser = numba.njit(cache=True, fastmath=True)(_sqeuclid_body)
 
     @numba.njit(cache=True)
     def _knn(dist, k):  # type: ignore[no-untyped-def]

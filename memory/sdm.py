@@ -114,6 +114,7 @@ class SDM:
         width = space.n_bits if isinstance(space, BinarySpace) else space.n_dims
         self.n_out = width if n_out is None else int(n_out)
         self.radius = radius
+        self._radius_key = None if radius is None else space.key_of(float(radius))
         self.k_active = k_active if (k_active or radius is not None) else max(1, min_active)
         self.fallback = fallback
         self.alpha = alpha
@@ -211,7 +212,7 @@ class SDM:
     def _select(self, dist: NDArray[Any], *, reading: bool) -> NDArray[np.int64]:
         if self.radius is None:
             return knn_indices(dist, self.k_active or 1) if len(dist) else np.empty(0, np.int64)
-        idx = np.flatnonzero(dist <= self.radius)
+        idx = np.flatnonzero(dist <= self._radius_key)
         if self.k_active is not None and len(idx) > self.k_active:
             idx = idx[knn_indices(dist[idx], self.k_active)]
         if len(idx) == 0 and reading and self.fallback == "nearest" and len(dist):
@@ -221,8 +222,8 @@ class SDM:
     def _activate_row(
         self, row: NDArray[Any], masks: Any, *, reading: bool
     ) -> tuple[NDArray[np.int64], NDArray[Any]]:
-        dist = self.space.distances(self.rows, row, masks) if self.n_locations else np.empty(0)
-        return self._select(dist, reading=reading), dist
+        keys = self.space.keys(self.rows, row, masks) if self.n_locations else np.empty(0)
+        return self._select(keys, reading=reading), keys
 
     def activate(
         self, address: ArrayLike, weights: ArrayLike | None = None
@@ -233,7 +234,10 @@ class SDM:
             ``(indices, distances)``: indices of the active locations, shape (m,), and the
             distances to all locations, shape (n_locations,).
         """
-        return self._activate_row(self.space.to_row(address), self._masks(weights), reading=True)
+        idx, keys = self._activate_row(
+            self.space.to_row(address), self._masks(weights), reading=True
+        )
+        return idx, self.space.distance_of(keys)
 
     def nearest_distance(self, address: ArrayLike, weights: ArrayLike | None = None) -> float:
         """Distance to the closest hard location (inf for an empty memory)."""
@@ -267,16 +271,14 @@ class SDM:
 
     def _prepare_write(self, row: NDArray[Any]) -> NDArray[np.int64]:
         """Allocate (dynamic mode) and return the locations a write at ``row`` updates."""
-        dist = (
-            self.space.distances(self.rows, row, self._default_masks)
+        keys = (
+            self.space.keys(self.rows, row, self._default_masks)
             if self.n_locations
             else np.empty(0)
         )
         if self.allocation is not None:
-            dist = self.allocation.allocate(self, row, dist, self.rng)
-            if self._default_masks is not None:
-                dist = self.space.distances(self.rows, row, self._default_masks)
-        return self._select(dist, reading=False)
+            keys = self.allocation.allocate(self, row, keys, self.rng)
+        return self._select(keys, reading=False)
 
     def write(self, address: ArrayLike, data: ArrayLike, store: int = 0) -> None:
         """Store ``data`` (n_out,) at ``address`` into content store ``store``."""

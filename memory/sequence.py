@@ -263,7 +263,8 @@ class SequenceMemory:
             if weights is None
             else self.sdm.space.weight_masks(self._bit_weights(weights))
         )
-        return float(self.sdm.space.distances(self.sdm.rows, self._row(state), masks).min())
+        keys = self.sdm.space.keys(self.sdm.rows, self._row(state), masks)
+        return float(self.sdm.space.distance_of(keys.min()))
 
     def distance_profile(self, x: ArrayLike) -> tuple[float, float, float]:
         """Closest, second-closest and mean distance to the hard locations (Table 5.3, Eq. 5.5)."""

@@ -139,6 +139,25 @@ class BinarySpace:
             rows, query, masks=masks[0], weights=masks[1], backend=self.backend
         )
 
+    def keys(
+        self,
+        rows: NDArray[np.uint64],
+        query: NDArray[np.uint64],
+        masks: tuple[NDArray[np.uint64], NDArray[np.float64]] | None = None,
+    ) -> NDArray[np.float64] | NDArray[np.int32]:
+        """Monotone distance keys used for selection: for Hamming, the distances themselves."""
+        return self.distances(rows, query, masks)
+
+    @staticmethod
+    def key_of(distance: float) -> float:
+        """The key of a distance (identity for Hamming)."""
+        return distance
+
+    @staticmethod
+    def distance_of(keys: NDArray[np.floating]) -> NDArray[np.float64]:
+        """Distances from keys (identity for Hamming)."""
+        return np.asarray(keys, dtype=np.float64)
+
     def random_rows(self, n: int, rng: np.random.Generator) -> NDArray[np.uint64]:
         """``n`` uniformly random addresses, shape (n, n_words)."""
         return pack_bits(rng.integers(0, 2, size=(n, self.n_bits), dtype=np.uint8))
@@ -214,6 +233,25 @@ class RealSpace:
     ) -> NDArray[np.float64]:
         """Euclidean distances from ``query`` (n_dims,) to ``rows`` (n, n_dims): shape (n,)."""
         return np.sqrt(sq_euclidean_distances(rows, query, masks, backend=self.backend))
+
+    def keys(
+        self,
+        rows: NDArray[np.floating],
+        query: NDArray[np.floating],
+        masks: NDArray[np.float64] | None = None,
+    ) -> NDArray[np.float64]:
+        """Squared distances: monotone in the distance, without the square root."""
+        return sq_euclidean_distances(rows, query, masks, backend=self.backend)
+
+    @staticmethod
+    def key_of(distance: float) -> float:
+        """The key (square) of a distance."""
+        return distance * distance
+
+    @staticmethod
+    def distance_of(keys: NDArray[np.floating]) -> NDArray[np.float64]:
+        """Distances from squared distances."""
+        return np.sqrt(np.asarray(keys, dtype=np.float64))
 
     def random_rows(self, n: int, rng: np.random.Generator) -> NDArray[np.floating]:
         """``n`` standard-normal addresses, shape (n, n_dims)."""
