@@ -224,3 +224,22 @@ def solve_spd_into(h: np.ndarray, b: np.ndarray, out: np.ndarray) -> bool:
             s -= h[k, i] * out[k]
         out[i] = s / h[i, i]
     return True
+
+
+@njit(cache=True)
+def fk_batch(
+    qs: np.ndarray,
+    rots: np.ndarray,
+    trans: np.ndarray,
+    axes: np.ndarray,
+    tip_rot: np.ndarray,
+    tip_trans: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Tip positions (m, 3) and rotations (m, 3, 3) of configurations ``qs`` (m, n)."""
+    m, n = qs.shape
+    pos = np.empty((m, 3))
+    rot = np.empty((m, 3, 3))
+    jac = np.empty((6, n))
+    for k in range(m):
+        fk_jac_into(qs[k], rots, trans, axes, tip_rot, tip_trans, pos[k], rot[k], jac, False)
+    return pos, rot

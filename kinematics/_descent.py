@@ -112,7 +112,13 @@ def gradient_descent(
             g -= w2 * (jac[3, i] * err[3] + jac[4, i] * err[4] + jac[5, i] * err[5])
             grad[i] = g
             active[i] = not ((q[i] <= q_min[i] and g > 0.0) or (q[i] >= q_max[i] and g < 0.0))
-        if precond == PRECOND_GAUSS_NEWTON:
+        gnorm2 = 0.0
+        for i in range(n):
+            gnorm2 += grad[i] * grad[i] if active[i] else 0.0
+        vanished = gnorm2 <= 1e-24 * cost  # a singularity, or a minimum at a joint limit
+        if vanished:
+            step[:] = 0.0
+        elif precond == PRECOND_GAUSS_NEWTON:
             for i in range(n):
                 for j in range(i + 1):
                     v = 0.0
@@ -147,8 +153,10 @@ def gradient_descent(
         fk_jac_into(q_new, rots, trans, axes, tip_rot, tip_trans, pos_new, rot_new, jac_new, True)
         pe, re = pose_error_into(pos_new, rot_new, target_pos, target_rot, use_rot, err_new)
         cost_new = _cost(err_new, w2)
-        stalled = False
-        if cost_new < cost:
+        stalled = vanished
+        if vanished:
+            pass
+        elif cost_new < cost:
             stalled = cost - cost_new < stall_ratio * cost
             q, q_new = q_new, q
             pos, pos_new = pos_new, pos
@@ -178,8 +186,8 @@ def gradient_descent(
             if cost < best[0]:
                 q_best[:] = q
                 best = (cost, pos_err, rot_err)
-        elif stalled and precond == PRECOND_GAUSS_NEWTON and mu > mu_max * 1e3:
-            break  # a local minimum that no perturbation may leave
+        elif vanished or (stalled and (mu > mu_max * 1e3 or alpha < 1e-12)):
+            break  # a stationary point that no perturbation may leave
     return q_best, best[1], best[2], it, n_perturb
 
 

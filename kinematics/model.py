@@ -177,6 +177,19 @@ class RobotModel:
         _chain.fk_jac_into(q, *self.chain, pos, rot, jac, True)
         return pos, rot, jac
 
+    def fk_batch(self, qs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Tip positions (m, 3) and rotations (m, 3, 3) of ``qs`` (m, n), compiled chain.
+
+        Raises:
+            InvalidInputError: ``qs`` not of shape (m, n) or not finite.
+        """
+        arr = np.ascontiguousarray(qs, dtype=np.float64)
+        if arr.ndim != 2 or arr.shape[1] != self.n_joints:
+            raise InvalidInputError("qs", arr.shape, (-1, self.n_joints), "wrong shape")
+        if not np.all(np.isfinite(arr)):
+            raise InvalidInputError("qs", arr.shape, (-1, self.n_joints), "not finite")
+        return _chain.fk_batch(arr, *self.chain)  # type: ignore[no-any-return]
+
     # -- limits -------------------------------------------------------------------------------
 
     def clip(self, q: np.ndarray) -> np.ndarray:
