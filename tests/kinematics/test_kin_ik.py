@@ -147,7 +147,7 @@ def test_plain_steepest_descent_also_converges_nearby() -> None:
 
 @pytest.mark.parametrize("solver_cls", SOLVERS)
 def test_same_seed_same_answers(solver_cls: type[IKSolver]) -> None:
-    targets = _targets(20, seed=5) + [(np.array([3.0, 1.0, 0.0]), np.eye(3))]
+    targets = [*_targets(20, seed=5), (np.array([3.0, 1.0, 0.0]), np.eye(3))]
     a, b = solver_cls(MODEL, seed=42), solver_cls(MODEL, seed=42)
     for pos, rot in targets:
         np.testing.assert_array_equal(a.solve(pos, rot).q, b.solve(pos, rot).q)

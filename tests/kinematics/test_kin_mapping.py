@@ -153,14 +153,14 @@ def test_mapping_rejects_bad_input_and_config() -> None:
 
 def test_force_feedback_pulls_towards_the_actual_position_and_is_clamped() -> None:
     cmd = np.array([0.6, 0.0, 0.3])
-    force = force_feedback(cmd, cmd + [0.0, 0.0, -0.01], gain_n_per_m=300.0)
+    force = force_feedback(cmd, cmd + np.array([0.0, 0.0, -0.01]), gain_n_per_m=300.0)
     np.testing.assert_allclose(force, [0.0, 0.0, -3.0])
-    big = force_feedback(cmd, cmd + [0.3, 0.4, 0.0], gain_n_per_m=300.0)
+    big = force_feedback(cmd, cmd + np.array([0.3, 0.4, 0.0]), gain_n_per_m=300.0)
     assert np.linalg.norm(big) == pytest.approx(7.9)
     np.testing.assert_allclose(big / np.linalg.norm(big), [0.6, 0.8, 0.0])
     np.testing.assert_array_equal(force_feedback(cmd, cmd + 0.001, deadband_m=0.01), np.zeros(3))
     assert np.linalg.norm(
-        force_feedback(cmd, cmd + [0.0, 0.02, 0.0], deadband_m=0.01)
+        force_feedback(cmd, cmd + np.array([0.0, 0.02, 0.0]), deadband_m=0.01)
     ) == pytest.approx(2.0)
     with pytest.raises(InvalidInputError):
         force_feedback(cmd, np.array([np.inf, 0.0, 0.0]))
