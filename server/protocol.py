@@ -478,7 +478,8 @@ def decode(payload: bytes | bytearray | memoryview, expected: type[M] | None = N
         raise ProtocolError(
             "bad_version", size, f"version {version!r}, expected {PROTOCOL_VERSION}"
         )
-    cls = MESSAGE_TYPES.get(raw.get("t"))  # type: ignore[arg-type]
+    mtype = raw.get("t")
+    cls = MESSAGE_TYPES.get(mtype) if isinstance(mtype, str) else None
     if cls is None:
         raise ProtocolError("unknown_type", size, f"type {raw.get('t')!r}")
     if expected is not None and cls is not expected:
