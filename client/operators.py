@@ -257,6 +257,9 @@ class ScriptedOperator:
             off *= rng.uniform(*p.correction_m) / np.linalg.norm(off)
             points.insert(k, a + rng.uniform(0.4, 0.8) * (b - a) + off)
             pauses.insert(k, 0.0)
+        # Line up in front of the required side, so the last transfer arrives along its normal.
+        points.append(standoff + normal * 0.06 + rng.normal(scale=0.2 * jit_of(p), size=3))
+        pauses.append(0.0)
         # Overshoot the stand-off point sideways (never towards the object), then come back.
         overshoot = rng.uniform(*p.overshoot_m)
         if overshoot > 0:
@@ -395,6 +398,11 @@ class ScriptedOperator:
             fade = np.clip((t_standoff - ts) / 1.0, 0.0, 1.0)[:, None]
             out += drift * fade * np.sin(2 * np.pi * f[None, :] * ts[:, None] + ph[None, :])
         return out * np.clip(ts / 0.5, 0.0, 1.0)[:, None]  # starts at the actual pose
+
+
+def jit_of(profile: SkillProfile) -> float:
+    """Via-point jitter of a profile, metres."""
+    return profile.via_jitter_m
 
 
 def _time_at(fraction: float) -> float:

@@ -146,6 +146,7 @@ class TeleopLoop:
         self.tool_cmd: np.ndarray | None = None
         self.force = np.zeros(3)
         self.last_state: ArmState | None = None
+        self.last_sample: StylusSample | None = None
         self._q_ik: np.ndarray | None = None
         self._anchored = False
         self._was_engaged = False
@@ -160,6 +161,24 @@ class TeleopLoop:
         link.on_state(self._on_state)
 
     # -- lifecycle ---------------------------------------------------------------------------
+    def use_device(self, device: StylusDevice) -> None:
+        """Swap the device (the previous one is disconnected) and forget the anchor, so one
+        loop and one link serve many runs (``telesdm record``)."""
+        if device is not self.device:
+            self.device.disconnect()
+        self.device = device
+        self.device.connect()
+        self._anchored = False
+        self.q_cmd = None
+        self.tool_cmd = None
+        self.last_sample = None
+        if self.last_state is not None:
+            self._q_ik = np.asarray(self.last_state.q, float).copy()
+            self.device.observe(
+                np.asarray(self.last_state.tool_pos, float),
+                quat_to_matrix(self.last_state.tool_quat),
+            )
+
     def begin(self, timeout_s: float = 5.0) -> None:
         """Connect the device, wait for the server and its first state, acquire the lease."""
         self.device.connect()
@@ -267,6 +286,7 @@ class TeleopLoop:
         if reason:
             self._ignore(reason)
             return None
+        self.last_sample = sample
         if not self._lease_ok(sample):
             return None
         if not sample.enabled:

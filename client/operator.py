@@ -1,0 +1,146 @@
+"""``telesdm operator``: drive the arm headless, with a scripted operator or a stylus file.
+
+Usage::
+
+    telesdm operator --task bottom_object --skill unskilled --connect tcp/127.0.0.1:7447
+    telesdm operator --device replay --file run.npz --connect tcp/127.0.0.1:7447
+    telesdm operator --task top_object --save-stylus run.npz   # also write the stylus motion
+
+The scripted operator runs in real time against a running ``telesdm server`` (or, with
+``--lockstep``, steps a lockstep server). The command exits 0 once the task's object has been
+touched from its required side (``--task``; for a replay the task in the file's ``meta``), and
+1 if the device stops or ``--timeout-s`` passes first.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+from telesdm.client.devices import make_device
+from telesdm.client.devices.replay import ReplayDevice
+from telesdm.client.devices.scripted import ScriptedDevice
+from telesdm.client.stylus_file import save_stylus
+from telesdm.client.teleop import TeleopConfig, TeleopLoop
+from telesdm.errors import ConfigError
+from telesdm.server.bus import DEFAULT_ENDPOINT, BusConfig, new_client_id, open_session
+from telesdm.server.scene import Scene
+
+__all__ = ["OperatorConfig", "main"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, kw_only=True)
+class OperatorConfig:
+    """Settings of ``telesdm operator``."""
+
+    bus: BusConfig = field(default_factory=BusConfig)
+    device: Literal["scripted", "replay", "fake-haptic", "haptic"] = field(
+        default="scripted", metadata={"help": "input device"}
+    )
+    task: str = field(default="", metadata={"help": "task (scripted: required; replay: meta)"})
+    skill: Literal["skilled", "unskilled"] = field(default="skilled", metadata={"help": "skill"})
+    operator: str = field(default="A", metadata={"help": "scripted subject name (A-E)"})
+    seed: int = field(default=0, metadata={"help": "run seed"})
+    file: Path | None = field(default=None, metadata={"help": "stylus .npz file (replay)"})
+    rate_hz: float = field(default=100.0, metadata={"help": "control rate"})
+    lockstep: bool = field(default=False, metadata={"help": "the server runs in lockstep"})
+    timeout_s: float = field(default=60.0, metadata={"help": "give up after this long"})
+    save_stylus: Path | None = field(default=None, metadata={"help": "write the stylus motion"})
+
+    def __post_init__(self) -> None:
+        if self.device == "replay" and self.file is None:
+            raise ConfigError("file", None, "--device replay needs --file F.npz")
+        if self.device == "scripted" and not self.task:
+            raise ConfigError("task", "", "--device scripted needs --task (see --list-tasks)")
+
+
+def main(cfg: OperatorConfig) -> int:
+    """Run the operator until the task is done (0), or the device stops / time runs out (1)."""
+    from telesdm.server.link import RobotLink
+
+    bus = (
+        cfg.bus
+        if (cfg.bus.connect or cfg.bus.listen)
+        else cfg.bus.with_endpoints(connect=(DEFAULT_ENDPOINT,))
+    )
+    tcfg = TeleopConfig(rate_hz=cfg.rate_hz)
+    with (
+        open_session(bus) as session,
+        RobotLink(session, robot=bus.robot, client_id=new_client_id("operator")) as link,
+    ):
+        if not link.wait_for_server(10.0):
+            log.error("no robot server at %s", list(bus.connect) or list(bus.listen))
+            return 1
+        scene = Scene.from_dict(link.info().scene) if link.info().scene else Scene.load()
+        if cfg.device == "scripted":
+            device = make_device(
+                "scripted",
+                task=cfg.task,
+                skill=cfg.skill,
+                operator=cfg.operator,
+                seed=cfg.seed,
+                realtime=not cfg.lockstep,
+                dt_s=1.0 / cfg.rate_hz,
+            )
+        elif cfg.device == "replay":
+            device = make_device(
+                "replay", file=cfg.file, realtime=not cfg.lockstep, step_s=1.0 / cfg.rate_hz
+            )
+        else:
+            device = make_device(cfg.device)
+        loop = TeleopLoop(link, device, config=tcfg)
+        if isinstance(device, ScriptedDevice):
+            device.mapping_factory = loop.mapping_factory
+        loop.begin(timeout_s=10.0)
+        task = cfg.task
+        if not task and isinstance(device, ReplayDevice) and device.recording is not None:
+            task = str(device.recording.meta.get("task", ""))
+        if task:
+            scene.task(task)  # unknown task -> ConfigError naming the known ones
+        done = False
+        t_end = time.monotonic() + cfg.timeout_s
+        period = 1.0 / cfg.rate_hz
+        idle = 0
+        try:
+            while time.monotonic() < t_end:
+                t0 = time.monotonic()
+                st = loop.tick(lockstep=cfg.lockstep) or link.state()
+                if st is not None and task and scene.task_done(task, st.touched, st.side):
+                    done = True
+                    break
+                idle = idle + 1 if loop.last_sample is None or st is None else 0
+                if _device_finished(device):
+                    log.info("the device stopped before the task was done")
+                    break
+                if not cfg.lockstep:
+                    time.sleep(max(0.0, period - (time.monotonic() - t0)))
+        finally:
+            loop.stop()
+        if isinstance(device, ScriptedDevice) and cfg.save_stylus and device.stylus is not None:
+            save_stylus(cfg.save_stylus, device.stylus)
+            log.info("stylus motion written to %s", cfg.save_stylus)
+        lat = loop.stats.latency_p50_ms()
+        if done:
+            print(
+                f"task {task} done: touched {st.touched} from {st.side}; latency p50 {lat:.2f} ms"
+            )
+            return 0
+        print(f"task {task or '?'} not done; counters {loop.stats.counters}")
+        return 1
+
+
+def _device_finished(device: object) -> bool:
+    if isinstance(device, ScriptedDevice):
+        return (
+            device.stylus is not None
+            and device._i >= len(device.stylus)
+            and not device.cfg.realtime
+        ) or (device.cfg.realtime and device.stylus is not None and device.read() is None)
+    if isinstance(device, ReplayDevice):
+        return device.is_connected and device.read() is None
+    return False
