@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 import subprocess
 import sys
 import time
@@ -127,7 +128,7 @@ def test_client_resumes_after_server_restart(endpoint: str) -> None:
             assert link.acquire(duration_ms=400).granted
             home = link.info().q_home
             assert link.step(home).cmd_seq == 1
-            assert stop_server(proc) == 0
+            assert stop_server(proc, signal.SIGINT) == 0  # Ctrl-C is a clean shutdown too
             proc = start_server(endpoint, "--lockstep")
             wait_ready(endpoint)
             deadline = time.monotonic() + 5.0
