@@ -105,7 +105,6 @@ def main(cfg: OperatorConfig) -> int:
         done = False
         t_end = time.monotonic() + cfg.timeout_s
         period = 1.0 / cfg.rate_hz
-        idle = 0
         try:
             while time.monotonic() < t_end:
                 t0 = time.monotonic()
@@ -113,8 +112,7 @@ def main(cfg: OperatorConfig) -> int:
                 if st is not None and task and scene.task_done(task, st.touched, st.side):
                     done = True
                     break
-                idle = idle + 1 if loop.last_sample is None or st is None else 0
-                if _device_finished(device):
+                if loop.device_stopped:
                     log.info("the device stopped before the task was done")
                     break
                 if not cfg.lockstep:
@@ -132,15 +130,3 @@ def main(cfg: OperatorConfig) -> int:
             return 0
         print(f"task {task or '?'} not done; counters {loop.stats.counters}")
         return 1
-
-
-def _device_finished(device: object) -> bool:
-    if isinstance(device, ScriptedDevice):
-        return (
-            device.stylus is not None
-            and device._i >= len(device.stylus)
-            and not device.cfg.realtime
-        ) or (device.cfg.realtime and device.stylus is not None and device.read() is None)
-    if isinstance(device, ReplayDevice):
-        return device.is_connected and device.read() is None
-    return False

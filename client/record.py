@@ -56,9 +56,8 @@ def main(cfg: RecordConfig) -> int:
     """Record the data set; exit 0 if every run succeeded, 1 otherwise (it is saved anyway)."""
     from telesdm.client.recorder import generate_dataset
 
-    table = (("A", "skilled", cfg.runs_skilled),) + tuple(
-        (name, "unskilled", cfg.runs_unskilled) for name in "BCDE"
-    )
+    unskilled = tuple((name, "unskilled", cfg.runs_unskilled) for name in "BCDE")
+    table = (("A", "skilled", cfg.runs_skilled), *unskilled)
     out = cfg.out or default_dataset_dir()
     trajs = generate_dataset(
         out,

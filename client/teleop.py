@@ -147,12 +147,16 @@ class TeleopLoop:
         self.force = np.zeros(3)
         self.last_state: ArmState | None = None
         self.last_sample: StylusSample | None = None
+        self.device_stopped = False
+        """The device delivered samples and then stopped (``read`` returned ``None``)."""
         self._q_ik: np.ndarray | None = None
         self._anchored = False
         self._was_engaged = False
         self._lease_lost_at: np.ndarray | None = None
         self._sent: dict[int, float] = {}
         self._last_state_t = 0.0
+        self._last_rx = 0.0
+        self._server_gap = False
         self._last_state_seq = -1
         self._invalid_logged = 0.0
         self._stop = threading.Event()
@@ -172,6 +176,7 @@ class TeleopLoop:
         self.q_cmd = None
         self.tool_cmd = None
         self.last_sample = None
+        self.device_stopped = False
         if self.last_state is not None:
             self._q_ik = np.asarray(self.last_state.q, float).copy()
             self.device.observe(
@@ -242,6 +247,10 @@ class TeleopLoop:
 
     # -- states ------------------------------------------------------------------------------
     def _on_state(self, st: ArmState) -> None:
+        now = time.monotonic()
+        if self._last_rx and now - self._last_rx > self.cfg.reconnect_gap_s:
+            self._server_gap = True
+        self._last_rx = now
         t_sent = self._sent.pop(st.cmd_seq, None)
         if t_sent is not None:
             self.stats.latency_ms.append((time.perf_counter() - t_sent) * 1e3)
@@ -250,10 +259,10 @@ class TeleopLoop:
 
     def _accept_state(self, st: ArmState) -> None:
         now = time.monotonic()
-        gap = now - self._last_state_t if self._last_state_t else 0.0
-        restarted = st.seq < self._last_state_seq or gap > self.cfg.reconnect_gap_s
+        restarted = st.seq < self._last_state_seq or self._server_gap
+        self._server_gap = False
         if self.last_state is not None and restarted and st.seq != self._last_state_seq:
-            log.info("robot server back (state seq %d after %.2f s): re-anchoring", st.seq, gap)
+            log.info("robot server back (state seq %d): re-anchoring", st.seq)
             self.stats.count("reconnects")
             self._anchored = False
             self.q_cmd = None
@@ -281,7 +290,9 @@ class TeleopLoop:
         sample = self.device.read()
         if sample is None:
             self.stats.count("no_sample")
+            self.device_stopped = self.last_sample is not None
             return None
+        self.device_stopped = False
         reason = sample.invalid_reason()
         if reason:
             self._ignore(reason)

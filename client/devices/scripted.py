@@ -117,7 +117,10 @@ class ScriptedDevice(StylusDevice):
         rec = self.stylus
         assert rec is not None
         if self.cfg.realtime:
-            self._i = int(np.searchsorted(rec.t, time.monotonic() - self._t0, side="right")) - 1
+            elapsed = float(rec.t[0]) + time.monotonic() - self._t0
+            self._i = int(np.searchsorted(rec.t, elapsed, side="right")) - 1
+            if elapsed > float(rec.t[-1]) + self.cfg.dt_s:
+                self._i = len(rec)
         i = self._i
         if i >= len(rec):
             if not self.cfg.hold_end:

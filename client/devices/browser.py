@@ -1,0 +1,104 @@
+"""The browser stylus: the transform gizmo of the viewer, as a :class:`StylusDevice`.
+
+The viewer (:class:`telesdm.client.viewer.Viewer`) puts a transform gizmo at the robot's tool;
+dragging it in any browser tab calls :meth:`BrowserStylus.set_pose` (the gizmo's ``on_update``
+handler), and the teleop loop reads the newest pose at its own rate. The gizmo lives in the
+robot's world frame, so this device's frame *is* the world frame: use
+:func:`browser_mapping_config` (scale 1, identity axes, no workspace clamp) for its mapping.
+
+Buttons: *enable* is held while a tab drives (:meth:`set_enabled`); the browser has no
+clutch. When the driving tab goes away the viewer calls ``set_enabled(False)``, so commands
+stop and the server's watchdog holds the arm.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+
+from telesdm.client.devices.base import BUTTON_ENABLE, DeviceConfig, StylusDevice, StylusSample
+
+__all__ = ["BrowserConfig", "BrowserStylus", "browser_mapping_config"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class BrowserConfig(DeviceConfig):
+    """Settings of the browser stylus."""
+
+    name: ClassVar[str] = "browser"
+    stale_s: float = field(
+        default=0.0, metadata={"help": "stop after this long without a gizmo update (0: never)"}
+    )
+
+
+def browser_mapping_config() -> Any:
+    """The :class:`~telesdm.kinematics.MappingConfig` for a gizmo in the world frame."""
+    from telesdm.kinematics import MappingConfig
+
+    eye = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+    return MappingConfig(scale=1.0, device_to_robot=eye, clamp_to_workspace=False)
+
+
+class BrowserStylus(StylusDevice):
+    """A stylus whose pose is set by the viewer's gizmo (thread-safe)."""
+
+    name: ClassVar[str] = "browser"
+    config_class: ClassVar[type[DeviceConfig]] = BrowserConfig
+
+    def __init__(self, config: DeviceConfig | None = None) -> None:
+        super().__init__(config)
+        self.cfg: BrowserConfig = self.config  # type: ignore[assignment]
+        self._lock = threading.Lock()
+        self._pos: np.ndarray | None = None
+        self._quat = np.array([1.0, 0.0, 0.0, 0.0])
+        self._enabled = True
+        self._t_update = 0.0
+        self.n_updates = 0
+
+    def set_pose(self, pos: np.ndarray, quat_wxyz: np.ndarray) -> None:
+        """The gizmo moved: new stylus pose, (3,) m and (4,) wxyz, world frame."""
+        with self._lock:
+            self._pos = np.asarray(pos, float).copy()
+            self._quat = np.asarray(quat_wxyz, float).copy()
+            self._t_update = time.monotonic()
+            self.n_updates += 1
+
+    def set_enabled(self, enabled: bool) -> None:
+        """Hold (True) or release (False) the enable button."""
+        with self._lock:
+            self._enabled = bool(enabled)
+
+    @property
+    def pose(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The latest pose, or None before the first."""
+        with self._lock:
+            return None if self._pos is None else (self._pos.copy(), self._quat.copy())
+
+    def _connect(self) -> None:
+        self._t_update = time.monotonic()
+
+    def _read(self) -> StylusSample | None:
+        with self._lock:
+            if self._pos is None:
+                return None
+            now = time.monotonic()
+            if self.cfg.stale_s > 0 and now - self._t_update > self.cfg.stale_s:
+                return None
+            return StylusSample(
+                t=now,
+                pos=self._pos.copy(),
+                quat=self._quat.copy(),
+                buttons=BUTTON_ENABLE if self._enabled else 0,
+            )
+
+    def _send_feedback(self, force: np.ndarray) -> None:
+        # A browser cannot push back: the viewer draws the force as an arrow instead.
+        self.last_force = force
+
+    def _disconnect(self) -> None:
+        with self._lock:
+            self._enabled = False
