@@ -52,6 +52,7 @@ def make_tasks(
     seed: int = 0,
     skill: float = 1.0,
     goals: np.ndarray | None = None,
+    home: np.ndarray | None = None,
 ) -> tuple[list[np.ndarray], np.ndarray]:
     """Demonstrations of ``n_tasks`` synthetic reaching tasks.
 
@@ -62,13 +63,14 @@ def make_tasks(
         seed: Seed of the variations (the goals depend only on ``n_tasks``/``n_features``).
         skill: 1 = skilled (small variation); larger = less skilled (more variation).
         goals: Goal poses to use instead of :func:`task_goals`, shape (n_tasks, n_features).
+        home: Start pose of every demonstration, shape (n_features,) (default :data:`HOME`).
 
     Returns:
         ``(X, y)``: the trajectories, each of shape (n_steps_i, n_features) in rad at 50 Hz,
         and their labels ``"task_<k>"``, array of shape (n_tasks * n_per_task,).
     """
     rng = np.random.default_rng(seed)
-    home = _home(n_features)
+    home = _home(n_features) if home is None else np.asarray(home, dtype=float)
     goals = task_goals(n_tasks, n_features) if goals is None else np.asarray(goals, dtype=float)
     X: list[np.ndarray] = []
     y: list[str] = []

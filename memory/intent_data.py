@@ -1,0 +1,100 @@
+"""Demonstrations for the intention experiments: the recorded data set or a synthetic stand-in.
+
+:func:`load_demos` reads the 200-trajectory set of Table 7.1 recorded by ``telesdm record``
+(:mod:`telesdm.client.dataset`) and turns each trajectory into the classifier's input, the joint
+angles (the thesis' SDM works in the joint space of the commands), optionally with more
+modalities (:func:`arm_features`). :func:`synthetic_demos` makes a set with the same structure
+(operator ``A`` skilled with 20 runs per task, ``B``..``E`` unskilled with 5) from
+:mod:`telesdm.memory.intent_synthetic`, for tests and for machines without the recordings.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from telesdm.memory.intent_synthetic import make_tasks, task_goals
+
+__all__ = ["Demo", "arm_features", "load_demos", "synthetic_demos"]
+
+MODALITIES = ("joints", "tool_pose", "stylus", "force")
+
+
+@dataclass(frozen=True)
+class Demo:
+    """One demonstration.
+
+    Attributes:
+        x: Features, array of shape (n_steps, n_features).
+        task: Task label.
+        operator: Who demonstrated it (``"A"`` .. ``"E"``).
+        skilled: Whether the operator is skilled.
+    """
+
+    x: np.ndarray
+    task: str
+    operator: str
+    skilled: bool
+
+
+def arm_features(traj: Any, modalities: Sequence[str] = ("joints",)) -> np.ndarray:
+    """Feature array of a :class:`telesdm.client.dataset.Trajectory` (or an object with the
+    same fields), columns in the order of :data:`~telesdm.memory.intent_features.ARM_BLOCKS`.
+
+    Args:
+        traj: The trajectory.
+        modalities: Subset of ``joints`` (q, 6), ``tool_pose`` (tool_pos 3 + tool_quat 4),
+            ``stylus`` (stylus_pos 3 + stylus_quat 4), ``force`` (3).
+
+    Returns:
+        Array of shape (n_steps, n_features).
+    """
+    parts = {
+        "joints": lambda: [traj.q],
+        "tool_pose": lambda: [traj.tool_pos, traj.tool_quat],
+        "stylus": lambda: [traj.stylus_pos, traj.stylus_quat],
+        "force": lambda: [traj.force],
+    }
+    cols = [np.asarray(a, dtype=float) for m in modalities for a in parts[m]()]
+    return np.concatenate(cols, axis=1)
+
+
+def load_demos(directory: str | Path | None = None) -> list[Demo]:
+    """Load the recorded data set (default: :func:`telesdm.client.dataset.default_dataset_dir`).
+
+    Raises:
+        telesdm.client.dataset.DatasetError: No data set there.
+    """
+    from telesdm.client.dataset import default_dataset_dir, load_dataset
+
+    trajs = load_dataset(directory or default_dataset_dir())
+    return [
+        Demo(arm_features(t), t.task, t.operator, t.skill == "skilled")
+        for t in trajs
+        if len(t.q) >= 2
+    ]
+
+
+def synthetic_demos(seed: int = 0, n_tasks: int = 5) -> list[Demo]:
+    """A synthetic set shaped like Table 7.1: operator A skilled (20 per task), B-E unskilled
+    (5 per task), each operator with its own small bias of the via points (a "strategy")."""
+    goals = task_goals(n_tasks)
+    out: list[Demo] = []
+    plan = [("A", True, 20)] + [(op, False, 5) for op in "BCDE"]
+    for i, (op, skilled, n) in enumerate(plan):
+        rng = np.random.default_rng(seed * 100 + i)
+        bias = rng.normal(scale=0.03, size=goals.shape)
+        X, y = make_tasks(
+            n,
+            n_tasks,
+            goals.shape[1],
+            seed=seed * 100 + i,
+            skill=1.0 if skilled else 1.6,
+            goals=goals + bias,
+        )
+        out += [Demo(x, str(lab), op, skilled) for x, lab in zip(X, y, strict=True)]
+    return out

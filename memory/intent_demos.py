@@ -1,0 +1,69 @@
+"""Watching the folder of taught demonstrations (what the viewer records) for new ones.
+
+The viewer saves each demonstration with :func:`telesdm.client.dataset.save_demonstration` into
+a data set folder (default :func:`telesdm.client.dataset.default_demo_dir`). A
+:class:`DemoWatcher` reads that folder's index and returns the demonstrations it has not handed
+out before; which ones were learnt is remembered in ``<memory>.demos.json`` beside the memory
+file, so a restarted service does not learn them twice.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+from pathlib import Path
+
+import numpy as np
+
+from telesdm.memory.intent_store import MemoryStore
+
+__all__ = ["DemoWatcher"]
+
+log = logging.getLogger(__name__)
+
+
+class DemoWatcher:
+    """New demonstrations in a data set folder.
+
+    Args:
+        directory: The folder (``None``: the client's default demonstration folder).
+        store: The memory store whose file names the "already learnt" list.
+    """
+
+    def __init__(self, directory: str | os.PathLike[str] | None, store: MemoryStore) -> None:
+        if directory is None:
+            from telesdm.client.dataset import default_demo_dir
+
+            directory = default_demo_dir()
+        self.directory = Path(directory).expanduser()
+        self.seen_file = store.path.with_name(store.path.name + ".demos.json")
+        try:
+            self.seen: set[str] = set(json.loads(self.seen_file.read_text()))
+        except (OSError, ValueError):
+            self.seen = set()
+
+    def poll(self) -> list[tuple[np.ndarray, str]]:
+        """``(features, task)`` of each demonstration not returned before (joints only)."""
+        index = self.directory / "index.json"
+        if not index.exists():
+            return []
+        from telesdm.client.dataset import load_dataset
+        from telesdm.memory.intent_data import arm_features
+
+        try:
+            entries = json.loads(index.read_text())["trajectories"]
+        except (OSError, ValueError, KeyError) as exc:
+            log.warning("unreadable demonstration index %s: %s", index, exc)
+            return []
+        new = [e["file"] for e in entries if e.get("file") not in self.seen]
+        if not new:
+            return []
+        out = []
+        for traj, entry in zip(load_dataset(self.directory), entries, strict=False):
+            if entry.get("file") in new and len(traj.q) >= 2 and traj.task:
+                out.append((arm_features(traj), str(traj.task)))
+        self.seen.update(new)
+        self.seen_file.parent.mkdir(parents=True, exist_ok=True)
+        self.seen_file.write_text(json.dumps(sorted(self.seen)))
+        return out
