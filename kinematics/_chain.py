@@ -243,3 +243,30 @@ def fk_batch(
     for k in range(m):
         fk_jac_into(qs[k], rots, trans, axes, tip_rot, tip_trans, pos[k], rot[k], jac, False)
     return pos, rot
+
+
+@njit(cache=True)
+def all_finite(a: np.ndarray) -> bool:
+    """True if no entry of ``a`` (any shape) is NaN or inf."""
+    for x in a.flat:
+        if not np.isfinite(x):
+            return False
+    return True
+
+
+@njit(cache=True)
+def rotation_defect(r: np.ndarray) -> float:
+    """Largest entry of ``|r r^T - I|`` for a (3, 3) ``r``; inf if it is not finite or det < 0."""
+    if not all_finite(r):
+        return np.inf
+    worst = 0.0
+    for i in range(3):
+        for j in range(3):
+            d = r[i, 0] * r[j, 0] + r[i, 1] * r[j, 1] + r[i, 2] * r[j, 2] - (1.0 if i == j else 0.0)
+            worst = max(worst, abs(d))
+    det = (
+        r[0, 0] * (r[1, 1] * r[2, 2] - r[1, 2] * r[2, 1])
+        - r[0, 1] * (r[1, 0] * r[2, 2] - r[1, 2] * r[2, 0])
+        + r[0, 2] * (r[1, 0] * r[2, 1] - r[1, 1] * r[2, 0])
+    )
+    return worst if det > 0.0 else np.inf

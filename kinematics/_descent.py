@@ -45,6 +45,7 @@ def gradient_descent(
     settle_iters: int,
     precond: int,
     mu0: float,
+    mu_min: float,
     mu_max: float,
     stall_ratio: float,
     noise: np.ndarray,
@@ -62,7 +63,9 @@ def gradient_descent(
         settle_iters: No perturbation in the last ``settle_iters`` iterations (epsilon = 0):
             the search restarts from the best point and settles there.
         precond: :data:`PRECOND_GAUSS_NEWTON` or :data:`PRECOND_NONE`.
-        mu0: Initial damping mu_0 (m^2); also the plain descent's initial step factor inverse.
+        mu0: Initial damping mu_0 of the metric, m^2.
+        mu_min: Floor of the damping, m^2: keeps the steps short near singularities, where the
+            undamped step would flip the arm to a mirrored branch.
         mu_max: A step rejected at a damping above this counts as a stall.
         stall_ratio: An accepted step that lowers the cost by less than this fraction stalls.
         noise: Perturbations r_t, array of shape (n_max_perturb, n), already in [-eps, eps];
@@ -164,7 +167,7 @@ def gradient_descent(
             jac, jac_new = jac_new, jac
             err, err_new = err_new, err
             cost, pos_err, rot_err = cost_new, pe, re
-            mu = max(mu * 0.3, 1e-12)
+            mu = max(mu * 0.3, mu_min)
             alpha = min(alpha * 1.25, 1.0)
             if cost < best[0]:
                 q_best[:] = q

@@ -36,6 +36,9 @@ class DLSConfig:
     max_step_rad: float = field(default=0.5, metadata={"help": "largest joint step, rad"})
     max_iters: int = field(default=40, metadata={"help": "iterations per cold-start attempt"})
     track_max_iters: int = field(default=20, metadata={"help": "iterations per tracking call"})
+    track_extrapolate: bool = field(
+        default=True, metadata={"help": "tracking starts from q + (q - q_prev)"}
+    )
     n_restarts: int = field(default=30, metadata={"help": "random restarts of a cold start"})
     max_time_ms: float | None = field(default=None, metadata={"help": "restart time limit, ms"})
 
@@ -75,6 +78,7 @@ class DampedLeastSquaresIK(IKSolver):
         self.max_iters = cfg.max_iters
         self.track_max_iters = cfg.track_max_iters
         self.max_time_ms = cfg.max_time_ms
+        self.track_extrapolate = cfg.track_extrapolate
 
     def _attempt(
         self, q0: np.ndarray, pos: np.ndarray, rot: np.ndarray, use_rot: bool, max_iters: int

@@ -65,12 +65,16 @@ class GDConfig:
     )
     max_iters: int = field(default=40, metadata={"help": "iterations per cold-start attempt"})
     track_max_iters: int = field(default=20, metadata={"help": "iterations per tracking call"})
+    track_extrapolate: bool = field(
+        default=True, metadata={"help": "tracking starts from q + (q - q_prev)"}
+    )
     settle_iters: int = field(
         default=8, metadata={"help": "final iterations without perturbation (epsilon = 0)"}
     )
     eps_rad: float = field(default=0.1, metadata={"help": "perturbation amplitude epsilon, rad"})
     max_perturbations: int = field(default=10, metadata={"help": "perturbations per attempt"})
     damping: float = field(default=1e-3, metadata={"help": "initial mu_0 of the metric, m^2"})
+    damping_min: float = field(default=1e-6, metadata={"help": "floor of mu, m^2"})
     damping_max: float = field(default=1e2, metadata={"help": "mu above which a step stalls"})
     stall_ratio: float = field(
         default=1e-3, metadata={"help": "relative cost decrease below which a step stalls"}
@@ -81,7 +85,14 @@ class GDConfig:
     )
 
     def __post_init__(self) -> None:
-        positive = ("pos_tol_m", "rot_tol_rad", "rot_weight_m_per_rad", "damping", "damping_max")
+        positive = (
+            "pos_tol_m",
+            "rot_tol_rad",
+            "rot_weight_m_per_rad",
+            "damping",
+            "damping_min",
+            "damping_max",
+        )
         for name in positive:
             if not getattr(self, name) > 0.0:
                 raise ConfigError(f"GDConfig.{name}", getattr(self, name), "must be > 0")
@@ -118,6 +129,9 @@ class GradientDescentIK(IKSolver):
         self.max_iters = cfg.max_iters
         self.track_max_iters = cfg.track_max_iters
         self.max_time_ms = cfg.max_time_ms
+        self.track_extrapolate = cfg.track_extrapolate
+        self._noise_pool = np.empty((0, model.n_joints))  # (rows, n) rad, see _noise
+        self._noise_used = 0
         self._precond = (
             _descent.PRECOND_GAUSS_NEWTON
             if cfg.preconditioner == "gauss-newton"
@@ -128,10 +142,8 @@ class GradientDescentIK(IKSolver):
         self, q0: np.ndarray, pos: np.ndarray, rot: np.ndarray, use_rot: bool, max_iters: int
     ) -> _Raw:
         cfg, model = self.config, self.model
-        noise = self._rng.uniform(
-            -cfg.eps_rad, cfg.eps_rad, size=(cfg.max_perturbations, model.n_joints)
-        )
-        return _descent.gradient_descent(  # type: ignore[no-any-return]
+        noise = self._noise(cfg.max_perturbations)
+        raw: _Raw = _descent.gradient_descent(
             q0,
             model.q_min,
             model.q_max,
@@ -146,7 +158,29 @@ class GradientDescentIK(IKSolver):
             min(cfg.settle_iters, max_iters),
             self._precond,
             cfg.damping,
+            cfg.damping_min,
             cfg.damping_max,
             cfg.stall_ratio,
             noise,
         )
+        self._noise_used += raw[4]
+        return raw
+
+    def _noise(self, rows: int) -> np.ndarray:
+        """The next ``rows`` unused perturbations r_t in [-eps, eps], array of shape (rows, n).
+
+        Drawn in blocks from the solver's generator (drawing per call would cost more than a
+        tracking step); only the rows a descent actually used are consumed, so the sequence
+        is deterministic for a seed.
+        """
+        if self._noise_used + rows > self._noise_pool.shape[0]:
+            eps, n = self.config.eps_rad, self.model.n_joints
+            self._noise_pool = self._rng.uniform(-eps, eps, size=(max(1024, rows), n))
+            self._noise_used = 0
+        return self._noise_pool[self._noise_used : self._noise_used + rows]
+
+    def reset(self, seed: int | None = None) -> None:
+        """Forget the last solution and the drawn perturbations; re-seed (see IKSolver.reset)."""
+        super().reset(seed)
+        self._noise_pool = np.empty((0, self.model.n_joints))
+        self._noise_used = 0

@@ -38,10 +38,10 @@ def check_vector(name: str, value: object, size: int) -> np.ndarray:
     Raises:
         InvalidInputError: on a wrong shape or a NaN/inf entry.
     """
-    arr = np.asarray(value, dtype=np.float64)
+    arr = np.ascontiguousarray(value, dtype=np.float64)
     if arr.shape != (size,):
         raise InvalidInputError(name, arr.shape, (size,), "wrong shape")
-    if not np.all(np.isfinite(arr)):
+    if not _chain.all_finite(arr):
         raise InvalidInputError(name, arr.shape, (size,), f"not finite: {arr.tolist()}")
     return arr
 
@@ -52,14 +52,14 @@ def check_rotation(name: str, value: object, atol: float = 1e-6) -> np.ndarray:
     Raises:
         InvalidInputError: on a wrong shape, NaN/inf, or a matrix that is not a rotation.
     """
-    arr = np.asarray(value, dtype=np.float64)
+    arr = np.ascontiguousarray(value, dtype=np.float64)
     if arr.shape != (3, 3):
         raise InvalidInputError(name, arr.shape, (3, 3), "wrong shape")
-    if not np.all(np.isfinite(arr)):
+    if not _chain.all_finite(arr):
         raise InvalidInputError(name, arr.shape, (3, 3), "not finite")
-    if not np.allclose(arr @ arr.T, np.eye(3), atol=atol) or np.linalg.det(arr) < 0.0:
+    if not _chain.rotation_defect(arr) <= atol:
         raise InvalidInputError(name, arr.shape, (3, 3), "not a rotation matrix")
-    return np.ascontiguousarray(arr)
+    return arr
 
 
 class RobotModel:

@@ -6,8 +6,9 @@ A solver answers two questions:
   ``q_home``), then from random configurations within the limits until one converges or the
   restarts run out; the best configuration over all attempts is returned.
 * :meth:`IKSolver.track` — one control tick: warm-started from ``q_init`` (default: the last
-  solution), a small iteration budget, no restarts, so that the arm follows the target smoothly
-  and redundancy is resolved towards the current configuration.
+  solution, extrapolated by the last joint step), a small iteration budget, no restarts, so
+  that the arm follows the target smoothly and redundancy is resolved towards the current
+  configuration.
 
 Both return an :class:`IKResult` whose ``q`` always lies within the joint limits, also when the
 target is unreachable (then ``converged`` is False and ``q`` is the closest pose found).
@@ -52,6 +53,10 @@ _Raw = tuple[np.ndarray, float, float, int, int]
 class IKSolver(ABC):
     """Base of the IK solvers: validation, restarts, warm start, best-so-far bookkeeping.
 
+    Attributes:
+        q_last: The last result, array of shape (n,), rad.
+        track_extrapolate: :meth:`track` predicts the start from the last two results.
+
     Subclasses implement :meth:`_attempt` (one compiled descent from one start).
 
     Args:
@@ -72,6 +77,8 @@ class IKSolver(ABC):
         self.seed = seed
         self._rng = np.random.default_rng(seed)
         self.q_last: np.ndarray = model.q_home.copy()
+        self._q_prev: np.ndarray | None = None
+        self.track_extrapolate = True
         self._no_rot = np.eye(3)
 
     def solve(
@@ -124,13 +131,25 @@ class IKSolver(ABC):
             target_pos: Target tip position, array of shape (3,), m.
             target_rot: Target tip rotation, array of shape (3, 3); None: position only.
             q_init: The current configuration, array of shape (n,), rad; default: the last
-                result of this solver.
+                result of this solver. When it is that last result (None, or the same
+                array values), the solver continues the motion: it starts from the
+                extrapolated ``q + (q - q_prev)`` (if ``track_extrapolate``), which carries
+                the arm through singularities on the branch it was moving along rather than
+                reflecting it onto a mirrored one; any other ``q_init`` starts a new
+                trajectory from exactly that configuration.
 
         Raises:
             InvalidInputError: wrong shape or NaN/inf in an argument.
         """
         pos, rot, use_rot, q0 = self._check(target_pos, target_rot, q_init, self.q_last)
-        raw = self._attempt(q0, pos, rot, use_rot, self.track_max_iters)
+        continuing = q0 is self.q_last or np.array_equal(q0, self.q_last)
+        if not continuing:
+            self._q_prev = None  # a new trajectory: no velocity to extrapolate
+        start = q0
+        if continuing and self.track_extrapolate and self._q_prev is not None:
+            start = 2.0 * q0 - self._q_prev  # predictor q + (q - q_prev); the kernel clips it
+        raw = self._attempt(start, pos, rot, use_rot, self.track_max_iters)
+        self._q_prev = q0
         return self._result(raw, use_rot, raw[3], 0)
 
     def reset(self, seed: int | None = None) -> None:
@@ -138,6 +157,7 @@ class IKSolver(ABC):
         self.seed = self.seed if seed is None else seed
         self._rng = np.random.default_rng(self.seed)
         self.q_last = self.model.q_home.copy()
+        self._q_prev = None
 
     # -- internals ----------------------------------------------------------------------------
 

@@ -74,6 +74,25 @@ def test_tracking_a_smooth_path_is_continuous(solver_cls: type[IKSolver]) -> Non
     assert ik.q_last is q
 
 
+def test_tracking_through_the_elbow_singularity_stays_on_the_moving_branch() -> None:
+    """E1 passes through 0 (arm stretched): the extrapolated start carries it through."""
+    q_a = np.array([0.3, 0.4, 0.3, 0.5, 0.8, 0.2])
+    q_b = q_a.copy()
+    q_b[2] = -0.3
+    path = [MODEL.fk(q_a + s * (q_b - q_a)) for s in np.linspace(0.0, 1.0, 61)]
+    finals = {}
+    for extrapolate in (True, False):
+        ik = GradientDescentIK(MODEL, GDConfig(track_extrapolate=extrapolate), seed=0)
+        q = q_a
+        for pos, rot in path:
+            res = ik.track(pos, rot, q_init=q)
+            assert res.converged
+            q = res.q
+        finals[extrapolate] = q
+    np.testing.assert_allclose(finals[True], q_b, atol=1e-3)  # followed the path's branch
+    assert finals[False][2] > 0.0  # reflected onto the mirrored elbow
+
+
 def test_track_defaults_to_the_last_solution_and_keeps_redundant_joints() -> None:
     ik = GradientDescentIK(MODEL, seed=0)
     pos, _ = MODEL.fk(MODEL.q_home)
