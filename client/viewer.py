@@ -1,0 +1,325 @@
+"""The browser viewer (viser): the arm, its commanded ghost, the scene, and the operator's panel.
+
+``Viewer(session, cfg)`` joins the robot's key space on an open Zenoh session and serves a page
+(default ``http://127.0.0.1:8080``) that shows
+
+- the **actual arm** from the server's :class:`~telesdm.server.protocol.ArmState` and the
+  **commanded arm** as a translucent ghost (``q_cmd``), the scene's fixtures and objects, the
+  **tool trail** and the contact **force vector**;
+- a **transform gizmo**, the browser stylus: the tab that drags it drives the arm through
+  the normal teleop loop (:class:`~telesdm.client.teleop.TeleopLoop` with a
+  :class:`~telesdm.client.devices.browser.BrowserStylus`). Any number of tabs may watch; the
+  first tab to drag becomes the driver until it closes or another tab presses *Take control*.
+  While the loop does not hold the lease (e.g. assistance runs) the gizmo follows the tool;
+- a **panel**: connection, lease, mode, controller and latency; live **intention bars** per
+  task (probability as the bar; belief and confidence in the label) from ``Keys.intent``; an
+  **Accept assistance** button, enabled while the estimate's ``offer`` is true, that sends
+  :class:`~telesdm.server.protocol.AssistRequest` ``accept`` to the ``Keys.assist`` queryable;
+  **record / label / teach**: record a demonstration, label it with a known task or a new
+  task's name, and save it (see :mod:`telesdm.client.teach`).
+"""
+
+from __future__ import annotations
+
+import logging
+import tempfile
+import threading
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from telesdm.client.devices.base import quat_to_matrix
+from telesdm.client.devices.browser import BrowserStylus, browser_mapping_config
+from telesdm.client.teach import DemoRecorder
+from telesdm.client.teleop import TeleopConfig, TeleopLoop
+from telesdm.server.bus import new_client_id, zenoh
+from telesdm.server.protocol import (
+    ArmState,
+    AssistReply,
+    AssistRequest,
+    IntentEstimate,
+    Keys,
+    ProtocolError,
+    decode,
+    encode,
+    now_ns,
+)
+from telesdm.server.scene import Scene
+
+__all__ = ["Viewer", "ViewerConfig"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ViewerConfig:
+    """Settings of the viewer."""
+
+    robot: str = field(default="pa10", metadata={"help": "robot id"})
+    host: str = field(default="127.0.0.1", metadata={"help": "viewer HTTP host"})
+    port: int = field(default=8080, metadata={"help": "viewer HTTP port (0: any free port)"})
+    drive: bool = field(default=True, metadata={"help": "let the browser gizmo drive the arm"})
+    update_hz: float = field(default=30.0, metadata={"help": "viewer refresh rate"})
+    trail_s: float = field(default=8.0, metadata={"help": "length of the tool trail"})
+    force_scale_m_per_n: float = field(default=0.03, metadata={"help": "force arrow length"})
+    demo_dir: Path | None = field(
+        default=None, metadata={"help": "where taught demonstrations go (default: cache)"}
+    )
+    server_timeout_s: float = field(default=10.0, metadata={"help": "wait for the server"})
+
+
+class Viewer:
+    """The viser viewer of one robot. A context manager; :meth:`close` stops it.
+
+    Args:
+        session: An open Zenoh session (left open by :meth:`close`).
+        cfg: Settings.
+        teleop: Teleop settings of the browser-stylus loop.
+
+    Attributes:
+        url: The page's address, e.g. ``http://127.0.0.1:8080``.
+        stylus: The browser stylus device the gizmo feeds.
+        loop: The teleop loop (``None`` with ``drive=False``).
+        estimate: The latest intention estimate, or ``None``.
+        assist_replies: Replies received for accept requests (newest last).
+    """
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        cfg: ViewerConfig | None = None,
+        teleop: TeleopConfig | None = None,
+    ) -> None:
+        import viser
+        import yourdfpy
+        from viser.extras import ViserUrdf
+
+        from telesdm.kinematics import MappingConfig, StylusMapping
+        from telesdm.server.link import RobotLink
+
+        self.cfg = cfg or ViewerConfig()
+        self.session = session
+        self.keys = Keys(self.cfg.robot)
+        self.client_id = new_client_id("viewer")
+        self.link = RobotLink(session, robot=self.cfg.robot, client_id=self.client_id)
+        self._closed = threading.Event()
+        try:
+            if not self.link.wait_for_server(self.cfg.server_timeout_s):
+                raise ConnectionError(f"no robot server {self.cfg.robot!r}")
+            self.info = self.link.info(timeout_s=self.cfg.server_timeout_s)
+            self.scene = Scene.from_dict(self.info.scene) if self.info.scene else Scene.load()
+            self._urdf_file = self._write_urdf(self.info.urdf)
+            self.server = viser.ViserServer(host=self.cfg.host, port=self.cfg.port, verbose=False)
+        except BaseException:
+            self.link.close()
+            raise
+        self.url = f"http://{self.cfg.host}:{self.server.get_port()}"
+        urdf = yourdfpy.URDF.load(str(self._urdf_file))
+        ghost = yourdfpy.URDF.load(str(self._urdf_file))
+        self.arm = ViserUrdf(self.server, urdf, root_node_name="/arm")
+        self.ghost = ViserUrdf(
+            self.server, ghost, root_node_name="/ghost", mesh_color_override=(0.3, 0.6, 1.0, 0.3)
+        )
+        self._add_scene()
+        self.estimate: IntentEstimate | None = None
+        self.assist_status: AssistReply | None = None
+        self.assist_replies: list[AssistReply] = []
+        self._trail: deque[np.ndarray] = deque(maxlen=max(2, int(self.cfg.trail_s * 10)))
+        self._driver: int | None = None
+        self.stylus = BrowserStylus()
+        self.recorder = DemoRecorder(self.cfg.demo_dir)
+        self.loop: TeleopLoop | None = None
+        self._subs = [
+            session.declare_subscriber(self.keys.intent, self._on_intent),
+            session.declare_subscriber(self.keys.assist_status, self._on_assist_status),
+        ]
+        from telesdm.client.viewer_panel import Panel
+
+        self.panel = Panel(self)
+        self._add_gizmo()
+        if self.cfg.drive:
+            mcfg = browser_mapping_config()
+            self.loop = TeleopLoop(
+                self.link,
+                self.stylus,
+                config=teleop or TeleopConfig(),
+                mapping_factory=lambda: StylusMapping(mcfg),
+            )
+            assert isinstance(mcfg, MappingConfig)
+            st = self.link.state() or self.link.wait_state(timeout_s=2.0)
+            if st is not None:
+                self.stylus.set_pose(
+                    np.asarray(st.tool_pos, float), np.asarray(st.tool_quat, float)
+                )
+            self.loop.start()
+        self._thread = threading.Thread(target=self._refresh_loop, name="viewer", daemon=True)
+        self._thread.start()
+        log.info("viewer at %s", self.url)
+
+    # -- setup -------------------------------------------------------------------------------
+    def _write_urdf(self, text: str) -> Path:
+        if not text:
+            from telesdm.kinematics import RobotModel
+
+            return RobotModel.pa10().urdf_path
+        self._tmpdir = tempfile.TemporaryDirectory(prefix="telesdm-viewer-")
+        path = Path(self._tmpdir.name) / "robot.urdf"
+        path.write_text(text)
+        return path
+
+    def _add_scene(self) -> None:
+        sc = self.server.scene
+        sc.add_grid("/floor", width=3.0, height=3.0, position=(0.5, 0.0, self.scene.floor_z))
+        for fx in self.scene.fixtures:
+            sc.add_box(
+                f"/scene/{fx.name}",
+                color=tuple(int(255 * c) for c in fx.rgba[:3]),
+                dimensions=fx.size,
+                position=fx.center,
+            )
+        for obj in self.scene.objects:
+            sc.add_icosphere(
+                f"/scene/{obj.name}",
+                radius=obj.radius,
+                color=tuple(int(255 * c) for c in obj.rgba[:3]),
+                position=obj.center,
+            )
+            sc.add_label(
+                f"/scene/{obj.name}/label", obj.name, position=(0.0, 0.0, obj.radius + 0.03)
+            )
+
+    def _add_gizmo(self) -> None:
+        st = self.link.state()
+        pos = np.asarray(st.tool_pos, float) if st is not None else np.zeros(3)
+        quat = np.asarray(st.tool_quat, float) if st is not None else np.array([1.0, 0, 0, 0])
+        self.gizmo = self.server.scene.add_transform_controls(
+            "/stylus", scale=0.18, position=pos, wxyz=quat
+        )
+        self.gizmo.on_update(self.on_gizmo)
+
+    # -- the browser stylus ------------------------------------------------------------------
+    def on_gizmo(self, event: Any) -> None:
+        """The gizmo's ``on_update`` handler (a test may call it with a stand-in event)."""
+        client_id = getattr(event, "client_id", None)
+        if self._driver is None or self._driver not in self.server.get_clients():
+            self._driver = client_id
+        if client_id is not None and client_id != self._driver:
+            return  # a watching tab: only the driver moves the arm
+        target = event.target
+        self.stylus.set_enabled(True)
+        self.stylus.set_pose(np.asarray(target.position, float), np.asarray(target.wxyz, float))
+
+    def take_control(self, client_id: int | None) -> None:
+        """Make ``client_id``'s tab the driver."""
+        self._driver = client_id
+
+    # -- bus callbacks -----------------------------------------------------------------------
+    def _on_intent(self, sample: zenoh.Sample) -> None:
+        try:
+            self.estimate = decode(sample.payload.to_bytes(), IntentEstimate)
+        except ProtocolError as exc:
+            log.warning("bad intent estimate: %s", exc)
+
+    def _on_assist_status(self, sample: zenoh.Sample) -> None:
+        try:
+            self.assist_status = decode(sample.payload.to_bytes(), AssistReply)
+        except ProtocolError as exc:
+            log.warning("bad assist status: %s", exc)
+
+    def accept_assistance(
+        self, task: str | None = None, timeout_s: float = 2.0
+    ) -> AssistReply | None:
+        """Send ``AssistRequest(action="accept")`` to the ``assist`` queryable; the reply."""
+        est = self.estimate
+        req = AssistRequest(
+            robot=self.cfg.robot,
+            seq=len(self.assist_replies) + 1,
+            stamp_ns=now_ns(),
+            client=self.client_id,
+            action="accept",
+            task=task if task is not None else (est.label if est is not None else ""),
+        )
+        for reply in self.session.get(self.keys.assist, payload=encode(req), timeout=timeout_s):
+            if reply.ok is not None:
+                try:
+                    rep = decode(reply.ok.payload.to_bytes(), AssistReply)
+                except ProtocolError as exc:
+                    log.warning("bad assist reply: %s", exc)
+                    continue
+                self.assist_replies.append(rep)
+                return rep
+        return None
+
+    # -- refresh -----------------------------------------------------------------------------
+    def _refresh_loop(self) -> None:
+        period = 1.0 / self.cfg.update_hz
+        while not self._closed.wait(period):
+            try:
+                self.refresh()
+            except Exception:
+                log.exception("viewer refresh failed")
+
+    def refresh(self) -> None:
+        """Update the scene and the panel from the latest state and estimate."""
+        st = self.link.state()
+        if st is not None:
+            self._show_state(st)
+            self.recorder.add(st, self.stylus.pose)
+        self.panel.update(st)
+
+    def _show_state(self, st: ArmState) -> None:
+        sc = self.server.scene
+        tool = np.asarray(st.tool_pos, float)
+        with self.server.atomic():
+            self.arm.update_cfg(np.asarray(st.q, float))
+            self.ghost.update_cfg(np.asarray(st.q_cmd, float))
+            if not self._trail or np.linalg.norm(self._trail[-1] - tool) > 0.002:
+                self._trail.append(tool)
+            if len(self._trail) >= 2:
+                pts = np.asarray(self._trail)
+                seg = np.stack([pts[:-1], pts[1:]], axis=1)  # (n - 1, 2, 3)
+                sc.add_line_segments("/trail", seg, colors=(255, 140, 0), thickness=0.004)
+            force = np.asarray(st.force, float)
+            tip = tool + self.cfg.force_scale_m_per_n * force
+            sc.add_line_segments(
+                "/force",
+                np.array([[tool, tip]]),
+                colors=(220, 30, 30),
+                thickness=0.008,
+                visible=bool(np.linalg.norm(force) > 1e-3),
+            )
+            driving = (
+                self.loop is not None and self.loop.link.holds_lease and self._driver is not None
+            )
+            if not driving:
+                # The gizmo follows the tool (server-side writes do not fire on_update).
+                self.gizmo.position = tool
+                self.gizmo.wxyz = np.asarray(st.tool_quat, float)
+
+    # -- lifecycle ---------------------------------------------------------------------------
+    def close(self) -> None:
+        """Stop the refresh thread and the teleop loop, close the page, undeclare."""
+        if self._closed.is_set():
+            return
+        self._closed.set()
+        self._thread.join(timeout=2.0)
+        if self.loop is not None:
+            self.loop.stop()
+        for sub in self._subs:
+            sub.undeclare()
+        self.link.close()
+        self.server.stop()
+
+    def __enter__(self) -> Viewer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def tool_rotation(st: ArmState) -> np.ndarray:
+    """Tool orientation of a state as a rotation matrix (3, 3)."""
+    return quat_to_matrix(st.tool_quat)
