@@ -68,7 +68,7 @@ if HAVE_NUMBA:
         for i in numba.prange(n):
             s = 0
             for w in range(n_words):
-                s += _popcount(addresses[i, w] ^ query[w])
+                s += _popcount(addresses[i, w] ^ query[w])  # type: ignore[call-arg]
             out[i] = s
 
     def _hamming_masked_body(addresses, query, masks, weights, out):  # type: ignore[no-untyped-def]
@@ -79,7 +79,7 @@ if HAVE_NUMBA:
             for c in range(n_classes):
                 sc = 0
                 for w in range(n_words):
-                    sc += _popcount((addresses[i, w] ^ query[w]) & masks[c, w])
+                    sc += _popcount((addresses[i, w] ^ query[w]) & masks[c, w])  # type: ignore[call-arg]
                 s += weights[c] * sc
             out[i] = s
 
@@ -88,7 +88,7 @@ if HAVE_NUMBA:
         for i in numba.prange(n):
             s = 0.0
             for j in range(d):
-                diff = addresses[i, j] - query[j]
+                diff = np.float64(addresses[i, j]) - np.float64(query[j])  # in float64
                 s += weights[j] * diff * diff
             out[i] = s
 

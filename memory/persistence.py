@@ -63,7 +63,7 @@ def save_archive(
     _check_arrays(arrays)
     entries, blobs, offset = [], [], 0
     for name, arr in arrays.items():
-        data = np.ascontiguousarray(arr)
+        data = np.asarray(arr, order="C")  # (ascontiguousarray would make 0-d arrays 1-d)
         raw = data.tobytes()
         entries.append(
             {

@@ -282,8 +282,8 @@ class SDM:
 
     def write(self, address: ArrayLike, data: ArrayLike, store: int = 0) -> None:
         """Store ``data`` (n_out,) at ``address`` into content store ``store``."""
-        idx = self._prepare_write(self.space.to_row(address))
-        self.stores[store].write(idx, self._check_data(data))
+        row, value = self.space.to_row(address), self._check_data(data)  # check before changing
+        self.stores[store].write(self._prepare_write(row), value)
 
     def read(
         self, address: ArrayLike, store: int = 0, weights: ArrayLike | None = None

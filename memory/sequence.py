@@ -33,9 +33,30 @@ from telesdm.memory.errors import MemoryInputError
 from telesdm.memory.sdm import SDM
 from telesdm.memory.spaces import BinarySpace, RealSpace
 
-__all__ = ["Completion", "SequenceMemory"]
+__all__ = ["Completion", "SequenceMemory", "locate"]
 
 FORMAT_KIND = "SequenceMemory"
+
+
+def locate(
+    reference: NDArray[np.float64],
+    state: NDArray[np.float64],
+    around: int | None = None,
+    window: int | None = None,
+) -> int:
+    """Index of the reference state nearest to ``state``.
+
+    Args:
+        reference: Array of shape (n_ref, n_features).
+        state: Array of shape (n_features,).
+        around: Search only ``[around - window, around + window]`` (tracking along a path that
+            visits the same states more than once); None searches everything.
+        window: Half-width of the search in samples.
+    """
+    lo, hi = 0, len(reference)
+    if around is not None and window is not None:
+        lo, hi = max(0, around - window), min(len(reference), around + window + 1)
+    return lo + int(np.argmin(np.linalg.norm(reference[lo:hi] - state, axis=1)))
 
 
 @dataclass(frozen=True)
@@ -181,6 +202,7 @@ class SequenceMemory:
             traj: Array of shape (n_steps, n_features): states in time order.
         """
         x = self._states(traj, "traj")
+        contents: NDArray[Any]
         if self.encoder is not None:
             contents = np.stack([self.encoder.encode(s) for s in x])
         else:
@@ -288,14 +310,18 @@ class SequenceMemory:
         max_steps: int,
         *,
         reference: ArrayLike | None = None,
+        start_index: int | None = None,
+        window: int | None = None,
         tol: float = 1e-6,
+        end_tol: float | None = None,
         max_stuck: int = 3,
     ) -> Completion:
         """Iterate predictions from ``history`` to the end of a learnt trajectory.
 
         A prediction error (Sect. 5.2.2) is a prediction of a previous or identical state with
         respect to the current one. With a ``reference`` trajectory (n_ref, n_features) each
-        state is mapped to its nearest reference index and a prediction whose index is not
+        state is mapped to its nearest reference index within ``window`` samples of the current
+        index (:func:`locate`; repeated loops stay apart), and a prediction whose index is not
         ahead of the current index is an error; the run ends at the reference's last state.
         Without one, a prediction within ``tol`` of the current state is a repetition, and one
         nearer to the previous state than to the current is a step back.
@@ -304,46 +330,61 @@ class SequenceMemory:
             history: Cue, array of shape (m, n_features), oldest first.
             max_steps: Most predictions.
             reference: Optional ground-truth trajectory.
+            start_index: Reference index of the cue's last state (default: its nearest).
+            window: Tracking window in samples (default ``len(reference) // 10 + 2``).
             tol: Distance below which two states are identical (units of the features).
+            end_tol: A repetition within this distance of a learnt trajectory's last state is
+                its end (default ``tol``; memories that average several locations settle a
+                fraction of a step before the end and need a larger value).
             max_stuck: Stop after this many consecutive repetitions.
         """
         hist = list(self._states(history, "history"))
         ref = None if reference is None else self._states(reference, "reference")
-        pos = None if ref is None else int(np.argmin(np.linalg.norm(ref - hist[-1], axis=1)))
+        pos = 0
+        if ref is not None:
+            pos = locate(ref, hist[-1]) if start_index is None else int(start_index)
+            window = len(ref) // 10 + 2 if window is None else int(window)
         states: list[NDArray[np.float64]] = []
         errors: list[int] = []
         stopped, stuck = "max_steps", 0
-        for step in range(max_steps):
+        for _ in range(max_steps):
             pred = self._predict_checked(np.asarray(hist[-self.folds :]), None)
             cur = hist[-1]
             repeat = bool(np.linalg.norm(pred - cur) <= tol)
+            if ref is None and repeat and self._near_end(pred, tol if end_tol is None else end_tol):
+                stopped = "end"  # the fixed point at a learnt end: nothing new to add
+                break
             if ref is not None:
-                new_pos = int(np.argmin(np.linalg.norm(ref - pred, axis=1)))
-                error = new_pos <= pos  # type: ignore[operator]
-                pos = max(pos, new_pos)  # type: ignore[type-var]
+                new_pos = locate(ref, pred, around=pos, window=window)
+                error = new_pos <= pos  # a previous or identical state
+                pos = new_pos
             else:
                 back = len(hist) > 1 and np.linalg.norm(pred - hist[-2]) < np.linalg.norm(
                     pred - cur
                 )
                 error = repeat or bool(back)
+            if error:
+                errors.append(len(states))
             states.append(pred)
             hist.append(pred)
-            at_end = (ref is not None and pos == len(ref) - 1) or (
-                repeat
-                and len(self.ends_)
-                and np.min(np.linalg.norm(self.ends_ - pred, axis=1)) <= tol
-            )
-            if at_end:
+            if ref is not None and pos == len(ref) - 1:
                 stopped = "end"
                 break
-            if error:
-                errors.append(step)
             stuck = stuck + 1 if repeat else 0
             if stuck >= max_stuck:
                 stopped = "stuck"
                 break
         arr = np.asarray(states).reshape(len(states), self.n_features)
         return Completion(arr, stopped, errors[0] if errors else None, tuple(errors))
+
+    def _near_end(self, state: NDArray[np.float64], end_tol: float) -> bool:
+        """True if ``state`` lies within ``end_tol`` of the last state of a learnt trajectory."""
+        if len(self.ends_) == 0:
+            return False
+        ends = self.ends_
+        if self.encoder is not None:  # compare on the quantisation grid
+            ends = np.stack([self.encoder.decode(self.encoder.encode(e)) for e in ends])
+        return bool(np.min(np.linalg.norm(ends - state, axis=1)) <= end_tol)
 
     # -- persistence ------------------------------------------------------------------------------------
     def state_dict(self) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:

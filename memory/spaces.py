@@ -14,6 +14,7 @@ partial cues and the field / modality weighting of Sect. 8.2.3 (Eq. 8.4).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -130,7 +131,7 @@ class BinarySpace:
         self,
         rows: NDArray[np.uint64],
         query: NDArray[np.uint64],
-        masks: tuple[NDArray[np.uint64], NDArray[np.float64]] | None = None,
+        masks: Any = None,
     ) -> NDArray[np.float64] | NDArray[np.int32]:
         """Distances from ``query`` (n_words,) to ``rows`` (n, n_words): shape (n,)."""
         if masks is None:
@@ -143,7 +144,7 @@ class BinarySpace:
         self,
         rows: NDArray[np.uint64],
         query: NDArray[np.uint64],
-        masks: tuple[NDArray[np.uint64], NDArray[np.float64]] | None = None,
+        masks: Any = None,
     ) -> NDArray[np.float64] | NDArray[np.int32]:
         """Monotone distance keys used for selection: for Hamming, the distances themselves."""
         return self.distances(rows, query, masks)
@@ -229,7 +230,7 @@ class RealSpace:
         self,
         rows: NDArray[np.floating],
         query: NDArray[np.floating],
-        masks: NDArray[np.float64] | None = None,
+        masks: Any = None,
     ) -> NDArray[np.float64]:
         """Euclidean distances from ``query`` (n_dims,) to ``rows`` (n, n_dims): shape (n,)."""
         return np.sqrt(sq_euclidean_distances(rows, query, masks, backend=self.backend))
@@ -238,7 +239,7 @@ class RealSpace:
         self,
         rows: NDArray[np.floating],
         query: NDArray[np.floating],
-        masks: NDArray[np.float64] | None = None,
+        masks: Any = None,
     ) -> NDArray[np.float64]:
         """Squared distances: monotone in the distance, without the square root."""
         return sq_euclidean_distances(rows, query, masks, backend=self.backend)
