@@ -411,7 +411,10 @@ class RobotServer:
             with self._pending_lock:
                 cmd, self._pending = self._pending, None
             if cmd is not None:
+                # Reflect the command at once (cmd_seq, q_cmd); the physics catches up after.
                 self._apply(cmd, now)
+                self._supervise(now, watchdog=True)
+                self._publish()
             changed = self._supervise(now, watchdog=True)
             due = int((now - t0) * cfg.physics_hz) - steps_done
             if due > max_catch_up:
@@ -421,7 +424,7 @@ class RobotServer:
             if due > 0:
                 self.sim.step(due)
                 steps_done += due
-            if periodic or cmd is not None or changed:
+            if (periodic and cmd is None) or changed:
                 self._publish()
             if periodic:
                 work = time.perf_counter() - now

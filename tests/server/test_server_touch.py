@@ -53,7 +53,7 @@ class Arm:
         self.move_to(pre.q)
         seen, q = [], pre.q
         for s in np.linspace(-0.06, 0.015, 26):
-            q = self.ik.track(point + s * direction, rot, q_init=q).q
+            q = self.ik.solve(point + s * direction, rot, q_init=q).q  # warm: first try converges
             for _ in range(3):
                 st = self.link.step(q)
                 seen.append((st.touched, st.side))
