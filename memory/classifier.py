@@ -32,7 +32,7 @@ import numpy as np
 from telesdm.errors import NotFittedError
 from telesdm.memory.intent_calibration import Calibration, KeyframeRecord, fit_calibration
 from telesdm.memory.intent_errors import IntentInputError, UnknownTaskError
-from telesdm.memory.intent_features import Blocks, Scaler, keyframes
+from telesdm.memory.intent_features import Blocks, Scaler, block_path_lengths, keyframes
 from telesdm.memory.intent_memory import TaskMemory
 from telesdm.memory.tracker import Estimate, IntentTracker, Trace
 
@@ -177,12 +177,15 @@ class MultiSDMClassifier:
         window = self.smoothing * median_len
         self.alpha_ = float(2.0 / (window + 1.0)) if window > 1.0 else 1.0
         w = self.blocks_.feature_weights()
-        paths = [_path_length(self.scaler_.transform(t), w) for t in trajs]
-        self.step_ = max(float(np.median(paths)) / self.n_keyframes, 1e-9)
+        cols = self.blocks_.columns
+        paths = np.array([block_path_lengths(self.scaler_.transform(t), w, cols) for t in trajs])
+        self.step_ = np.maximum(np.median(paths, axis=0) / self.n_keyframes, 1e-9)  # per block
 
     def _keyframes(self, traj: np.ndarray) -> np.ndarray:
         z = self.scaler_.transform(traj)
-        return keyframes(z, self.step_, self.alpha_, self.blocks_.feature_weights())
+        return keyframes(
+            z, self.step_, self.alpha_, self.blocks_.feature_weights(), self.blocks_.columns
+        )
 
     def _new_memory(self, cols: tuple[int, ...], k: int) -> TaskMemory:
         return TaskMemory(
@@ -321,6 +324,7 @@ class MultiSDMClassifier:
 
     def predict(self, X: Sequence[np.ndarray]) -> np.ndarray:
         """``classes_[argmax(predict_proba(X))]``, array of shape (len(X),)."""
+        self._check_fitted()
         return np.asarray(self.classes_[np.argmax(self.predict_proba(X), axis=1)])
 
     def novelty(self, X: Sequence[np.ndarray]) -> np.ndarray:
@@ -354,7 +358,14 @@ class MultiSDMClassifier:
             raise UnknownTaskError(label, list(self.classes_))
         steps = max_steps if max_steps is not None else 3 * self.n_keyframes
         z = self.scaler_.transform(prefix)
-        kf = keyframes(z, self.step_, self.alpha_, self.blocks_.feature_weights(), close=False)
+        kf = keyframes(
+            z,
+            self.step_,
+            self.alpha_,
+            self.blocks_.feature_weights(),
+            self.blocks_.columns,
+            close=False,
+        )
         if np.any(kf[-1] != z[-1]):
             kf = np.concatenate([kf, z[-1:]], axis=0)  # start from the current state itself
         parts = [

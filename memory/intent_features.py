@@ -31,7 +31,7 @@ import numpy as np
 
 from telesdm.memory.intent_errors import IntentInputError
 
-__all__ = ["ARM_BLOCKS", "Blocks", "Keyframer", "Scaler", "keyframes"]
+__all__ = ["ARM_BLOCKS", "Blocks", "Keyframer", "Scaler", "block_path_lengths", "keyframes"]
 
 ARM_BLOCKS: dict[str, tuple[int, ...]] = {
     "joints": tuple(range(0, 6)),
@@ -139,20 +139,41 @@ class Scaler:
 class Keyframer:
     """Streaming low-pass filter and arc-length resampler (one per trajectory).
 
+    Every modality block has its own keyframe step; a new keyframe is emitted as soon as any
+    taking part block has moved by its step since the last keyframe. Masking a block therefore
+    leaves the keyframes of the other blocks as they were during training.
+
     Args:
-        step: Weighted distance between consecutive keyframes (scaled units).
+        step: Keyframe step per block, array of shape (n_blocks,) (scaled units).
         alpha: EMA factor in (0, 1]; 1 = no filtering.
-        weights: Per-column weights used for the distance, array of shape (n_features,)
-            (zero for masked columns). Block weights are applied here, not in the memories.
+        weights: Per-column block weights, array of shape (n_features,) (zero for masked
+            columns), as :meth:`Blocks.feature_weights`.
+        columns: The columns of every block.
     """
 
-    def __init__(self, step: float, alpha: float, weights: np.ndarray) -> None:
-        self.step = float(step)
+    def __init__(
+        self,
+        step: np.ndarray,
+        alpha: float,
+        weights: np.ndarray,
+        columns: Sequence[Sequence[int]],
+    ) -> None:
+        self.step = np.asarray(step, dtype=float)
         self.alpha = float(alpha)
         self.weights = np.asarray(weights, dtype=float)
+        n = len(self.weights)
+        self._block = np.zeros(n, dtype=np.int64)  # block index of every column
+        for b, cols in enumerate(columns):
+            self._block[list(cols)] = b
+        self._inv_step = np.where(self.step > 0, 1.0 / np.maximum(self.step, 1e-300), 0.0)
         self._y: np.ndarray | None = None
         self._last: np.ndarray | None = None
         self.path_length = 0.0
+
+    def _ratio(self, delta: np.ndarray) -> tuple[float, float]:
+        sq = (self.weights * delta) ** 2  # (n_features,)
+        per_block = np.sqrt(np.bincount(self._block, sq, minlength=len(self.step)))
+        return float(np.max(per_block * self._inv_step)), float(np.sqrt(sq.sum()))
 
     def push(self, z: np.ndarray) -> np.ndarray | None:
         """Feed one scaled sample (n_features,); return a keyframe (n_features,) or ``None``."""
@@ -162,9 +183,9 @@ class Keyframer:
             return self._y.copy()
         self._y += self.alpha * (z - self._y)
         assert self._last is not None
-        d = float(np.sqrt(np.sum((self.weights * (self._y - self._last)) ** 2)))
-        if d >= self.step:
-            self.path_length += d
+        ratio, dist = self._ratio(self._y - self._last)
+        if ratio >= 1.0:
+            self.path_length += dist
             self._last = self._y.copy()
             return self._y.copy()
         return None
@@ -176,27 +197,39 @@ class Keyframer:
 
 
 def keyframes(
-    z: np.ndarray, step: float, alpha: float, weights: np.ndarray, close: bool = True
+    z: np.ndarray,
+    step: np.ndarray,
+    alpha: float,
+    weights: np.ndarray,
+    columns: Sequence[Sequence[int]],
+    close: bool = True,
 ) -> np.ndarray:
     """Keyframes of a whole scaled trajectory, array of shape (n_keyframes, n_features).
 
     Args:
         z: Scaled trajectory, array of shape (n_steps, n_features).
-        step, alpha, weights: As :class:`Keyframer`.
-        close: Append the filtered last sample if it is not already the last keyframe (the
-            learnt end of the task; training uses it, online tracking does not).
+        step, alpha, weights, columns: As :class:`Keyframer`.
+        close: Let the filter settle on the last sample and end exactly there (the learnt end
+            of the task; training uses it, online tracking does not).
     """
-    kf = Keyframer(step, alpha, weights)
+    kf = Keyframer(step, alpha, weights, columns)
     out = [k for k in (kf.push(row) for row in z) if k is not None]
     if close:
-        # Let the filter settle on the final sample, then end exactly there.
         for _ in range(int(np.ceil(np.log(1e-3) / np.log(max(1e-9, 1.0 - alpha)))) + 1):
             k = kf.push(z[-1])
             if k is not None:
                 out.append(k)
         last = np.asarray(z[-1], dtype=float)
-        if np.sqrt(np.sum((weights * (last - out[-1])) ** 2)) > 1e-3 * step:
+        if kf._ratio(last - out[-1])[0] > 1e-3:
             out.append(last.copy())
         else:
             out[-1] = last.copy()
     return np.asarray(out)
+
+
+def block_path_lengths(
+    z: np.ndarray, weights: np.ndarray, columns: Sequence[Sequence[int]]
+) -> np.ndarray:
+    """Weighted arc length of each block of a scaled trajectory, shape (n_blocks,)."""
+    d = np.diff(z, axis=0) * weights
+    return np.array([float(np.sum(np.linalg.norm(d[:, list(c)], axis=1))) for c in columns])

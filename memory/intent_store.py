@@ -77,7 +77,7 @@ def save_classifier(clf: MultiSDMClassifier, path: str | os.PathLike[str]) -> No
             "columns": [list(c) for c in clf.blocks_.columns],
             "weights": list(clf.blocks_.weights),
         },
-        "step": clf.step_,
+        "step": [float(v) for v in clf.step_],
         "alpha": clf.alpha_,
         "calibration": clf.calibration_.to_meta(),
         "memories": memories,
@@ -104,7 +104,7 @@ def load_classifier(path: str | os.PathLike[str]) -> MultiSDMClassifier:
         clf.scaler_ = Scaler(
             arrays["scaler_center"], arrays["scaler_scale"], arrays["scaler_block_scale"]
         )
-        clf.step_ = float(meta["step"])
+        clf.step_ = np.asarray(meta["step"], dtype=float)
         clf.alpha_ = float(meta["alpha"])
         clf.calibration_ = Calibration.from_meta(meta["calibration"])
         clf.classes_ = np.array(meta["classes"], dtype=object)

@@ -125,7 +125,7 @@ class IntentTracker:
         # Scaled features already carry 1/sqrt(block width): apply the block weight only.
         self._err_w = clf.blocks_.feature_weights(mask)
         self._last_err_done: np.ndarray | None = None
-        self._kf = Keyframer(clf.step_, clf.alpha_, self._err_w)
+        self._kf = Keyframer(clf.step_, clf.alpha_, self._err_w, clf.blocks_.columns)
         self._history: list[np.ndarray] = []
         n = len(self.classes)
         self._theta = np.zeros(n)  # Eq. 7.1 numerator per class (absolute error)

@@ -1,0 +1,178 @@
+"""MultiSDMClassifier: scikit-learn API laws, online tracking, unknown tasks, completion."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from telesdm.errors import NotFittedError
+from telesdm.memory.classifier import MultiSDMClassifier
+from telesdm.memory.intent_errors import IntentInputError, UnknownTaskError
+from telesdm.memory.intent_synthetic import make_tasks, task_goals
+
+
+@pytest.fixture(scope="module")
+def data() -> tuple[list[np.ndarray], np.ndarray, list[np.ndarray], np.ndarray]:
+    X, y = make_tasks(8, seed=0)
+    Xt, yt = make_tasks(4, seed=1, skill=1.3)
+    return X, y, Xt, yt
+
+
+@pytest.fixture(scope="module")
+def clf(data) -> MultiSDMClassifier:
+    X, y, _, _ = data
+    return MultiSDMClassifier(seed=0).fit(X, y)
+
+
+def test_fitted_attributes(clf, data) -> None:
+    X, y, _, _ = data
+    assert list(clf.classes_) == sorted(set(y))  # first-seen order, here sorted
+    assert clf.n_features_in_ == 6
+    assert set(clf.memories_) == set(clf.classes_)
+    assert clf.calibration_.n_trajectories == len(X)
+    assert 0.5 < clf.calibration_.commit_threshold < 1.0
+
+
+def test_not_fitted_and_bad_input() -> None:
+    with pytest.raises(NotFittedError):
+        MultiSDMClassifier().predict([np.zeros((5, 3))])
+    with pytest.raises(IntentInputError):
+        MultiSDMClassifier().fit([np.zeros((5, 3)), np.zeros((5, 4))], ["a", "b"])
+    with pytest.raises(IntentInputError):
+        MultiSDMClassifier().fit([np.zeros((5, 3))], ["a", "b"])
+    with pytest.raises(IntentInputError):
+        MultiSDMClassifier().fit([np.full((5, 3), np.nan)], ["a"])
+
+
+def test_full_trajectories_are_classified(clf, data) -> None:
+    _, _, Xt, yt = data
+    assert np.mean(clf.predict(Xt) == yt) >= 0.95
+
+
+def test_predict_is_argmax_of_proba(clf, data) -> None:
+    _, _, Xt, _ = data
+    prefixes = [x[: len(x) // 2] for x in Xt]
+    proba = clf.predict_proba(prefixes)
+    assert proba.shape == (len(Xt), len(clf.classes_))
+    np.testing.assert_allclose(proba.sum(axis=1), 1.0, atol=1e-9)
+    assert (clf.predict(prefixes) == clf.classes_[np.argmax(proba, axis=1)]).all()
+
+
+@settings(deadline=None, max_examples=15)
+@given(i=st.integers(0, 19), frac=st.floats(0.0, 1.0))
+def test_proba_on_any_prefix_sums_to_one(clf, data, i: int, frac: float) -> None:
+    _, _, Xt, _ = data
+    x = Xt[i]
+    n = max(1, int(frac * len(x)))
+    p = clf.predict_proba([x[:n]])[0]
+    assert np.all(p >= 0) and abs(p.sum() - 1.0) < 1e-9
+
+
+def test_tracker_matches_predict_proba(clf, data) -> None:
+    _, _, Xt, _ = data
+    tracker = clf.tracker()
+    for row in Xt[3]:
+        est = tracker.update(row)
+    np.testing.assert_allclose(est.proba, clf.predict_proba([Xt[3]])[0])
+    assert est.label == clf.predict([Xt[3]])[0]
+    assert abs(est.belief.sum() - 1.0) < 1e-9  # Eq. 8.5 sums to one
+    assert 0.0 <= est.progress <= 1.0 and est.n_samples == len(Xt[3])
+    with pytest.raises(IntentInputError):
+        tracker.update(np.zeros(5))
+
+
+def test_decided_commits_are_right(clf, data) -> None:
+    _, _, Xt, yt = data
+    commits = 0
+    for x, label in zip(Xt, yt, strict=True):
+        trace = clf.trace(x)
+        idx = np.flatnonzero(trace.decided)
+        if len(idx):
+            commits += 1
+            assert clf.classes_[trace.labels[idx[0]]] == label
+    assert commits >= len(Xt) // 2
+
+
+def test_fit_resets(data) -> None:
+    X, y, _, _ = data
+    clf = MultiSDMClassifier().fit(X, y)
+    keep = y != "task_4"
+    clf.fit([x for x, k in zip(X, keep, strict=True) if k], y[keep])
+    assert "task_4" not in clf.classes_
+
+
+def test_partial_fit_adds_a_task_without_touching_the_others(data) -> None:
+    X, y, Xt, _ = data
+    old = y != "task_4"
+    clf = MultiSDMClassifier(seed=0).fit([x for x, k in zip(X, old, strict=True) if k], y[old])
+    before = clf.tracker()
+    for row in Xt[0]:
+        e_before = before.update(row)
+    clf.partial_fit([x for x, k in zip(X, old, strict=True) if not k][:3], ["task_4"] * 3)
+    assert list(clf.classes_)[-1] == "task_4"
+    after = clf.tracker()
+    for row in Xt[0]:
+        e_after = after.update(row)
+    np.testing.assert_allclose(e_after.errors[:4], e_before.errors)  # the rest is untouched
+    new_task = [
+        x for x, lab in zip(Xt, make_tasks(4, seed=1, skill=1.3)[1], strict=True) if lab == "task_4"
+    ]
+    assert np.mean(clf.predict(new_task) == "task_4") >= 0.75
+
+
+@settings(deadline=None, max_examples=6)
+@given(n_features=st.integers(2, 9), seed=st.integers(0, 50))
+def test_any_number_of_features(n_features: int, seed: int) -> None:
+    X, y = make_tasks(4, n_tasks=3, n_features=n_features, seed=seed)
+    clf = MultiSDMClassifier(seed=seed).fit(X, y)
+    assert clf.n_features_in_ == n_features
+    assert np.mean(clf.predict(X) == y) >= 0.9
+
+
+def test_unknown_task_is_rejected(data) -> None:
+    X, y, Xt, yt = data
+    known = y != "task_0"
+    clf = MultiSDMClassifier(seed=0).fit([x for x, k in zip(X, known, strict=True) if k], y[known])
+    # A task to a goal unlike all the learnt ones.
+    far = task_goals(5)[0] + np.array([0.0, -0.6, 0.7, 0.5, -0.5, 0.4])
+    Xn, _ = make_tasks(4, n_tasks=1, goals=far[None], seed=3)
+    assert np.mean(clf.is_unknown(Xn)) >= 0.75
+    known_test = [x for x, lab in zip(Xt, yt, strict=True) if lab != "task_0"]
+    assert np.mean(clf.is_unknown(known_test)) <= 0.1
+
+
+def test_modality_mask(data) -> None:
+    X, y, Xt, yt = data
+
+    # A second, smooth modality (a "tool pose" of the joints); at test time it is broken.
+    def tool(x: np.ndarray) -> np.ndarray:
+        return np.stack([np.cos(x[:, 0]), np.sin(x[:, 1] + x[:, 2]), x[:, 3] * x[:, 4]], axis=1)
+
+    rng = np.random.default_rng(0)
+    both = [np.concatenate([x, tool(x)], axis=1) for x in X]
+    blocks = {"joints": range(6), "tool": range(6, 9)}
+    clf = MultiSDMClassifier(blocks=blocks, weights={"tool": 2.0}, seed=0).fit(both, y)
+    test = [np.concatenate([x, rng.normal(size=(len(x), 3))], axis=1) for x in Xt]
+    proba = []
+    for x in test:
+        tr = clf.tracker(mask=["joints"])
+        for row in x:
+            est = tr.update(row)
+        proba.append(est.label)
+    assert np.mean(np.array(proba) == yt) >= 0.9
+    with pytest.raises(IntentInputError):
+        clf.tracker(mask=["nope"])
+
+
+def test_complete_reaches_the_learnt_end(clf, data) -> None:
+    _, _, Xt, yt = data
+    goals = task_goals(5)
+    for x, label in list(zip(Xt, yt, strict=True))[::4]:
+        rest = clf.complete(x[: len(x) // 2], label)
+        k = int(str(label).split("_")[1])
+        assert rest.shape[1] == 6 and len(rest) >= 2
+        assert np.max(np.abs(rest[-1] - goals[k])) < 0.1
+    with pytest.raises(UnknownTaskError):
+        clf.complete(Xt[0][:10], "no_such_task")
