@@ -145,6 +145,7 @@ def run_pink(
 ) -> Run:
     """pink: one FrameTask + ConfigurationLimit, QP steps until the tolerances or the budget."""
     import pink
+    from pink.exceptions import PinkError
     from pink.limits import ConfigurationLimit
     from pink.tasks import FrameTask
 
@@ -152,6 +153,7 @@ def run_pink(
     task = FrameTask(model.tip_frame, position_cost=1.0, orientation_cost=1.0)
     limits = [ConfigurationLimit(pm)]
     conf = pink.Configuration(pm, pm.createData(), q_start.copy())
+    errors = 0
     n = len(targets)
     ok, ms, iters, lim = np.zeros(n, bool), np.zeros(n), np.zeros(n), np.zeros(n, bool)
     for k, target in enumerate(targets):
@@ -167,7 +169,11 @@ def run_pink(
                 and rotation_angle(pose.rotation, target.rotation) <= rot_tol_rad
             ):
                 break
-            velocity = pink.solve_ik(conf, [task], 1.0, solver="daqp", limits=limits)
+            try:
+                velocity = pink.solve_ik(conf, [task], 1.0, solver="daqp", limits=limits)
+            except PinkError:  # e.g. NoSolutionFound: an infeasible QP at a joint limit
+                errors += 1
+                break
             conf.integrate_inplace(velocity, 1.0)
             it += 1
         ms[k] = 1e3 * (time.perf_counter() - t0)
@@ -175,6 +181,8 @@ def run_pink(
         ok[k] = check(model, q, target)
         iters[k] = it
         lim[k] = model.within_limits(q, atol=1e-9)
+    if errors:
+        print(f"({name}: pink raised on {errors} targets; counted as failures)")
     return Run(name, ok, ms, iters, lim)
 
 

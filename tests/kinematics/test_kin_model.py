@@ -172,3 +172,15 @@ def test_clip_and_within_limits(pa10: RobotModel) -> None:
     assert not pa10.within_limits(q)
     np.testing.assert_array_equal(pa10.clip(q), pa10.q_max)
     np.testing.assert_allclose(pa10.fk_pose(pa10.q_home)[:3, 3], pa10.fk(pa10.q_home)[0])
+
+
+def test_kinematics_imports_neither_zenoh_nor_msgpack() -> None:
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, telesdm.kinematics; "
+        "bad = [m for m in ('zenoh', 'msgpack') if m in sys.modules]; "
+        "assert not bad, bad"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
