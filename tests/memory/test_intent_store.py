@@ -1,0 +1,64 @@
+"""Persistence of the classifier: round trip, corrupt files refused, the last good copy kept."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from telesdm.memory import CorruptMemoryFile
+from telesdm.memory.classifier import MultiSDMClassifier
+from telesdm.memory.intent_store import MemoryStore, load_classifier, save_classifier
+from telesdm.memory.intent_synthetic import make_tasks
+
+
+@pytest.fixture(scope="module")
+def fitted() -> tuple[MultiSDMClassifier, list[np.ndarray]]:
+    X, y = make_tasks(5, n_tasks=3, seed=2)
+    Xt, _ = make_tasks(2, n_tasks=3, seed=3)
+    return MultiSDMClassifier(seed=0).fit(X, y), Xt
+
+
+def test_round_trip_is_the_identity(tmp_path, fitted) -> None:
+    clf, Xt = fitted
+    save_classifier(clf, tmp_path / "m.tsdm")
+    back = load_classifier(tmp_path / "m.tsdm")
+    assert list(back.classes_) == list(clf.classes_)
+    assert back.get_params() == clf.get_params()
+    assert back.calibration_ == clf.calibration_
+    prefixes = [x[: len(x) * 2 // 3] for x in Xt]
+    np.testing.assert_array_equal(back.predict_proba(prefixes), clf.predict_proba(prefixes))
+    np.testing.assert_array_equal(back.complete(Xt[0][:20]), clf.complete(Xt[0][:20]))
+    # Learning continues after a restart.
+    back.learn(Xt[1], "task_1")
+    assert back.memories_["task_1"][0].n_learnt == clf.memories_["task_1"][0].n_learnt + 1
+
+
+@pytest.mark.parametrize("damage", ["truncate", "flip", "garbage"])
+def test_corrupt_file_is_refused(tmp_path, fitted, damage: str) -> None:
+    clf, _ = fitted
+    path = tmp_path / "m.tsdm"
+    save_classifier(clf, path)
+    blob = bytearray(path.read_bytes())
+    if damage == "truncate":
+        blob = blob[: len(blob) // 2]
+    elif damage == "flip":
+        blob[len(blob) // 2] ^= 0xFF
+    else:
+        blob = bytearray(b"not a memory at all")
+    path.write_bytes(bytes(blob))
+    with pytest.raises(CorruptMemoryFile):
+        load_classifier(path)
+
+
+def test_store_keeps_the_last_good_copy(tmp_path, fitted) -> None:
+    clf, Xt = fitted
+    store = MemoryStore(tmp_path / "intent" / "memory.tsdm")
+    assert store.load() is None and not store.exists()
+    store.save(clf)
+    assert store.good.exists()
+    store.path.write_bytes(store.path.read_bytes()[:100])  # the file gets corrupted
+    back = store.load()
+    assert back is not None and list(back.classes_) == list(clf.classes_)
+    assert store.corrupt.exists()  # refused and moved aside
+    assert load_classifier(store.path).calibration_ == clf.calibration_  # restored from good
+    np.testing.assert_array_equal(back.predict_proba(Xt[:2]), clf.predict_proba(Xt[:2]))
