@@ -110,13 +110,14 @@ class IKSolver(ABC):
             raw = self._attempt(start, pos, rot, use_rot, self.max_iters)
             iterations += raw[3]
             restarts = attempt
-            if best is None or self._score(raw) < self._score(best):
+            if best is None or self._score(raw, use_rot) < self._score(best, use_rot):
                 best = raw
             if self._converged(best, use_rot):
                 break
             if t_end is not None and time.perf_counter() > t_end:
                 break
         assert best is not None
+        self._q_prev = None  # a jump: the next track() must not extrapolate across it
         return self._result(best, use_rot, iterations, restarts)
 
     def track(
@@ -182,14 +183,11 @@ class IKSolver(ABC):
     def _random_start(self) -> np.ndarray:
         return self.model.random_configurations(self._rng, 1)[0]
 
-    def _score(self, raw: _Raw) -> float:
-        """Lexicographic-ish ranking: converged results first, then the weighted error."""
-        return raw[1] + self.rot_tol_rad_weight * raw[2]
-
-    @property
-    def rot_tol_rad_weight(self) -> float:
-        """Metres per radian when comparing results (position tolerance / rotation tolerance)."""
-        return self.pos_tol_m / self.rot_tol_rad
+    def _score(self, raw: _Raw, use_rot: bool) -> tuple[bool, float]:
+        """Ranking of attempts (lower is better): converged ones first, then by the error, with
+        orientation weighted by pos_tol_m / rot_tol_rad metres per radian."""
+        error = raw[1] + self.pos_tol_m / self.rot_tol_rad * raw[2]
+        return (not self._converged(raw, use_rot), error)
 
     def _converged(self, raw: _Raw, use_rot: bool) -> bool:
         return raw[1] <= self.pos_tol_m and (not use_rot or raw[2] <= self.rot_tol_rad)

@@ -104,6 +104,20 @@ def test_track_defaults_to_the_last_solution_and_keeps_redundant_joints() -> Non
     assert np.linalg.norm(res2.q - res.q) < 0.02
 
 
+def test_track_after_solve_starts_from_the_solution_without_extrapolating() -> None:
+    ik = GradientDescentIK(MODEL, seed=0)
+    pos, _ = MODEL.fk(MODEL.q_home)
+    ik.track(pos + np.array([0.01, 0.0, 0.0]))
+    ik.track(pos + np.array([0.02, 0.0, 0.0]))
+    q_far = MODEL.q_home + np.array([1.0, -0.3, 0.5, 1.0, 0.5, -1.0])
+    target, target_rot = MODEL.fk(q_far)
+    solved = ik.solve(target, target_rot)
+    assert solved.converged and ik.q_last is solved.q
+    res = ik.track(target, target_rot)  # same target: nothing to do, no jump
+    assert res.converged and res.iterations == 0
+    np.testing.assert_array_equal(res.q, solved.q)
+
+
 @settings(max_examples=40, deadline=None)
 @given(
     st.tuples(*[st.floats(-2.2, 2.2) for _ in range(3)]),
