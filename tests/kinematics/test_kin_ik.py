@@ -16,6 +16,7 @@ from telesdm.kinematics import (
     IKSolver,
     InvalidInputError,
     RobotModel,
+    quat_to_matrix,
 )
 from telesdm.kinematics.rotations import rotation_angle
 
@@ -134,6 +135,26 @@ def test_outputs_within_limits_and_unreachable_targets_end_closest(
     reach = 0.45 + 0.48 + 0.07 + 0.10  # from the shoulder, m
     if np.linalg.norm(target_pos - [0.0, 0.0, 0.317]) > reach + 1e-3:  # certainly unreachable
         assert not res.converged
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    st.tuples(*[st.floats(-2.0, 2.0) for _ in range(3)]),
+    st.tuples(*[st.floats(-1.0, 1.0) for _ in range(4)]).filter(
+        lambda v: sum(x * x for x in v) > 1e-3
+    ),
+)
+def test_pose_targets_anywhere_give_outputs_within_limits_with_true_errors(
+    target: tuple[float, float, float], quat: tuple[float, float, float, float]
+) -> None:
+    rot = quat_to_matrix(np.array(quat))
+    ik = GradientDescentIK(MODEL, GDConfig(n_restarts=3), seed=0)
+    res = ik.solve(np.array(target), rot)
+    assert MODEL.within_limits(res.q)
+    reached, reached_rot = MODEL.fk(res.q)
+    assert res.pos_err_m == pytest.approx(np.linalg.norm(reached - np.array(target)), abs=1e-9)
+    assert res.rot_err_rad == pytest.approx(rotation_angle(reached_rot, rot), abs=1e-6)
+    assert res.converged == (res.pos_err_m <= 1e-4 and res.rot_err_rad <= 1e-3)
 
 
 @settings(max_examples=25, deadline=None)
