@@ -37,7 +37,14 @@ from typing import Any, Literal
 import numpy as np
 
 from telesdm.errors import ConfigError
-from telesdm.server.bus import DEFAULT_ENDPOINT, BusConfig, new_client_id, open_session, zenoh
+from telesdm.server.bus import (
+    DEFAULT_ENDPOINT,
+    REALTIME_TUNING,
+    BusConfig,
+    new_client_id,
+    open_session,
+    zenoh,
+)
 from telesdm.server.health import LoopStats
 from telesdm.server.lease import LeaseManager
 from telesdm.server.protocol import (
@@ -60,6 +67,9 @@ from telesdm.server.sim import DEFAULT_Q_HOME, ArmSim
 __all__ = ["RobotServer", "ServerConfig", "main"]
 
 log = logging.getLogger(__name__)
+
+HEALTH_LOG_PERIOD_S = 10.0
+"""Health figures are published every ``health_period_s`` and logged at INFO this often."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -163,6 +173,7 @@ class RobotServer:
         self._held = False
         self._last_cmd_t = 0.0
         self._epoch = -1
+        self._next_health_log = 0.0
         self._info_payload = encode(
             RobotInfo(
                 robot=cfg.bus.robot,
@@ -205,7 +216,8 @@ class RobotServer:
             bus = self.cfg.bus
             if not bus.listen and not bus.connect:
                 bus = bus.with_endpoints(listen=(DEFAULT_ENDPOINT,))
-            self._session = open_session(bus)
+            tuning = REALTIME_TUNING if bus.zenoh_config is None else None
+            self._session = open_session(bus, tuning)
         s, k = self._session, self.keys
         congestion = (
             zenoh.CongestionControl.BLOCK
@@ -517,7 +529,24 @@ class RobotServer:
         figures["sim_time_s"] = self.sim.steps * self.sim.dt
         msg = self._health(figures)
         self._health_pub.put(encode(msg))
-        log.debug("health %s %s", msg.counters, figures)
+        now = time.monotonic()
+        if now >= self._next_health_log:
+            self._next_health_log = now + HEALTH_LOG_PERIOD_S
+            c = msg.counters
+            log.info(
+                "health: mode=%s states=%d (%.0f/s) accepted=%d rejected=%s overruns=%d "
+                "jitter p99=%.3f ms loop cpu=%.0f%%",
+                self.mode,
+                c.get("states_published", 0),
+                figures.get("state_rate_hz", 0.0),
+                c.get("accepted", 0),
+                self.counters.rejected() or "{}",
+                c.get("overruns", 0),
+                figures.get("publish_jitter_p99_ms", 0.0),
+                figures.get("loop_cpu_percent", 0.0),
+            )
+        else:
+            log.debug("health %s %s", msg.counters, figures)
 
     # -- direct access (same process) -------------------------------------------------------
 

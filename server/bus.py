@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 import logging
 import secrets
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -28,11 +29,27 @@ import zenoh
 
 from telesdm.errors import ConfigError
 
-__all__ = ["DEFAULT_ENDPOINT", "BusConfig", "make_zenoh_config", "open_session", "zenoh"]
+__all__ = [
+    "DEFAULT_ENDPOINT",
+    "REALTIME_TUNING",
+    "BusConfig",
+    "make_zenoh_config",
+    "open_session",
+    "zenoh",
+]
 
 log = logging.getLogger(__name__)
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+
+REALTIME_TUNING: dict[str, str] = {
+    # Express messages take one queue slot each; Zenoh's default of 2 slots per priority drops
+    # states as soon as the transmit thread is starved for two periods (seen on a loaded
+    # 2-core machine with 10 observers). 16 is Zenoh's maximum.
+    "transport/link/tx/queue/size/real_time": "16",
+}
+"""Zenoh settings for a session that publishes the state stream (the robot server applies
+them to its own session unless a ``--zenoh-config`` file is given)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -84,8 +101,14 @@ class BusConfig:
         )
 
 
-def make_zenoh_config(cfg: BusConfig) -> zenoh.Config:
-    """Translate a :class:`BusConfig` into a ``zenoh.Config``."""
+def make_zenoh_config(cfg: BusConfig, overrides: Mapping[str, str] | None = None) -> zenoh.Config:
+    """Translate a :class:`BusConfig` into a ``zenoh.Config``.
+
+    Args:
+        cfg: The bus settings.
+        overrides: Extra Zenoh settings, key path -> JSON5 value (e.g. :data:`REALTIME_TUNING`),
+            applied last.
+    """
     if cfg.zenoh_config is not None:
         try:
             zcfg = zenoh.Config.from_file(str(cfg.zenoh_config))
@@ -105,13 +128,21 @@ def make_zenoh_config(cfg: BusConfig) -> zenoh.Config:
     if cfg.listen or not from_file:
         # In peer mode the default listen endpoint binds every interface: be explicit.
         zcfg.insert_json5("listen/endpoints", json.dumps(list(cfg.listen)))
+    for key, value in (overrides or {}).items():
+        try:
+            zcfg.insert_json5(key, value)
+        except Exception as exc:  # zenoh's ZError names the bad key
+            raise ConfigError(f"zenoh:{key}", value, str(exc)) from exc
     return zcfg
 
 
-def open_session(cfg: BusConfig) -> zenoh.Session:
+def open_session(cfg: BusConfig, overrides: Mapping[str, str] | None = None) -> zenoh.Session:
     """Open a Zenoh session. Use it as a context manager (or ``close()`` it): a session with
-    callback subscribers left open keeps the interpreter from exiting."""
-    zcfg = make_zenoh_config(cfg)
+    callback subscribers left open keeps the interpreter from exiting.
+
+    ``overrides``: extra Zenoh settings, as in :func:`make_zenoh_config`.
+    """
+    zcfg = make_zenoh_config(cfg, overrides)
     try:
         session = zenoh.open(zcfg)
     except Exception as exc:

@@ -9,7 +9,7 @@ thesis' transmission protocol does (App. B.1: package type, manipulator id, coun
 
 Decoding is strict: :func:`decode` refuses oversized payloads, unknown versions or types,
 missing or mistyped fields, arrays of the wrong length and non-finite values by raising
-:class:`ProtocolError`, whose ``reason`` is one of :data:`REJECT_REASONS`'s keys' vocabulary.
+:class:`ProtocolError`, whose ``reason`` is one of :data:`DECODE_REASONS`.
 
 Example:
     >>> msg = JointCommand(robot="pa10", seq=1, stamp_ns=0, client="op", q=np.zeros(6, np.float32))
@@ -34,6 +34,7 @@ import numpy as np
 from telesdm.errors import TelesdmError
 
 __all__ = [
+    "DECODE_REASONS",
     "MAX_MESSAGE_BYTES",
     "N_JOINTS",
     "PROTOCOL_VERSION",
@@ -62,6 +63,21 @@ N_JOINTS = 6
 
 MAX_MESSAGE_BYTES = 1 << 20
 """Largest payload any decoder accepts (1 MiB; the info reply with its URDF is the largest)."""
+
+DECODE_REASONS: tuple[str, ...] = (
+    "too_large",
+    "not_msgpack",
+    "bad_header",
+    "bad_version",
+    "unknown_type",
+    "wrong_type",
+    "missing_field",
+    "unknown_field",
+    "bad_field",
+    "bad_shape",
+    "not_finite",
+)
+"""Every ``ProtocolError.reason`` :func:`decode` can raise (see ``docs/protocol.md``)."""
 
 Mode = Literal["idle", "teleop", "assist", "hold"]
 MODES: tuple[str, ...] = ("idle", "teleop", "assist", "hold")
