@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from telesdm.server.protocol import (
+    DECODE_REASONS,
     MAX_MESSAGE_BYTES,
     MESSAGE_TYPES,
     PROTOCOL_VERSION,
@@ -140,6 +141,7 @@ def test_strict_decoding(payload: bytes, expected: type | None, reason: str) -> 
     with pytest.raises(ProtocolError) as info:
         decode(payload, expected)
     assert info.value.reason == reason
+    assert reason in DECODE_REASONS
     assert info.value.raw_size == len(payload)
 
 

@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import free_port
 
 from telesdm.server.app import RobotServer, ServerConfig
 from telesdm.server.bus import BusConfig, open_session
 from telesdm.server.link import RobotLink
+from telesdm.server.scene import Scene
+from telesdm.server.sim import DEFAULT_Q_HOME
 
 
 @pytest.mark.parametrize("lockstep", [True, False])
@@ -50,3 +53,36 @@ def test_server_on_shared_session(endpoint: str) -> None:
                 assert st.cmd_seq == 1
             assert server.running
         assert not session.is_closed()
+
+
+def test_info_scene_rebuilds_the_scene(bus_pair: tuple[BusConfig, BusConfig]) -> None:
+    server_bus, client_bus = bus_pair
+    with (
+        RobotServer(ServerConfig(bus=server_bus, lockstep=True)) as server,
+        open_session(client_bus) as session,
+        RobotLink(session) as link,
+    ):
+        info = link.info(timeout_s=5.0)
+        assert Scene.from_dict(info.scene) == server.scene
+        np.testing.assert_allclose(info.q_home, server.sim.q_home, atol=1e-6)
+        assert info.state_rate_hz == 100.0
+
+
+def _lockstep_run(endpoint: str, targets: np.ndarray) -> np.ndarray:
+    with (
+        RobotServer(ServerConfig(bus=BusConfig(listen=(endpoint,)), lockstep=True)),
+        open_session(BusConfig(connect=(endpoint,))) as session,
+        RobotLink(session, client_id="det") as link,
+    ):
+        assert link.acquire().granted
+        return np.array([np.concatenate([st.q, st.dq, st.tau]) for st in map(link.step, targets)])
+
+
+def test_lockstep_is_deterministic() -> None:
+    rng = np.random.default_rng(0)
+    home = np.array(DEFAULT_Q_HOME)
+    targets = home + np.cumsum(rng.normal(0, 0.01, (60, 6)), axis=0)
+    a = _lockstep_run(f"tcp/127.0.0.1:{free_port()}", targets)
+    b = _lockstep_run(f"tcp/127.0.0.1:{free_port()}", targets)
+    assert np.abs(a[:, :6] - DEFAULT_Q_HOME).max() > 0.01, "the arm moved"
+    np.testing.assert_array_equal(a, b)
