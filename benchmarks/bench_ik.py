@@ -140,6 +140,7 @@ def run_pink(
     q_start: np.ndarray,
     warm: bool,
     max_iters: int,
+    extrapolate: bool = False,
     pos_tol_m: float = 1e-4,
     rot_tol_rad: float = 1e-3,
 ) -> Run:
@@ -154,12 +155,17 @@ def run_pink(
     limits = [ConfigurationLimit(pm)]
     conf = pink.Configuration(pm, pm.createData(), q_start.copy())
     errors = 0
+    q_prev = q_start.copy()
     n = len(targets)
     ok, ms, iters, lim = np.zeros(n, bool), np.zeros(n), np.zeros(n), np.zeros(n, bool)
     for k, target in enumerate(targets):
         t0 = time.perf_counter()
         if not warm:
             conf.update(q_start.copy())
+        elif extrapolate and k > 0:  # the predictor telesdm's track() uses
+            q_now = np.array(conf.q)
+            conf.update(model.clip(2.0 * q_now - q_prev))
+            q_prev = q_now
         task.set_target(target)
         it = 0
         while it < max_iters:
@@ -225,6 +231,9 @@ def main() -> None:
     if not args.no_pink:
         runs["pink_tracking"] = run_pink(
             "pink tracking", model, track, q_path[0], warm=True, max_iters=20
+        )
+        runs["pink_tracking_extrap"] = run_pink(
+            "pink tracking, extrapolated", model, track, q_path[0], True, 20, extrapolate=True
         )
         n_pc = min(args.n, args.n_pink_cold)
         runs["pink_cold"] = run_pink(

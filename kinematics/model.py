@@ -38,7 +38,10 @@ def check_vector(name: str, value: object, size: int) -> np.ndarray:
     Raises:
         InvalidInputError: on a wrong shape or a NaN/inf entry.
     """
-    arr = np.ascontiguousarray(value, dtype=np.float64)
+    if isinstance(value, np.ndarray) and value.dtype == np.float64 and value.flags.c_contiguous:
+        arr = value  # the common case: no copy, and the caller's object is kept
+    else:
+        arr = np.ascontiguousarray(value, dtype=np.float64)
     if arr.shape != (size,):
         raise InvalidInputError(name, arr.shape, (size,), "wrong shape")
     if not _chain.all_finite(arr):

@@ -178,7 +178,7 @@ class IKSolver(ABC):
         pos = check_vector("target_pos", target_pos, 3)
         rot = self._no_rot if target_rot is None else check_rotation("target_rot", target_rot)
         q0 = q_default if q_init is None else check_vector("q_init", q_init, self.model.n_joints)
-        return pos, rot, target_rot is not None, np.ascontiguousarray(q0, dtype=np.float64)
+        return pos, rot, target_rot is not None, q0
 
     def _random_start(self) -> np.ndarray:
         return self.model.random_configurations(self._rng, 1)[0]
