@@ -59,7 +59,9 @@ def main(cfg: ClientConfig) -> int:
     vcfg = ViewerConfig(robot=bus.robot, host=cfg.host, port=cfg.port, drive=cfg.drive and browser)
     stop = threading.Event()
     with open_session(bus) as session:
-        viewer = Viewer(session, vcfg, teleop=TeleopConfig(rate_hz=cfg.rate_hz))
+        viewer = Viewer(
+            session, vcfg, teleop=TeleopConfig(rate_hz=cfg.rate_hz, acquire_on_start=False)
+        )
         loop = link = None
         try:
             print(f"viewer: {viewer.url}", flush=True)

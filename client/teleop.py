@@ -74,6 +74,10 @@ class TeleopConfig:
         default=0.5, metadata={"help": "no state this long: the server is gone"}
     )
     step_timeout_s: float = field(default=1.0, metadata={"help": "lockstep: wait for the state"})
+    acquire_on_start: bool = field(
+        default=True,
+        metadata={"help": "take the lease at start (else when the stylus first moves)"},
+    )
 
     def __post_init__(self) -> None:
         if not self.rate_hz > 0:
@@ -189,11 +193,14 @@ class TeleopLoop:
         self.device.connect()
         if not self.link.wait_for_server(timeout_s):
             raise TelesdmError(f"no robot server for {self.link.robot!r} within {timeout_s} s")
-        rep = self.link.acquire(self.cfg.lease_ms, timeout_s=timeout_s)
-        if not rep.granted:
-            log.warning("lease not granted (%s, holder %r): watching", rep.reason, rep.holder)
+        granted = False
+        if self.cfg.acquire_on_start:
+            rep = self.link.acquire(self.cfg.lease_ms, timeout_s=timeout_s)
+            granted = rep.granted
+            if not granted:
+                log.warning("lease not granted (%s, holder %r): watching", rep.reason, rep.holder)
         st = self.link.state() or self.link.wait_state(timeout_s=timeout_s)
-        if st is None and rep.granted and self.q_cmd is None:
+        if st is None and granted and self.q_cmd is None:
             # A lockstep server publishes only in answer to commands: nudge it with its pose.
             st = self.link.step(self.link.info(timeout_s).q_home, timeout_s=timeout_s)
         if st is None:
@@ -220,6 +227,14 @@ class TeleopLoop:
             except Exception:
                 log.exception("lease release failed")
         self.device.disconnect()
+
+    def yield_lease(self) -> None:
+        """Give the lease away (e.g. to the intention service's completion). The loop then
+        watches; moving the stylus by ``takeover_m`` takes control back."""
+        if self.link.holds_lease:
+            self.link.release()
+        self._lease_lost_at = None
+        self._anchored = False
 
     def run(self, duration_s: float | None = None, until: Callable[[], bool] | None = None) -> None:
         """Run in this thread at ``rate_hz`` until ``duration_s`` passed or ``until()``."""

@@ -145,7 +145,7 @@ class Viewer:
             self.loop = TeleopLoop(
                 self.link,
                 self.stylus,
-                config=teleop or TeleopConfig(),
+                config=teleop or TeleopConfig(acquire_on_start=False),
                 mapping_factory=lambda: StylusMapping(mcfg),
             )
             assert isinstance(mcfg, MappingConfig)
@@ -234,6 +234,8 @@ class Viewer:
     ) -> AssistReply | None:
         """Send ``AssistRequest(action="accept")`` to the ``assist`` queryable; the reply."""
         est = self.estimate
+        if self.loop is not None:
+            self.loop.yield_lease()  # the service needs the lease to complete the task
         req = AssistRequest(
             robot=self.cfg.robot,
             seq=len(self.assist_replies) + 1,

@@ -58,7 +58,7 @@ class ReplayDevice(StylusDevice):
         self.cfg: ReplayConfig = self.config  # type: ignore[assignment]
         self.recording = recording
         self._t0 = 0.0
-        self._clock = 0.0
+        self._n_reads = 0
         self.feedback: deque[np.ndarray] = deque(maxlen=10_000)
         """The most recent forces sent back (a file cannot render them; tests inspect them)."""
 
@@ -68,14 +68,14 @@ class ReplayDevice(StylusDevice):
                 raise ConfigError("replay.file", None, "give a stylus .npz file")
             self.recording = load_stylus(self.cfg.file)
         self._t0 = time.monotonic()
-        self._clock = float(self.recording.t[0])
+        self._n_reads = 0
 
     def _now(self) -> float:
         assert self.recording is not None
         if self.cfg.realtime:
             return float(self.recording.t[0]) + (time.monotonic() - self._t0) * self.cfg.speed
-        now = self._clock
-        self._clock += self.cfg.step_s * self.cfg.speed
+        now = float(self.recording.t[0]) + self._n_reads * self.cfg.step_s * self.cfg.speed
+        self._n_reads += 1
         return now
 
     def _read(self) -> StylusSample | None:
@@ -88,7 +88,7 @@ class ReplayDevice(StylusDevice):
                 return None
             span = t_end - float(rec.t[0]) or 1.0
             now = float(rec.t[0]) + (now - float(rec.t[0])) % span
-        i = int(np.searchsorted(rec.t, now, side="right")) - 1
+        i = int(np.searchsorted(rec.t, now + 1e-9, side="right")) - 1
         i = max(0, min(i, len(rec) - 1))
         return StylusSample(
             t=now, pos=rec.pos[i].copy(), quat=rec.quat[i].copy(), buttons=int(rec.buttons[i])
@@ -98,4 +98,4 @@ class ReplayDevice(StylusDevice):
         self.feedback.append(force)
 
     def _disconnect(self) -> None:
-        self._clock = float(self.recording.t[0]) if self.recording is not None else 0.0
+        self._n_reads = 0
