@@ -37,6 +37,7 @@ class IKResult:
         converged: Both errors within the solver's tolerances.
         iterations: Iterations used over all attempts (one FK + Jacobian each).
         restarts: Random restarts used (0: the first attempt sufficed, or tracking).
+        perturbations: Random perturbations r_t applied over all attempts (0 for DLS).
     """
 
     q: np.ndarray
@@ -45,6 +46,7 @@ class IKResult:
     converged: bool
     iterations: int
     restarts: int = 0
+    perturbations: int = 0
 
 
 _Raw = tuple[np.ndarray, float, float, int, int]
@@ -105,10 +107,12 @@ class IKSolver(ABC):
         best: _Raw | None = None
         iterations = 0
         restarts = 0
+        perturbations = 0
         for attempt in range(self.n_restarts + 1):
             start = q0 if attempt == 0 else self._random_start()
             raw = self._attempt(start, pos, rot, use_rot, self.max_iters)
             iterations += raw[3]
+            perturbations += raw[4]
             restarts = attempt
             if best is None or self._score(raw, use_rot) < self._score(best, use_rot):
                 best = raw
@@ -118,7 +122,7 @@ class IKSolver(ABC):
                 break
         assert best is not None
         self._q_prev = None  # a jump: the next track() must not extrapolate across it
-        return self._result(best, use_rot, iterations, restarts)
+        return self._result(best, use_rot, iterations, restarts, perturbations)
 
     def track(
         self,
@@ -151,7 +155,7 @@ class IKSolver(ABC):
             start = 2.0 * q0 - self._q_prev  # predictor q + (q - q_prev); the kernel clips it
         raw = self._attempt(start, pos, rot, use_rot, self.track_max_iters)
         self._q_prev = q0
-        return self._result(raw, use_rot, raw[3], 0)
+        return self._result(raw, use_rot, raw[3], 0, raw[4])
 
     def reset(self, seed: int | None = None) -> None:
         """Forget the last solution (back to ``q_home``) and re-seed the random numbers."""
@@ -192,7 +196,9 @@ class IKSolver(ABC):
     def _converged(self, raw: _Raw, use_rot: bool) -> bool:
         return raw[1] <= self.pos_tol_m and (not use_rot or raw[2] <= self.rot_tol_rad)
 
-    def _result(self, raw: _Raw, use_rot: bool, iterations: int, restarts: int) -> IKResult:
+    def _result(
+        self, raw: _Raw, use_rot: bool, iterations: int, restarts: int, perturbations: int
+    ) -> IKResult:
         q = raw[0]
         self.q_last = q
         return IKResult(
@@ -202,4 +208,5 @@ class IKSolver(ABC):
             converged=self._converged(raw, use_rot),
             iterations=int(iterations),
             restarts=int(restarts),
+            perturbations=int(perturbations),
         )

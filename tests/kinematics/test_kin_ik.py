@@ -185,8 +185,8 @@ def test_singular_start_needs_the_perturbation() -> None:
     without_r = GradientDescentIK(MODEL, GDConfig(n_restarts=0, eps_rad=0.0), seed=0).solve(
         target, q_init=np.zeros(6)
     )
-    assert with_r.converged
-    assert not without_r.converged
+    assert with_r.converged and with_r.perturbations >= 1
+    assert not without_r.converged and without_r.perturbations == 0
     assert without_r.pos_err_m == pytest.approx(0.417, abs=1e-6)  # stuck where it started
 
 
