@@ -142,7 +142,7 @@ class GradientDescentIK(IKSolver):
         self, q0: np.ndarray, pos: np.ndarray, rot: np.ndarray, use_rot: bool, max_iters: int
     ) -> _Raw:
         cfg, model = self.config, self.model
-        noise = self._noise(cfg.max_perturbations)
+        noise = self._noise(cfg.max_perturbations if cfg.eps_rad > 0.0 else 0)
         raw: _Raw = _descent.gradient_descent(
             q0,
             model.q_min,
