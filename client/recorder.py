@@ -96,8 +96,8 @@ def record_run(
         k += 1
         if success_at is not None and t - success_at >= settle_s:
             break
-    if not rows or rows[-1][0] != (k - 1) * dt:
-        rows.append(((k - 1) * dt, loop.last_state, loop.last_sample))  # type: ignore[arg-type]
+    if not rows:
+        raise TelesdmError(f"run {task}/{operator}/{seed} produced no state")
     return _trajectory(rows, task, skill, operator, seed, rate_hz, success_at is not None, device)
 
 

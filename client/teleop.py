@@ -16,7 +16,9 @@ Safety and bad input, by rule:
   lease stays), the stylus moves freely; re-engaging re-anchors the mapping.
 - **Device stops** (``read`` returns ``None``): nothing is sent; the watchdog holds the arm.
 - **NaN / inf / malformed sample**: ignored, the reason logged (rate-limited) and counted.
-- **IK without convergence** beyond ``accept_pos_err_m``: the last good command stays.
+- **IK without convergence**: if the full pose cannot be reached the tool position alone is
+  tracked (counted ``ik_position_only``); if that fails too, beyond ``accept_pos_err_m``, the
+  last good command stays (``ik_rejected``).
 - **Lease**: acquired at start and renewed by the link; if another controller holds it (the
   intention service completing the task), the loop watches, and moving the stylus by more than
   ``takeover_m`` cancels the assistance and takes the lease back.
@@ -359,6 +361,13 @@ class TeleopLoop:
             self.stats.count("ik_rejected")
             log.warning("IK refused the target: %s", exc)
             return None
+        if not res.converged and self.cfg.track_orientation:
+            # The full pose is out of reach from this branch (joint limits, wrist singularity):
+            # keep the tool tip where the operator wants it, with the orientation it can have.
+            res_pos = self.ik.track(pos, None, q_init=self._q_ik)
+            if res_pos.converged:
+                self.stats.count("ik_position_only")
+                res = res_pos
         self.stats.ik_ms.append((time.perf_counter() - t0) * 1e3)
         if not res.converged and res.pos_err_m > self.cfg.accept_pos_err_m:
             self.stats.count("ik_rejected")

@@ -64,7 +64,7 @@ def test_demonstrations_append(tmp_path: Path) -> None:
 
 
 def test_malformed_data_sets_are_refused(tmp_path: Path) -> None:
-    with pytest.raises(DatasetError, match="index.json"):
+    with pytest.raises(DatasetError, match=r"index\.json"):
         load_dataset(tmp_path)
     save_dataset(tmp_path, [_traj(3, "top_object", "skilled", 0)])
     index = json.loads((tmp_path / "index.json").read_text())

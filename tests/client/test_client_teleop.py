@@ -1,0 +1,193 @@
+"""The teleop loop against a real robot server (in-process, lockstep or real time)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from client_fixtures import ListDevice, robot, sample
+from conftest import free_port
+
+from telesdm.client.devices import BUTTON_ENABLE, make_device
+from telesdm.client.devices.browser import BrowserStylus, browser_mapping_config
+from telesdm.client.devices.scripted import ScriptedConfig, ScriptedDevice
+from telesdm.client.recorder import move_to, record_run
+from telesdm.client.teleop import TeleopConfig, TeleopLoop
+from telesdm.kinematics import StylusMapping
+from telesdm.server.bus import BusConfig, open_session
+from telesdm.server.link import RobotLink
+from telesdm.server.scene import Scene
+
+
+def _browser_loop(link: RobotLink, dev: BrowserStylus, **cfg: object) -> TeleopLoop:
+    mcfg = browser_mapping_config()
+    return TeleopLoop(
+        link, dev, config=TeleopConfig(**cfg), mapping_factory=lambda: StylusMapping(mcfg)
+    )  # type: ignore[arg-type]
+
+
+def test_scripted_operators_touch_every_task_from_its_side() -> None:
+    scene = Scene.load()
+    with robot(lockstep=True, watchdog_ms=1e6) as (session, _server), RobotLink(session) as link:
+        loop = TeleopLoop(link, ScriptedDevice(ScriptedConfig()))
+        loop.begin()
+        home = np.asarray(link.info().q_home, float)
+        runs = [(t, "skilled", "A") for t in scene.task_names] + [
+            ("middle_object_1b", "unskilled", "B"),
+            ("bottom_object", "unskilled", "E"),
+        ]
+        for task, skill, op in runs:
+            move_to(loop, home)
+            traj = record_run(loop, scene, task, skill, op, seed=1, rate_hz=10.0)
+            assert traj.success, (task, skill, set(zip(traj.touched, traj.side, strict=True)))
+            assert (
+                traj.touched[-1] == scene.task(task).object
+                and traj.side[-1] == scene.task(task).side
+            )
+            assert np.allclose(np.diff(traj.t), 0.1, atol=1e-9)
+        assert loop.stats.counters.get("ik_rejected", 0) == 0
+        assert np.median(loop.stats.ik_ms) < 5.0
+
+
+def test_nan_sample_is_ignored_with_its_reason() -> None:
+    with robot(lockstep=True) as (session, _s), RobotLink(session) as link:
+        bad = sample([np.nan, 0.0, 0.0])
+        dev = ListDevice([sample([0.0, 0.0, 0.0]), bad, sample([0.001, 0.0, 0.0])])
+        loop = TeleopLoop(link, dev)
+        loop.begin()
+        assert loop.tick(lockstep=True) is not None
+        sent = loop.stats.counters["sent"]
+        q_before = loop.q_cmd.copy()  # type: ignore[union-attr]
+        assert loop.tick(lockstep=True) is None
+        assert loop.stats.counters["sent"] == sent and loop.stats.counters["invalid_sample"] == 1
+        assert "not finite" in loop.stats.last_invalid
+        assert np.array_equal(loop.q_cmd, q_before)
+        assert loop.tick(lockstep=True) is not None  # the next good sample is used again
+
+
+def test_unreachable_target_keeps_the_last_good_command() -> None:
+    with robot(lockstep=True) as (session, _s), RobotLink(session) as link:
+        dev = BrowserStylus()
+        loop = _browser_loop(link, dev)
+        loop.begin()
+        st = link.state()
+        assert st is not None
+        tool = np.asarray(st.tool_pos, float)
+        dev.set_pose(tool + [0.0, 0.0, 0.02], st.tool_quat)
+        loop.tick(lockstep=True)
+        good = loop.q_cmd.copy()  # type: ignore[union-attr]
+        dev.set_pose(tool + [3.0, 0.0, 0.0], st.tool_quat)  # 3 m away: out of reach
+        loop.tick(lockstep=True)
+        assert loop.stats.counters.get("ik_rejected", 0) >= 1
+        assert np.array_equal(loop.q_cmd, good)
+        st2 = link.step(good)
+        assert np.allclose(st2.q_cmd, good, atol=1e-5)
+
+
+def test_deadman_and_a_stopped_device_let_the_watchdog_hold() -> None:
+    with robot(lockstep=False, watchdog_ms=200) as (session, _s), RobotLink(session) as link:
+        dev = BrowserStylus(make_device("browser", stale_s=1.0).config)
+        loop = _browser_loop(link, dev)
+        st = link.wait_state(timeout_s=5)
+        assert st is not None
+        dev.set_pose(np.asarray(st.tool_pos), np.asarray(st.tool_quat))
+        loop.start()
+        try:
+            time.sleep(0.3)
+            assert link.state().mode == "teleop"  # type: ignore[union-attr]
+            assert loop.stats.latency_ms, "no command -> state latency measured"
+            assert loop.stats.latency_p50_ms() < 50.0
+            dev.set_pose(np.asarray(st.tool_pos), np.asarray(st.tool_quat))
+            dev.set_enabled(False)  # let go of the deadman button
+            time.sleep(0.5)
+            assert link.state().mode == "hold"  # type: ignore[union-attr]
+            assert loop.stats.counters["deadman"] > 0
+            dev.set_enabled(True)
+            dev.set_pose(np.asarray(st.tool_pos), np.asarray(st.tool_quat))
+            time.sleep(0.15)
+            assert link.state().mode == "teleop"  # type: ignore[union-attr]
+            time.sleep(1.4)  # no gizmo update for stale_s: the device stopped
+            assert loop.device_stopped and link.state().mode == "hold"  # type: ignore[union-attr]
+        finally:
+            loop.stop()
+
+
+def test_force_feedback_reaches_the_device_clamped() -> None:
+    with robot(lockstep=True) as (session, _s), RobotLink(session) as link:
+        dev = make_device("fake-haptic", fake_amplitude_m=0.05)
+        loop = TeleopLoop(link, dev)
+        loop.begin()
+        forces = []
+        for _ in range(150):
+            loop.tick(lockstep=True)
+            forces.append(np.linalg.norm(dev.last_force))
+        assert max(forces) > 0.0 and max(forces) <= 7.9 + 1e-9
+
+
+def test_a_second_controller_only_watches() -> None:
+    with (
+        robot(lockstep=True) as (session, _s),
+        RobotLink(session, client_id="op-1") as l1,
+        RobotLink(session, client_id="op-2") as l2,
+    ):
+        TeleopLoop(l1, ListDevice([])).begin()
+        dev = ListDevice([sample([0.0, 0.0, 0.0]), sample([0.001, 0, 0])])
+        loop2 = TeleopLoop(l2, dev)
+        loop2.begin()
+        loop2.tick(lockstep=True)
+        loop2.tick(lockstep=True)
+        assert loop2.stats.counters.get("sent", 0) == 0 and loop2.stats.counters["no_lease"] >= 1
+        assert l2.state().controller == "op-1"  # type: ignore[union-attr]
+
+
+def test_reconnects_after_a_server_restart() -> None:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    server_bus = BusConfig(listen=(endpoint,))
+    with (
+        open_session(BusConfig(connect=(endpoint,))) as session,
+        RobotLink(session, client_id="op-r") as link,
+    ):
+        dev = BrowserStylus()
+        loop = _browser_loop(link, dev)
+        with robot(lockstep=False, bus=server_bus):
+            st = link.wait_state(timeout_s=10)
+            assert st is not None
+            dev.set_pose(np.asarray(st.tool_pos), np.asarray(st.tool_quat))
+            loop.start()
+            time.sleep(0.3)
+            assert link.state().controller == "op-r"  # type: ignore[union-attr]
+        time.sleep(0.8)
+        assert not loop.stats.connected
+        try:
+            with robot(lockstep=False, bus=server_bus):
+                deadline = time.monotonic() + 15
+                while time.monotonic() < deadline:
+                    s = link.state()
+                    if (
+                        s is not None
+                        and s.controller == "op-r"
+                        and loop.stats.counters.get("reconnects")
+                    ):
+                        break
+                    time.sleep(0.1)
+                s = link.state()
+                assert s is not None and s.controller == "op-r", s
+                assert loop.stats.counters.get("reconnects", 0) >= 1 and loop.stats.connected
+        finally:
+            loop.stop()
+
+
+@pytest.mark.parametrize("buttons", [0])
+def test_nothing_is_sent_without_the_enable_button(buttons: int) -> None:
+    with robot(lockstep=True) as (session, _s), RobotLink(session) as link:
+        dev = ListDevice(
+            [sample([0.0, 0.0, 0.0], buttons=buttons)] * 3
+            + [sample([0, 0, 0], buttons=BUTTON_ENABLE)]
+        )
+        loop = TeleopLoop(link, dev)
+        loop.begin()
+        for _ in range(3):
+            assert loop.tick(lockstep=True) is None
+        assert loop.stats.counters.get("sent", 0) == 0 and loop.stats.counters["deadman"] == 3
+        assert loop.tick(lockstep=True) is not None
