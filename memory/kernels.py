@@ -39,6 +39,7 @@ except ImportError:  # pragma: no cover - exercised only where numba is missing
 __all__ = [
     "HAVE_NUMBA",
     "Backend",
+    "euclidean_radius_batch",
     "hamming_distances",
     "knn_indices",
     "radius_indices",
@@ -48,8 +49,9 @@ __all__ = [
 
 Backend = Literal["auto", "numba", "numpy"]
 
-#: Below this many address bytes a scan runs on one thread (thread start-up costs ~10 us).
-PARALLEL_MIN_BYTES = 1 << 20
+#: Below this many address bytes a scan runs on one thread: thread start-up costs ~10 us, and on
+#: a loaded machine a parallel region waits for its slowest (descheduled) thread.
+PARALLEL_MIN_BYTES = 4 << 20
 
 if HAVE_NUMBA:
 
@@ -235,6 +237,67 @@ def sq_euclidean_distances(
             diff = addresses[lo:hi].astype(np.float64) - query  # (chunk, n_dims)
             np.dot(diff * diff, w, out=out[lo:hi])
     return out
+
+
+def euclidean_radius_batch(
+    addresses: NDArray[np.floating],
+    queries: NDArray[np.floating],
+    radius: float,
+    weights: NDArray[np.float64] | None = None,
+    *,
+    working_memory_mb: float = 16.0,
+) -> list[NDArray[np.int64]]:
+    """For each query, the indices of the rows within Euclidean ``radius`` (exact).
+
+    Tiles of locations are compared with all queries at once through one matrix product,
+    ``|a|^2 - 2 a.q + |q|^2`` in the addresses' dtype, which preselects candidates with a
+    rounding margin; the candidates' distances are then recomputed exactly as differences, so
+    the result equals ``radius_indices(sq_euclidean_distances(...), radius**2)`` per query.
+    No temporary exceeds ``working_memory_mb``.
+
+    Args:
+        addresses: Array of shape (n_locations, n_dims), float32 or float64.
+        queries: Array of shape (n_queries, n_dims).
+        radius: Activation radius (>= 0).
+        weights: Per-dimension weights, shape (n_dims,), >= 0; default ones.
+        working_memory_mb: Bound on the size of one tile of approximate distances.
+
+    Returns:
+        One int64 index array per query, in increasing index order.
+    """
+    if addresses.ndim != 2 or queries.ndim != 2 or queries.shape[1] != addresses.shape[1]:
+        raise MemoryInputError(
+            "queries", f"shapes {addresses.shape} and {queries.shape} do not fit"
+        )
+    n, d = addresses.shape
+    m = len(queries)
+    dt = addresses.dtype
+    w = np.ones(d) if weights is None else np.asarray(weights, dtype=np.float64)
+    q64 = np.asarray(queries, dtype=np.float64)
+    qw = (q64 * w).astype(dt)  # (m, d)
+    q_norm = (q64 * q64) @ w  # (m,)
+    r2 = float(radius) ** 2
+    eps = 8 * d * float(np.finfo(dt).eps)  # relative rounding bound of the expanded form
+    found: list[list[NDArray[np.int64]]] = [[] for _ in range(m)]
+    for lo, hi in scan_chunks(n, m * dt.itemsize + d * dt.itemsize * 2, working_memory_mb):
+        tile = addresses[lo:hi]  # (chunk, d)
+        a_norm = ((tile * tile) @ w.astype(dt)).astype(np.float64)  # (chunk,)
+        approx = a_norm[:, None] - 2.0 * (tile @ qw.T) + q_norm[None, :]  # (chunk, m)
+        slack = eps * (a_norm[:, None] + q_norm[None, :]) + 1e-300
+        flat = np.flatnonzero(approx <= r2 + slack)  # flatnonzero: 10x faster than 2-D nonzero
+        if flat.size == 0:
+            continue
+        rows, cols = np.divmod(flat, m)
+        diff = tile[rows].astype(np.float64) - q64[cols]  # exact refinement of the candidates
+        keep = (diff * diff) @ w <= r2
+        rows, cols = rows[keep] + lo, cols[keep]
+        order = np.argsort(cols, kind="stable")
+        rows, cols = rows[order], cols[order]
+        bounds = np.searchsorted(cols, np.arange(m + 1))
+        for j in range(m):
+            if bounds[j + 1] > bounds[j]:
+                found[j].append(rows[bounds[j] : bounds[j + 1]])
+    return [np.concatenate(f).astype(np.int64) if f else np.empty(0, np.int64) for f in found]
 
 
 def knn_indices(dist: NDArray[np.floating], k: int, *, backend: Backend = "auto") -> NDArray:

@@ -33,7 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from telesdm.memory.allocation import CapacityPolicy, DynamicAllocation
 from telesdm.memory.errors import MemoryInputError
-from telesdm.memory.kernels import knn_indices
+from telesdm.memory.kernels import euclidean_radius_batch, knn_indices
 from telesdm.memory.spaces import BinarySpace, RealSpace
 from telesdm.memory.storage import Storage, make_storage
 
@@ -291,6 +291,30 @@ class SDM:
         """Algorithm 1 at ``address``: shape (n_out,), or None if no written location is active."""
         idx, _ = self._activate_row(self.space.to_row(address), self._masks(weights), reading=True)
         return self.stores[store].read(idx)
+
+    def read_many(
+        self, addresses: ArrayLike, store: int = 0, weights: ArrayLike | None = None
+    ) -> list[NDArray[Any] | None]:
+        """:meth:`read` at each row of ``addresses`` (n_queries, width).
+
+        Real spaces with a radius (and no ``k_active``) use the batched exact scan
+        :func:`~telesdm.memory.kernels.euclidean_radius_batch`; other modes read one by one.
+        """
+        rows: list[NDArray[Any]] = [
+            self.space.to_row(a, "addresses") for a in np.asarray(addresses)
+        ]
+        masks = self._masks(weights)
+        if isinstance(self.space, RealSpace) and self.radius is not None and self.k_active is None:
+            active = euclidean_radius_batch(self.rows, np.stack(rows), self.radius, masks)
+            out: list[NDArray[Any] | None] = []
+            for row, idx in zip(rows, active, strict=True):
+                if len(idx) == 0 and self.fallback == "nearest" and self.n_locations:
+                    idx = self._select(self.space.keys(self.rows, row, masks), reading=True)
+                out.append(self.stores[store].read(idx))
+            return out
+        return [
+            self.stores[store].read(self._activate_row(r, masks, reading=True)[0]) for r in rows
+        ]
 
     def read_iterative(
         self,

@@ -161,7 +161,13 @@ class BinarySpace:
 
     def random_rows(self, n: int, rng: np.random.Generator) -> NDArray[np.uint64]:
         """``n`` uniformly random addresses, shape (n, n_words)."""
-        return pack_bits(rng.integers(0, 2, size=(n, self.n_bits), dtype=np.uint8))
+        words = rng.integers(
+            0, np.iinfo(np.uint64).max, size=(n, self.n_words), dtype=np.uint64, endpoint=True
+        )
+        tail = self.n_bits % 64
+        if tail:  # bits past n_bits stay zero
+            words[:, -1] &= np.uint64((1 << tail) - 1)
+        return words
 
     def near_rows(
         self, center: NDArray[np.uint64], radius: float, n: int, rng: np.random.Generator
