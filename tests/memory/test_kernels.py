@@ -13,8 +13,10 @@ from telesdm.memory.errors import MemoryInputError
 from telesdm.memory.kernels import (
     HAVE_NUMBA,
     PARALLEL_MIN_BYTES,
+    euclidean_radius_batch,
     hamming_distances,
     knn_indices,
+    radius_indices,
     scan_chunks,
     sq_euclidean_distances,
 )
@@ -141,3 +143,23 @@ def test_bad_inputs_are_refused() -> None:
         hamming_distances(rows, np.zeros(3, np.uint64))
     with pytest.raises(MemoryInputError):
         knn_indices(np.zeros(3), 0)
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    st.integers(1, 300),
+    st.integers(1, 8),
+    st.integers(1, 6),
+    st.integers(0, 2**32 - 1),
+    st.sampled_from(["float32", "float64"]),
+)
+def test_batched_radius_scan_is_exact(n: int, d: int, m: int, seed: int, dtype: str) -> None:
+    rng = np.random.default_rng(seed)
+    rows = rng.integers(-3, 4, (n, d)).astype(dtype)  # a lattice: many distances exactly at r
+    queries = np.concatenate([rows[rng.integers(n, size=m)], rng.normal(size=(1, d)).astype(dtype)])
+    w = rng.integers(0, 3, d).astype(np.float64)
+    radius = float(rng.integers(0, 4))
+    got = euclidean_radius_batch(rows, queries, radius, w, working_memory_mb=0.001)
+    for q, idx in zip(queries, got, strict=True):
+        want = radius_indices(sq_euclidean_distances(rows, q, w, backend="numpy"), radius**2)
+        np.testing.assert_array_equal(idx, want)
