@@ -188,7 +188,8 @@ def _save_traj(path: Path, traj: Trajectory) -> None:
         arrays[name] = a.astype(str) if name in ("touched", "side") else a.astype(np.float64)
     tmp = path.with_suffix(".tmp.npz")
     with tmp.open("wb") as f:
-        np.savez_compressed(f, **arrays, scalars=np.array(json.dumps(traj.scalars())))
+        arrays["scalars"] = np.array(json.dumps(traj.scalars()))
+        np.savez_compressed(f, **arrays)  # type: ignore[arg-type]
     tmp.replace(path)
 
 

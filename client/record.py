@@ -68,7 +68,8 @@ def main(cfg: RecordConfig) -> int:
         seed=cfg.seed,
         progress=cfg.progress,
     )
-    runs, ok = Counter(), Counter()
+    runs: Counter[tuple[str, str]] = Counter()
+    ok: Counter[tuple[str, str]] = Counter()
     for t in trajs:
         runs[(t.task, t.skill)] += 1
         ok[(t.task, t.skill)] += int(t.success)

@@ -176,7 +176,7 @@ class Viewer:
         for fx in self.scene.fixtures:
             sc.add_box(
                 f"/scene/{fx.name}",
-                color=tuple(int(255 * c) for c in fx.rgba[:3]),
+                color=_rgb(fx.rgba),
                 dimensions=fx.size,
                 position=fx.center,
             )
@@ -184,7 +184,7 @@ class Viewer:
             sc.add_icosphere(
                 f"/scene/{obj.name}",
                 radius=obj.radius,
-                color=tuple(int(255 * c) for c in obj.rgba[:3]),
+                color=_rgb(obj.rgba),
                 position=obj.center,
             )
             sc.add_label(
@@ -320,6 +320,10 @@ class Viewer:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _rgb(rgba: tuple[float, ...]) -> tuple[int, int, int]:
+    return (int(255 * rgba[0]), int(255 * rgba[1]), int(255 * rgba[2]))
 
 
 def tool_rotation(st: ArmState) -> np.ndarray:

@@ -74,10 +74,10 @@ def test_unreachable_target_keeps_the_last_good_command() -> None:
         st = link.state()
         assert st is not None
         tool = np.asarray(st.tool_pos, float)
-        dev.set_pose(tool + [0.0, 0.0, 0.02], st.tool_quat)
+        dev.set_pose(tool + np.array([0.0, 0.0, 0.02]), st.tool_quat)
         loop.tick(lockstep=True)
         good = loop.q_cmd.copy()  # type: ignore[union-attr]
-        dev.set_pose(tool + [3.0, 0.0, 0.0], st.tool_quat)  # 3 m away: out of reach
+        dev.set_pose(tool + np.array([3.0, 0.0, 0.0]), st.tool_quat)  # 3 m away: out of reach
         loop.tick(lockstep=True)
         assert loop.stats.counters.get("ik_rejected", 0) >= 1
         assert np.array_equal(loop.q_cmd, good)

@@ -1,0 +1,123 @@
+"""The client's subcommands end to end: real processes on loopback."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import pytest
+from conftest import free_port
+
+from telesdm.client.dataset import load_dataset
+
+TELESDM = [sys.executable, "-m", "telesdm"]
+
+
+@contextmanager
+def server(endpoint: str) -> Iterator[subprocess.Popen[bytes]]:
+    proc = subprocess.Popen(
+        [*TELESDM, "server", "--listen", endpoint, "--log-level", "WARNING"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        time.sleep(1.0)
+        yield proc
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+
+
+def _run(args: list[str], timeout: float = 90) -> subprocess.CompletedProcess[str]:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    return subprocess.run(
+        [*TELESDM, *args], capture_output=True, text=True, timeout=timeout, env=env
+    )
+
+
+def test_operator_scripted_then_replay(tmp_path: Path) -> None:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    stylus = tmp_path / "run.npz"
+    with server(endpoint):
+        out = _run(
+            [
+                "operator",
+                "--task",
+                "middle_object_2",
+                "--skill",
+                "unskilled",
+                "--operator",
+                "C",
+                "--connect",
+                endpoint,
+                "--save-stylus",
+                str(stylus),
+            ]
+        )
+        assert out.returncode == 0, out.stdout + out.stderr
+        assert "done: touched right_object from front" in out.stdout
+    assert stylus.exists()
+    with server(endpoint):  # a fresh arm at home: the replay repeats the motion
+        out = _run(["operator", "--device", "replay", "--file", str(stylus), "--connect", endpoint])
+        assert out.returncode == 0, out.stdout + out.stderr
+        assert "task middle_object_2 done" in out.stdout
+
+
+def test_operator_without_a_task_is_a_usage_error() -> None:
+    out = _run(["operator", "--device", "scripted"], timeout=30)
+    assert out.returncode == 2 and "--task" in out.stderr
+
+
+def test_record_writes_a_loadable_data_set(tmp_path: Path) -> None:
+    out = _run(
+        [
+            "record",
+            "--out",
+            str(tmp_path),
+            "--runs-skilled",
+            "1",
+            "--runs-unskilled",
+            "1",
+            "--tasks",
+            "top_object",
+            "bottom_object",
+            "--rate-hz",
+            "6",
+            "--no-progress",
+        ],
+        timeout=120,
+    )
+    assert out.returncode == 0, out.stdout + out.stderr
+    trajs = load_dataset(tmp_path)
+    assert len(trajs) == 2 * (1 + 4)
+    assert {t.operator for t in trajs} == set("ABCDE") and all(t.success for t in trajs)
+    assert all(t.rate_hz == 6 for t in trajs)
+    assert sorted({t.task for t in trajs}) == ["bottom_object", "top_object"]
+
+
+@pytest.mark.parametrize("device", ["browser"])
+def test_client_serves_the_viewer_and_prints_its_url(device: str) -> None:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    port = free_port()
+    with server(endpoint):
+        out = _run(
+            [
+                "client",
+                "--device",
+                device,
+                "--connect",
+                endpoint,
+                "--port",
+                str(port),
+                "--duration-s",
+                "2",
+            ],
+            timeout=60,
+        )
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert f"viewer: http://127.0.0.1:{port}" in out.stdout
