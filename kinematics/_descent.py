@@ -120,7 +120,7 @@ def gradient_descent(
             gnorm2 += grad[i] * grad[i] if active[i] else 0.0
         vanished = gnorm2 <= 1e-24 * cost  # a singularity, or a minimum at a joint limit
         if vanished:
-            step[:] = 0.0
+            pass
         elif precond == PRECOND_GAUSS_NEWTON:
             for i in range(n):
                 for j in range(i + 1):
@@ -151,11 +151,16 @@ def gradient_descent(
             c = alpha * gg / den if den > 1e-300 else 0.0
             for i in range(n):
                 step[i] = -c * grad[i] if active[i] else 0.0
-        for i in range(n):
-            q_new[i] = min(max(q[i] + step[i], q_min[i]), q_max[i])
-        fk_jac_into(q_new, rots, trans, axes, tip_rot, tip_trans, pos_new, rot_new, jac_new, True)
-        pe, re = pose_error_into(pos_new, rot_new, target_pos, target_rot, use_rot, err_new)
-        cost_new = _cost(err_new, w2)
+        cost_new = np.inf  # of the candidate q_new = clip(q + step)
+        pe = re = 0.0
+        if not vanished:
+            for i in range(n):
+                q_new[i] = min(max(q[i] + step[i], q_min[i]), q_max[i])
+            fk_jac_into(
+                q_new, rots, trans, axes, tip_rot, tip_trans, pos_new, rot_new, jac_new, True
+            )
+            pe, re = pose_error_into(pos_new, rot_new, target_pos, target_rot, use_rot, err_new)
+            cost_new = _cost(err_new, w2)
         stalled = vanished
         if vanished:
             pass

@@ -3,6 +3,8 @@ targets against a dense sampled set, singular starts, tracking, determinism, bad
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -244,7 +246,10 @@ def test_config_is_validated() -> None:
 
 
 def test_time_budget_stops_restarts() -> None:
-    ik = GradientDescentIK(MODEL, GDConfig(n_restarts=10_000, max_time_ms=5.0), seed=0)
-    res = ik.solve(np.array([4.0, 0.0, 0.0]))  # unreachable: would restart forever
+    ik = GradientDescentIK(MODEL, GDConfig(n_restarts=10_000, max_time_ms=20.0), seed=0)
+    t0 = time.perf_counter()
+    res = ik.solve(np.array([4.0, 0.0, 0.0]))  # unreachable: would restart 10,000 times
+    elapsed_s = time.perf_counter() - t0
     assert not res.converged
     assert 0 < res.restarts < 10_000
+    assert elapsed_s < 2.0  # the budget plus at most one attempt (generous: shared machine)
