@@ -25,7 +25,6 @@ on an event, so other components in the same process keep the GIL.
 from __future__ import annotations
 
 import logging
-import queue
 import signal
 import threading
 import time
@@ -67,6 +66,9 @@ from telesdm.server.sim import DEFAULT_Q_HOME, ArmSim
 __all__ = ["RobotServer", "ServerConfig", "main"]
 
 log = logging.getLogger(__name__)
+
+COMMAND_HOLDOFF_PERIODS = 1.5
+"""After a command's state, the next periodic state comes this many control periods later."""
 
 HEALTH_LOG_PERIOD_S = 10.0
 """Health figures are published every ``health_period_s`` and logged at INFO this often."""
@@ -163,9 +165,10 @@ class RobotServer:
         self._health_pub: Any = None
         self._stop = threading.Event()
         self._wake = threading.Event()
-        self._pending: JointCommand | None = None
-        self._pending_lock = threading.Lock()
-        self._queue: queue.Queue[JointCommand] = queue.Queue(maxsize=1024)
+        self._sim_lock = threading.Lock()  # the simulation and the tick state below
+        self._t0 = time.perf_counter()
+        self._steps_done = 0
+        self._next_tick = 0.0
         self._thread: threading.Thread | None = None
         self._state_seq = 0
         self._cmd_seq = -1
@@ -274,7 +277,8 @@ class RobotServer:
         if self._own_session and self._session is not None:
             self._session.close()
             self._session = None
-        self.sim.close()
+        with self._sim_lock:
+            self.sim.close()
         log.info("robot server %s stopped: %s", self.server_id, self.counters.snapshot())
 
     # -- Zenoh callbacks (Zenoh threads) -----------------------------------------------------
@@ -292,21 +296,27 @@ class RobotServer:
             self.leases.client_alive(ident)
 
     def _on_command(self, sample: zenoh.Sample) -> None:
+        # The command tick runs right here, on the Zenoh thread, under the simulation lock:
+        # no hand-over to the loop thread between a command and the state reflecting it.
         try:
             verdict = self.filter.check(sample.payload.to_bytes())
             if verdict.command is None:
                 return
-            if self.cfg.lockstep:
-                try:
-                    self._queue.put_nowait(verdict.command)
-                except queue.Full:
-                    self.counters.add("rejected/overflow")
-                    self.counters.add("accepted", -1)
-                return
-            with self._pending_lock:
-                if self._pending is not None:
-                    self.counters.add("superseded")
-                self._pending = verdict.command
+            with self._sim_lock:
+                if self._stop.is_set():
+                    return
+                now = time.perf_counter()
+                self._supervise(now, watchdog=False)
+                self._apply(verdict.command, now)
+                if self.cfg.lockstep:
+                    self.sim.step(self.cfg.steps_per_period)
+                    self._publish()
+                else:
+                    self._publish()  # reflects the command (cmd_seq, q_cmd) at once
+                    self._catch_up(now)  # then the physics catches up with the clock
+                    # Commands at about the state rate drive the stream; the periodic tick
+                    # only fills in 1.5 periods after the last one (never colliding with it).
+                    self._next_tick = now + COMMAND_HOLDOFF_PERIODS / self.cfg.rate_hz
             self._wake.set()
         except Exception:  # a callback must never die silently
             log.exception("command callback failed")
@@ -386,19 +396,19 @@ class RobotServer:
             self._stop.set()
 
     def _run_lockstep(self) -> None:
+        # Commands are stepped by _on_command. Here: lease supervision, a heartbeat state when
+        # no command came for a period (so late joiners see the arm), health.
         period = 1.0 / self.cfg.rate_hz
         next_health = time.perf_counter() + self.cfg.health_period_s
-        self._publish()
-        while not self._stop.is_set():
-            try:
-                cmd: JointCommand | None = self._queue.get(timeout=period)
-            except queue.Empty:
-                cmd = None
-            self._supervise(time.perf_counter(), watchdog=False)
-            if cmd is not None:
-                self._apply(cmd, time.perf_counter())
-                self.sim.step(self.cfg.steps_per_period)
+        with self._sim_lock:
             self._publish()
+        while not self._stop.is_set():
+            commanded = self._wake.wait(period)
+            self._wake.clear()
+            with self._sim_lock:
+                changed = self._supervise(time.perf_counter(), watchdog=False)
+                if changed or not commanded:
+                    self._publish()
             if time.perf_counter() >= next_health:
                 next_health += self.cfg.health_period_s
                 self._publish_health()
@@ -406,50 +416,47 @@ class RobotServer:
     def _run_realtime(self) -> None:
         cfg = self.cfg
         period = 1.0 / cfg.rate_hz
-        t0 = time.perf_counter()
-        next_tick = t0 + period
-        next_health = t0 + cfg.health_period_s
-        steps_done = 0
-        max_catch_up = 4 * cfg.steps_per_period
-        self._publish()
+        self._t0 = time.perf_counter()
+        self._steps_done = 0
+        self._next_tick = self._t0 + period
+        next_health = self._t0 + cfg.health_period_s
+        with self._sim_lock:
+            self._publish()
         while not self._stop.is_set():
-            timeout = next_tick - time.perf_counter()
+            timeout = self._next_tick - time.perf_counter()
             if timeout > 0:
-                self._wake.wait(timeout)
+                self._wake.wait(timeout)  # a command callback may move the next tick
             self._wake.clear()
-            now = time.perf_counter()
-            periodic = now >= next_tick
-            lateness = now - next_tick
-            with self._pending_lock:
-                cmd, self._pending = self._pending, None
-            if cmd is not None:
-                # Reflect the command at once (cmd_seq, q_cmd); the physics catches up after.
-                self._apply(cmd, now)
-                self._supervise(now, watchdog=True)
-                self._publish()
-            changed = self._supervise(now, watchdog=True)
-            due = int((now - t0) * cfg.physics_hz) - steps_done
-            if due > max_catch_up:
-                self.counters.add("physics_skipped", due - max_catch_up)
-                steps_done += due - max_catch_up
-                due = max_catch_up
-            if due > 0:
-                self.sim.step(due)
-                steps_done += due
-            if (periodic and cmd is None) or changed:
-                self._publish()
-            if periodic:
-                work = time.perf_counter() - now
-                self.stats.tick(max(lateness, 0.0), work)
-                if lateness > period:
-                    self.counters.add("overruns")
-            if periodic or cmd is not None:
-                next_tick = (next_tick + period) if periodic else (now + period)
-                if next_tick < now:
-                    next_tick = now + period
+            with self._sim_lock:
+                now = time.perf_counter()
+                lateness = now - self._next_tick
+                periodic = lateness >= 0
+                changed = self._supervise(now, watchdog=True)
+                self._catch_up(now)
+                if periodic or changed:
+                    self._publish()
+                if periodic:
+                    self.stats.tick(lateness, time.perf_counter() - now)
+                    if lateness > period:
+                        self.counters.add("overruns")
+                    self._next_tick += period
+                    if self._next_tick < now:
+                        self._next_tick = now + period
             if now >= next_health:
                 next_health += cfg.health_period_s
                 self._publish_health()
+
+    def _catch_up(self, now: float) -> None:
+        """Advance the physics to wall-clock time ``now`` (at most four control periods)."""
+        due = int((now - self._t0) * self.cfg.physics_hz) - self._steps_done
+        cap = 4 * self.cfg.steps_per_period
+        if due > cap:
+            self.counters.add("physics_skipped", due - cap)
+            self._steps_done += due - cap
+            due = cap
+        if due > 0:
+            self.sim.step(due)
+            self._steps_done += due
 
     def _apply(self, cmd: JointCommand, now: float) -> None:
         self.sim.set_goal(cmd.q)
