@@ -57,6 +57,8 @@ class MultiSDMClassifier:
         commit_precision: Precision the commit rule must reach on held-out training data.
         commit_keyframes: Consecutive keyframes above the threshold before committing.
         cv_folds: Cross-validation folds used for the calibration.
+        relevance: Weight features by their Fisher ratio between tasks (see
+            :meth:`~telesdm.memory.intent_features.Scaler.fit`).
         max_locations: Capacity of every task memory.
         seed: Seed of the memories and the cross-validation split.
     """
@@ -74,6 +76,7 @@ class MultiSDMClassifier:
         commit_precision: float = 0.99,
         commit_keyframes: int = 2,
         cv_folds: int = 4,
+        relevance: bool = True,
         max_locations: int = 20000,
         seed: int = 0,
     ) -> None:
@@ -87,26 +90,34 @@ class MultiSDMClassifier:
         self.commit_precision = commit_precision
         self.commit_keyframes = commit_keyframes
         self.cv_folds = cv_folds
+        self.relevance = relevance
         self.max_locations = max_locations
         self.seed = seed
 
     # ------------------------------------------------------------------------------ fitting
 
-    def fit(self, X: Sequence[np.ndarray], y: Sequence[Any]) -> MultiSDMClassifier:
+    def fit(
+        self, X: Sequence[np.ndarray], y: Sequence[Any], groups: Sequence[Any] | None = None
+    ) -> MultiSDMClassifier:
         """Learn from demonstrations, forgetting anything learnt before.
 
         Args:
             X: Trajectories, each an array of shape (n_steps_i, n_features).
             y: Task label of each trajectory, length ``len(X)``.
+            groups: Who demonstrated each trajectory (optional). With two or more groups the
+                calibration is cross-validated leaving one group out, so that it is fitted for
+                users the memory has not seen (as scikit-learn's ``LeaveOneGroupOut``).
 
         Returns:
             self
         """
         for name in [k for k in vars(self) if k.endswith("_") and not k.startswith("_")]:
             delattr(self, name)
-        return self.partial_fit(X, y)
+        return self.partial_fit(X, y, groups)
 
-    def partial_fit(self, X: Sequence[np.ndarray], y: Sequence[Any]) -> MultiSDMClassifier:
+    def partial_fit(
+        self, X: Sequence[np.ndarray], y: Sequence[Any], groups: Sequence[Any] | None = None
+    ) -> MultiSDMClassifier:
         """Learn more demonstrations, of known or new tasks, without retraining the rest.
 
         The first call learns the feature scales, the keyframe step and the calibration (by
@@ -116,20 +127,21 @@ class MultiSDMClassifier:
         Args:
             X: Trajectories, each an array of shape (n_steps_i, n_features).
             y: Task label of each trajectory.
+            groups: Who demonstrated each trajectory (used by the first call's calibration).
 
         Returns:
             self
         """
         trajs, labels = self._validate(X, y, first=not self._fitted)
         if not self._fitted:
-            self._init_from(trajs)
+            self._init_from(trajs, labels)
             self.classes_ = np.array([], dtype=object)
             self.memories_: dict[str, list[TaskMemory]] = {}
             self.path_length_: dict[str, float] = {}
             self._lengths: dict[str, list[float]] = {}
             self.calibration_ = Calibration()
             self._learn(trajs, labels)
-            self.calibration_ = self._cross_validate(trajs, labels)
+            self.calibration_ = self._cross_validate(trajs, labels, groups)
         else:
             self._learn(trajs, labels)
         return self
@@ -169,10 +181,10 @@ class MultiSDMClassifier:
                 raise IntentInputError(f"X[{i}]", "holds NaN or inf")
         return trajs, labels
 
-    def _init_from(self, trajs: list[np.ndarray]) -> None:
+    def _init_from(self, trajs: list[np.ndarray], labels: list[str]) -> None:
         self.n_features_in_ = trajs[0].shape[1]
         self.blocks_ = Blocks.from_spec(self.blocks, self.weights, self.n_features_in_)
-        self.scaler_ = Scaler.fit(trajs, self.blocks_)
+        self.scaler_ = Scaler.fit(trajs, self.blocks_, labels if self.relevance else None)
         median_len = float(np.median([len(t) for t in trajs]))
         window = self.smoothing * median_len
         self.alpha_ = float(2.0 / (window + 1.0)) if window > 1.0 else 1.0
@@ -227,17 +239,24 @@ class MultiSDMClassifier:
         sub.calibration_ = Calibration(commit_threshold=2.0)
         return sub
 
-    def _cross_validate(self, trajs: list[np.ndarray], labels: list[str]) -> Calibration:
+    def _cross_validate(
+        self, trajs: list[np.ndarray], labels: list[str], groups: Sequence[Any] | None
+    ) -> Calibration:
         counts = {c: labels.count(c) for c in set(labels)}
         k = min(self.cv_folds, min(counts.values()))
-        if k < 2 or len(counts) < 2:
+        names = sorted({str(g) for g in groups}) if groups is not None else []
+        if len(names) >= 2:  # leave one group out
+            fold = np.array([names.index(str(g)) for g in groups])  # type: ignore[union-attr]
+            k = len(names)
+        elif k < 2 or len(counts) < 2:
             return Calibration()
-        rng = np.random.default_rng(self.seed)
-        fold = np.empty(len(labels), dtype=int)
-        for c in counts:
-            idx = [i for i, lab in enumerate(labels) if lab == c]
-            rng.shuffle(idx)
-            fold[idx] = np.arange(len(idx)) % k
+        else:
+            rng = np.random.default_rng(self.seed)
+            fold = np.empty(len(labels), dtype=int)
+            for c in counts:
+                idx = [i for i, lab in enumerate(labels) if lab == c]
+                rng.shuffle(idx)
+                fold[idx] = np.arange(len(idx)) % k
         kfs = [self._keyframes(t) for t in trajs]
         records: list[KeyframeRecord] = []
         for f in range(k):
@@ -261,7 +280,7 @@ class MultiSDMClassifier:
 
     def _record(self, traj: np.ndarray, label: int) -> KeyframeRecord:
         tracker = self.tracker()
-        errors, motion, novelty = [], [], []
+        errors, motion, near, novelty = [], [], [], []
         last = 0
         for x in traj:
             est = tracker.update(x)
@@ -269,8 +288,11 @@ class MultiSDMClassifier:
                 last = est.n_keyframes
                 errors.append(est.errors)
                 motion.append(est.motion_errors)
+                near.append(est.nearest)
                 novelty.append(est.novelty * self.calibration_.error_ref)
-        return KeyframeRecord(np.asarray(errors), np.asarray(motion), np.asarray(novelty), label)
+        return KeyframeRecord(
+            np.asarray(errors), np.asarray(motion), np.asarray(near), np.asarray(novelty), label
+        )
 
     # ---------------------------------------------------------------------------- predicting
 
@@ -283,6 +305,17 @@ class MultiSDMClassifier:
             ):
                 if w > 0:
                     out[c][:, list(cols)] = mem.predict_ahead(history[:, list(cols)], h)
+        return out
+
+    def _nearest(self, key: np.ndarray, block_w: np.ndarray) -> np.ndarray:
+        """Squared weighted distance of ``key`` to each task's closest location, (n_classes,)."""
+        out = np.zeros(len(self.classes_))
+        for c, label in enumerate(self.classes_):
+            for mem, cols, w in zip(
+                self.memories_[label], self.blocks_.columns, block_w, strict=True
+            ):
+                if w > 0:
+                    out[c] += (w * mem.nearest_distance(key[list(cols)])) ** 2
         return out
 
     def tracker(self, mask: Sequence[str] | None = None) -> IntentTracker:
@@ -396,6 +429,7 @@ class MultiSDMClassifier:
                 "commit_precision",
                 "commit_keyframes",
                 "cv_folds",
+                "relevance",
                 "max_locations",
                 "seed",
             )

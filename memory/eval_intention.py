@@ -71,7 +71,9 @@ def _demos(cfg: EvalIntentionConfig) -> tuple[list[Demo], str]:
 
 
 def _run(train: list[Demo], test: list[Demo], seed: int, baselines: bool) -> dict:
-    clf = MultiSDMClassifier(seed=seed).fit([d.x for d in train], [d.task for d in train])
+    clf = MultiSDMClassifier(seed=seed).fit(
+        [d.x for d in train], [d.task for d in train], groups=[d.operator for d in train]
+    )
     classes = list(clf.classes_)
     outcomes = [score_trace(clf.trace(d.x), classes, d.task) for d in test]
     res: dict = {"outcomes": outcomes, "clf": clf, "base": {}}

@@ -8,9 +8,10 @@ weighted sample count) and the raw Eq. 7.2 quantity. From these records:
 - ``error_ref``: the median error of the true task (the scale of "a known motion");
 - ``beta``: the temperature of ``softmax(-beta * log E)``, by minimum log loss -- calibrated
   probabilities whose Brier score the evaluation reports;
-- ``commit_threshold``: the smallest probability threshold whose commits on the held-out
-  trajectories are right with at least ``commit_precision``; then the remaining error mass is
-  halved (``1 - (1 - t) / 2``) as a safety margin for users the training data never saw;
+- ``commit_threshold``: the smallest probability threshold, from ``commit_floor`` (0.9) up,
+  whose commits on the held-out trajectories are right with at least ``commit_precision``; then
+  the remaining error mass is halved (``1 - (1 - t) / 2``) as a safety margin for users the
+  training data never saw;
 - ``novelty_threshold`` (``xi`` of Eq. 7.2): 1.5 times the 99th percentile of the largest
   novelty each held-out known trajectory reaches.
 """
@@ -32,8 +33,10 @@ class Calibration:
 
     beta: float = 2.0
     beta_motion: float = 2.0
+    beta_nearest: float = 0.0
     eps: float = 1e-12
     eps_motion: float = 1e-12
+    eps_nearest: float = 1e-12
     error_ref: float = 1.0
     motion_ref: float = 1.0
     commit_threshold: float = 0.95
@@ -43,14 +46,17 @@ class Calibration:
     cv_commit_precision: float = math.nan
     n_trajectories: int = 0
 
-    def logits(self, errors: np.ndarray, motion: np.ndarray) -> np.ndarray:
-        """Log-probabilities up to a constant from the mean absolute and motion errors.
+    def logits(self, errors: np.ndarray, motion: np.ndarray, nearest: np.ndarray) -> np.ndarray:
+        """Log-probabilities up to a constant from the mean absolute and motion errors and the
+        squared distance to the closest hard location.
 
-        ``-beta * log(E + eps) - beta_motion * log(E_motion + eps_motion)``; works on arrays
-        of shape (..., n_classes).
+        ``-beta log(E + eps) - beta_motion log(E_motion + eps_motion)
+        - beta_nearest log(D + eps_nearest)``; works on arrays of shape (..., n_classes).
         """
-        return -self.beta * np.log(errors + self.eps) - self.beta_motion * np.log(
-            motion + self.eps_motion
+        return (
+            -self.beta * np.log(errors + self.eps)
+            - self.beta_motion * np.log(motion + self.eps_motion)
+            - self.beta_nearest * np.log(nearest + self.eps_nearest)
         )
 
     def to_meta(self) -> dict[str, Any]:
@@ -73,12 +79,14 @@ class KeyframeRecord:
     Attributes:
         errors: Weighted mean error per task, array of shape (n_keyframes, n_classes).
         motion: Weighted mean motion error per task, same shape.
+        nearest: Squared distance to each task's closest hard location, same shape.
         novelty: Raw Eq. 7.2 quantity with ``error_ref = 1``, shape (n_keyframes,).
         label: Index of the true task.
     """
 
     errors: np.ndarray
     motion: np.ndarray
+    nearest: np.ndarray
     novelty: np.ndarray
     label: int
 
@@ -113,42 +121,55 @@ def fit_calibration(
     commit_precision: float,
     commit_keyframes: int,
     min_keyframes: int,
+    commit_floor: float = 0.9,
 ) -> Calibration:
     """Fit the :class:`Calibration` from cross-validation records (see the module docstring)."""
-    usable = [r for r in records if len(r.errors) and np.any(r.errors.sum(axis=1) > 0)]
+    usable = [r for r in records if len(r.errors)]
     if not usable:
         return Calibration()
-    keep = [r.errors.sum(axis=1) > 0 for r in usable]
-    rows = [r.errors[k] for r, k in zip(usable, keep, strict=True)]
-    mrows = [r.motion[k] for r, k in zip(usable, keep, strict=True)]
+    rows = [r.errors for r in usable]
+    mrows = [r.motion for r in usable]
+    nrows = [r.nearest for r in usable]
     labels = np.concatenate([np.full(len(e), r.label) for e, r in zip(rows, usable, strict=True)])
     weight = np.concatenate([np.full(len(e), 1.0 / len(e)) for e in rows])
-    E, M = np.concatenate(rows), np.concatenate(mrows)  # (n_rows, n_classes)
+    E, M, N = np.concatenate(rows), np.concatenate(mrows), np.concatenate(nrows)
     idx = np.arange(len(labels))
-    error_ref = _positive(float(np.median(E[idx, labels])))
-    motion_ref = _positive(float(np.median(M[idx, labels])))
-    eps, eps_m = 1e-6 * error_ref, 1e-6 * motion_ref
-    la, lm = -np.log(E + eps), -np.log(M + eps_m)
+    on = E.sum(axis=1) > 0
+    error_ref = _positive(float(np.median(E[idx, labels][on]))) if on.any() else 1.0
+    motion_ref = _positive(float(np.median(M[idx, labels][on]))) if on.any() else 1.0
+    near_ref = _positive(float(np.median(N[idx, labels])))
+    eps, eps_m, eps_n = 1e-6 * error_ref, 1e-6 * motion_ref, 1e-3 * near_ref
+    feats = np.stack(
+        [-np.log(E + eps), -np.log(M + eps_m), -np.log(N + eps_n)]
+    )  # (3, rows, classes)
 
-    def loss(ba: float, bm: float) -> float:
-        logits = ba * la + bm * lm
+    def loss(b: np.ndarray) -> float:
+        logits = np.tensordot(b, feats, axes=1)
         logits -= logits.max(axis=1, keepdims=True)
         lse = np.log(np.exp(logits).sum(axis=1))
         return float(np.sum(weight * (lse - logits[idx, labels])) / weight.sum())
 
     # Temperatures by minimum log loss on a log grid (every trajectory weighs the same).
-    grid = np.concatenate([[0.0], np.exp(np.linspace(np.log(0.05), np.log(30.0), 24))])
-    best = min((loss(a, m), a, m) for a in grid for m in grid if a + m > 0)
-    _, beta, beta_m = best
+    grid = np.concatenate([[0.0], np.exp(np.linspace(np.log(0.05), np.log(30.0), 11))])
+    best = min(
+        (loss(np.array([a, m, d])), a, m, d)
+        for a in grid
+        for m in grid
+        for d in grid
+        if a + m + d > 0
+    )
+    _, beta, beta_m, beta_n = best
     cal = Calibration(
         beta=float(beta),
         beta_motion=float(beta_m),
+        beta_nearest=float(beta_n),
         eps=eps,
         eps_motion=eps_m,
+        eps_nearest=eps_n,
         error_ref=error_ref,
         motion_ref=motion_ref,
     )
-    probas = [_softmax(cal.logits(e, m)) for e, m in zip(rows, mrows, strict=True)]
+    probas = [_softmax(cal.logits(e, m, d)) for e, m, d in zip(rows, mrows, nrows, strict=True)]
     brier = float(
         np.mean(
             [
@@ -159,7 +180,7 @@ def fit_calibration(
     )
     # Commit threshold: smallest grid value meeting the precision target, then a margin.
     chosen, chosen_prec = 0.999, math.nan
-    for t in np.linspace(0.5, 0.999, 100):
+    for t in np.linspace(commit_floor, 0.999, 100):
         right = wrong = 0
         for p, r in zip(probas, usable, strict=True):
             j = commit_index(p, float(t), commit_keyframes)
@@ -183,8 +204,10 @@ def fit_calibration(
     return Calibration(
         beta=float(beta),
         beta_motion=float(beta_m),
+        beta_nearest=float(beta_n),
         eps=eps,
         eps_motion=eps_m,
+        eps_nearest=eps_n,
         error_ref=error_ref,
         motion_ref=motion_ref,
         commit_threshold=threshold,

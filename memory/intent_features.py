@@ -115,13 +115,22 @@ class Scaler:
     block_scale: np.ndarray
 
     @classmethod
-    def fit(cls, X: Sequence[np.ndarray], blocks: Blocks) -> Scaler:
-        """Learn centre and scale from trajectories of shape (n_steps_i, n_features)."""
+    def fit(cls, X: Sequence[np.ndarray], blocks: Blocks, y: Sequence[str] | None = None) -> Scaler:
+        """Learn centre and scale from trajectories of shape (n_steps_i, n_features).
+
+        With labels ``y`` the scale also carries each feature's relevance: the square root of
+        its Fisher ratio (between-task over within-task variance, averaged over 20 points of
+        the time-normalised trajectories), relative to the block's mean and clipped to
+        [0.2, 2]. A joint that every task uses alike (the tool roll when touching a sphere)
+        then counts less than one that tells the tasks apart.
+        """
         data = np.concatenate([np.asarray(x, dtype=float) for x in X], axis=0)
         center = data.mean(axis=0)
         scale = data.std(axis=0)
         floor = max(1e-9, 1e-6 * float(scale.max(initial=0.0)))
         scale = np.where(scale > floor, scale, 1.0)  # constant columns: leave them unscaled
+        if y is not None and len(set(y)) >= 2:
+            scale = scale / _relevance(X, y, blocks)
         block_scale = np.zeros(data.shape[1])
         for cols in blocks.columns:
             block_scale[list(cols)] = 1.0 / np.sqrt(len(cols))
@@ -134,6 +143,32 @@ class Scaler:
     def inverse(self, z: np.ndarray) -> np.ndarray:
         """Back to the caller's units: the inverse of :meth:`transform`."""
         return np.asarray(z, dtype=float) / self.block_scale * self.scale + self.center
+
+
+def _relevance(X: Sequence[np.ndarray], y: Sequence[str], blocks: Blocks) -> np.ndarray:
+    """Per-feature relevance weights in [0.2, 2] (see :meth:`Scaler.fit`), shape (n_features,)."""
+    t = np.linspace(0.0, 1.0, 20)
+    R = np.stack(
+        [
+            np.stack(
+                [np.interp(t, np.linspace(0, 1, len(x)), x[:, j]) for j in range(x.shape[1])], 1
+            )
+            for x in X
+        ]
+    )  # (n_traj, 20, n_features)
+    labels = np.asarray(y)
+    classes = sorted(set(labels))
+    means = np.stack([R[labels == c].mean(axis=0) for c in classes])  # (n_classes, 20, n_f)
+    within = np.mean([R[labels == c].var(axis=0) for c in classes], axis=0)  # (20, n_f)
+    between = means.var(axis=0)  # (20, n_f)
+    ratio = np.mean(between / (within + 1e-3 * (between + within).mean() + 1e-12), axis=0)
+    w = np.ones(R.shape[2])
+    for cols in blocks.columns:
+        c = list(cols)
+        m = float(np.mean(ratio[c]))
+        if m > 0:
+            w[c] = np.clip(np.sqrt(ratio[c] / m), 0.2, 2.0)
+    return w
 
 
 class Keyframer:

@@ -56,6 +56,7 @@ class Estimate:
         errors: Weighted mean prediction error per task (``Theta / N``), shape (n_classes,).
         motion_errors: The same for the predicted motion (prediction minus the memory's own
             prediction of the trigger, against the observed motion since the trigger).
+        nearest: Squared distance of the latest keyframe to each task's closest hard location.
         label: The most probable task.
         confidence: ``proba`` of ``label``.
         decided: Confident enough to offer completion (see the module docstring).
@@ -70,6 +71,7 @@ class Estimate:
     belief: np.ndarray
     errors: np.ndarray
     motion_errors: np.ndarray
+    nearest: np.ndarray
     label: str
     confidence: float
     decided: bool
@@ -131,6 +133,7 @@ class IntentTracker:
         self._theta = np.zeros(n)  # Eq. 7.1 numerator per class (absolute error)
         self._theta_mot = np.zeros(n)  # the same for the error of the predicted motion
         self._pred_origin = np.zeros((n, clf.n_features_in_))
+        self._near = np.zeros(n)  # squared distance of the keyframe to each task's locations
         self._norm = 0.0  # sum of interval weights over compared keyframes
         self._last_err = np.zeros(n)  # error sum of the latest interval
         self._last_cnt = 0
@@ -175,6 +178,7 @@ class IntentTracker:
     def _on_keyframe(self, key: np.ndarray) -> None:
         j = len(self._history)
         self._history.append(key)
+        self._near = self.clf._nearest(key, self._block_w)
         h = self.clf.horizon
         if self._pred is not None and 0 < j - self._pred_start <= h:
             p = self._pred[:, j - self._pred_start - 1, :]  # (n_classes, n_features)
@@ -205,10 +209,10 @@ class IntentTracker:
         clf = self.clf
         cal = clf.calibration_
         n = len(self.classes)
-        if self._norm > 0:
-            errors = self._theta / self._norm
-            motion = self._theta_mot / self._norm
-            logits = cal.logits(errors, motion)
+        if self._history:
+            errors = self._theta / self._norm if self._norm > 0 else np.zeros(n)
+            motion = self._theta_mot / self._norm if self._norm > 0 else np.zeros(n)
+            logits = cal.logits(errors, motion, self._near)
             logits -= logits.max()
             proba = np.exp(logits)
             proba /= proba.sum()
@@ -234,7 +238,7 @@ class IntentTracker:
         n_kf = len(self._history)
         unknown = bool(novelty > cal.novelty_threshold and n_kf >= 2 * clf.horizon)
         # Commit rule with a latch.
-        if conf >= cal.commit_threshold and self._norm > 0:
+        if conf >= cal.commit_threshold and self._history:
             prev = self._est.label if hasattr(self, "_est") else None
             self._stable = self._stable + 1 if prev == label else 1
         else:
@@ -251,6 +255,7 @@ class IntentTracker:
             belief=belief,
             errors=errors,
             motion_errors=motion,
+            nearest=self._near.copy(),
             label=label,
             confidence=conf,
             decided=decided,
@@ -268,6 +273,7 @@ def _with_samples(est: Estimate, n: int) -> Estimate:
         belief=est.belief,
         errors=est.errors,
         motion_errors=est.motion_errors,
+        nearest=est.nearest,
         label=est.label,
         confidence=est.confidence,
         decided=est.decided,

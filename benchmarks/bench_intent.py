@@ -1,0 +1,101 @@
+"""Online intention tracking latency and fit time of the multi-SDM classifier.
+
+Usage::
+
+    python benchmarks/bench_intent.py                 # 5 tasks, 200 trajectories (Table 7.1)
+    python benchmarks/bench_intent.py --data ~/.cache/telesdm/dataset
+    python benchmarks/bench_intent.py --n 40          # quick
+
+Fits :class:`telesdm.memory.MultiSDMClassifier` on ``--n`` trajectories (the recorded data set if
+``--data`` is given or the default cache holds one, else the synthetic stand-in) and times
+``tracker.update(x_t)`` over every sample of held-out trajectories. Baseline in the same run:
+one 1-NN DTW query of the prefix against the same training set (what a DTW early classifier
+pays per new sample). Prints a table, then one JSON line with ``update_p50_ms``,
+``update_p99_ms``, ``fit_s``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+from telesdm.memory.classifier import MultiSDMClassifier
+from telesdm.memory.intent_baselines import NearestDTW
+from telesdm.memory.intent_data import Demo, load_demos, synthetic_demos
+
+
+def _demos(path: str | None) -> tuple[list[Demo], str]:
+    try:
+        return load_demos(path), "recorded"
+    except Exception:
+        return synthetic_demos(0), "synthetic"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--data", default=None, help="data set directory")
+    ap.add_argument("--n", type=int, default=200, help="training trajectories")
+    ap.add_argument("--test", type=int, default=20, help="trajectories to track")
+    args = ap.parse_args()
+    demos, source = _demos(args.data)
+    rng = np.random.default_rng(0)
+    order = rng.permutation(len(demos))
+    train = [demos[i] for i in order[: args.n]]
+    test = [demos[i] for i in order[: args.test]]
+    t0 = time.perf_counter()
+    clf = MultiSDMClassifier(seed=0).fit([d.x for d in train], [d.task for d in train])
+    fit_s = time.perf_counter() - t0
+    times, key_times = [], []
+    for d in test:
+        tracker = clf.tracker()
+        for x in d.x:
+            n0 = tracker.estimate.n_keyframes
+            t = time.perf_counter()
+            est = tracker.update(x)
+            dt = (time.perf_counter() - t) * 1e3
+            times.append(dt)
+            if est.n_keyframes > n0:
+                key_times.append(dt)
+    dtw = NearestDTW()
+    dtw.fit([d.x for d in train[:2]], [d.task for d in train[:2]])  # stats only; bank below
+    dtw.X_ = [dtw._prep(d.x) for d in train]
+    dtw.y_ = np.array([d.task for d in train])
+    dtw_times = []
+    for d in test[:5]:
+        for frac in (0.25, 0.5, 0.75):
+            t = time.perf_counter()
+            dtw._distances(d.x[: max(2, int(frac * len(d.x)))])
+            dtw_times.append((time.perf_counter() - t) * 1e3)
+    p50, p99 = float(np.percentile(times, 50)), float(np.percentile(times, 99))
+    k50 = float(np.percentile(key_times, 50)) if key_times else float("nan")
+    d50 = float(np.median(dtw_times))
+    print(f"data: {source}, {len(train)} training trajectories, {len(clf.classes_)} tasks")
+    print(f"{'measure':<34}{'value':>12}")
+    print(f"{'fit (incl. CV calibration) s':<34}{fit_s:>12.2f}")
+    print(f"{'update p50 ms (every sample)':<34}{p50:>12.4f}")
+    print(f"{'update p99 ms (every sample)':<34}{p99:>12.4f}")
+    print(f"{'update p50 ms (keyframe samples)':<34}{k50:>12.4f}")
+    print(f"{'baseline 1-NN DTW query p50 ms':<34}{d50:>12.3f}")
+    print(f"{'DTW / multi-SDM p50 ratio':<34}{d50 / p50:>12.1f}")
+    print(
+        json.dumps(
+            {
+                "update_p50_ms": round(p50, 4),
+                "update_p99_ms": round(p99, 4),
+                "update_keyframe_p50_ms": round(k50, 4),
+                "fit_s": round(fit_s, 2),
+                "dtw_query_p50_ms": round(d50, 3),
+                "n_train": len(train),
+                "data": source,
+            }
+        )
+    )
+
+
+if __name__ == "__main__":
+    main()
