@@ -318,14 +318,15 @@ def _plots(
         for c, (folds, res) in enumerate(by_fold.items()):
             ax = axes[r][c]
             learnt, got = res["learnt"], res["states"]
-            ax.plot(learnt[:, 0], learnt[:, 1] + learnt[:, 4], color="0.7", lw=3, label="learnt")
+            a, b = np.argsort(-learnt.var(axis=0))[:2]  # the two joints that move most
+            ax.plot(learnt[:, a], learnt[:, b], color="0.7", lw=3, label="learnt")
             if len(got):
-                ax.plot(got[:, 0], got[:, 1] + got[:, 4], color="C3", lw=1, label="completed")
+                ax.plot(got[:, a], got[:, b], color="C3", lw=1, label="completed")
             ax.set_title(
                 f"{name}, {folds}-fold: {res['stopped']}, {res['errors']} errors", fontsize=9
             )
-            ax.set_xlabel("j1 (rad)")
-            ax.set_ylabel("j2 + j5 (rad)")
+            ax.set_xlabel(f"j{a + 1} (rad)")
+            ax.set_ylabel(f"j{b + 1} (rad)")
         axes[r][0].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(out / "cross_sequences.png", dpi=110)
