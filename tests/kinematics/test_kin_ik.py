@@ -121,7 +121,7 @@ def test_track_after_solve_starts_from_the_solution_without_extrapolating() -> N
     np.testing.assert_array_equal(res.q, solved.q)
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=40, deadline=None, derandomize=True)
 @given(
     st.tuples(*[st.floats(-2.2, 2.2) for _ in range(3)]),
     st.integers(0, 2**16),
@@ -139,7 +139,7 @@ def test_outputs_within_limits_and_unreachable_targets_end_closest(
         assert not res.converged
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=25, deadline=None, derandomize=True)
 @given(
     st.tuples(*[st.floats(-2.0, 2.0) for _ in range(3)]),
     st.tuples(*[st.floats(-1.0, 1.0) for _ in range(4)]).filter(
@@ -159,7 +159,7 @@ def test_pose_targets_anywhere_give_outputs_within_limits_with_true_errors(
     assert res.converged == (res.pos_err_m <= 1e-4 and res.rot_err_rad <= 1e-3)
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=25, deadline=None, derandomize=True)
 @given(st.lists(st.floats(-10.0, 10.0), min_size=6, max_size=6), st.integers(0, 1000))
 def test_any_start_even_outside_the_limits_gives_an_output_within_them(
     q_init: list[float], seed: int

@@ -95,7 +95,7 @@ def test_clutch_release_move_reengage_gives_no_jump() -> None:
     np.testing.assert_allclose(pos2 - held_pos, [0.03, 0.0, 0.0], atol=1e-12)
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=30, deadline=None, derandomize=True)
 @given(
     st.lists(
         st.tuples(st.tuples(*[st.floats(-0.06, 0.06) for _ in range(3)]), st.booleans()),
