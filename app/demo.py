@@ -1,0 +1,207 @@
+"""``telesdm demo``: the robot server, the intention service and the viewer in one command.
+
+Usage::
+
+    telesdm demo                                   # open the printed URL in a browser
+    telesdm demo --headless --task bottom_object   # a scripted operator; exit 0 on completion
+    telesdm demo --list-tasks
+
+Everything runs in one process on one embedded Zenoh session listening on loopback
+(``tcp/127.0.0.1:7447`` unless ``--listen`` says otherwise), so other processes -- a second
+viewer (``telesdm client --connect ...``), a logger -- can join. On the first run the intention
+memory is trained on the scripted operators' demonstrations, which are recorded first through the
+full pipeline (a few minutes); both are cached under ``~/.cache/telesdm`` (``$TELESDM_CACHE``).
+
+Headless, a scripted operator of the chosen skill performs the task through the same teleop loop
+a person uses; the demo prints the live estimates as they change; when the service offers to
+complete, the operator gives the lease up and accepts, and the service drives the arm to the end of
+the remembered motion. The exit code is 0 when the offered task was the operator's and the
+completion touched the task's object from its required side.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+from telesdm.errors import ConfigError
+from telesdm.server.bus import DEFAULT_ENDPOINT, BusConfig, new_client_id, open_session
+from telesdm.server.protocol import IntentEstimate
+from telesdm.server.scene import Scene
+
+__all__ = ["DemoConfig", "main"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, kw_only=True)
+class DemoConfig:
+    """Settings of ``telesdm demo``."""
+
+    bus: BusConfig = field(default_factory=BusConfig)
+    headless: bool = field(default=False, metadata={"help": "a scripted operator, no browser"})
+    task: str = field(default="", metadata={"help": "headless: the operator's task"})
+    skill: Literal["skilled", "unskilled"] = field(
+        default="skilled", metadata={"help": "headless: the operator's skill"}
+    )
+    seed: int = field(default=7, metadata={"help": "headless: the operator's seed"})
+    list_tasks: bool = field(default=False, metadata={"help": "print the task names and exit"})
+    host: str = field(default="127.0.0.1", metadata={"help": "viewer HTTP host"})
+    port: int = field(default=8080, metadata={"help": "viewer HTTP port"})
+    memory: Path | None = field(default=None, metadata={"help": "intention memory file"})
+    scene: Path | None = field(default=None, metadata={"help": "scene TOML (default: thesis)"})
+    timeout_s: float = field(default=90.0, metadata={"help": "headless: give up after this long"})
+    duration_s: float = field(default=0.0, metadata={"help": "viewer: stop after (0: never)"})
+
+    def __post_init__(self) -> None:
+        if self.headless and not self.task:
+            raise ConfigError("task", "", "--headless needs --task (see --list-tasks)")
+        if not self.timeout_s > 0:
+            raise ConfigError("timeout_s", self.timeout_s, "must be > 0")
+
+
+def _bus(cfg: DemoConfig) -> BusConfig:
+    if cfg.bus.listen or cfg.bus.connect:
+        return cfg.bus
+    return cfg.bus.with_endpoints(listen=(DEFAULT_ENDPOINT,))
+
+
+def main(cfg: DemoConfig) -> int:
+    """Run the demo; see the module docstring."""
+    scene = Scene.load(cfg.scene)
+    if cfg.list_tasks:
+        print("\n".join(scene.task_names))
+        return 0
+    if cfg.task:
+        scene.task(cfg.task)  # an unknown task is a ConfigError naming the known ones
+
+    from telesdm.memory.service import IntentConfig, IntentService
+    from telesdm.server.app import RobotServer, ServerConfig
+
+    bus = _bus(cfg)
+    with open_session(bus) as session:
+        server = RobotServer(ServerConfig(bus=bus, scene=cfg.scene), session)
+        service = IntentService(IntentConfig(bus=bus, memory=cfg.memory), session)
+        if not service.store.path.exists():
+            print(f"first run: recording demonstrations, training {service.store.path}", flush=True)
+        server.start()
+        try:
+            with service:
+                if cfg.headless:
+                    return _headless(cfg, session, bus, scene)
+                return _interactive(cfg, session, bus)
+        finally:
+            server.stop()
+
+
+def _interactive(cfg: DemoConfig, session: object, bus: BusConfig) -> int:
+    from telesdm.client.viewer import Viewer, ViewerConfig
+
+    with Viewer(session, ViewerConfig(robot=bus.robot, host=cfg.host, port=cfg.port)) as viewer:
+        print(f"viewer: {viewer.url}", flush=True)
+        print("drag the gizmo at the tool tip; accept the offer when it lights up (Ctrl-C quits)")
+        threading.Event().wait(cfg.duration_s if cfg.duration_s > 0 else None)
+    return 0
+
+
+class _EstimatePrinter:
+    """Print an estimate when the label, the decision or the offer changes."""
+
+    def __init__(self, t0: float) -> None:
+        self.t0 = t0
+        self.last: tuple[str, bool, bool, bool] | None = None
+
+    def __call__(self, est: IntentEstimate) -> None:
+        key = (est.label, est.decided, est.offer, est.unknown)
+        if key == self.last:
+            return
+        self.last = key
+        flags = " ".join(
+            name
+            for name, on in (
+                ("decided", est.decided),
+                ("offer", est.offer),
+                ("unknown", est.unknown),
+            )
+            if on
+        )
+        bars = "  ".join(f"{c}={p:.2f}" for c, p in zip(est.classes, est.proba, strict=True))
+        print(
+            f"[{time.monotonic() - self.t0:6.2f} s] {est.label or '-':<18} "
+            f"conf {est.confidence:.2f} progress {est.progress:.0%} {flags:<15} | {bars}",
+            flush=True,
+        )
+
+
+def _headless(cfg: DemoConfig, session: object, bus: BusConfig, scene: Scene) -> int:
+    from telesdm.client.devices import make_device
+    from telesdm.client.devices.scripted import ScriptedDevice
+    from telesdm.client.teleop import TeleopConfig, TeleopLoop
+    from telesdm.memory.intent_client import IntentClient
+    from telesdm.server.link import RobotLink
+
+    t0 = time.monotonic()
+    deadline = t0 + cfg.timeout_s
+    with (
+        RobotLink(session, robot=bus.robot, client_id=new_client_id("operator")) as link,
+        IntentClient(session, robot=bus.robot) as intent,
+    ):
+        if not link.wait_for_server(10.0):
+            print("no robot server")
+            return 1
+        intent.on_estimate(_EstimatePrinter(t0))
+        device = make_device(
+            "scripted",
+            task=cfg.task,
+            skill=cfg.skill,
+            operator="demo",
+            seed=cfg.seed,
+            realtime=True,
+        )
+        loop = TeleopLoop(link, device, config=TeleopConfig())
+        if isinstance(device, ScriptedDevice):
+            device.mapping_factory = loop.mapping_factory
+        loop.begin(timeout_s=10.0)
+        offered = ""
+        period = 1.0 / loop.config.rate_hz
+        try:
+            while time.monotonic() < deadline:
+                tick = time.monotonic()
+                st = loop.tick() or link.state()
+                est = intent.latest
+                if est is not None and est.offer and not est.unknown:
+                    offered = est.label
+                    break
+                if st is not None and scene.task_done(cfg.task, st.touched, st.side):
+                    print(f"the operator touched {st.touched} from {st.side} before any offer")
+                    return 1
+                if loop.device_stopped:
+                    break
+                time.sleep(max(0.0, period - (time.monotonic() - tick)))
+        finally:
+            loop.stop()  # gives the lease back: the service takes it to complete
+        if not offered:
+            print(f"no offer within {time.monotonic() - t0:.1f} s")
+            return 1
+        status_seq = intent.status.seq if intent.status is not None else -1
+        print(f"offer: complete {offered!r}; accepting", flush=True)
+        reply = intent.accept(offered)
+        if reply is None or reply.state in ("failed", "cancelled"):
+            print(f"the service refused: {reply.detail if reply else 'no reply'}")
+            return 1
+        final = intent.wait_status(
+            ("done", "failed", "cancelled"), max(1.0, deadline - time.monotonic()), status_seq
+        )
+        if final is None:
+            print("the completion did not finish in time")
+            return 1
+        st = link.state()
+        touched = f"touched {st.touched or 'nothing'} from {st.side or '-'}" if st else ""
+        print(f"completion {final.state}: task {final.task}, success {final.success}; {touched}")
+        ok = final.state == "done" and final.success and final.task == cfg.task
+        print("RESULT:", "recognised and completed" if ok else "FAILED", flush=True)
+        return 0 if ok else 1
