@@ -226,7 +226,9 @@ class IntentService:
         from telesdm.memory.intent_data import load_demos
 
         demos = load_demos(self.cfg.data)
-        clf = MultiSDMClassifier().fit([d.x for d in demos], [d.task for d in demos])
+        clf = MultiSDMClassifier().fit(
+            [d.x for d in demos], [d.task for d in demos], groups=[d.operator for d in demos]
+        )
         self.store.save(clf)
         log.info("memory trained on %d demonstrations, saved to %s", len(demos), self.store.path)
         return clf
