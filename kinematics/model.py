@@ -58,10 +58,9 @@ def check_rotation(name: str, value: object, atol: float = 1e-6) -> np.ndarray:
     arr = np.ascontiguousarray(value, dtype=np.float64)
     if arr.shape != (3, 3):
         raise InvalidInputError(name, arr.shape, (3, 3), "wrong shape")
-    if not _chain.all_finite(arr):
-        raise InvalidInputError(name, arr.shape, (3, 3), "not finite")
-    if not _chain.rotation_defect(arr) <= atol:
-        raise InvalidInputError(name, arr.shape, (3, 3), "not a rotation matrix")
+    if not _chain.rotation_defect(arr) <= atol:  # inf for NaN/inf entries
+        reason = "not finite" if not _chain.all_finite(arr) else "not a rotation matrix"
+        raise InvalidInputError(name, arr.shape, (3, 3), reason)
     return arr
 
 

@@ -25,7 +25,7 @@ import numpy as np
 from telesdm.kinematics.model import RobotModel, check_rotation, check_vector
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class IKResult:
     """Outcome of one IK call.
 
