@@ -233,14 +233,14 @@ def test_viewer_in_browser() -> None:
                 page.get_by_text("running").first.wait_for(timeout=30_000)
 
                 # Screenshot for README (close the software-rendering notice first).
-                for sel in ("[class*=Notification] button", "[class*=CloseButton]"):
-                    loc = page.locator(sel)
-                    if loc.count():
-                        try:
-                            loc.first.click(timeout=3_000)
-                        except Exception:
-                            pass
-                        break
+                notice = page.locator("div", has_text="Software WebGL rendering detected")
+                try:
+                    notice.locator("button").last.click(timeout=5_000)
+                except Exception:
+                    page.evaluate(
+                        """() => document.querySelectorAll('[class*="Notification"]')
+                               .forEach(el => { el.style.display = 'none'; })"""
+                    )
                 time.sleep(1.0)
                 SCREENSHOT.parent.mkdir(parents=True, exist_ok=True)
                 page.screenshot(path=str(SCREENSHOT), timeout=60_000)
