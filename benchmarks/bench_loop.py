@@ -185,12 +185,14 @@ def bench_echo(n: int) -> np.ndarray:
     return np.asarray(rtts)
 
 
-def run_phase(rate_hz: float, duration_s: float, n_observers: int, command: bool) -> dict[str, Any]:
+def run_phase(
+    rate_hz: float, duration_s: float, n_observers: int, command: bool, priority: int = 0
+) -> dict[str, Any]:
     """One server run: observers, optionally a commanding client; returns raw figures."""
     ep = free_endpoint()
     server_cmd = [
         sys.executable, "-m", "telesdm.cli", "server", "--listen", ep, "--rate-hz", str(rate_hz),
-        "--log-level", "WARNING",
+        "--log-level", "WARNING", "--realtime-priority", str(priority),
     ]  # fmt: skip
     out: dict[str, Any] = {}
     with child(server_cmd) as server, open_session(BusConfig(connect=(ep,))) as session:
@@ -254,12 +256,15 @@ def run_phase(rate_hz: float, duration_s: float, n_observers: int, command: bool
     return out
 
 
-def stamp_jitter(rate_hz: float, duration_s: float) -> tuple[np.ndarray, dict[str, float]]:
+def stamp_jitter(
+    rate_hz: float, duration_s: float, priority: int = 0
+) -> tuple[np.ndarray, dict[str, float]]:
     """|Δ stamp − period| of consecutive states (ms) and the server's health figures."""
     ep = free_endpoint()
     server_cmd = [
         sys.executable, "-m", "telesdm.cli", "server", "--listen", ep, "--rate-hz", str(rate_hz),
         "--log-level", "WARNING", "--health-period-s", str(duration_s / 2),
+        "--realtime-priority", str(priority),
     ]  # fmt: skip
     with child(server_cmd) as _server, open_session(BusConfig(connect=(ep,))) as session:
         stamps: list[int] = []
@@ -305,15 +310,22 @@ def main() -> int:
     ap.add_argument("--duration-s", type=float, default=5.0, help="seconds per phase")
     ap.add_argument("--n-echo", type=int, default=2000, help="echo round trips")
     ap.add_argument("--observers", type=int, default=10, help="observers in the crowded phase")
+    ap.add_argument(
+        "--realtime-priority",
+        type=int,
+        default=0,
+        help="run the server loop SCHED_FIFO at this priority (needs CAP_SYS_NICE); 0: normal",
+    )
     args = ap.parse_args()
-    d = args.duration_s
+    d, prio = args.duration_s, args.realtime_priority
 
     echo = bench_echo(args.n_echo)
-    p100_1 = run_phase(100, d, 1, command=True)
-    p100_n = run_phase(100, d, args.observers, command=True)
-    p1k_1 = run_phase(1000, d, 1, command=True)
-    p1k_n = run_phase(1000, d, args.observers, command=False)
-    jit, figures = stamp_jitter(1000, d)
+    p100_1 = run_phase(100, d, 1, command=True, priority=prio)
+    p100_n = run_phase(100, d, args.observers, command=True, priority=prio)
+    p1k_1 = run_phase(1000, d, 1, command=True, priority=prio)
+    p1k_n = run_phase(1000, d, args.observers, command=False, priority=prio)
+    jit, figures = stamp_jitter(1000, d, prio)
+    load = os.getloadavg()[0]
 
     rows = [
         ("zenoh echo (baseline)", "rtt p50/p99 ms", pct(echo, 50), pct(echo, 99)),
@@ -324,6 +336,9 @@ def main() -> int:
         ("1 kHz server health", "lateness p50/p99 ms", figures.get("publish_jitter_p50_ms", float("nan")), figures.get("publish_jitter_p99_ms", float("nan"))),
         (f"1 kHz, {args.observers} observers", "arrival jitter p50/p99 ms", pct(p1k_n["arrival_jitter_ms"], 50), pct(p1k_n["arrival_jitter_ms"], 99)),
     ]  # fmt: skip
+    print(
+        f"load average {load:.2f} on {os.cpu_count()} CPUs; server loop priority {prio or 'normal'}"
+    )
     print(f"{'phase':<26} {'figure':<26} {'p50':>8} {'p99':>8}")
     for name, fig, a, b in rows:
         print(f"{name:<26} {fig:<26} {a:8.3f} {b:8.3f}")
@@ -350,6 +365,8 @@ def main() -> int:
         "server_cpu_percent_100hz": round(p100_1["cpu_percent"], 1),
         "server_cpu_percent_1khz": round(p1k_1["cpu_percent"], 1),
         "n_rtt_100hz": int(p100_1["rtt_ms"].size),
+        "realtime_priority": prio,
+        "load_avg_1min": round(load, 2),
     }
     print(json.dumps(result))
     return 0

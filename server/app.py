@@ -25,6 +25,7 @@ on an event, so other components in the same process keep the GIL.
 from __future__ import annotations
 
 import logging
+import os
 import signal
 import threading
 import time
@@ -101,6 +102,10 @@ class ServerConfig:
         default=DEFAULT_Q_HOME, metadata={"help": "start joint configuration, rad"}
     )
     health_period_s: float = field(default=1.0, metadata={"help": "health publication period"})
+    realtime_priority: int = field(
+        default=0,
+        metadata={"help": "SCHED_FIFO priority of the loop thread (1-99; 0: normal scheduling)"},
+    )
     state_congestion: Literal["drop", "block"] = field(
         default="drop",
         metadata={"help": "state publisher congestion control (block never loses a state)"},
@@ -115,6 +120,8 @@ class ServerConfig:
             raise ConfigError("watchdog_ms", self.watchdog_ms, "must be > 0")
         if len(self.q_home) != 6:
             raise ConfigError("q_home", self.q_home, "expected 6 joint angles")
+        if not 0 <= self.realtime_priority <= 99:
+            raise ConfigError("realtime_priority", self.realtime_priority, "must be in 0..99")
         if not self.health_period_s > 0:
             raise ConfigError("health_period_s", self.health_period_s, "must be > 0")
 
@@ -384,6 +391,12 @@ class RobotServer:
     # -- the loop (its own thread; the only user of the simulation) --------------------------
 
     def _run(self) -> None:
+        if self.cfg.realtime_priority:
+            try:  # Linux: pid 0 is the calling thread
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.cfg.realtime_priority))
+                log.info("loop thread runs SCHED_FIFO %d", self.cfg.realtime_priority)
+            except (OSError, AttributeError) as exc:
+                log.warning("cannot set real-time priority (%s): normal scheduling", exc)
         try:
             if self.cfg.lockstep:
                 self._run_lockstep()

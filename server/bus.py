@@ -47,6 +47,9 @@ REALTIME_TUNING: dict[str, str] = {
     # states as soon as the transmit thread is starved for two periods (seen on a loaded
     # 2-core machine with 10 observers). 16 is Zenoh's maximum.
     "transport/link/tx/queue/size/real_time": "16",
+    # With congestion control DROP a full queue makes put() wait this long (µs) before
+    # dropping; the default 1000 µs stalls a 1 kHz loop whenever one subscriber lags.
+    "transport/link/tx/queue/congestion_control/drop/wait_before_drop": "100",
 }
 """Zenoh settings for a session that publishes the state stream (the robot server applies
 them to its own session unless a ``--zenoh-config`` file is given)."""
