@@ -78,6 +78,10 @@ class RobotLink:
         client_id: str | None = None,
         role: str = "teleop",
     ) -> None:
+        if client_id is not None and (not client_id or any(c in client_id for c in "/*$#?")):
+            raise ValueError(
+                f"client_id {client_id!r} must be a non-empty key chunk without / * $ # ?"
+            )
         self.session = session
         self.keys = Keys(robot)
         self.robot = robot
