@@ -58,6 +58,9 @@ class EvalIntentionConfig:
     noise_runs: int = field(default=10, metadata={"help": "noisy trials per level (Table 7.5)"})
     baselines: bool = field(default=True, metadata={"help": "run 1-NN DTW and 1-NN Euclidean"})
     basic_motions: bool = field(default=True, metadata={"help": "evaluate UEA BasicMotions too"})
+    plots: Path | None = field(
+        default=None, metadata={"help": "folder for Fig. 7.8 / 7.11 PNGs (needs matplotlib)"}
+    )
 
 
 def _demos(cfg: EvalIntentionConfig) -> tuple[list[Demo], str]:
@@ -76,7 +79,7 @@ def _run(train: list[Demo], test: list[Demo], seed: int, baselines: bool) -> dic
     )
     classes = list(clf.classes_)
     outcomes = [score_trace(clf.trace(d.x), classes, d.task) for d in test]
-    res: dict = {"outcomes": outcomes, "clf": clf, "base": {}}
+    res: dict = {"outcomes": outcomes, "clf": clf, "base": {}, "test": test}
     if baselines:
         for name, cls in (("dtw", NearestDTW), ("euclid", NearestEuclid)):
             b = cls().fit([d.x for d in train], [d.task for d in train])
@@ -123,6 +126,43 @@ def _noise_table(
                 errors += 1
         rows.append((level, float(np.mean(ttc)) if ttc else float("nan"), errors / cfg.noise_runs))
     return rows
+
+
+def _plots(folder: Path, results: dict[str, list[dict]], ttc: dict[str, list[float]]) -> None:
+    """Fig. 7.8 (relative error of each SDM over progress) and Fig. 7.11 (box plot)."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        print("plots: matplotlib is not installed; skipped")
+        return
+    folder.mkdir(parents=True, exist_ok=True)
+    r = results["A"][0]
+    clf, demo = r["clf"], r["test"][0]
+    trace = clf.trace(demo.x)
+    theta = trace.errors
+    rel = 100 * theta / np.maximum(theta.sum(axis=1, keepdims=True), 1e-300)
+    prog = 100 * np.arange(1, len(rel) + 1) / len(rel)
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    for c, name in enumerate(clf.classes_):
+        ax.plot(prog, rel[:, c], lw=2.5 if name == demo.task else 1.2, label=str(name))
+    ax.set_xlabel("Progress in %")
+    ax.set_ylabel("Relative error Θ in %")
+    ax.set_title(f"Fig. 7.8: trigger {demo.task} (operator {demo.operator}), experiment A")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(folder / "fig_7_8_relative_error.png", dpi=120)
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.boxplot([[100 * v for v in ttc[e]] for e in EXPERIMENTS], whis=(0, 100))
+    ax.set_xticks(range(1, len(EXPERIMENTS) + 1), [SKILL_CELL[e] for e in EXPERIMENTS], fontsize=7)
+    ax.set_ylabel("% of the trajectory")
+    ax.set_title("Fig. 7.11: duration until correct classification")
+    fig.tight_layout()
+    fig.savefig(folder / "fig_7_11_time_to_correct.png", dpi=120)
+    plt.close("all")
+    print(f"plots written to {folder}")
 
 
 def _read_ts(path: Path) -> tuple[list[np.ndarray], list[str]]:
@@ -230,6 +270,10 @@ def main(cfg: EvalIntentionConfig) -> int:
             print(f"{label:<22}" + "".join(f"{_pct(a):>9}" for a in base[name]["acc_at"]))  # type: ignore[union-attr]
     print("\n## Early classification: commit rule accuracy, earliness, harmonic mean")
     print(f"{'method':<22} accuracy  earliness    HM")
+    for e in EXPERIMENTS:
+        a = float(np.mean([o.commit_correct for o in out[e]]))
+        r = float(np.mean([o.earliness for o in out[e]]))
+        print(f"{'multi-SDM decided, ' + e:<22} {_pct(a)}  {_pct(r)}   {hm_of(a, r):.3f}")
     print(f"{'multi-SDM decided':<22} {_pct(acc_c)}  {_pct(earl)}   {hm:.3f}")
     for name, label in (("dtw", "1-NN DTW + threshold"), ("euclid", "1-NN Euclid + thresh.")):
         if name in base:
@@ -244,6 +288,9 @@ def main(cfg: EvalIntentionConfig) -> int:
     print("noise   time to correct   error rate")
     for level, ttc, err in _noise_table(demos, sp["A"][0], cfg):
         print(f"{level:4d}%      {_pct(ttc) if ttc == ttc else '    -':>9}      {_pct(err)}")
+
+    if cfg.plots is not None:
+        _plots(cfg.plots, results, ttc_all)
 
     acc10_bm = acc10_bm_dtw = None
     if cfg.basic_motions:

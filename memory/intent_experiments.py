@@ -109,7 +109,7 @@ def score_trace(trace: Trace, classes: Sequence[str], task: str) -> Outcome:
     wrong_at = np.flatnonzero(~right)
     if right[-1]:
         first_ok = 0 if len(wrong_at) == 0 else int(wrong_at[-1]) + 1
-        ttc = first_ok / n
+        ttc = (first_ok + 1) / n  # share of the trajectory seen when it is right for good
     else:
         ttc = 1.0
     acc = tuple(bool(right[max(0, round(f * n) - 1)]) for f in PREFIXES)

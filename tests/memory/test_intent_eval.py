@@ -1,0 +1,56 @@
+"""The evaluation's splits (Sect. 7.5.1-7.5.5), measures and baselines."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from telesdm.memory.intent_baselines import NearestDTW, NearestEuclid, harmonic_mean
+from telesdm.memory.intent_data import synthetic_demos
+from telesdm.memory.intent_experiments import score_trace, splits
+from telesdm.memory.tracker import Trace
+
+
+def test_splits_follow_the_thesis() -> None:
+    demos = synthetic_demos(0)
+    assert len(demos) == 200
+    sp = splits(demos, seed=0)
+    sizes = {e: [(len(tr), len(te)) for tr, te in sp[e]] for e in sp}
+    assert sizes["A"] == [(100, 100)] and sizes["D"] == [(100, 100)]
+    assert sizes["B"] == [(75, 25)]
+    assert sizes["C"] == [(60, 40)]
+    assert sizes["E"] == [(25, 30)] * 4
+    for e in sp:
+        for tr, te in sp[e]:
+            assert not set(tr) & set(te)  # mutually exclusive
+    for (tr, te), teacher in zip(sp["E"], "BCDE", strict=True):
+        assert {demos[i].operator for i in tr} == {teacher}
+        assert teacher not in {demos[i].operator for i in te}
+
+
+def test_score_trace_measures() -> None:
+    classes = ["a", "b"]
+    # Wrong for the first 3 of 10 samples, then right; decided at sample 5.
+    proba = np.array([[0.2, 0.8]] * 3 + [[0.9, 0.1]] * 7)
+    trace = Trace(
+        proba=proba,
+        decided=np.arange(10) >= 5,
+        unknown=np.zeros(10, bool),
+        novelty=np.zeros(10),
+        errors=np.ones((10, 2)),
+    )
+    o = score_trace(trace, classes, "a")
+    assert o.correct and abs(o.time_to_correct - 0.4) < 1e-12
+    assert o.acc_at == (False, False, False, True, True)
+    assert o.commit_correct and abs(o.earliness - 0.6) < 1e-12
+    assert abs(harmonic_mean(1.0, 0.6) - 2 * 0.4 / 1.4) < 1e-12
+
+
+def test_baselines_classify_full_trajectories() -> None:
+    demos = synthetic_demos(0)
+    train = [d for d in demos if d.operator == "A"][::4]
+    test = [d for d in demos if d.operator == "B"][::3]
+    for cls in (NearestDTW, NearestEuclid):
+        b = cls().fit([d.x for d in train], [d.task for d in train])
+        acc = np.mean([b.predict_prefix(d.x, 1.0) == d.task for d in test])
+        assert acc >= 0.8
+        assert 0.0 <= b.tau_ <= 0.95
