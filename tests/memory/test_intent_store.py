@@ -62,3 +62,48 @@ def test_store_keeps_the_last_good_copy(tmp_path, fitted) -> None:
     assert store.corrupt.exists()  # refused and moved aside
     assert load_classifier(store.path).calibration_ == clf.calibration_  # restored from good
     np.testing.assert_array_equal(back.predict_proba(Xt[:2]), clf.predict_proba(Xt[:2]))
+
+
+def _trajectory(q: np.ndarray, task: str):
+    from telesdm.client.dataset import Trajectory
+
+    n = len(q)
+    return Trajectory(
+        t=np.arange(n) / 10.0,
+        q=q,
+        dq=np.zeros_like(q),
+        q_cmd=q,
+        tool_pos=np.zeros((n, 3)),
+        tool_quat=np.tile([1.0, 0, 0, 0], (n, 1)),
+        stylus_pos=np.zeros((n, 3)),
+        stylus_quat=np.tile([1.0, 0, 0, 0], (n, 1)),
+        force=np.zeros((n, 3)),
+        touched=np.array([""] * n),
+        side=np.array([""] * n),
+        task=task,
+        operator="viewer",
+    )
+
+
+def test_taught_demonstrations_are_learnt_once(tmp_path, fitted) -> None:
+    from telesdm.client.dataset import save_demonstration
+    from telesdm.memory.intent_demos import DemoWatcher
+
+    _, Xt = fitted
+    store = MemoryStore(tmp_path / "memory.tsdm")
+    store.save(fitted[0])
+    clf = store.load()  # a copy: the module's fixture stays as it was
+    assert clf is not None
+    demos = tmp_path / "demos"
+    watcher = DemoWatcher(demos, store)
+    assert watcher.poll() == []  # no folder yet
+    save_demonstration(_trajectory(Xt[0], "task_0"), demos)
+    save_demonstration(_trajectory(Xt[2], "new_task"), demos)
+    new = watcher.poll()
+    assert [task for _, task in new] == ["task_0", "new_task"]
+    np.testing.assert_allclose(new[0][0], Xt[0])
+    assert watcher.poll() == []
+    assert DemoWatcher(demos, store).poll() == []  # remembered across restarts
+    for x, task in new:
+        clf.learn(x, task)
+    assert "new_task" in clf.classes_  # a new task from one demonstration
