@@ -35,8 +35,11 @@ import numpy as np
 from telesdm.memory import SDM, BinarySpace, RealSpace
 from telesdm.memory.kernels import hamming_distances
 
+BEST: dict[str, float] = {}  # best-of-N times, robust to other processes on a shared machine
 
-def median_s(fn: Callable[[], object], repeats: int, warmup: int = 1) -> float:
+
+def median_s(fn: Callable[[], object], repeats: int, warmup: int = 1, name: str = "") -> float:
+    """Median wall time of ``fn`` over ``repeats`` calls; the minimum goes to ``BEST[name]``."""
     for _ in range(warmup):
         fn()
     times = []
@@ -44,6 +47,8 @@ def median_s(fn: Callable[[], object], repeats: int, warmup: int = 1) -> float:
         t0 = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t0)
+    if name:
+        BEST[name] = min(times)
     return statistics.median(times)
 
 
@@ -64,9 +69,15 @@ def _xor_reduce(a: np.ndarray) -> int:  # pragma: no cover - compiled
 def memory_bandwidth(mb: int, repeats: int) -> tuple[float, float]:
     """GB/s of numpy's sum and of a 2-thread compiled reduction over ``mb`` MB."""
     a = np.random.default_rng(0).integers(0, 2**62, size=mb * (1 << 20) // 8, dtype=np.uint64)
-    t_np = median_s(lambda: a.sum(), repeats)
-    t_nb = median_s(lambda: _xor_reduce(a), repeats)
+    t_np = median_s(lambda: a.sum(), repeats, name="mem_np")
+    t_nb = median_s(lambda: _xor_reduce(a), repeats, name="mem_nb")
+    BEST["mem_gbps"] = a.nbytes / min(BEST["mem_np"], BEST["mem_nb"]) / 1e9
     return a.nbytes / t_np / 1e9, a.nbytes / t_nb / 1e9
+
+
+def sdm_bytes(n: int, n_bits: int) -> int:
+    """Bytes of ``n`` packed ``n_bits``-bit addresses."""
+    return n * (-(-n_bits // 64)) * 8
 
 
 def binary_case(n: int, n_bits: int, active: float, repeats: int, seed: int) -> dict[str, float]:
@@ -85,9 +96,11 @@ def binary_case(n: int, n_bits: int, active: float, repeats: int, seed: int) -> 
     it = iter(range(10**9))
     t_write = median_s(lambda: sdm.write(cues[next(it) % len(cues)], data[0]), repeats)
     it = iter(range(10**9))
-    t_read = median_s(lambda: sdm.read(cues[next(it) % len(cues)]), repeats)
+    t_read = median_s(lambda: sdm.read(cues[next(it) % len(cues)]), repeats, name=f"read_{n}")
     q = space.to_row(cues[0])
-    t_scan = median_s(lambda: hamming_distances(sdm.rows, q, backend="numba"), repeats)
+    t_scan = median_s(
+        lambda: hamming_distances(sdm.rows, q, backend="numba"), repeats, name=f"scan_{n}"
+    )
     t_numpy = median_s(
         lambda: hamming_distances(sdm.rows, q, backend="numpy"), max(3, repeats // 3)
     )
@@ -148,6 +161,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
 
+    load_before = os.getloadavg()[0]
     bw_np, bw_nb = memory_bandwidth(args.bandwidth_mb, max(3, args.repeats // 3))
     mem_gbps = max(bw_np, bw_nb)
     rows = [binary_case(n, args.bits, args.active, args.repeats, args.seed) for n in args.sizes]
@@ -158,7 +172,11 @@ def main() -> None:
     print(
         f"memory-read bandwidth ({args.bandwidth_mb} MB): numpy sum {bw_np:.1f} GB/s, 2-thread compiled {bw_nb:.1f} GB/s"
     )
-    print(f"numba threads: {numba.get_num_threads()}")
+    load_after = os.getloadavg()[0]
+    print(
+        f"numba threads: {numba.get_num_threads()}; load average {load_before:.2f} -> {load_after:.2f} on {os.cpu_count()} cores"
+    )
+    print("medians below; best-of-N figures (robust to other processes) are in the JSON as best_*")
     print()
     print(f"binary mode, {args.bits}-bit addresses, bit storage, ~{args.active:.1%} active")
     head = f"{'N':>9} {'r':>4} {'active':>6} {'read ms':>8} {'write ms':>8} {'reads/s':>8} {'writes/s':>8} {'scan GB/s':>9} {'numpy GB/s':>10} {'scan/mem':>8} {'vs numpy':>8}"
@@ -196,10 +214,16 @@ def main() -> None:
         out[f"scan_gbps_{t}"] = round(r["scan_gbps"], 2)
         out[f"numpy_scan_ms_{t}"] = round(r["numpy_scan_ms"], 3)
         out[f"scan_to_mem_ratio_{t}"] = round(r["scan_gbps"] / mem_gbps, 3)
+        best_scan = sdm_bytes(int(r["n"]), args.bits) / BEST[f"scan_{r['n']}"] / 1e9
+        out[f"best_bin_read_ms_{t}"] = round(BEST[f"read_{r['n']}"] * 1e3, 3)
+        out[f"best_scan_gbps_{t}"] = round(best_scan, 2)
+        out[f"best_scan_to_mem_ratio_{t}"] = round(best_scan / BEST["mem_gbps"], 3)
     out["arith_single_read_ms"] = round(arith["single_read_ms"], 4)
     out["arith_loop_read_ms_per_query"] = round(arith["loop_read_ms_per_query"], 4)
     out["arith_batch_read_ms_per_query"] = round(arith["batch_read_ms_per_query"], 4)
     out["arith_batch_equals_single"] = bool(arith["batch_equals_single"])
+    out["best_mem_read_gbps"] = round(BEST["mem_gbps"], 2)
+    out["loadavg_1m"] = round(max(load_before, load_after), 2)
     print(json.dumps(out))
 
 

@@ -65,18 +65,24 @@ if HAVE_NUMBA:
 
         return sig, codegen
 
-    def _hamming_body(addresses, query, out):  # type: ignore[no-untyped-def]
-        n, n_words = addresses.shape  # (n_locations, n_words) uint64
-        for i in numba.prange(n):
+    # Each kernel is a serial loop over a row range; the parallel variant runs blocks of rows
+    # on numba's threads. (Two njit variants of one Python function would share one cache
+    # entry: numba keys its cache by the function's name, and one would load the other.)
+
+    @numba.njit(cache=True)
+    def _hamming_rows(addresses, query, out, lo, hi):  # type: ignore[no-untyped-def]
+        n_words = addresses.shape[1]  # addresses (n_locations, n_words) uint64
+        for i in range(lo, hi):
             s = 0
             for w in range(n_words):
                 s += _popcount(addresses[i, w] ^ query[w])  # type: ignore[call-arg]
             out[i] = s
 
-    def _hamming_masked_body(addresses, query, masks, weights, out):  # type: ignore[no-untyped-def]
-        n, n_words = addresses.shape
+    @numba.njit(cache=True)
+    def _hamming_masked_rows(addresses, query, masks, weights, out, lo, hi):  # type: ignore[no-untyped-def]
+        n_words = addresses.shape[1]
         n_classes = masks.shape[0]  # masks (n_classes, n_words) uint64, weights (n_classes,)
-        for i in numba.prange(n):
+        for i in range(lo, hi):
             s = 0.0
             for c in range(n_classes):
                 sc = 0
@@ -85,23 +91,47 @@ if HAVE_NUMBA:
                 s += weights[c] * sc
             out[i] = s
 
-    def _sqeuclid_body(addresses, query, weights, out):  # type: ignore[no-untyped-def]
-        n, d = addresses.shape  # (n_locations, n_dims) float
-        for i in numba.prange(n):
+    # fastmath lets LLVM vectorise the reduction (2x); sums may differ from numpy's in the
+    # last bits, but a zero distance stays exactly zero.
+    @numba.njit(cache=True, fastmath=True)
+    def _sqeuclid_rows(addresses, query, weights, out, lo, hi):  # type: ignore[no-untyped-def]
+        d = addresses.shape[1]  # addresses (n_locations, n_dims) float
+        for i in range(lo, hi):
             s = 0.0
             for j in range(d):
                 diff = np.float64(addresses[i, j]) - np.float64(query[j])  # in float64
                 s += weights[j] * diff * diff
             out[i] = s
 
-    _hamming_par = numba.njit(parallel=True, cache=True)(_hamming_body)
-    _hamming_ser = numba.njit(cache=True)(_hamming_body)
-    _hamming_masked_par = numba.njit(parallel=True, cache=True)(_hamming_masked_body)
-    _hamming_masked_ser = numba.njit(cache=True)(_hamming_masked_body)
-    # fastmath lets LLVM vectorise the reduction (2x); sums may differ from numpy's in the
-    # last bits, but a zero distance stays exactly zero.
-    _sqeuclid_par = numba.njit(parallel=True, cache=True, fastmath=True)(_sqeuclid_body)
-    _sqeuclid_ser = numba.njit(cache=True, fastmath=True)(_sqeuclid_body)
+    _BLOCK = 4096  # rows per parallel task
+
+    @numba.njit(parallel=True, cache=True)
+    def _hamming_par(addresses, query, out):  # type: ignore[no-untyped-def]
+        n = addresses.shape[0]
+        for b in numba.prange((n + _BLOCK - 1) // _BLOCK):
+            _hamming_rows(addresses, query, out, b * _BLOCK, min(n, (b + 1) * _BLOCK))
+
+    @numba.njit(parallel=True, cache=True)
+    def _hamming_masked_par(addresses, query, masks, weights, out):  # type: ignore[no-untyped-def]
+        n = addresses.shape[0]
+        for b in numba.prange((n + _BLOCK - 1) // _BLOCK):
+            lo, hi = b * _BLOCK, min(n, (b + 1) * _BLOCK)
+            _hamming_masked_rows(addresses, query, masks, weights, out, lo, hi)
+
+    @numba.njit(parallel=True, cache=True)
+    def _sqeuclid_par(addresses, query, weights, out):  # type: ignore[no-untyped-def]
+        n = addresses.shape[0]
+        for b in numba.prange((n + _BLOCK - 1) // _BLOCK):
+            _sqeuclid_rows(addresses, query, weights, out, b * _BLOCK, min(n, (b + 1) * _BLOCK))
+
+    def _hamming_ser(addresses, query, out):  # type: ignore[no-untyped-def]
+        _hamming_rows(addresses, query, out, 0, addresses.shape[0])
+
+    def _hamming_masked_ser(addresses, query, masks, weights, out):  # type: ignore[no-untyped-def]
+        _hamming_masked_rows(addresses, query, masks, weights, out, 0, addresses.shape[0])
+
+    def _sqeuclid_ser(addresses, query, weights, out):  # type: ignore[no-untyped-def]
+        _sqeuclid_rows(addresses, query, weights, out, 0, addresses.shape[0])
 
     @numba.njit(cache=True)
     def _knn(dist, k):  # type: ignore[no-untyped-def]
