@@ -172,6 +172,8 @@ class RobotServer:
         self._health_pub: Any = None
         self._stop = threading.Event()
         self._wake = threading.Event()
+        self.failed = False
+        """Set when the loop died of an exception (``main`` then exits with 1)."""
         self._sim_lock = threading.Lock()  # the simulation and the tick state below
         self._t0 = time.perf_counter()
         self._steps_done = 0
@@ -403,8 +405,8 @@ class RobotServer:
             else:
                 self._run_realtime()
         except Exception:
+            self.failed = True
             log.exception("robot server loop died")
-            raise
         finally:
             self._stop.set()
 
@@ -576,11 +578,11 @@ class RobotServer:
 
 
 def main(cfg: ServerConfig) -> int:
-    """Run the server until SIGINT or SIGTERM; returns the exit code."""
+    """Run the server until SIGINT or SIGTERM (exit code 0; 1 if the loop failed)."""
     server = RobotServer(cfg)
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda signum, frame: server._stop.set())
     with server:
         server.serve_forever()
-    return 0
+    return 1 if server.failed else 0
