@@ -57,7 +57,8 @@ def trained() -> tuple[MultiSDMClassifier, np.ndarray, list[str], np.ndarray]:
     return clf, goals, names, model.q_home
 
 
-def test_service_estimates_offer_and_completes(bus_pair, tmp_path, trained) -> None:
+@pytest.mark.parametrize("ending", ["complete", "takeover"])
+def test_service_estimates_offer_and_completes(bus_pair, tmp_path, trained, ending: str) -> None:
     clf, goals, names, q_home = trained
     listen, connect = bus_pair
     keys = Keys(listen.robot)
@@ -70,7 +71,11 @@ def test_service_estimates_offer_and_completes(bus_pair, tmp_path, trained) -> N
     trigger = Xt[names.index(task)]
     server_cfg = ServerConfig(bus=listen, lockstep=True, rate_hz=50.0, watchdog_ms=1e6)
     svc_cfg = IntentConfig(
-        bus=svc_bus, memory=tmp_path / "memory.tsdm", demos=tmp_path / "demos", publish_hz=20.0
+        bus=svc_bus,
+        memory=tmp_path / "memory.tsdm",
+        demos=tmp_path / "demos",
+        publish_hz=20.0,
+        speed_scale=0.3 if ending == "complete" else 0.05,  # a slow completion to interrupt
     )
     estimates: list[IntentEstimate] = []
     statuses: list[AssistReply] = []
@@ -131,6 +136,20 @@ def test_service_estimates_offer_and_completes(bus_pair, tmp_path, trained) -> N
                 if r.ok
             ]
             assert rep and rep[0].state == "running", rep
+            if ending == "takeover":
+                # The operator moves the stylus: its client's (refused) targets move away.
+                for k in range(5):
+                    link.send(trigger[-1] + 0.05 * (k + 1))
+                    time.sleep(0.02)
+                assert got_done.wait(30.0), [s.state for s in statuses]
+                final = statuses[-1]
+                assert final.state == "cancelled" and "took over" in final.detail, final
+                deadline = time.monotonic() + 3.0
+                while svc.link.holds_lease and time.monotonic() < deadline:
+                    time.sleep(0.05)
+                assert not svc.link.holds_lease  # control handed back
+                assert link.acquire(duration_ms=2000).granted  # the operator can take it
+                return
             assert got_done.wait(30.0), [s.state for s in statuses]
             final = statuses[-1]
             assert final.state == "done", final
