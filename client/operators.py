@@ -35,7 +35,7 @@ from typing import Literal
 
 import numpy as np
 
-from telesdm.client.devices.base import matrix_to_quat, quat_to_matrix
+from telesdm.client.devices.base import matrix_to_quat
 from telesdm.errors import ConfigError
 from telesdm.server.scene import Scene
 
@@ -258,7 +258,7 @@ class ScriptedOperator:
             points.insert(k, a + rng.uniform(0.4, 0.8) * (b - a) + off)
             pauses.insert(k, 0.0)
         # Line up in front of the required side, so the last transfer arrives along its normal.
-        points.append(standoff + normal * 0.06 + rng.normal(scale=0.2 * jit_of(p), size=3))
+        points.append(standoff + normal * 0.06 + rng.normal(scale=0.2 * p.via_jitter_m, size=3))
         pauses.append(0.0)
         # Overshoot the stand-off point sideways (never towards the object), then come back.
         overshoot = rng.uniform(*p.overshoot_m)
@@ -400,11 +400,6 @@ class ScriptedOperator:
         return out * np.clip(ts / 0.5, 0.0, 1.0)[:, None]  # starts at the actual pose
 
 
-def jit_of(profile: SkillProfile) -> float:
-    """Via-point jitter of a profile, metres."""
-    return profile.via_jitter_m
-
-
 def _time_at(fraction: float) -> float:
     """The normalised time at which a minimum-jerk profile has covered ``fraction``."""
     lo, hi = 0.0, 1.0
@@ -415,8 +410,3 @@ def _time_at(fraction: float) -> float:
         else:
             hi = mid
     return 0.5 * (lo + hi)
-
-
-def rotation_of(quat: np.ndarray) -> np.ndarray:
-    """Rotation matrix (3, 3) of a quaternion (w, x, y, z); re-exported for convenience."""
-    return quat_to_matrix(quat)

@@ -168,6 +168,7 @@ class TeleopLoop:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._assist_key = Keys(link.robot).assist
+        self._assist_seq = 0
         link.on_state(self._on_state)
 
     # -- lifecycle ---------------------------------------------------------------------------

@@ -31,7 +31,6 @@ from typing import Any
 
 import numpy as np
 
-from telesdm.client.devices.base import quat_to_matrix
 from telesdm.client.devices.browser import BrowserStylus, browser_mapping_config
 from telesdm.client.teach import DemoRecorder
 from telesdm.client.teleop import TeleopConfig, TeleopLoop
@@ -97,7 +96,7 @@ class Viewer:
         import yourdfpy
         from viser.extras import ViserUrdf
 
-        from telesdm.kinematics import MappingConfig, StylusMapping
+        from telesdm.kinematics import StylusMapping
         from telesdm.server.link import RobotLink
 
         self.cfg = cfg or ViewerConfig()
@@ -148,7 +147,6 @@ class Viewer:
                 config=teleop or TeleopConfig(acquire_on_start=False),
                 mapping_factory=lambda: StylusMapping(mcfg),
             )
-            assert isinstance(mcfg, MappingConfig)
             st = self.link.state() or self.link.wait_state(timeout_s=2.0)
             if st is not None:
                 self.stylus.set_pose(
@@ -324,8 +322,3 @@ class Viewer:
 
 def _rgb(rgba: tuple[float, ...]) -> tuple[int, int, int]:
     return (int(255 * rgba[0]), int(255 * rgba[1]), int(255 * rgba[2]))
-
-
-def tool_rotation(st: ArmState) -> np.ndarray:
-    """Tool orientation of a state as a rotation matrix (3, 3)."""
-    return quat_to_matrix(st.tool_quat)
