@@ -197,12 +197,19 @@ class Viewer:
             "/stylus", scale=0.3, line_width=4.0, position=pos, wxyz=quat
         )
         self.gizmo.on_update(self.on_gizmo)
+        self.server.on_client_disconnect(self._on_disconnect)
+
+    def _on_disconnect(self, client: Any) -> None:
+        if client.client_id == self._driver:
+            log.info("driving tab %s closed", self._driver)
+            self._driver = None
+            self.stylus.set_enabled(False)  # commands stop; the watchdog holds the arm
 
     # -- the browser stylus ------------------------------------------------------------------
     def on_gizmo(self, event: Any) -> None:
         """The gizmo's ``on_update`` handler (a test may call it with a stand-in event)."""
         client_id = getattr(event, "client_id", None)
-        if self._driver is None or self._driver not in self.server.get_clients():
+        if self._driver is None:
             self._driver = client_id
         if client_id is not None and client_id != self._driver:
             return  # a watching tab: only the driver moves the arm
