@@ -29,40 +29,33 @@ import os
 import signal
 import threading
 import time
-from dataclasses import dataclass, field
-from pathlib import Path
 from types import TracebackType
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
-from telesdm.errors import ConfigError
 from telesdm.server.bus import (
     DEFAULT_ENDPOINT,
     REALTIME_TUNING,
-    BusConfig,
     new_client_id,
     open_session,
     zenoh,
 )
-from telesdm.server.health import LoopStats
-from telesdm.server.lease import LeaseManager
+from telesdm.server.config import ServerConfig
+from telesdm.server.health import Counters, LoopStats
+from telesdm.server.lease import LeaseManager, answer_lease_request
 from telesdm.server.protocol import (
     ArmState,
     Health,
     JointCommand,
     Keys,
-    LeaseReply,
-    LeaseRequest,
-    ProtocolError,
     RobotInfo,
-    decode,
     encode,
     now_ns,
 )
-from telesdm.server.safety import CommandFilter, Counters
+from telesdm.server.safety import CommandFilter
 from telesdm.server.scene import Scene
-from telesdm.server.sim import DEFAULT_Q_HOME, ArmSim
+from telesdm.server.sim import ArmSim
 
 __all__ = ["RobotServer", "ServerConfig", "main"]
 
@@ -73,62 +66,6 @@ COMMAND_HOLDOFF_PERIODS = 1.5
 
 HEALTH_LOG_PERIOD_S = 10.0
 """Health figures are published every ``health_period_s`` and logged at INFO this often."""
-
-
-@dataclass(frozen=True, kw_only=True)
-class ServerConfig:
-    """Settings of ``telesdm server``.
-
-    A bus with neither ``listen`` nor ``connect`` endpoints listens on
-    ``tcp/127.0.0.1:7447`` (a server must be reachable somewhere).
-    """
-
-    bus: BusConfig = field(default_factory=BusConfig)
-    rate_hz: float = field(default=100.0, metadata={"help": "state publish / control rate"})
-    physics_hz: float = field(default=1000.0, metadata={"help": "physics step rate"})
-    lockstep: bool = field(
-        default=False, metadata={"help": "advance one control period per command (deterministic)"}
-    )
-    watchdog_ms: float = field(
-        default=200.0, metadata={"help": "hold the arm when commands stop this long"}
-    )
-    lease_max_ms: int = field(default=10_000, metadata={"help": "longest lease granted"})
-    max_command_age_ms: float = field(
-        default=500.0, metadata={"help": "reject older commands (0: no check)"}
-    )
-    scene: Path | None = field(default=None, metadata={"help": "scene TOML (default: thesis)"})
-    urdf: Path | None = field(default=None, metadata={"help": "robot URDF (default: PA10-6C)"})
-    q_home: tuple[float, ...] = field(
-        default=DEFAULT_Q_HOME, metadata={"help": "start joint configuration, rad"}
-    )
-    health_period_s: float = field(default=1.0, metadata={"help": "health publication period"})
-    realtime_priority: int = field(
-        default=0,
-        metadata={"help": "SCHED_FIFO priority of the loop thread (1-99; 0: normal scheduling)"},
-    )
-    state_congestion: Literal["drop", "block"] = field(
-        default="drop",
-        metadata={"help": "state publisher congestion control (block never loses a state)"},
-    )
-
-    def __post_init__(self) -> None:
-        if not self.rate_hz > 0:
-            raise ConfigError("rate_hz", self.rate_hz, "must be > 0")
-        if not self.physics_hz >= self.rate_hz:
-            raise ConfigError("physics_hz", self.physics_hz, f"must be >= rate_hz={self.rate_hz}")
-        if not self.watchdog_ms > 0:
-            raise ConfigError("watchdog_ms", self.watchdog_ms, "must be > 0")
-        if len(self.q_home) != 6:
-            raise ConfigError("q_home", self.q_home, "expected 6 joint angles")
-        if not 0 <= self.realtime_priority <= 99:
-            raise ConfigError("realtime_priority", self.realtime_priority, "must be in 0..99")
-        if not self.health_period_s > 0:
-            raise ConfigError("health_period_s", self.health_period_s, "must be > 0")
-
-    @property
-    def steps_per_period(self) -> int:
-        """Physics steps per control period."""
-        return max(1, round(self.physics_hz / self.rate_hz))
 
 
 class RobotServer:
@@ -333,48 +270,11 @@ class RobotServer:
     def _on_lease(self, query: zenoh.Query) -> None:
         try:
             payload = query.payload.to_bytes() if query.payload is not None else b""
-            try:
-                req = decode(payload, LeaseRequest)
-            except ProtocolError as exc:
-                self.counters.add(f"lease_rejected/{exc.reason}")
-                reply = LeaseReply(
-                    robot=self.keys.robot,
-                    seq=0,
-                    stamp_ns=now_ns(),
-                    granted=False,
-                    holder=self.leases.holder,
-                    reason=f"protocol:{exc.reason}",
-                )
-            else:
-                if req.robot != self.keys.robot:
-                    d_granted, d_holder, d_exp, d_reason = (
-                        False,
-                        self.leases.holder,
-                        0,
-                        "wrong_robot",
-                    )
-                else:
-                    d = self.leases.handle(req.client, req.action, req.duration_ms, req.role)
-                    d_granted, d_holder, d_exp, d_reason = (
-                        d.granted,
-                        d.holder,
-                        d.expires_ns,
-                        d.reason,
-                    )
-                if not d_granted and d_reason != "released":
-                    self.counters.add(f"lease_rejected/{d_reason}")
-                reply = LeaseReply(
-                    robot=self.keys.robot,
-                    seq=req.seq,
-                    stamp_ns=now_ns(),
-                    granted=d_granted,
-                    holder=d_holder,
-                    expires_ns=d_exp,
-                    reason=d_reason,
-                )
-                if d_granted != (self._holder == req.client) or d_reason == "released":
-                    self._wake.set()
+            reply = answer_lease_request(
+                payload, robot=self.keys.robot, leases=self.leases, counters=self.counters
+            )
             query.reply(query.key_expr, encode(reply))
+            self._wake.set()  # the loop notices a new or departed holder at once
         except Exception:
             log.exception("lease query failed")
 

@@ -1,17 +1,47 @@
-"""Loop health figures: publish lateness (jitter), loop work time, overruns, CPU.
+"""Health: named counters, and loop figures (publish lateness = jitter, loop work time, CPU).
 
+:class:`Counters` counts events by name (commands accepted, rejected by reason, ...).
 :class:`LoopStats` keeps a bounded window of per-tick figures and turns them into the
 ``figures`` of a :class:`~telesdm.server.protocol.Health` message.
 """
 
 from __future__ import annotations
 
+import threading
 import time
-from collections import deque
+from collections import Counter, deque
 
 import numpy as np
 
-__all__ = ["LoopStats"]
+__all__ = ["Counters", "LoopStats"]
+
+
+class Counters:
+    """Thread-safe named counters (``accepted``, ``rejected/<reason>``, ``overruns``, ...)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._c: Counter[str] = Counter()
+
+    def add(self, name: str, n: int = 1) -> None:
+        """Add ``n`` to counter ``name``."""
+        with self._lock:
+            self._c[name] += n
+
+    def get(self, name: str) -> int:
+        """Current value of ``name`` (0 if never counted)."""
+        with self._lock:
+            return self._c[name]
+
+    def snapshot(self) -> dict[str, int]:
+        """A copy of all counters."""
+        with self._lock:
+            return dict(self._c)
+
+    def rejected(self) -> dict[str, int]:
+        """Rejections by reason."""
+        with self._lock:
+            return {k[9:]: v for k, v in self._c.items() if k.startswith("rejected/")}
 
 
 class LoopStats:

@@ -20,9 +20,10 @@ import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from telesdm.server.protocol import now_ns
+from telesdm.server.health import Counters
+from telesdm.server.protocol import LeaseReply, LeaseRequest, ProtocolError, decode, now_ns
 
-__all__ = ["LEASE_ACTIONS", "LEASE_ROLES", "LeaseDecision", "LeaseManager"]
+__all__ = ["LEASE_ACTIONS", "LEASE_ROLES", "LeaseDecision", "LeaseManager", "answer_lease_request"]
 
 LEASE_ACTIONS = ("acquire", "renew", "release")
 LEASE_ROLES = ("teleop", "assist")
@@ -143,3 +144,38 @@ class LeaseManager:
 
     def _refuse(self, reason: str) -> LeaseDecision:
         return LeaseDecision(False, self.holder, self.expires_ns, reason)
+
+
+def answer_lease_request(
+    payload: bytes, *, robot: str, leases: LeaseManager, counters: Counters
+) -> LeaseReply:
+    """Decode one ``lease`` query payload, apply it, and build the reply. Never raises for a
+    bad request: it is answered with ``granted=False`` and a ``reason`` (``protocol:<reason>``
+    for an undecodable payload), and counted as ``lease_rejected/<reason>``."""
+    try:
+        req = decode(payload, LeaseRequest)
+    except ProtocolError as exc:
+        counters.add(f"lease_rejected/{exc.reason}")
+        return LeaseReply(
+            robot=robot,
+            seq=0,
+            stamp_ns=now_ns(),
+            granted=False,
+            holder=leases.holder,
+            reason=f"protocol:{exc.reason}",
+        )
+    if req.robot != robot:
+        d = LeaseDecision(False, leases.holder, 0, "wrong_robot")
+    else:
+        d = leases.handle(req.client, req.action, req.duration_ms, req.role)
+    if not d.granted and d.reason != "released":
+        counters.add(f"lease_rejected/{d.reason}")
+    return LeaseReply(
+        robot=robot,
+        seq=req.seq,
+        stamp_ns=now_ns(),
+        granted=d.granted,
+        holder=d.holder,
+        expires_ns=d.expires_ns,
+        reason=d.reason,
+    )

@@ -18,44 +18,16 @@ reach the arm. :class:`Counters` counts accepted commands and rejections by reas
 from __future__ import annotations
 
 import threading
-from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
+from telesdm.server.health import Counters
 from telesdm.server.lease import LeaseManager
 from telesdm.server.protocol import JointCommand, ProtocolError, decode, now_ns
 
 __all__ = ["CommandFilter", "Counters", "Verdict"]
-
-
-class Counters:
-    """Thread-safe named counters (``accepted``, ``rejected/<reason>``, ``overruns``, ...)."""
-
-    def __init__(self) -> None:
-        self._lock = threading.Lock()
-        self._c: Counter[str] = Counter()
-
-    def add(self, name: str, n: int = 1) -> None:
-        """Add ``n`` to counter ``name``."""
-        with self._lock:
-            self._c[name] += n
-
-    def get(self, name: str) -> int:
-        """Current value of ``name`` (0 if never counted)."""
-        with self._lock:
-            return self._c[name]
-
-    def snapshot(self) -> dict[str, int]:
-        """A copy of all counters."""
-        with self._lock:
-            return dict(self._c)
-
-    def rejected(self) -> dict[str, int]:
-        """Rejections by reason."""
-        with self._lock:
-            return {k[9:]: v for k, v in self._c.items() if k.startswith("rejected/")}
 
 
 @dataclass(frozen=True)

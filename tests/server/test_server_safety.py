@@ -6,9 +6,10 @@ import msgpack
 import numpy as np
 import pytest
 
+from telesdm.server.health import Counters
 from telesdm.server.lease import LeaseManager
 from telesdm.server.protocol import JointCommand, encode
-from telesdm.server.safety import CommandFilter, Counters
+from telesdm.server.safety import CommandFilter
 
 Q_MIN = -np.ones(6)
 Q_MAX = np.ones(6)
