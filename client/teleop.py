@@ -171,6 +171,11 @@ class TeleopLoop:
         self._assist_seq = 0
         link.on_state(self._on_state)
 
+    @property
+    def config(self) -> TeleopConfig:
+        """The loop's settings."""
+        return self.cfg
+
     # -- lifecycle ---------------------------------------------------------------------------
     def use_device(self, device: StylusDevice) -> None:
         """Swap the device (the previous one is disconnected) and forget the anchor, so one
