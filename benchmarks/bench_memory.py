@@ -66,9 +66,33 @@ def _xor_reduce(a: np.ndarray) -> int:  # pragma: no cover - compiled
     return r
 
 
-def memory_bandwidth(mb: int, repeats: int) -> tuple[float, float]:
-    """GB/s of numpy's sum and of a 2-thread compiled reduction over ``mb`` MB."""
-    a = np.random.default_rng(0).integers(0, 2**62, size=mb * (1 << 20) // 8, dtype=np.uint64)
+def big_array(mb: int) -> np.ndarray:
+    """An array larger than the caches, for the memory-read bandwidth."""
+    return np.random.default_rng(0).integers(0, 2**62, size=mb * (1 << 20) // 8, dtype=np.uint64)
+
+
+def paired_ratio(
+    scan: Callable[[], object], scan_bytes: int, big: np.ndarray, repeats: int
+) -> float:
+    """Median over repeats of (scan bandwidth) / (memory bandwidth) measured back to back.
+
+    Each repeat times the scan right after both reductions, so a busy spell of other
+    processes slows both sides of the ratio alike.
+    """
+    ratios = []
+    for _ in range(repeats):
+        t = []
+        for fn in (big.sum, lambda: _xor_reduce(big), scan):
+            t0 = time.perf_counter()
+            fn()
+            t.append(time.perf_counter() - t0)
+        mem = big.nbytes / min(t[0], t[1])
+        ratios.append(scan_bytes / t[2] / mem)
+    return statistics.median(ratios)
+
+
+def memory_bandwidth(a: np.ndarray, repeats: int) -> tuple[float, float]:
+    """GB/s of numpy's sum and of a 2-thread compiled reduction over ``a``."""
     t_np = median_s(lambda: a.sum(), repeats, name="mem_np")
     t_nb = median_s(lambda: _xor_reduce(a), repeats, name="mem_nb")
     BEST["mem_gbps"] = a.nbytes / min(BEST["mem_np"], BEST["mem_nb"]) / 1e9
@@ -80,7 +104,9 @@ def sdm_bytes(n: int, n_bits: int) -> int:
     return n * (-(-n_bits // 64)) * 8
 
 
-def binary_case(n: int, n_bits: int, active: float, repeats: int, seed: int) -> dict[str, float]:
+def binary_case(
+    n: int, n_bits: int, active: float, repeats: int, seed: int, big: np.ndarray
+) -> dict[str, float]:
     rng = np.random.default_rng(seed)
     space = BinarySpace(n_bits)
     probe = SDM(space, storage="bit", radius=0, n_locations=n, seed=seed)
@@ -115,6 +141,9 @@ def binary_case(n: int, n_bits: int, active: float, repeats: int, seed: int) -> 
         "numpy_scan_ms": t_numpy * 1e3,
         "scan_gbps": sdm.rows.nbytes / t_scan / 1e9,
         "numpy_scan_gbps": sdm.rows.nbytes / t_numpy / 1e9,
+        "paired_ratio": paired_ratio(
+            lambda: hamming_distances(sdm.rows, q), sdm.rows.nbytes, big, repeats
+        ),
     }
 
 
@@ -162,9 +191,12 @@ def main() -> None:
     args = parser.parse_args()
 
     load_before = os.getloadavg()[0]
-    bw_np, bw_nb = memory_bandwidth(args.bandwidth_mb, max(3, args.repeats // 3))
+    big = big_array(args.bandwidth_mb)
+    bw_np, bw_nb = memory_bandwidth(big, max(3, args.repeats // 3))
     mem_gbps = max(bw_np, bw_nb)
-    rows = [binary_case(n, args.bits, args.active, args.repeats, args.seed) for n in args.sizes]
+    rows = [
+        binary_case(n, args.bits, args.active, args.repeats, args.seed, big) for n in args.sizes
+    ]
     arith = arithmetic_case(
         args.arith_n, args.arith_d, args.batch, args.active, args.repeats, args.seed
     )
@@ -176,6 +208,7 @@ def main() -> None:
     print(
         f"numba threads: {numba.get_num_threads()}; load average {load_before:.2f} -> {load_after:.2f} on {os.cpu_count()} cores"
     )
+    print("scan/mem: median of scan / memory bandwidth timed back to back (paired)")
     print("medians below; best-of-N figures (robust to other processes) are in the JSON as best_*")
     print()
     print(f"binary mode, {args.bits}-bit addresses, bit storage, ~{args.active:.1%} active")
@@ -185,7 +218,7 @@ def main() -> None:
         print(
             f"{r['n']:>9} {r['radius']:>4} {r['active']:>6} {r['read_ms']:>8.2f} {r['write_ms']:>8.2f} "
             f"{1e3 / r['read_ms']:>8.0f} {1e3 / r['write_ms']:>8.0f} {r['scan_gbps']:>9.1f} "
-            f"{r['numpy_scan_gbps']:>10.1f} {r['scan_gbps'] / mem_gbps:>8.2f} {r['numpy_scan_ms'] / r['scan_ms']:>7.1f}x"
+            f"{r['numpy_scan_gbps']:>10.1f} {r['paired_ratio']:>8.2f} {r['numpy_scan_ms'] / r['scan_ms']:>7.1f}x"
         )
     print()
     print(
@@ -213,7 +246,7 @@ def main() -> None:
         out[f"bin_write_ms_{t}"] = round(r["write_ms"], 3)
         out[f"scan_gbps_{t}"] = round(r["scan_gbps"], 2)
         out[f"numpy_scan_ms_{t}"] = round(r["numpy_scan_ms"], 3)
-        out[f"scan_to_mem_ratio_{t}"] = round(r["scan_gbps"] / mem_gbps, 3)
+        out[f"scan_to_mem_ratio_{t}"] = round(r["paired_ratio"], 3)
         best_scan = sdm_bytes(int(r["n"]), args.bits) / BEST[f"scan_{r['n']}"] / 1e9
         out[f"best_bin_read_ms_{t}"] = round(BEST[f"read_{r['n']}"] * 1e3, 3)
         out[f"best_scan_gbps_{t}"] = round(best_scan, 2)

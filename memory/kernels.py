@@ -20,6 +20,7 @@ chooses ``"numba"`` (compiled, parallel over locations for large memories), ``"n
 from __future__ import annotations
 
 from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Literal
 
 import numpy as np
@@ -51,7 +52,7 @@ Backend = Literal["auto", "numba", "numpy"]
 
 #: Below this many address bytes a scan runs on one thread: thread start-up costs ~10 us, and on
 #: a loaded machine a parallel region waits for its slowest (descheduled) thread.
-PARALLEL_MIN_BYTES = 4 << 20
+PARALLEL_MIN_BYTES = 16 << 20
 
 if HAVE_NUMBA:
 
@@ -123,6 +124,16 @@ if HAVE_NUMBA:
         n = addresses.shape[0]
         for b in numba.prange((n + _BLOCK - 1) // _BLOCK):
             _sqeuclid_rows(addresses, query, weights, out, b * _BLOCK, min(n, (b + 1) * _BLOCK))
+
+    @contextmanager
+    def _one_block_at_a_time() -> Iterator[None]:
+        """Hand prange blocks to threads one at a time (not half the loop each), so a thread
+        that the OS deschedules on a busy machine does not stall the whole scan."""
+        old = numba.set_parallel_chunksize(1)
+        try:
+            yield
+        finally:
+            numba.set_parallel_chunksize(old)
 
     def _hamming_ser(addresses, query, out):  # type: ignore[no-untyped-def]
         _hamming_rows(addresses, query, out, 0, addresses.shape[0])
@@ -205,8 +216,11 @@ def hamming_distances(
     parallel = addresses.nbytes >= PARALLEL_MIN_BYTES
     if masks is None:
         out_i = np.empty(n, dtype=np.int32)
-        if _use_numba(backend):
-            (_hamming_par if parallel else _hamming_ser)(addresses, query, out_i)
+        if _use_numba(backend) and parallel:
+            with _one_block_at_a_time():
+                _hamming_par(addresses, query, out_i)
+        elif _use_numba(backend):
+            _hamming_ser(addresses, query, out_i)
         else:
             for lo, hi in scan_chunks(n, addresses.shape[1] * 8 * 2):
                 np.sum(np.bitwise_count(addresses[lo:hi] ^ query), axis=1, out=out_i[lo:hi])
@@ -216,10 +230,11 @@ def hamming_distances(
         raise MemoryInputError("masks", "masks (n_classes, n_words) need weights (n_classes,)")
     weights = np.ascontiguousarray(weights, dtype=np.float64)
     out_f = np.empty(n, dtype=np.float64)
-    if _use_numba(backend):
-        (_hamming_masked_par if parallel else _hamming_masked_ser)(
-            addresses, query, masks, weights, out_f
-        )
+    if _use_numba(backend) and parallel:
+        with _one_block_at_a_time():
+            _hamming_masked_par(addresses, query, masks, weights, out_f)
+    elif _use_numba(backend):
+        _hamming_masked_ser(addresses, query, masks, weights, out_f)
     else:
         out_f[:] = 0.0
         for lo, hi in scan_chunks(n, addresses.shape[1] * 8 * 2):
@@ -259,9 +274,11 @@ def sq_euclidean_distances(
     n, d = addresses.shape
     w = np.ones(d) if weights is None else np.ascontiguousarray(weights, dtype=np.float64)
     out = np.empty(n, dtype=np.float64)
-    if _use_numba(backend):
-        kernel = _sqeuclid_par if addresses.nbytes >= PARALLEL_MIN_BYTES else _sqeuclid_ser
-        kernel(np.ascontiguousarray(addresses), query, w, out)
+    if _use_numba(backend) and addresses.nbytes >= PARALLEL_MIN_BYTES:
+        with _one_block_at_a_time():
+            _sqeuclid_par(np.ascontiguousarray(addresses), query, w, out)
+    elif _use_numba(backend):
+        _sqeuclid_ser(np.ascontiguousarray(addresses), query, w, out)
     else:
         for lo, hi in scan_chunks(n, d * 8 * 2):
             diff = addresses[lo:hi].astype(np.float64) - query  # (chunk, n_dims)
@@ -275,7 +292,7 @@ def euclidean_radius_batch(
     radius: float,
     weights: NDArray[np.float64] | None = None,
     *,
-    working_memory_mb: float = 16.0,
+    working_memory_mb: float = 1.0,
 ) -> list[NDArray[np.int64]]:
     """For each query, the indices of the rows within Euclidean ``radius`` (exact).
 
@@ -306,15 +323,19 @@ def euclidean_radius_batch(
     q64 = np.asarray(queries, dtype=np.float64)
     qw = (q64 * w).astype(dt)  # (m, d)
     q_norm = (q64 * q64) @ w  # (m,)
+    w_dt = w.astype(dt)
     r2 = float(radius) ** 2
     eps = 8 * d * float(np.finfo(dt).eps)  # relative rounding bound of the expanded form
     found: list[list[NDArray[np.int64]]] = [[] for _ in range(m)]
-    for lo, hi in scan_chunks(n, m * dt.itemsize + d * dt.itemsize * 2, working_memory_mb):
+    for lo, hi in scan_chunks(n, m * dt.itemsize + d * dt.itemsize, working_memory_mb):
         tile = addresses[lo:hi]  # (chunk, d)
-        a_norm = ((tile * tile) @ w.astype(dt)).astype(np.float64)  # (chunk,)
-        approx = a_norm[:, None] - 2.0 * (tile @ qw.T) + q_norm[None, :]  # (chunk, m)
-        slack = eps * (a_norm[:, None] + q_norm[None, :]) + 1e-300
-        flat = np.flatnonzero(approx <= r2 + slack)  # flatnonzero: 10x faster than 2-D nonzero
+        a_norm = np.einsum("ij,ij,j->i", tile, tile, w_dt)  # (chunk,)
+        # |a|^2 - 2 a.q <= r^2 - |q|^2 + slack, with one slack bound per query for the tile
+        thr = (r2 - q_norm + eps * (float(a_norm.max()) + q_norm) + 1e-300).astype(dt)  # (m,)
+        g = tile @ qw.T  # (chunk, m) in the addresses' dtype, one BLAS call
+        g *= -2
+        g += a_norm[:, None]
+        flat = np.flatnonzero(g <= thr)  # flatnonzero: 10x faster than a 2-D nonzero
         if flat.size == 0:
             continue
         rows, cols = np.divmod(flat, m)
