@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -75,10 +76,10 @@ class AssistRun:
 
     def __init__(
         self,
-        send_and_wait: Callable[[np.ndarray], object],
+        send_and_wait: Callable[[np.ndarray], Any],
         path: np.ndarray,
         settle_steps: int,
-        on_state: Callable[[object], bool],
+        on_state: Callable[[Any], bool],
         should_stop: Callable[[], str | None],
     ) -> None:
         self._send = send_and_wait

@@ -69,7 +69,10 @@ class Calibration:
     @classmethod
     def from_meta(cls, meta: dict[str, Any]) -> Calibration:
         """Inverse of :meth:`to_meta`."""
-        return cls(**{k: (float(v) if isinstance(v, str) else v) for k, v in meta.items()})
+        values: dict[str, Any] = {
+            k: (float(v) if isinstance(v, str) else v) for k, v in meta.items()
+        }
+        return cls(**values)
 
 
 @dataclass(frozen=True)

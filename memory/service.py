@@ -46,6 +46,7 @@ from telesdm.server.protocol import (
     AssistReply,
     AssistRequest,
     IntentEstimate,
+    JointCommand,
     Keys,
     ProtocolError,
     decode,
@@ -324,11 +325,11 @@ class IntentService:
 
     def _on_command(self, sample: zenoh.Sample) -> None:
         try:
-            cmd = decode(sample.payload.to_bytes())
+            cmd = decode(sample.payload.to_bytes(), JointCommand)
         except ProtocolError:
             return
-        if getattr(cmd, "client", "") != (self.link.client_id if self.link else ""):
-            self._op_cmd = np.asarray(cmd.q, dtype=float)  # type: ignore[attr-defined]
+        if cmd.client != (self.link.client_id if self.link else ""):
+            self._op_cmd = np.asarray(cmd.q, dtype=float)
 
     def _status(
         self, state: str, task: str = "", success: bool = False, detail: str = ""
