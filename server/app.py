@@ -474,7 +474,19 @@ class RobotServer:
 
     def joint_positions(self) -> np.ndarray:
         """The goal the arm tracks, shape (6,) (for tests in the same process)."""
-        return self.sim.goal
+        with self._sim_lock:
+            return self.sim.goal
+
+    def reset(self, q: np.ndarray | None = None) -> None:
+        """Teleport the arm to ``q`` (default: home), at rest, and publish the state.
+
+        For in-process users such as the data-set recorder, which start every run from the
+        same pose; not reachable over the bus. Thread-safe.
+        """
+        with self._sim_lock:
+            self.sim.reset(q)
+            if self._publisher is not None and not self._stop.is_set():
+                self._publish()
 
 
 def main(cfg: ServerConfig) -> int:

@@ -86,3 +86,23 @@ def test_lockstep_is_deterministic() -> None:
     b = _lockstep_run(f"tcp/127.0.0.1:{free_port()}", targets)
     assert np.abs(a[:, :6] - DEFAULT_Q_HOME).max() > 0.01, "the arm moved"
     np.testing.assert_array_equal(a, b)
+
+
+def test_reset_teleports_home(bus_pair: tuple[BusConfig, BusConfig]) -> None:
+    server_bus, client_bus = bus_pair
+    with (
+        RobotServer(ServerConfig(bus=server_bus, lockstep=True)) as server,
+        open_session(client_bus) as session,
+        RobotLink(session, client_id="op-reset") as link,
+    ):
+        assert link.acquire().granted
+        home = link.info().q_home
+        for _ in range(20):
+            st = link.step(home + 0.1)
+        assert np.abs(st.q - home).max() > 0.09
+        server.reset()
+        st = link.wait_state(timeout_s=1.0)
+        assert st is not None
+        np.testing.assert_allclose(st.q, home, atol=1e-6)
+        np.testing.assert_allclose(st.q_cmd, home, atol=1e-6)
+        np.testing.assert_allclose(server.joint_positions(), home, atol=1e-6)
