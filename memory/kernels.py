@@ -96,13 +96,39 @@ if HAVE_NUMBA:
     # last bits, but a zero distance stays exactly zero.
     @numba.njit(cache=True, fastmath=True)
     def _sqeuclid_rows(addresses, query, weights, out, lo, hi):  # type: ignore[no-untyped-def]
-        d = addresses.shape[1]  # addresses (n_locations, n_dims) float
-        for i in range(lo, hi):
-            s = 0.0
-            for j in range(d):
-                diff = np.float64(addresses[i, j]) - np.float64(query[j])  # in float64
-                s += weights[j] * diff * diff
-            out[i] = s
+        for i in range(lo, hi):  # addresses (n_locations, n_dims) float
+            out[i] = _sq_row(addresses, i, query, weights)
+
+    @numba.njit(cache=True, fastmath=True, inline="always")
+    def _sq_row(addresses, i, query, weights):  # type: ignore[no-untyped-def]
+        """One row's weighted squared distance, in float64 (shared by single and batch scans)."""
+        s = 0.0
+        for j in range(addresses.shape[1]):
+            diff = np.float64(addresses[i, j]) - np.float64(query[j])
+            s += weights[j] * diff * diff
+        return s
+
+    @numba.njit(cache=True)
+    def _batch_candidates(tile, g, a_norm, thr, queries, weights, r2, rows, cols):  # type: ignore[no-untyped-def]
+        """Fused preselection and exact refinement for one tile of a batched radius scan.
+
+        ``g`` (chunk, m) holds ``tile @ (w * queries).T``; a pair passes the preselection if
+        ``a_norm - 2 g <= thr`` and is kept if its exact distance is <= ``r2``. Writes the
+        pairs into ``rows`` / ``cols`` and returns their number (which may exceed the
+        buffers' length: the caller then retries with larger buffers).
+        """
+        chunk, m = g.shape
+        k = 0
+        cap = rows.shape[0]
+        for i in range(chunk):
+            for j in range(m):
+                if a_norm[i] - 2.0 * g[i, j] <= thr[j]:
+                    if _sq_row(tile, i, queries[j], weights) <= r2:
+                        if k < cap:
+                            rows[k] = i
+                            cols[k] = j
+                        k += 1
+        return k
 
     _BLOCK = 4096  # rows per parallel task
 
@@ -292,15 +318,16 @@ def euclidean_radius_batch(
     radius: float,
     weights: NDArray[np.float64] | None = None,
     *,
-    working_memory_mb: float = 1.0,
+    working_memory_mb: float = 4.0,
 ) -> list[NDArray[np.int64]]:
     """For each query, the indices of the rows within Euclidean ``radius`` (exact).
 
     Tiles of locations are compared with all queries at once through one matrix product,
     ``|a|^2 - 2 a.q + |q|^2`` in the addresses' dtype, which preselects candidates with a
-    rounding margin; the candidates' distances are then recomputed exactly as differences, so
-    the result equals ``radius_indices(sq_euclidean_distances(...), radius**2)`` per query.
-    No temporary exceeds ``working_memory_mb``.
+    rounding margin; the candidates' distances are then recomputed as differences by the same
+    code as single scans (one fused compiled pass per tile), so the result equals
+    ``radius_indices(sq_euclidean_distances(...), radius**2)`` per query. No temporary
+    exceeds ``working_memory_mb``.
 
     Args:
         addresses: Array of shape (n_locations, n_dims), float32 or float64.
@@ -323,25 +350,33 @@ def euclidean_radius_batch(
     q64 = np.asarray(queries, dtype=np.float64)
     qw = (q64 * w).astype(dt)  # (m, d)
     q_norm = (q64 * q64) @ w  # (m,)
-    w_dt = w.astype(dt)
     r2 = float(radius) ** 2
     eps = 8 * d * float(np.finfo(dt).eps)  # relative rounding bound of the expanded form
     found: list[list[NDArray[np.int64]]] = [[] for _ in range(m)]
+    use_numba = HAVE_NUMBA
+    buf_rows = np.empty(4096, dtype=np.int64)
+    buf_cols = np.empty(4096, dtype=np.int64)
     for lo, hi in scan_chunks(n, m * dt.itemsize + d * dt.itemsize, working_memory_mb):
         tile = addresses[lo:hi]  # (chunk, d)
-        a_norm = np.einsum("ij,ij,j->i", tile, tile, w_dt)  # (chunk,)
+        a_norm = (tile.astype(np.float64) ** 2) @ w  # (chunk,)
         # |a|^2 - 2 a.q <= r^2 - |q|^2 + slack, with one slack bound per query for the tile
-        thr = (r2 - q_norm + eps * (float(a_norm.max()) + q_norm) + 1e-300).astype(dt)  # (m,)
+        thr = r2 - q_norm + eps * (float(a_norm.max()) + q_norm) + 1e-300  # (m,)
         g = tile @ qw.T  # (chunk, m) in the addresses' dtype, one BLAS call
-        g *= -2
-        g += a_norm[:, None]
-        flat = np.flatnonzero(g <= thr)  # flatnonzero: 10x faster than a 2-D nonzero
-        if flat.size == 0:
+        if use_numba:
+            while True:
+                k = _batch_candidates(tile, g, a_norm, thr, q64, w, r2, buf_rows, buf_cols)
+                if k <= len(buf_rows):
+                    break
+                buf_rows, buf_cols = np.empty(2 * k, np.int64), np.empty(2 * k, np.int64)
+            rows, cols = buf_rows[:k] + lo, buf_cols[:k]
+        else:
+            flat = np.flatnonzero(a_norm[:, None] - 2.0 * g <= thr[None, :])  # not 2-D nonzero
+            rows, cols = np.divmod(flat, m)
+            diff = tile[rows].astype(np.float64) - q64[cols]  # exact refinement
+            keep = (diff * diff) @ w <= r2
+            rows, cols = rows[keep] + lo, cols[keep]
+        if len(rows) == 0:
             continue
-        rows, cols = np.divmod(flat, m)
-        diff = tile[rows].astype(np.float64) - q64[cols]  # exact refinement of the candidates
-        keep = (diff * diff) @ w <= r2
-        rows, cols = rows[keep] + lo, cols[keep]
         order = np.argsort(cols, kind="stable")
         rows, cols = rows[order], cols[order]
         bounds = np.searchsorted(cols, np.arange(m + 1))
