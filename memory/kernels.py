@@ -40,6 +40,7 @@ except ImportError:  # pragma: no cover - exercised only where numba is missing
 __all__ = [
     "HAVE_NUMBA",
     "Backend",
+    "bit_counts",
     "euclidean_radius_batch",
     "hamming_distances",
     "knn_indices",
@@ -169,6 +170,16 @@ if HAVE_NUMBA:
 
     def _sqeuclid_ser(addresses, query, weights, out):  # type: ignore[no-untyped-def]
         _sqeuclid_rows(addresses, query, weights, out, 0, addresses.shape[0])
+
+    @numba.njit(cache=True)
+    def _bit_counts(words, idx, out):  # type: ignore[no-untyped-def]
+        """out[64 w + b] += bit b of words[r, w] for r in idx; words (n, n_words) uint64."""
+        one = np.uint64(1)
+        for r in idx:
+            for w in range(words.shape[1]):
+                x = words[r, w]
+                for b in range(64):
+                    out[w * 64 + b] += (x >> np.uint64(b)) & one
 
     @numba.njit(cache=True)
     def _knn(dist, k):  # type: ignore[no-untyped-def]
@@ -403,6 +414,29 @@ def knn_indices(dist: NDArray[np.floating], k: int, *, backend: Backend = "auto"
         return _knn(np.ascontiguousarray(dist, dtype=np.float64), k)  # type: ignore[no-any-return]
     order = np.argsort(dist, kind="stable")
     return order[:k].astype(np.int64)
+
+
+def bit_counts(
+    words: NDArray[np.uint64], idx: NDArray[np.int64], n_bits: int, *, backend: Backend = "auto"
+) -> NDArray[np.int64]:
+    """Number of set bits per bit position over the rows ``idx`` of packed ``words``.
+
+    Args:
+        words: Array of shape (n_rows, n_words), uint64, bit-packed rows.
+        idx: Rows to count, shape (m,).
+        n_bits: Number of bit positions to return.
+
+    Returns:
+        Array of shape (n_bits,), int64.
+    """
+    idx = np.ascontiguousarray(idx, dtype=np.int64)
+    if _use_numba(backend):
+        out = np.zeros(words.shape[1] * 64, dtype=np.int64)
+        _bit_counts(np.ascontiguousarray(words, dtype=np.uint64), idx, out)
+        return out[:n_bits]
+    from telesdm.memory.spaces import unpack_bits  # (spaces imports this module)
+
+    return unpack_bits(words[idx], n_bits).sum(axis=0, dtype=np.int64)
 
 
 def radius_indices(dist: NDArray[np.floating], radius: float) -> NDArray[np.int64]:

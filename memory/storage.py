@@ -24,7 +24,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from telesdm.memory.errors import MemoryInputError
-from telesdm.memory.spaces import pack_bits, unpack_bits
+from telesdm.memory.kernels import bit_counts
+from telesdm.memory.spaces import pack_bits
 
 __all__ = ["BitStorage", "CounterStorage", "RealStorage", "Storage", "make_storage"]
 
@@ -208,8 +209,7 @@ class BitStorage(Storage):
 
     def sums(self, idx: NDArray[np.int64]) -> tuple[NDArray[np.float64], int]:
         live = idx[self.writes[idx] > 0]
-        bits = unpack_bits(self.data[live], self.width)  # (m, width) uint8
-        return bits.sum(axis=0, dtype=np.int64).astype(np.float64), len(live)
+        return bit_counts(self.data, live, self.width).astype(np.float64), len(live)
 
     def finish(self, total: NDArray[np.float64], count: float) -> NDArray[Any] | None:
         return None if count == 0 else (total / count > 0.5).astype(np.uint8)

@@ -13,6 +13,7 @@ from telesdm.memory.errors import MemoryInputError
 from telesdm.memory.kernels import (
     HAVE_NUMBA,
     PARALLEL_MIN_BYTES,
+    bit_counts,
     euclidean_radius_batch,
     hamming_distances,
     knn_indices,
@@ -163,3 +164,14 @@ def test_batched_radius_scan_is_exact(n: int, d: int, m: int, seed: int, dtype: 
     for q, idx in zip(queries, got, strict=True):
         want = radius_indices(sq_euclidean_distances(rows, q, w, backend="numpy"), radius**2)
         np.testing.assert_array_equal(idx, want)
+
+
+@settings(max_examples=25, deadline=None)
+@given(packed_memories())
+def test_bit_counts_backends_agree(mem: tuple[np.ndarray, np.ndarray, int]) -> None:
+    bits, _, seed = mem
+    idx = np.random.default_rng(seed).choice(len(bits), size=min(len(bits), 7), replace=False)
+    want = bits[idx].sum(axis=0)
+    for backend in ("numpy", "numba") if HAVE_NUMBA else ("numpy",):
+        got = bit_counts(pack_bits(bits), idx, bits.shape[1], backend=backend)  # type: ignore[arg-type]
+        np.testing.assert_array_equal(got, want)
