@@ -30,7 +30,7 @@ import numpy as np
 from telesdm.memory.classifier import MultiSDMClassifier
 from telesdm.memory.intent_baselines import FRACTIONS, NearestDTW, NearestEuclid, commit_stats
 from telesdm.memory.intent_baselines import harmonic_mean as hm_of
-from telesdm.memory.intent_data import Demo, load_demos, synthetic_demos
+from telesdm.memory.intent_data import Demo, blocks_for, load_demos, synthetic_demos
 from telesdm.memory.intent_experiments import (
     EXPERIMENTS,
     PREFIXES,
@@ -58,6 +58,16 @@ class EvalIntentionConfig:
     noise_runs: int = field(default=10, metadata={"help": "noisy trials per level (Table 7.5)"})
     baselines: bool = field(default=True, metadata={"help": "run 1-NN DTW and 1-NN Euclidean"})
     basic_motions: bool = field(default=True, metadata={"help": "evaluate UEA BasicMotions too"})
+    modalities: tuple[str, ...] = field(
+        default=("joints", "tool_pose"),
+        metadata={"help": "feature blocks: joints, tool_pose, stylus, force (recorded data only)"},
+    )
+    select: bool = field(
+        default=True,
+        metadata={
+            "help": "choose between these and joints only by CV log loss on each training split"
+        },
+    )
     plots: Path | None = field(
         default=None, metadata={"help": "folder for Fig. 7.8 / 7.11 PNGs (needs matplotlib)"}
     )
@@ -67,19 +77,40 @@ def _demos(cfg: EvalIntentionConfig) -> tuple[list[Demo], str]:
     if cfg.synthetic:
         return synthetic_demos(cfg.seed), "synthetic"
     try:
-        return load_demos(cfg.data), str(cfg.data or "recorded data set")
+        return load_demos(cfg.data, cfg.modalities), str(cfg.data or "recorded data set")
     except Exception as exc:  # no recordings: say so and fall back
         log.warning("no recorded data set (%s); using the synthetic one", exc)
         return synthetic_demos(cfg.seed), "synthetic (no recordings found)"
 
 
-def _run(train: list[Demo], test: list[Demo], seed: int, baselines: bool) -> dict:
-    clf = MultiSDMClassifier(seed=seed).fit(
-        [d.x for d in train], [d.task for d in train], groups=[d.operator for d in train]
-    )
+def _run(
+    train: list[Demo],
+    test: list[Demo],
+    seed: int,
+    baselines: bool,
+    mods: tuple[str, ...],
+    select: bool,
+) -> dict:
+    """Fit (choosing the feature set by cross-validated log loss on ``train``), test, baselines."""
+    candidates = [mods] + ([("joints",)] if select and mods != ("joints",) else [])
+    best = None
+    for cand in candidates:
+        cols = list(range(sum(len(c) for c in blocks_for(cand).values())))
+        blocks = blocks_for(cand) if len(cand) > 1 else None
+        clf = MultiSDMClassifier(seed=seed, blocks=blocks).fit(
+            [d.x[:, cols] for d in train],
+            [d.task for d in train],
+            groups=[d.operator for d in train],
+        )
+        if best is None or clf.calibration_.cv_log_loss < best[0].calibration_.cv_log_loss:
+            best = (clf, cols, cand)
+    assert best is not None
+    clf, cols, chosen = best
+    train = [Demo(d.x[:, cols], d.task, d.operator, d.skilled) for d in train]
+    test = [Demo(d.x[:, cols], d.task, d.operator, d.skilled) for d in test]
     classes = list(clf.classes_)
     outcomes = [score_trace(clf.trace(d.x), classes, d.task) for d in test]
-    res: dict = {"outcomes": outcomes, "clf": clf, "base": {}, "test": test}
+    res: dict = {"outcomes": outcomes, "clf": clf, "base": {}, "test": test, "features": chosen}
     if baselines:
         for name, cls in (("dtw", NearestDTW), ("euclid", NearestEuclid)):
             b = cls().fit([d.x for d in train], [d.task for d in train])
@@ -105,11 +136,18 @@ def _quart(v: list[float]) -> str:
 
 
 def _noise_table(
-    demos: list[Demo], split: tuple[list[int], list[int]], cfg: EvalIntentionConfig
+    demos: list[Demo],
+    split: tuple[list[int], list[int]],
+    cfg: EvalIntentionConfig,
+    features: tuple[str, ...],
 ) -> list[tuple[int, float, float]]:
-    train = [demos[i] for i in split[0]]
-    test = [demos[i] for i in split[1]]
-    clf = MultiSDMClassifier(seed=cfg.seed).fit([d.x for d in train], [d.task for d in train])
+    blocks = blocks_for(features) if len(features) > 1 else None
+    cols = list(range(sum(len(c) for c in blocks_for(features).values())))
+    train = [Demo(demos[i].x[:, cols], demos[i].task, demos[i].operator, True) for i in split[0]]
+    test = [Demo(demos[i].x[:, cols], demos[i].task, demos[i].operator, True) for i in split[1]]
+    clf = MultiSDMClassifier(seed=cfg.seed, blocks=blocks).fit(
+        [d.x for d in train], [d.task for d in train]
+    )
     task = "bottom_object" if any(d.task == "bottom_object" for d in test) else test[0].task
     trig = next(d for d in test if d.task == task)
     std = np.concatenate([d.x for d in train]).std(axis=0)
@@ -199,13 +237,28 @@ def main(cfg: EvalIntentionConfig) -> int:
     t0 = time.perf_counter()
     demos, source = _demos(cfg)
     sp = splits(demos, cfg.seed)
-    print(f"# Intention evaluation on {len(demos)} trajectories ({source}); features: joints")
+    width = sum(len(c) for c in blocks_for(cfg.modalities).values())
+    mods = tuple(cfg.modalities) if demos[0].x.shape[1] == width else ("joints",)
+    print(
+        f"# Intention evaluation on {len(demos)} trajectories ({source}); "
+        f"candidate features: {' + '.join(mods)}"
+        + (" or joints only, chosen per training split by CV log loss" if cfg.select else "")
+    )
     results: dict[str, list[dict]] = {}
     for exp in EXPERIMENTS:
         results[exp] = [
-            _run([demos[i] for i in tr], [demos[i] for i in te], cfg.seed, cfg.baselines)
+            _run(
+                [demos[i] for i in tr],
+                [demos[i] for i in te],
+                cfg.seed,
+                cfg.baselines,
+                mods,
+                cfg.select,
+            )
             for tr, te in sp[exp]
         ]
+    chosen = {e: sorted({"+".join(r["features"]) for r in results[e]}) for e in EXPERIMENTS}
+    print("features chosen: " + ", ".join(f"{e}: {'/'.join(v)}" for e, v in chosen.items()))
     out: dict[str, list[Outcome]] = {
         e: [o for r in results[e] for o in r["outcomes"]] for e in EXPERIMENTS
     }
@@ -284,9 +337,11 @@ def main(cfg: EvalIntentionConfig) -> int:
         f"cross-validated on training (A): {results['A'][0]['clf'].calibration_.cv_brier:.4f}"
     )
 
-    print("\n## Table 7.5: white noise on the trigger (std = n% of each joint's std), experiment A")
+    print(
+        "\n## Table 7.5: white noise on the trigger (std = n% of each feature's std), experiment A"
+    )
     print("noise   time to correct   error rate")
-    for level, ttc, err in _noise_table(demos, sp["A"][0], cfg):
+    for level, ttc, err in _noise_table(demos, sp["A"][0], cfg, results["A"][0]["features"]):
         print(f"{level:4d}%      {_pct(ttc) if ttc == ttc else '    -':>9}      {_pct(err)}")
 
     if cfg.plots is not None:
@@ -338,6 +393,7 @@ def main(cfg: EvalIntentionConfig) -> int:
         "basic_motions_acc_10": acc10_bm,
         "basic_motions_acc_10_dtw": acc10_bm_dtw,
         "data": source,
+        "features": {e: "/".join(v) for e, v in chosen.items()},
         "seconds": round(time.perf_counter() - t0, 1),
     }
     print(json.dumps(summary))

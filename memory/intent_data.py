@@ -19,7 +19,7 @@ import numpy as np
 
 from telesdm.memory.intent_synthetic import make_tasks, task_goals
 
-__all__ = ["Demo", "arm_features", "load_demos", "synthetic_demos"]
+__all__ = ["Demo", "arm_features", "blocks_for", "load_demos", "synthetic_demos"]
 
 MODALITIES = ("joints", "tool_pose", "stylus", "force")
 
@@ -63,8 +63,24 @@ def arm_features(traj: Any, modalities: Sequence[str] = ("joints",)) -> np.ndarr
     return np.concatenate(cols, axis=1)
 
 
-def load_demos(directory: str | Path | None = None) -> list[Demo]:
+def blocks_for(modalities: Sequence[str]) -> dict[str, tuple[int, ...]]:
+    """Modality blocks (name -> columns) of :func:`arm_features` with these modalities."""
+    widths = {"joints": 6, "tool_pose": 7, "stylus": 7, "force": 3}
+    out, start = {}, 0
+    for m in modalities:
+        out[m] = tuple(range(start, start + widths[m]))
+        start += widths[m]
+    return out
+
+
+def load_demos(
+    directory: str | Path | None = None, modalities: Sequence[str] = ("joints",)
+) -> list[Demo]:
     """Load the recorded data set (default: :func:`telesdm.client.dataset.default_dataset_dir`).
+
+    Args:
+        directory: The data set folder.
+        modalities: Which columns to use (see :func:`arm_features`).
 
     Raises:
         telesdm.client.dataset.DatasetError: No data set there.
@@ -73,7 +89,7 @@ def load_demos(directory: str | Path | None = None) -> list[Demo]:
 
     trajs = load_dataset(directory or default_dataset_dir())
     return [
-        Demo(arm_features(t), t.task, t.operator, t.skill == "skilled")
+        Demo(arm_features(t, modalities), t.task, t.operator, t.skill == "skilled")
         for t in trajs
         if len(t.q) >= 2
     ]
