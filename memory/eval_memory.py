@@ -235,12 +235,13 @@ def cross_sequences(seed: int) -> dict[str, dict[int, dict[str, Any]]]:
         for folds in (1, 3, 5):
             mem = SequenceMemory(6, folds=folds, k_active=3, seed=seed)
             mem.learn(x)
-            run = mem.complete(x[:folds], 2 * len(x), reference=x, start_index=folds - 1, window=8)
+            cue = 5  # the same first states for every memory; a k-fold one uses the last k
+            run = mem.complete(x[:cue], 2 * len(x), reference=x, start_index=cue - 1, window=8)
             reached = len(run.states) if run.first_error is None else run.first_error
             out[name][folds] = {
                 "stopped": run.stopped,
                 "errors": len(run.errors),
-                "first_error_share": 100.0 * min(reached + folds - 1, len(x) - 1) / (len(x) - 1),
+                "first_error_share": 100.0 * min(reached + cue - 1, len(x) - 1) / (len(x) - 1),
                 "states": run.states / scale,
                 "learnt": q,
             }
@@ -422,7 +423,8 @@ def main(cfg: EvalMemoryConfig) -> int:
     lines += [
         "## Cross-sequences (Sect. 5.2.3)",
         "",
-        "Arithmetic mode, joint space, 3 nearest locations active; completion from the first k states.",
+        "Arithmetic mode, joint space (0.5 deg units), 3 nearest locations active; completion from "
+        "the first 5 states (a k-fold memory uses the last k of them).",
         "",
         "| motion | folds | stopped | prediction errors | share until first error |",
         "|---|---:|---|---:|---:|",

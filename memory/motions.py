@@ -134,14 +134,17 @@ def beckoning(
     """Beckoning (Fig. 5.7): the bent forearm waves left and right ``swings`` times, (n, 6) rad.
 
     The way back differs from the way there by at most ``offset_rad`` (a slight ellipse), so
-    the states of both directions are "strikingly similar".
+    the states of both directions are "strikingly similar". The arm is raised from the home
+    pose before and turned aside (j1) while lowered after, so the motion does not end where
+    it starts.
     """
     s = np.linspace(0, np.pi * swings, per_swing * swings + 1)[:, None]
     wave = np.array([0.0, 0, 0, 0, 0.6, 0])  # the wrist/forearm swing
     side = np.array([0.0, 0, 0.3, 0, 0, 0.3]) / np.sqrt(0.18)
     lift = np.array([0.0, -0.2, 0.3, 0, 0, 0])  # arm raised before and lowered after
     env = np.clip(np.minimum(s, np.pi * swings - s) / 0.8, 0, 1)  # entry and exit
-    return Q_HOME + env * lift + np.sin(s) * wave * env + offset_rad * np.cos(s) * side
+    turn = np.array([0.3, 0, 0, 0, 0, 0]) * (s > np.pi * swings / 2) * (1 - env)  # exit aside
+    return Q_HOME + env * lift + turn + np.sin(s) * wave * env + offset_rad * np.cos(s) * side
 
 
 def state_vectors(
