@@ -241,7 +241,9 @@ def test_viewer_in_browser() -> None:
                         """() => document.querySelectorAll('[class*="Notification"]')
                                .forEach(el => { el.style.display = 'none'; })"""
                     )
-                time.sleep(1.0)
+                client.camera.position = (1.7, -1.5, 1.1)  # a view of the whole scene
+                client.camera.look_at = (0.45, 0.0, 0.2)
+                time.sleep(2.0)
                 SCREENSHOT.parent.mkdir(parents=True, exist_ok=True)
                 page.screenshot(path=str(SCREENSHOT), timeout=60_000)
                 assert SCREENSHOT.stat().st_size > 10_000
