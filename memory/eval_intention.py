@@ -166,6 +166,38 @@ def _noise_table(
     return rows
 
 
+def _unknown_table(
+    demos: list[Demo],
+    split: tuple[list[int], list[int]],
+    features: tuple[str, ...],
+    cfg: EvalIntentionConfig,
+) -> tuple[float, float]:
+    """Sect. 7.6: leave one task out of experiment D's training set; how often is a trajectory
+    of the left-out task flagged ``unknown`` at its end, and how often one of a learnt task."""
+    blocks = blocks_for(features) if len(features) > 1 else None
+    cols = list(range(sum(len(c) for c in blocks_for(features).values())))
+    tasks = sorted({demos[i].task for i in split[0]})
+    print("\n## Unknown tasks (Sect. 7.6, Eq. 7.2): one task left out of experiment D's training")
+    print(f"{'left-out task':<20} unknown (left out)   unknown (learnt tasks)")
+    hits, alarms = [], []
+    for t in tasks:
+        train = [demos[i] for i in split[0] if demos[i].task != t]
+        clf = MultiSDMClassifier(seed=cfg.seed, blocks=blocks).fit(
+            [d.x[:, cols] for d in train],
+            [d.task for d in train],
+            groups=[d.operator for d in train],
+        )
+        test = [demos[i] for i in split[1]]
+        flags = clf.is_unknown([d.x[:, cols] for d in test])
+        new = [f for f, d in zip(flags, test, strict=True) if d.task == t]
+        old = [f for f, d in zip(flags, test, strict=True) if d.task != t]
+        hits += new
+        alarms += old
+        print(f"{t:<20} {_pct(float(np.mean(new))):>12}        {_pct(float(np.mean(old))):>12}")
+    print(f"{'all':<20} {_pct(float(np.mean(hits))):>12}        {_pct(float(np.mean(alarms))):>12}")
+    return float(np.mean(hits)), float(np.mean(alarms))
+
+
 def _plots(folder: Path, results: dict[str, list[dict]], ttc: dict[str, list[float]]) -> None:
     """Fig. 7.8 (relative error of each SDM over progress) and Fig. 7.11 (box plot)."""
     try:
@@ -344,6 +376,10 @@ def main(cfg: EvalIntentionConfig) -> int:
     for level, ttc, err in _noise_table(demos, sp["A"][0], cfg, results["A"][0]["features"]):
         print(f"{level:4d}%      {_pct(ttc) if ttc == ttc else '    -':>9}      {_pct(err)}")
 
+    unknown_rate, false_unknown = _unknown_table(
+        demos, sp["D"][0], results["D"][0]["features"], cfg
+    )
+
     if cfg.plots is not None:
         _plots(cfg.plots, results, ttc_all)
 
@@ -390,6 +426,8 @@ def main(cfg: EvalIntentionConfig) -> int:
         "acc_30_dtw": round(float(base["dtw"]["acc_at"][2]), 4) if "dtw" in base else None,  # type: ignore[index]
         "brier": round(brier, 4),
         "earliness": round(earl, 4),
+        "unknown_detected": round(unknown_rate, 4),
+        "unknown_false_alarm": round(false_unknown, 4),
         "basic_motions_acc_10": acc10_bm,
         "basic_motions_acc_10_dtw": acc10_bm_dtw,
         "data": source,

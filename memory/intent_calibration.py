@@ -12,8 +12,9 @@ weighted sample count) and the raw Eq. 7.2 quantity. From these records:
   whose commits on the held-out trajectories are right with at least ``commit_precision``; then
   the remaining error mass is halved (``1 - (1 - t) / 2``) as a safety margin for users the
   training data never saw;
-- ``novelty_threshold`` (``xi`` of Eq. 7.2): 1.5 times the 99th percentile of the largest
-  novelty each held-out known trajectory reaches.
+- ``novelty_threshold`` (``xi`` of Eq. 7.2): 3 times the 95th percentile of the novelty over
+  all keyframes of the held-out known trajectories (the tracker flags ``unknown`` only when it
+  is exceeded on two keyframes in a row).
 """
 
 from __future__ import annotations
@@ -198,12 +199,11 @@ def fit_calibration(
             break
     threshold = 1.0 - (1.0 - chosen) / 2.0
     # Unknown-task threshold xi of Eq. 7.2.
-    peaks = [
-        float(np.max(r.novelty[min_keyframes:]) / error_ref)
-        for r in usable
-        if len(r.novelty) > min_keyframes
+    values = [
+        r.novelty[min_keyframes:] / error_ref for r in usable if len(r.novelty) > min_keyframes
     ]
-    xi = 1.5 * float(np.quantile(peaks, 0.99)) if peaks else math.inf
+    pooled = np.concatenate(values) if values else np.empty(0)
+    xi = 3.0 * float(np.quantile(pooled, 0.95)) if pooled.size else math.inf
     return Calibration(
         beta=float(beta),
         beta_motion=float(beta_m),

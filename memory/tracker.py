@@ -133,6 +133,8 @@ class IntentTracker:
         self._theta = np.zeros(n)  # Eq. 7.1 numerator per class (absolute error)
         self._theta_mot = np.zeros(n)  # the same for the error of the predicted motion
         self._pred_origin = np.zeros((n, clf.n_features_in_))
+        self._novel_run = 0
+        self._novel_kf = -1
         self._near = np.zeros(n)  # squared distance of the keyframe to each task's locations
         self._norm = 0.0  # sum of interval weights over compared keyframes
         self._last_err = np.zeros(n)  # error sum of the latest interval
@@ -236,7 +238,11 @@ class IntentTracker:
             delta = float(np.clip(recent[k] / max(errors[k], 1e-12), 0.5, 2.0))
             novelty = float(theta * delta)
         n_kf = len(self._history)
-        unknown = bool(novelty > cal.novelty_threshold and n_kf >= 2 * clf.horizon)
+        above = novelty > cal.novelty_threshold and n_kf >= 2 * clf.horizon
+        if n_kf != self._novel_kf:  # count consecutive keyframes above xi
+            self._novel_kf = n_kf
+            self._novel_run = self._novel_run + 1 if above else 0
+        unknown = bool(above and self._novel_run >= 2)
         # Commit rule with a latch.
         if conf >= cal.commit_threshold and self._history:
             prev = self._est.label if hasattr(self, "_est") else None
