@@ -17,7 +17,7 @@ target per state; it hands control back when the operator's own commanded target
 
 The memory lives in ``memory`` (a :class:`~telesdm.memory.intent_store.MemoryStore`: a
 corrupt file is refused and the last good copy used). Without one it is trained from the
-recorded data set. Demonstrations the viewer saves (:func:`telesdm.client.dataset.default_demo_dir`)
+recorded data set, which is recorded first (a few minutes, as ``telesdm record``) if missing. Demonstrations the viewer saves (:func:`telesdm.client.dataset.default_demo_dir`)
 are learnt as they appear, and so are completions that succeeded; the memory is saved after each.
 A new trajectory starts whenever the arm comes back to rest near its home pose.
 """
@@ -93,6 +93,12 @@ class IntentConfig:
     lease_wait_s: float = field(
         default=3.0, metadata={"help": "how long an accepted completion waits for the lease"}
     )
+    record_if_missing: bool = field(
+        default=True,
+        metadata={
+            "help": "record the data set (telesdm record) if there is neither memory nor data"
+        },
+    )
     learn_confirmed: bool = field(
         default=True, metadata={"help": "learn trajectories whose completion succeeded"}
     )
@@ -160,7 +166,7 @@ class IntentService:
         from telesdm.server.scene import Scene
 
         if self.clf is None:
-            self.clf = self._load_or_train()
+            self.clf = self.load_memory()
         if self._session is None:
             self._session = open_session(self.cfg.bus)
         s = self._session
@@ -219,14 +225,25 @@ class IntentService:
         while not self._stop.wait(0.5):
             pass
 
-    def _load_or_train(self) -> MultiSDMClassifier:
+    def load_memory(self) -> MultiSDMClassifier:
+        """The stored memory (the last good copy if the file is refused), or one trained (and
+        saved) from the data set, recorded first if missing and ``record_if_missing``."""
         clf = self.store.load()
         if clf is not None:
             log.info("memory loaded from %s: %s", self.store.path, list(clf.classes_))
             return clf
+        from telesdm.client.dataset import DatasetError, default_dataset_dir, generate_dataset
         from telesdm.memory.intent_data import load_demos
 
-        demos = load_demos(self.cfg.data)
+        try:
+            demos = load_demos(self.cfg.data)
+        except DatasetError:
+            if not self.cfg.record_if_missing:
+                raise
+            out = self.cfg.data or default_dataset_dir()
+            log.info("no data set in %s: recording it with the scripted operators", out)
+            generate_dataset(out, progress=False)  # its own isolated session and server
+            demos = load_demos(out)
         clf = MultiSDMClassifier().fit(
             [d.x for d in demos], [d.task for d in demos], groups=[d.operator for d in demos]
         )

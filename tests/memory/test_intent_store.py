@@ -107,3 +107,21 @@ def test_taught_demonstrations_are_learnt_once(tmp_path, fitted) -> None:
     for x, task in new:
         clf.learn(x, task)
     assert "new_task" in clf.classes_  # a new task from one demonstration
+
+
+def test_service_memory_survives_restarts(tmp_path) -> None:
+    from telesdm.client.dataset import save_dataset
+    from telesdm.memory.service import IntentConfig, IntentService
+
+    X, y = make_tasks(4, n_tasks=3, seed=5)
+    data = tmp_path / "data"
+    save_dataset(data, [_trajectory(x, str(label)) for x, label in zip(X, y, strict=True)])
+    cfg = IntentConfig(memory=tmp_path / "m.tsdm", data=data, record_if_missing=False)
+    first = IntentService(cfg).load_memory()  # trained from the data set and saved
+    assert (tmp_path / "m.tsdm").exists() and list(first.classes_) == ["task_0", "task_1", "task_2"]
+    (data / "index.json").unlink()  # the data set is gone: the memory must come from disk
+    again = IntentService(cfg).load_memory()
+    np.testing.assert_array_equal(again.predict_proba(X[:3]), first.predict_proba(X[:3]))
+    (tmp_path / "m.tsdm").write_bytes(b"garbage")  # a corrupt memory file is refused
+    kept = IntentService(cfg).load_memory()
+    np.testing.assert_array_equal(kept.predict_proba(X[:3]), first.predict_proba(X[:3]))
