@@ -274,7 +274,11 @@ def main(cfg: EvalIntentionConfig) -> int:
     print(
         f"# Intention evaluation on {len(demos)} trajectories ({source}); "
         f"candidate features: {' + '.join(mods)}"
-        + (" or joints only, chosen per training split by CV log loss" if cfg.select else "")
+        + (
+            " or joints only, chosen per training split by CV log loss"
+            if cfg.select and mods != ("joints",)
+            else ""
+        )
     )
     results: dict[str, list[dict]] = {}
     for exp in EXPERIMENTS:
