@@ -317,6 +317,7 @@ class RobotServer:
         next_health = time.perf_counter() + self.cfg.health_period_s
         with self._sim_lock:
             self._publish()
+        self.stats.reset(self.counters.get("states_published"))
         while not self._stop.is_set():
             commanded = self._wake.wait(period)
             self._wake.clear()
@@ -331,12 +332,13 @@ class RobotServer:
     def _run_realtime(self) -> None:
         cfg = self.cfg
         period = 1.0 / cfg.rate_hz
-        self._t0 = time.perf_counter()
-        self._steps_done = 0
-        self._next_tick = self._t0 + period
-        next_health = self._t0 + cfg.health_period_s
         with self._sim_lock:
-            self._publish()
+            self._publish()  # the first state; the clock starts after it (first calls are slow)
+            self._t0 = time.perf_counter()
+            self._steps_done = 0
+            self._next_tick = self._t0 + period
+        self.stats.reset(self.counters.get("states_published"))
+        next_health = self._t0 + cfg.health_period_s
         while not self._stop.is_set():
             timeout = self._next_tick - time.perf_counter()
             if timeout > 0:

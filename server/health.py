@@ -54,10 +54,16 @@ class LoopStats:
     def __init__(self, window: int = 2000) -> None:
         self.lateness_s: deque[float] = deque(maxlen=window)
         self.work_s: deque[float] = deque(maxlen=window)
+        self.reset()
+
+    def reset(self, states_published: int = 0) -> None:
+        """Forget everything; call from the loop thread when it starts (its CPU clock)."""
+        self.lateness_s.clear()
+        self.work_s.clear()
         self._wall0 = time.perf_counter()
         self._cpu0 = time.process_time()
         self._thread_cpu0 = time.thread_time()
-        self._states0 = 0
+        self._states0 = states_published
 
     def tick(self, lateness_s: float, work_s: float) -> None:
         """Record one periodic tick: how late it woke and how long its work took (s)."""
