@@ -11,6 +11,7 @@ and stops early when asked to (cancel, the operator taking over).
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -71,7 +72,9 @@ class AssistRun:
         path: Targets from :func:`plan_path`, shape (n_steps, n_joints).
         settle_steps: Extra periods the last target is held (the tool settles on the object).
         on_state: Called with every state received (the caller checks contact there).
-        should_stop: Polled every period; ``True`` ends the run early.
+        should_stop: Polled every period; a reason (str) ends the run early.
+        period_s: Control period: one target per period, paced by the clock (a server may
+            answer each command with a state at once).
     """
 
     def __init__(
@@ -81,12 +84,14 @@ class AssistRun:
         settle_steps: int,
         on_state: Callable[[Any], bool],
         should_stop: Callable[[], str | None],
+        period_s: float = 0.01,
     ) -> None:
         self._send = send_and_wait
         self.path = path
         self.settle_steps = settle_steps
         self._on_state = on_state
         self._should_stop = should_stop
+        self.period_s = float(period_s)
         self.result: str = "running"
         self.detail = ""
         self._thread = threading.Thread(target=self._run, name="assist", daemon=True)
@@ -108,7 +113,10 @@ class AssistRun:
     def _run(self) -> None:
         targets = list(self.path) + [self.path[-1]] * self.settle_steps
         misses = 0
+        next_t = time.monotonic()
         for i, q in enumerate(targets):
+            next_t += self.period_s
+            time.sleep(max(0.0, next_t - time.monotonic()))
             why = self._should_stop()
             if why:
                 self.result, self.detail = "cancelled", why

@@ -423,16 +423,32 @@ class IntentService:
         keyframes = self.clf.complete(prefix, task)
         dt = 1.0 / max(info.state_rate_hz, 1.0)
         path = plan_path(prefix[-1], keyframes, np.asarray(info.v_max) * self.cfg.speed_scale, dt)
+        log.info(
+            "completing %s from %d states: %d keyframes, %d targets (%.1f s)",
+            task,
+            len(prefix),
+            len(keyframes),
+            len(path),
+            len(path) * dt,
+        )
         run = AssistRun(
-            self._send_and_wait, path, int(0.5 / dt), self._check_touch, self._should_stop
+            self._send_and_wait,
+            path,
+            int(0.5 / dt),
+            self._check_touch,
+            self._should_stop,
+            period_s=dt,
         )
         self._assist = run
         run.start()
         self._finish(run)
 
     def _send_and_wait(self, q: np.ndarray) -> ArmState | None:
-        seq = self.link.send(q)
-        return self.link.wait_state(timeout_s=0.5, cmd_seq=seq)
+        # Pace by the server's states (one per control period, in lockstep one per command).
+        # Not by ``cmd_seq``: that counts the commands of whichever client sent the last one.
+        last = self.link.state()
+        self.link.send(q)
+        return self.link.wait_state(after_seq=None if last is None else last.seq, timeout_s=0.5)
 
     def _should_stop(self) -> str | None:
         if self._stop.is_set():
