@@ -11,7 +11,7 @@ and publishes an :class:`~telesdm.server.protocol.IntentEstimate` at ``publish_h
 ``?history=N``, the last N. When the tracker is decided it offers to complete (``offer``);
 an :class:`~telesdm.server.protocol.AssistRequest` ``accept`` on ``Keys.assist`` makes it take
 the lease (``role="assist"``) and stream the SDM's completion, smooth and velocity-limited, one
-target per state; it hands control back when the operator's own commanded target moves more than
+target per control period; it hands control back when the operator's own commanded target moves more than
 ``takeover_rad`` from where it was at acceptance, on ``cancel``, or at the end, and reports on
 ``Keys.assist_status`` whether the task's object was touched from its required side.
 
