@@ -99,6 +99,10 @@ class IntentConfig:
             "help": "record the data set (telesdm record) if there is neither memory nor data"
         },
     )
+    modalities: tuple[str, ...] = field(
+        default=("joints",),
+        metadata={"help": "state features the memory uses: joints (the thesis), tool_pose"},
+    )
     learn_confirmed: bool = field(
         default=True, metadata={"help": "learn trajectories whose completion succeeded"}
     )
@@ -108,6 +112,12 @@ class IntentConfig:
             raise ConfigError("publish_hz", self.publish_hz, "must be > 0")
         if not 0 < self.speed_scale <= 1:
             raise ConfigError("speed_scale", self.speed_scale, "must be in (0, 1]")
+        if (
+            not self.modalities
+            or self.modalities[0] != "joints"
+            or not set(self.modalities) <= {"joints", "tool_pose"}
+        ):
+            raise ConfigError("modalities", self.modalities, "joints first, optionally tool_pose")
 
 
 class IntentService:
@@ -167,6 +177,13 @@ class IntentService:
 
         if self.clf is None:
             self.clf = self.load_memory()
+        width = 6 + (7 if "tool_pose" in self.cfg.modalities else 0)
+        if self.clf.n_features_in_ != width:
+            raise ConfigError(
+                "modalities",
+                self.cfg.modalities,
+                f"the memory expects {self.clf.n_features_in_} features, these give {width}",
+            )
         if self._session is None:
             self._session = open_session(self.cfg.bus)
         s = self._session
@@ -233,18 +250,19 @@ class IntentService:
             log.info("memory loaded from %s: %s", self.store.path, list(clf.classes_))
             return clf
         from telesdm.client.dataset import DatasetError, default_dataset_dir, generate_dataset
-        from telesdm.memory.intent_data import load_demos
+        from telesdm.memory.intent_data import blocks_for, load_demos
 
         try:
-            demos = load_demos(self.cfg.data)
+            demos = load_demos(self.cfg.data, self.cfg.modalities)
         except DatasetError:
             if not self.cfg.record_if_missing:
                 raise
             out = self.cfg.data or default_dataset_dir()
             log.info("no data set in %s: recording it with the scripted operators", out)
             generate_dataset(out, progress=False)  # its own isolated session and server
-            demos = load_demos(out)
-        clf = MultiSDMClassifier().fit(
+            demos = load_demos(out, self.cfg.modalities)
+        blocks = blocks_for(self.cfg.modalities) if len(self.cfg.modalities) > 1 else None
+        clf = MultiSDMClassifier(blocks=blocks).fit(
             [d.x for d in demos], [d.task for d in demos], groups=[d.operator for d in demos]
         )
         self.store.save(clf)
@@ -274,8 +292,9 @@ class IntentService:
                 self._reset_tracker()
             if d_home > 2 * self.cfg.home_rad:
                 self._left_home = True
-            self._traj.append(q)
-            self._est = self._tracker.update(q)
+            x = _features(st, self.cfg.modalities)
+            self._traj.append(x)
+            self._est = self._tracker.update(x)
 
     @property
     def _assisting(self) -> bool:
@@ -420,9 +439,11 @@ class IntentService:
         info = self.link.info(timeout_s=2.0)
         with self._lock:
             prefix = np.asarray(self._traj)
-        keyframes = self.clf.complete(prefix, task)
+        keyframes = self.clf.complete(prefix, task)[:, :6]  # the joints lead the columns
         dt = 1.0 / max(info.state_rate_hz, 1.0)
-        path = plan_path(prefix[-1], keyframes, np.asarray(info.v_max) * self.cfg.speed_scale, dt)
+        path = plan_path(
+            prefix[-1, :6], keyframes, np.asarray(info.v_max) * self.cfg.speed_scale, dt
+        )
         log.info(
             "completing %s from %d states: %d keyframes, %d targets (%.1f s)",
             task,
@@ -497,6 +518,14 @@ class IntentService:
                     log.info("learnt %d taught demonstration(s)", len(new))
             except Exception:
                 log.exception("learning demonstrations failed")
+
+
+def _features(st: ArmState, modalities: tuple[str, ...]) -> np.ndarray:
+    """The classifier's input from one state, in the column order of ``arm_features``."""
+    parts = [np.asarray(st.q, dtype=float)]
+    if "tool_pose" in modalities:
+        parts += [np.asarray(st.tool_pos, dtype=float), np.asarray(st.tool_quat, dtype=float)]
+    return np.concatenate(parts)
 
 
 def main(cfg: IntentConfig) -> int:
