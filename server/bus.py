@@ -2,7 +2,9 @@
 
 Every process (server, client, intention service, viewer) opens its session through
 :func:`open_session` with a :class:`BusConfig`. The defaults suit a machine without a network:
-peer mode, multicast scouting and gossip off, explicit ``tcp/127.0.0.1`` endpoints. Anything a
+a peer where the process listens, a client where it only connects (a listening peer routes for
+its clients, while two peers that only connect to the same third peer do not see each other),
+multicast scouting and gossip off, explicit ``tcp/127.0.0.1`` endpoints. Anything a
 deployment needs beyond that -- a ``zenohd`` router, TLS, user/password authentication, access
 control -- is plain Zenoh configuration in a JSON5 file passed as ``--zenoh-config``; the
 explicit flags are applied on top of it.
@@ -64,7 +66,8 @@ class BusConfig:
         connect: Endpoints to connect to (routers or a listening peer).
         listen: Endpoints to listen on. Empty: listen nowhere (a pure client of the bus).
         zenoh_config: A Zenoh JSON5 configuration file (TLS, auth, routers); flags override it.
-        mode: Zenoh session mode.
+        mode: Zenoh session mode; ``auto`` is ``peer`` when listening and ``client`` otherwise
+            (with a configuration file, ``auto`` keeps the file's mode).
     """
 
     __cli_flat__ = True
@@ -79,7 +82,10 @@ class BusConfig:
     zenoh_config: Path | None = field(
         default=None, metadata={"help": "Zenoh JSON5 configuration file (routers, TLS, auth)"}
     )
-    mode: Literal["peer", "client"] = field(default="peer", metadata={"help": "Zenoh session mode"})
+    mode: Literal["auto", "peer", "client", "router"] = field(
+        default="auto",
+        metadata={"help": "Zenoh session mode (auto: peer if listening, else client)"},
+    )
 
     def __post_init__(self) -> None:
         if not self.robot or "/" in self.robot or any(c in self.robot for c in "*$#?"):
@@ -121,8 +127,10 @@ def make_zenoh_config(cfg: BusConfig, overrides: Mapping[str, str] | None = None
     else:
         zcfg = zenoh.Config()
         from_file = False
-    if not from_file or cfg.mode != "peer":
+    if cfg.mode != "auto":
         zcfg.insert_json5("mode", json.dumps(cfg.mode))
+    elif not from_file:
+        zcfg.insert_json5("mode", json.dumps("peer" if cfg.listen else "client"))
     if not from_file:
         zcfg.insert_json5("scouting/multicast/enabled", "false")
         zcfg.insert_json5("scouting/gossip/enabled", "false")

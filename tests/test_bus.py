@@ -1,0 +1,47 @@
+"""The Zenoh bus defaults: processes that only connect still reach each other."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from pathlib import Path
+
+from telesdm.server.bus import BusConfig, make_zenoh_config, open_session
+
+
+def test_connect_only_sessions_reach_each_other_through_the_listener(endpoint: str) -> None:
+    """Intention service and viewer both connect to the server's endpoint: the estimates one
+    publishes must reach the other, and queries too (peers that only connect would not)."""
+    with (
+        open_session(BusConfig(listen=(endpoint,))),
+        open_session(BusConfig(connect=(endpoint,))) as a,
+        open_session(BusConfig(connect=(endpoint,))) as b,
+    ):
+        got = threading.Event()
+        sub = b.declare_subscriber("telesdm/test/x", lambda s: got.set())
+        qbl = b.declare_queryable("telesdm/test/q", lambda q: q.reply("telesdm/test/q", b"ok"))
+        time.sleep(0.3)
+        pub = a.declare_publisher("telesdm/test/x")
+        deadline = time.monotonic() + 3.0
+        while not got.is_set() and time.monotonic() < deadline:
+            pub.put(b"x")
+            got.wait(0.05)
+        assert got.is_set()
+        replies = [r for r in a.get("telesdm/test/q", timeout=2.0) if r.ok is not None]
+        assert [r.ok.payload.to_bytes() for r in replies] == [b"ok"]
+        sub.undeclare()
+        qbl.undeclare()
+
+
+def test_mode_auto_and_config_files(tmp_path: Path) -> None:
+    def mode(cfg: BusConfig) -> str:
+        return json.loads(make_zenoh_config(cfg).get_json("mode"))
+
+    assert mode(BusConfig(listen=("tcp/127.0.0.1:1",))) == "peer"
+    assert mode(BusConfig(connect=("tcp/127.0.0.1:1",))) == "client"
+    assert mode(BusConfig(connect=("tcp/127.0.0.1:1",), mode="peer")) == "peer"
+    f = tmp_path / "z.json5"
+    f.write_text('{ mode: "router" }')
+    assert mode(BusConfig(zenoh_config=f)) == "router"
+    assert mode(BusConfig(zenoh_config=f, mode="client")) == "client"
