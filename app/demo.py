@@ -62,6 +62,8 @@ class DemoConfig:
             raise ConfigError("task", "", "--headless needs --task (see --list-tasks)")
         if not self.timeout_s > 0:
             raise ConfigError("timeout_s", self.timeout_s, "must be > 0")
+        if self.task:
+            Scene.load(self.scene).task(self.task)  # names the known tasks
 
 
 def _bus(cfg: DemoConfig) -> BusConfig:
@@ -76,8 +78,6 @@ def main(cfg: DemoConfig) -> int:
     if cfg.list_tasks:
         print("\n".join(scene.task_names))
         return 0
-    if cfg.task:
-        scene.task(cfg.task)  # an unknown task is a ConfigError naming the known ones
 
     from telesdm.memory.service import IntentConfig, IntentService
     from telesdm.server.app import RobotServer, ServerConfig

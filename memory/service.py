@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import collections
 import logging
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -259,7 +260,7 @@ class IntentService:
                 raise
             out = self.cfg.data or default_dataset_dir()
             log.info("no data set in %s: recording it with the scripted operators", out)
-            generate_dataset(out, progress=False)  # its own isolated session and server
+            generate_dataset(out, progress=sys.stderr.isatty())  # its own session and server
             demos = load_demos(out, self.cfg.modalities)
         blocks = blocks_for(self.cfg.modalities) if len(self.cfg.modalities) > 1 else None
         clf = MultiSDMClassifier(blocks=blocks).fit(

@@ -66,8 +66,8 @@ class BusConfig:
         connect: Endpoints to connect to (routers or a listening peer).
         listen: Endpoints to listen on. Empty: listen nowhere (a pure client of the bus).
         zenoh_config: A Zenoh JSON5 configuration file (TLS, auth, routers); flags override it.
-        mode: Zenoh session mode; ``auto`` is ``peer`` when listening and ``client`` otherwise
-            (with a configuration file, ``auto`` keeps the file's mode).
+        mode: Zenoh session mode; ``auto`` is ``client`` when the session only connects and
+            ``peer`` otherwise (with a configuration file, ``auto`` keeps the file's mode).
     """
 
     __cli_flat__ = True
@@ -130,7 +130,8 @@ def make_zenoh_config(cfg: BusConfig, overrides: Mapping[str, str] | None = None
     if cfg.mode != "auto":
         zcfg.insert_json5("mode", json.dumps(cfg.mode))
     elif not from_file:
-        zcfg.insert_json5("mode", json.dumps("peer" if cfg.listen else "client"))
+        only_connects = bool(cfg.connect) and not cfg.listen
+        zcfg.insert_json5("mode", json.dumps("client" if only_connects else "peer"))
     if not from_file:
         zcfg.insert_json5("scouting/multicast/enabled", "false")
         zcfg.insert_json5("scouting/gossip/enabled", "false")

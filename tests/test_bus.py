@@ -41,6 +41,7 @@ def test_mode_auto_and_config_files(tmp_path: Path) -> None:
     assert mode(BusConfig(listen=("tcp/127.0.0.1:1",))) == "peer"
     assert mode(BusConfig(connect=("tcp/127.0.0.1:1",))) == "client"
     assert mode(BusConfig(connect=("tcp/127.0.0.1:1",), mode="peer")) == "peer"
+    assert mode(BusConfig()) == "peer"  # an isolated in-process bus
     f = tmp_path / "z.json5"
     f.write_text('{ mode: "router" }')
     assert mode(BusConfig(zenoh_config=f)) == "router"
