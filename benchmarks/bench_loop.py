@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from telesdm.errors import ConfigError
 from telesdm.server.bus import BusConfig, open_session, zenoh
 from telesdm.server.link import RobotLink
 from telesdm.server.protocol import ArmState, decode, encode, now_ns
@@ -85,6 +86,19 @@ def free_endpoint() -> str:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+def connect(endpoint: str, timeout_s: float = 30.0) -> zenoh.Session:
+    """A session to ``endpoint``, retried while the server is still starting (a Zenoh client
+    session does not open without a reachable peer)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            return open_session(BusConfig(connect=(endpoint,)))
+        except ConfigError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.1)
 
 
 def cpu_seconds(pid: int) -> float:
@@ -195,7 +209,7 @@ def run_phase(
         "--log-level", "WARNING", "--realtime-priority", str(priority),
     ]  # fmt: skip
     out: dict[str, Any] = {}
-    with child(server_cmd) as server, open_session(BusConfig(connect=(ep,))) as session:
+    with child(server_cmd) as server, connect(ep) as session:
         link = RobotLink(session, client_id="bench")
         if not link.wait_for_server(30.0):
             raise RuntimeError("server did not come up")
@@ -266,7 +280,7 @@ def stamp_jitter(
         "--log-level", "WARNING", "--health-period-s", str(duration_s / 2),
         "--realtime-priority", str(priority),
     ]  # fmt: skip
-    with child(server_cmd) as _server, open_session(BusConfig(connect=(ep,))) as session:
+    with child(server_cmd) as _server, connect(ep) as session:
         stamps: list[int] = []
         seqs: list[int] = []
         figures: dict[str, float] = {}

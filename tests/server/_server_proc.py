@@ -11,7 +11,8 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
-from telesdm.server.bus import BusConfig, open_session
+from telesdm.errors import ConfigError
+from telesdm.server.bus import BusConfig, open_session, zenoh
 from telesdm.server.link import RobotLink
 
 
@@ -36,10 +37,24 @@ def stop_server(proc: subprocess.Popen[bytes], sig: int = signal.SIGTERM) -> int
     return int(proc.returncode)
 
 
+def connect(bus: BusConfig, timeout_s: float = 20.0) -> zenoh.Session:
+    """Open a session, retrying while nothing accepts it yet (a Zenoh *client* session refuses
+    to open without a reachable peer; a peer session opens regardless)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            return open_session(bus)
+        except ConfigError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.1)
+
+
 def wait_ready(endpoint: str, timeout_s: float = 20.0) -> None:
     """Block until a server answers ``info`` on ``endpoint``."""
     deadline = time.monotonic() + timeout_s
-    with open_session(BusConfig(connect=(endpoint,))) as s, RobotLink(s, client_id="probe") as link:
+    bus = BusConfig(connect=(endpoint,))
+    with connect(bus, timeout_s) as s, RobotLink(s, client_id="probe") as link:
         while time.monotonic() < deadline:
             if link.wait_for_server(1.0):
                 link.info(timeout_s=max(deadline - time.monotonic(), 0.1))

@@ -14,9 +14,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _server_proc import start_server, stop_server
+from _server_proc import connect, start_server, stop_server
 from conftest import free_port
 
+from telesdm.errors import ConfigError
 from telesdm.server.bus import BusConfig, open_session
 from telesdm.server.link import RobotLink
 
@@ -76,6 +77,21 @@ def _client_cfg(tmp: Path, name: str, ca: Path, creds: tuple[str, str] | None) -
     )
 
 
+def _intrude(bus: BusConfig, target: np.ndarray) -> None:
+    """Try to reach and command the arm; the session must get nowhere."""
+    try:
+        session = open_session(bus)
+    except ConfigError:
+        return  # a Zenoh client refuses to open without a reachable, accepting peer
+    with session, RobotLink(session, client_id="intruder") as intruder:
+        assert not intruder.wait_for_server(0.5)
+        assert intruder.state() is None
+        assert not intruder.acquire(timeout_s=0.3).granted
+        for _ in range(20):
+            intruder.send(target + 0.3)
+        time.sleep(0.2)
+
+
 def test_tls_and_password_gate_the_arm(tmp_path: Path) -> None:
     key, cert, ca = _make_cert(tmp_path)
     (tmp_path / "users.txt").write_text("operator:s3cret\n")
@@ -103,19 +119,13 @@ def test_tls_and_password_gate_the_arm(tmp_path: Path) -> None:
 
     proc = start_server(endpoint, "--lockstep", "--zenoh-config", str(server_cfg))
     try:
-        with open_session(good) as s_good, RobotLink(s_good, client_id="op-good") as link:
+        with connect(good) as s_good, RobotLink(s_good, client_id="op-good") as link:
             assert link.wait_for_server(20.0), "authorised TLS client does not see the server"
             home = link.info().q_home
             q0 = link.wait_state(timeout_s=2.0)
             assert q0 is not None
             for bad in (wrong, anonymous, plain_tcp):
-                with open_session(bad) as s_bad, RobotLink(s_bad, client_id="intruder") as intruder:
-                    assert not intruder.wait_for_server(0.5)
-                    assert intruder.state() is None
-                    assert not intruder.acquire(timeout_s=0.3).granted
-                    for _ in range(20):
-                        intruder.send(home + 0.3)
-                    time.sleep(0.2)
+                _intrude(bad, home)
             health = link.health()
             assert health.counters.get("accepted", 0) == 0
             assert not any(k.startswith("rejected/") for k in health.counters), health.counters
