@@ -19,6 +19,7 @@ Example::
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import secrets
@@ -87,6 +88,11 @@ class BusConfig:
         metadata={"help": "Zenoh session mode (auto: peer if listening, else client)"},
     )
 
+    connect_timeout_s: float = field(
+        default=30.0,
+        metadata={"help": "a client session waits this long for its peer (< 0: forever)"},
+    )
+
     def __post_init__(self) -> None:
         if not self.robot or "/" in self.robot or any(c in self.robot for c in "*$#?"):
             raise ConfigError(
@@ -101,12 +107,10 @@ class BusConfig:
         self, *, connect: tuple[str, ...] | None = None, listen: tuple[str, ...] | None = None
     ) -> BusConfig:
         """Return a copy with other endpoints (used by ``telesdm demo`` and the tests)."""
-        return BusConfig(
-            robot=self.robot,
+        return dataclasses.replace(
+            self,
             connect=self.connect if connect is None else connect,
             listen=self.listen if listen is None else listen,
-            zenoh_config=self.zenoh_config,
-            mode=self.mode,
         )
 
 
@@ -132,6 +136,10 @@ def make_zenoh_config(cfg: BusConfig, overrides: Mapping[str, str] | None = None
     elif not from_file:
         only_connects = bool(cfg.connect) and not cfg.listen
         zcfg.insert_json5("mode", json.dumps("client" if only_connects else "peer"))
+        if only_connects:
+            # A client has no bus without its peer: wait for it (and reconnect after restarts).
+            wait_ms = -1 if cfg.connect_timeout_s < 0 else int(cfg.connect_timeout_s * 1000)
+            zcfg.insert_json5("connect/timeout_ms", json.dumps(wait_ms))
     if not from_file:
         zcfg.insert_json5("scouting/multicast/enabled", "false")
         zcfg.insert_json5("scouting/gossip/enabled", "false")

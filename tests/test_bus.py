@@ -46,3 +46,29 @@ def test_mode_auto_and_config_files(tmp_path: Path) -> None:
     f.write_text('{ mode: "router" }')
     assert mode(BusConfig(zenoh_config=f)) == "router"
     assert mode(BusConfig(zenoh_config=f, mode="client")) == "client"
+
+
+def test_a_client_waits_for_its_peer_and_names_it_when_absent(endpoint: str) -> None:
+    from telesdm.errors import ConfigError
+
+    t0 = time.monotonic()
+    try:
+        open_session(BusConfig(connect=(endpoint,), connect_timeout_s=0.5)).close()
+    except ConfigError as exc:
+        assert endpoint in str(exc)
+    else:
+        raise AssertionError("opened a client session without a peer")
+    assert time.monotonic() - t0 < 5.0
+
+    def late_listener() -> None:
+        time.sleep(1.0)
+        with open_session(BusConfig(listen=(endpoint,))):
+            done.wait(10.0)
+
+    done = threading.Event()
+    threading.Thread(target=late_listener, daemon=True).start()
+    try:
+        with open_session(BusConfig(connect=(endpoint,), connect_timeout_s=10.0)) as s:
+            assert s.info.zid() is not None
+    finally:
+        done.set()
