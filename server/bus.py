@@ -2,9 +2,11 @@
 
 Every process (server, client, intention service, viewer) opens its session through
 :func:`open_session` with a :class:`BusConfig`. The defaults suit a machine without a network:
-a peer where the process listens, a client where it only connects (a listening peer routes for
-its clients, while two peers that only connect to the same third peer do not see each other),
-multicast scouting and gossip off, explicit ``tcp/127.0.0.1`` endpoints. Anything a
+peers with multicast scouting off and only explicit ``tcp/127.0.0.1`` endpoints. Peers do not
+route for peers, so a process that only connects to a peer on this machine also listens on a
+free loopback port and gossips over its connection: the processes of one machine mesh. A process
+that only connects to another machine is a Zenoh client of it (a peer or router routes for its
+clients) and waits ``connect_timeout_s`` for it. Anything a
 deployment needs beyond that -- a ``zenohd`` router, TLS, user/password authentication, access
 control -- is plain Zenoh configuration in a JSON5 file passed as ``--zenoh-config``; the
 explicit flags are applied on top of it.
@@ -44,6 +46,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+LOOPBACK_ANY = "tcp/127.0.0.1:0"
 
 REALTIME_TUNING: dict[str, str] = {
     # Express messages take one queue slot each; Zenoh's default of 2 slots per priority drops
@@ -67,8 +70,8 @@ class BusConfig:
         connect: Endpoints to connect to (routers or a listening peer).
         listen: Endpoints to listen on. Empty: listen nowhere (a pure client of the bus).
         zenoh_config: A Zenoh JSON5 configuration file (TLS, auth, routers); flags override it.
-        mode: Zenoh session mode; ``auto`` is ``client`` when the session only connects and
-            ``peer`` otherwise (with a configuration file, ``auto`` keeps the file's mode).
+        mode: Zenoh session mode. ``auto``: a peer, except that a session which only connects
+            to another machine is a client; with a configuration file, the file's mode.
     """
 
     __cli_flat__ = True
@@ -131,29 +134,45 @@ def make_zenoh_config(cfg: BusConfig, overrides: Mapping[str, str] | None = None
     else:
         zcfg = zenoh.Config()
         from_file = False
-    if cfg.mode != "auto":
-        zcfg.insert_json5("mode", json.dumps(cfg.mode))
-    elif not from_file:
-        only_connects = bool(cfg.connect) and not cfg.listen
-        zcfg.insert_json5("mode", json.dumps("client" if only_connects else "peer"))
-        if only_connects:
-            # A client has no bus without its peer: wait for it (and reconnect after restarts).
-            wait_ms = -1 if cfg.connect_timeout_s < 0 else int(cfg.connect_timeout_s * 1000)
-            zcfg.insert_json5("connect/timeout_ms", json.dumps(wait_ms))
+    listen = list(cfg.listen)
+    mode, gossip = cfg.mode, False
+    if mode == "auto" and not from_file:
+        if cfg.connect and not cfg.listen and all(map(_is_loopback, cfg.connect)):
+            # A peer that only connects on this machine also listens on a free loopback port
+            # and gossips over its connection, so the peers of one machine mesh with each other
+            # (peers do not route for peers: two that only connect to a third would not meet).
+            mode, gossip, listen = "peer", True, [LOOPBACK_ANY]
+        elif cfg.connect and not cfg.listen:
+            mode = "client"  # a listening peer or router routes for its clients
+        else:
+            mode, gossip = "peer", bool(cfg.listen)
+    if mode == "client" and not from_file:
+        # A client has no bus without its peer: wait for it; it reconnects after restarts.
+        wait_ms = -1 if cfg.connect_timeout_s < 0 else int(cfg.connect_timeout_s * 1000)
+        zcfg.insert_json5("connect/timeout_ms", json.dumps(wait_ms))
+    if mode != "auto":
+        zcfg.insert_json5("mode", json.dumps(mode))
     if not from_file:
         zcfg.insert_json5("scouting/multicast/enabled", "false")
-        zcfg.insert_json5("scouting/gossip/enabled", "false")
+        zcfg.insert_json5("scouting/gossip/enabled", json.dumps(gossip))
     if cfg.connect or not from_file:
         zcfg.insert_json5("connect/endpoints", json.dumps(list(cfg.connect)))
-    if cfg.listen or not from_file:
+    if listen or not from_file:
         # In peer mode the default listen endpoint binds every interface: be explicit.
-        zcfg.insert_json5("listen/endpoints", json.dumps(list(cfg.listen)))
+        zcfg.insert_json5("listen/endpoints", json.dumps(listen))
     for key, value in (overrides or {}).items():
         try:
             zcfg.insert_json5(key, value)
         except Exception as exc:  # zenoh's ZError names the bad key
             raise ConfigError(f"zenoh:{key}", value, str(exc)) from exc
     return zcfg
+
+
+def _is_loopback(endpoint: str) -> bool:
+    """Whether a Zenoh endpoint (``tcp/127.0.0.1:7447``) names this machine's loopback."""
+    address = endpoint.split("/", 1)[-1].split("#", 1)[0]
+    host = address.rsplit(":", 1)[0].strip("[]")
+    return host in ("localhost", "::1") or host.startswith("127.")
 
 
 def open_session(cfg: BusConfig, overrides: Mapping[str, str] | None = None) -> zenoh.Session:
