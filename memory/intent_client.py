@@ -19,7 +19,7 @@ import threading
 from collections.abc import Callable
 from typing import Any
 
-from telesdm.server.bus import new_client_id
+from telesdm.server.bus import new_client_id, query_payloads
 from telesdm.server.protocol import (
     AssistReply,
     AssistRequest,
@@ -141,11 +141,9 @@ class IntentClient:
         """The ``n`` latest estimates the service kept (oldest first); ``n=0``: the current one."""
         out: list[IntentEstimate] = []
         selector = f"{self.keys.intent_query}?history={int(n)}" if n else self.keys.intent_query
-        for reply in self.session.get(selector, timeout=timeout_s):
-            if reply.ok is None:
-                continue
+        for raw in query_payloads(self.session, selector, timeout_s=timeout_s, every_reply=n > 0):
             try:
-                out.append(decode(reply.ok.payload.to_bytes(), IntentEstimate))
+                out.append(decode(raw, IntentEstimate))
             except ProtocolError as exc:
                 log.warning("ignored a bad intent reply: %s", exc)
         return out
@@ -167,11 +165,9 @@ class IntentClient:
             action=action,
             task=task,
         )
-        for reply in self.session.get(self.keys.assist, payload=encode(req), timeout=timeout_s):
-            if reply.ok is None:
-                continue
+        for raw in query_payloads(self.session, self.keys.assist, encode(req), timeout_s):
             try:
-                return decode(reply.ok.payload.to_bytes(), AssistReply)
+                return decode(raw, AssistReply)
             except ProtocolError as exc:
                 log.warning("ignored a bad assist reply: %s", exc)
         return None

@@ -40,6 +40,7 @@ __all__ = [
     "BusConfig",
     "make_zenoh_config",
     "open_session",
+    "query_payloads",
     "zenoh",
 ]
 
@@ -192,6 +193,26 @@ def open_session(cfg: BusConfig, overrides: Mapping[str, str] | None = None) -> 
         "zenoh session %s open (connect=%s listen=%s)", session.info.zid(), cfg.connect, cfg.listen
     )
     return session
+
+
+def query_payloads(
+    session: zenoh.Session,
+    selector: str,
+    payload: bytes | None = None,
+    timeout_s: float = 2.0,
+    every_reply: bool = False,
+) -> list[bytes]:
+    """Ask the queryables matching ``selector``; the payloads of the good replies, in order.
+
+    ``every_reply`` turns Zenoh's reply consolidation off: by default replies on the same key
+    are merged to the latest, which is right for "the current value" and wrong for a history.
+    """
+    kwargs: dict[str, object] = {"timeout": timeout_s}
+    if payload is not None:
+        kwargs["payload"] = payload
+    if every_reply:
+        kwargs["consolidation"] = zenoh.ConsolidationMode.NONE
+    return [r.ok.payload.to_bytes() for r in session.get(selector, **kwargs) if r.ok is not None]
 
 
 def new_client_id(prefix: str) -> str:
