@@ -32,9 +32,7 @@ def cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def _demo(cache: Path, *args: str, timeout: float = 900) -> subprocess.CompletedProcess[str]:
     env = {**os.environ, "TELESDM_CACHE": str(cache)}
     argv = [sys.executable, "-m", "telesdm", "demo", "--listen", f"tcp/127.0.0.1:{free_port()}"]
-    return subprocess.run(
-        [*argv, *args], capture_output=True, text=True, timeout=timeout, env=env
-    )
+    return subprocess.run([*argv, *args], capture_output=True, text=True, timeout=timeout, env=env)
 
 
 def test_list_tasks_prints_the_scene_tasks(cache: Path) -> None:
