@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Literal
 
 from telesdm.errors import ConfigError
-from telesdm.server.bus import DEFAULT_ENDPOINT, BusConfig, new_client_id, open_session
+from telesdm.server.bus import DEFAULT_ENDPOINT, BusConfig, new_client_id, open_session, zenoh
 from telesdm.server.protocol import IntentEstimate
 from telesdm.server.scene import Scene
 
@@ -98,7 +98,7 @@ def main(cfg: DemoConfig) -> int:
             server.stop()
 
 
-def _interactive(cfg: DemoConfig, session: object, bus: BusConfig) -> int:
+def _interactive(cfg: DemoConfig, session: zenoh.Session, bus: BusConfig) -> int:
     from telesdm.client.viewer import Viewer, ViewerConfig
 
     with Viewer(session, ViewerConfig(robot=bus.robot, host=cfg.host, port=cfg.port)) as viewer:
@@ -137,7 +137,7 @@ class _EstimatePrinter:
         )
 
 
-def _headless(cfg: DemoConfig, session: object, bus: BusConfig, scene: Scene) -> int:
+def _headless(cfg: DemoConfig, session: zenoh.Session, bus: BusConfig, scene: Scene) -> int:
     from telesdm.client.devices import make_device
     from telesdm.client.devices.scripted import ScriptedDevice
     from telesdm.client.teleop import TeleopConfig, TeleopLoop

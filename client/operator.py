@@ -123,7 +123,7 @@ def main(cfg: OperatorConfig) -> int:
             save_stylus(cfg.save_stylus, device.stylus)
             log.info("stylus motion written to %s", cfg.save_stylus)
         lat = loop.stats.latency_p50_ms()
-        if done:
+        if done and st is not None:
             print(
                 f"task {task} done: touched {st.touched} from {st.side}; latency p50 {lat:.2f} ms"
             )

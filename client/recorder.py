@@ -65,7 +65,8 @@ def move_to(
         ):
             break
     else:
-        log.warning("arm did not reach %s (at %s)", np.round(q_goal, 3), np.round(st.q, 3))
+        at = None if st is None else np.round(np.asarray(st.q), 3)
+        log.warning("arm did not reach %s (at %s)", np.round(q_goal, 3), at)
     assert st is not None
     loop._accept_state(st)
     return st

@@ -207,12 +207,9 @@ def query_payloads(
     ``every_reply`` turns Zenoh's reply consolidation off: by default replies on the same key
     are merged to the latest, which is right for "the current value" and wrong for a history.
     """
-    kwargs: dict[str, object] = {"timeout": timeout_s}
-    if payload is not None:
-        kwargs["payload"] = payload
-    if every_reply:
-        kwargs["consolidation"] = zenoh.ConsolidationMode.NONE
-    return [r.ok.payload.to_bytes() for r in session.get(selector, **kwargs) if r.ok is not None]
+    mode = zenoh.ConsolidationMode.NONE if every_reply else zenoh.ConsolidationMode.AUTO
+    replies = session.get(selector, payload=payload, timeout=timeout_s, consolidation=mode)
+    return [r.ok.payload.to_bytes() for r in replies if r.ok is not None]
 
 
 def new_client_id(prefix: str) -> str:
