@@ -82,6 +82,11 @@ OBSERVERS = textwrap.dedent(
 )
 
 
+RTT_WARMUP_COMMANDS = 10
+"""Round trips of the first commands after the lease is granted are not counted (the echo
+baseline likewise skips its first 50)."""
+
+
 def free_endpoint() -> str:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -236,7 +241,7 @@ def run_phase(
                     t0 = time.perf_counter()
                     seq = link.send(q)
                     st = link.wait_state(cmd_seq=seq, timeout_s=0.5)
-                    if st is not None:
+                    if st is not None and k >= RTT_WARMUP_COMMANDS:
                         rtts.append((time.perf_counter() - t0) * 1e3)
                     k += 1
                     next_t += period

@@ -64,6 +64,13 @@ log = logging.getLogger(__name__)
 COMMAND_HOLDOFF_PERIODS = 1.5
 """After a command's state, the next periodic state comes this many control periods later."""
 
+INLINE_CATCH_UP_STEPS = 2
+"""A command callback advances the physics itself when at most this many steps are due."""
+
+CATCH_UP_DELAY_S = 1e-3
+"""Otherwise the loop thread catches up this long after the command's state was published
+(by then the state has reached the client: ~0.3-0.8 ms on loopback)."""
+
 HEALTH_LOG_PERIOD_S = 10.0
 """Health figures are published every ``health_period_s`` and logged at INFO this often."""
 
@@ -115,6 +122,7 @@ class RobotServer:
         self._t0 = time.perf_counter()
         self._steps_done = 0
         self._next_tick = 0.0
+        self._catch_up_at = float("inf")  # a physics catch-up the loop thread owes a command
         self._thread: threading.Thread | None = None
         self._state_seq = 0
         self._cmd_seq = -1
@@ -259,7 +267,14 @@ class RobotServer:
                     self._publish()
                 else:
                     self._publish()  # reflects the command (cmd_seq, q_cmd) at once
-                    self._catch_up(now)  # then the physics catches up with the clock
+                    # Then the physics catches up with the clock: a step or two right here;
+                    # a longer catch-up a little later on the loop thread, so that it does
+                    # not compete for the CPU with the delivery of this state.
+                    if self._steps_due(now) <= INLINE_CATCH_UP_STEPS:
+                        self._catch_up(now)
+                        self.sim.read()  # the next command's state is read off its path
+                    else:
+                        self._catch_up_at = now + CATCH_UP_DELAY_S
                     # Commands at about the state rate drive the stream; the periodic tick
                     # only fills in 1.5 periods after the last one (never colliding with it).
                     self._next_tick = now + COMMAND_HOLDOFF_PERIODS / self.cfg.rate_hz
@@ -340,7 +355,7 @@ class RobotServer:
         self.stats.reset(self.counters.get("states_published"))
         next_health = self._t0 + cfg.health_period_s
         while not self._stop.is_set():
-            timeout = self._next_tick - time.perf_counter()
+            timeout = min(self._next_tick, self._catch_up_at) - time.perf_counter()
             if timeout > 0:
                 self._wake.wait(timeout)  # a command callback may move the next tick
             self._wake.clear()
@@ -349,7 +364,10 @@ class RobotServer:
                 lateness = now - self._next_tick
                 periodic = lateness >= 0
                 changed = self._supervise(now, watchdog=True)
-                self._catch_up(now)
+                if periodic or changed or now >= self._catch_up_at:
+                    self._catch_up_at = float("inf")
+                    self._catch_up(now)
+                    self.sim.read()  # cached: a command's state is read off its path
                 if periodic or changed:
                     self._publish()
                 if periodic:
@@ -363,9 +381,13 @@ class RobotServer:
                 next_health += cfg.health_period_s
                 self._publish_health()
 
+    def _steps_due(self, now: float) -> int:
+        """Physics steps behind wall-clock time ``now``."""
+        return int((now - self._t0) * self.cfg.physics_hz) - self._steps_done
+
     def _catch_up(self, now: float) -> None:
         """Advance the physics to wall-clock time ``now`` (at most four control periods)."""
-        due = int((now - self._t0) * self.cfg.physics_hz) - self._steps_done
+        due = self._steps_due(now)
         cap = 4 * self.cfg.steps_per_period
         if due > cap:
             self.counters.add("physics_skipped", due - cap)

@@ -140,6 +140,7 @@ class ArmSim:
         self._setpoint = self.q_home.copy()
         self._goal = self.q_home.copy()
         self.steps = 0
+        self._reading: ArmReading | None = None  # read() of the current physics state
 
     # ---------------------------------------------------------------------------------------
 
@@ -217,9 +218,21 @@ class ArmSim:
             )
             p.stepSimulation()
             self.steps += 1
+            self._reading = None
 
     def read(self) -> ArmReading:
-        """The arm's state after the last step."""
+        """The arm's state after the last step.
+
+        Cached until the next :meth:`step` or :meth:`reset`: reading the joints, the tool pose
+        and the contacts costs about 15 µs warm and 50 µs after an idle period, so the
+        server reads right after stepping, off the command path. The arrays are shared
+        between callers; do not modify them.
+        """
+        if self._reading is None:
+            self._reading = self._read()
+        return self._reading
+
+    def _read(self) -> ArmReading:
         p = self._p
         states = p.getJointStates(self.robot, self._joints)
         q = np.array([s[0] for s in states])
@@ -259,6 +272,7 @@ class ArmSim:
             self._p.resetJointState(self.robot, j, float(qj), 0.0)
         self._setpoint = q.copy()
         self._goal = q.copy()
+        self._reading = None
 
     def close(self) -> None:
         """Disconnect the pybullet client."""
