@@ -66,12 +66,6 @@ class DemoConfig:
             Scene.load(self.scene).task(self.task)  # names the known tasks
 
 
-def _bus(cfg: DemoConfig) -> BusConfig:
-    if cfg.bus.listen or cfg.bus.connect:
-        return cfg.bus
-    return cfg.bus.with_endpoints(listen=(DEFAULT_ENDPOINT,))
-
-
 def main(cfg: DemoConfig) -> int:
     """Run the demo; see the module docstring."""
     scene = Scene.load(cfg.scene)
@@ -82,7 +76,7 @@ def main(cfg: DemoConfig) -> int:
     from telesdm.memory.service import IntentConfig, IntentService
     from telesdm.server.app import RobotServer, ServerConfig
 
-    bus = _bus(cfg)
+    bus = cfg.bus.or_default(listen=(DEFAULT_ENDPOINT,))
     with open_session(bus) as session:
         server = RobotServer(ServerConfig(bus=bus, scene=cfg.scene), session)
         service = IntentService(IntentConfig(bus=bus, memory=cfg.memory), session)

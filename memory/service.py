@@ -41,7 +41,7 @@ from telesdm.memory.intent_assist import AssistRun, plan_path
 from telesdm.memory.intent_demos import DemoWatcher
 from telesdm.memory.intent_store import MemoryStore
 from telesdm.memory.tracker import Estimate
-from telesdm.server.bus import BusConfig, open_session, zenoh
+from telesdm.server.bus import DEFAULT_ENDPOINT, BusConfig, open_session, zenoh
 from telesdm.server.protocol import (
     ArmState,
     AssistReply,
@@ -143,6 +143,8 @@ class IntentService:
         self.store = MemoryStore(cfg.memory or _default_memory())
         self.clf = classifier
         self._lock = threading.RLock()
+        self._save_lock = threading.Lock()
+        self._completed = False
         self._stop = threading.Event()
         self._history: collections.deque[IntentEstimate] = collections.deque(maxlen=cfg.history)
         self._seq = 0
@@ -186,7 +188,7 @@ class IntentService:
                 f"the memory expects {self.clf.n_features_in_} features, these give {width}",
             )
         if self._session is None:
-            self._session = open_session(self.cfg.bus)
+            self._session = open_session(self.cfg.bus.or_default(connect=(DEFAULT_ENDPOINT,)))
         s = self._session
         self.link = RobotLink(s, robot=self.cfg.bus.robot, client_id=None, role="assist")
         self._pub = s.declare_publisher(self.keys.intent)
@@ -199,12 +201,14 @@ class IntentService:
             s.declare_subscriber(self.keys.command, self._on_command),
             s.liveliness().declare_token(self.keys.alive("intent", self.link.client_id)),
         ]
-        try:
-            self.scene = Scene.from_dict(self.link.info(timeout_s=5.0).scene)
-        except Exception as exc:  # the service still estimates without the scene
-            log.warning("no scene from the server (%s); success is not checked", exc)
-            self.scene = None
         self._q_home: np.ndarray | None = None
+        try:
+            info = self.link.info(timeout_s=5.0)
+            self.scene = Scene.from_dict(info.scene)
+            self._q_home = np.asarray(info.q_home, dtype=float)
+        except Exception as exc:  # estimates still work; the scene is fetched again on accept
+            log.warning("no info from the server yet (%s); home = the first state seen", exc)
+            self.scene = None
         self._reset_tracker()
         self.link.on_state(self._on_state)
         self._watcher = DemoWatcher(self.cfg.demos, self.store)
@@ -279,6 +283,7 @@ class IntentService:
             self._traj = []
             self._est = self._tracker.estimate
             self._left_home = False
+            self._completed = False
 
     def _on_state(self, st: ArmState) -> None:
         q = np.asarray(st.q, dtype=float)
@@ -314,6 +319,7 @@ class IntentService:
             assert est is not None
             self._seq += 1
             offer = bool(est.decided and not est.unknown and not self._assisting)
+            offer = offer and not self._completed
             return IntentEstimate(
                 robot=self.cfg.bus.robot,
                 seq=self._seq,
@@ -409,21 +415,34 @@ class IntentService:
             return self._status("idle", detail="nothing to cancel")
         if req.action != "accept":
             return self._status("failed", detail=f"unknown action {req.action!r}")
-        with self._lock:
+        with self._lock:  # check and claim at once: two tabs may accept together
             est = self._est
-        if self._assisting:
-            return self._status("running", self._assist_task, detail="already running")
-        if est is None or not est.decided or est.unknown:
-            return self._status("failed", detail="nothing is offered")
-        if req.task and req.task != est.label:
-            return self._status("failed", req.task, detail=f"the offer is {est.label!r}")
-        self._assist_task = est.label
-        self._touched_ok = False
-        self._cancel = ""
-        self._op_cmd_at_accept = None if self._op_cmd is None else self._op_cmd.copy()
-        self._busy = True
-        threading.Thread(target=self._run_assist, args=(est.label,), daemon=True).start()
+            if self._assisting:
+                return self._status("running", self._assist_task, detail="already running")
+            if est is None or not est.decided or est.unknown or self._completed:
+                return self._status("failed", detail="nothing is offered")
+            if req.task and req.task != est.label:
+                return self._status("failed", req.task, detail=f"the offer is {est.label!r}")
+            self._assist_task = est.label
+            self._touched_ok = False
+            self._cancel = ""
+            self._op_cmd_at_accept = None if self._op_cmd is None else self._op_cmd.copy()
+            self._busy = True
+        threading.Thread(target=self._run_assist_safely, args=(est.label,), daemon=True).start()
         return self._status("running", est.label, detail="taking the lease")
+
+    def _run_assist_safely(self, task: str) -> None:
+        """Run the completion; whatever fails, give the lease back and report ``failed``."""
+        try:
+            self._run_assist(task)
+        except Exception as exc:
+            log.exception("completing %s failed", task)
+            try:
+                self.link.release()
+            except Exception:
+                log.exception("lease release failed")
+            self._busy = False
+            self._status("failed", task, detail=f"{type(exc).__name__}: {exc}")
 
     def _run_assist(self, task: str) -> None:
         """Take the lease (the operator's client gives it up on accept), plan, stream, report."""
@@ -438,9 +457,16 @@ class IntentService:
             self._status("failed", task, detail=f"lease refused: {rep.reason} {rep.holder}")
             return
         info = self.link.info(timeout_s=2.0)
+        if self.scene is None and info.scene:
+            from telesdm.server.scene import Scene
+
+            self.scene = Scene.from_dict(info.scene)  # the server came up after the service
         with self._lock:
             prefix = np.asarray(self._traj)
         keyframes = self.clf.complete(prefix, task)[:, :6]  # the joints lead the columns
+        if not np.isfinite(keyframes).all():
+            raise ValueError(f"the memory's completion of {task} is not finite")
+        keyframes = np.clip(keyframes, np.asarray(info.q_min), np.asarray(info.q_max))
         dt = 1.0 / max(info.state_rate_hz, 1.0)
         path = plan_path(
             prefix[-1, :6], keyframes, np.asarray(info.v_max) * self.cfg.speed_scale, dt
@@ -492,20 +518,29 @@ class IntentService:
             self.link.release()
         except Exception:
             log.exception("lease release failed")
-        self._busy = False
+        with self._lock:
+            self._busy = False
+            self._completed = True  # no new offer before the arm is back home
         if run.result == "done":
             success = self._touched_ok
             if success and self.cfg.learn_confirmed:
-                with self._lock:
-                    confirmed = np.asarray(self._traj)
                 try:
-                    self.clf.learn(confirmed, task)
-                    self.store.save(self.clf)
+                    with self._lock:
+                        self.clf.learn(np.asarray(self._traj), task)
+                    self._save()
                 except Exception:
                     log.exception("learning the confirmed trajectory failed")
             self._status("done", task, success=success, detail="" if success else "not touched")
-        else:
+        elif run.result in ("cancelled", "failed"):
             self._status(run.result, task, detail=run.detail)
+        else:
+            self._status("failed", task, detail=f"ended as {run.result!r}: {run.detail}")
+
+    def _save(self) -> None:
+        """Write the memory; one writer at a time."""
+        assert self.clf is not None
+        with self._save_lock:
+            self.store.save(self.clf)
 
     def _demo_loop(self) -> None:
         while not self._stop.wait(1.0):
@@ -515,7 +550,7 @@ class IntentService:
                     with self._lock:
                         for x, task in new:
                             self.clf.learn(x, task)
-                    self.store.save(self.clf)
+                    self._save()
                     log.info("learnt %d taught demonstration(s)", len(new))
             except Exception:
                 log.exception("learning demonstrations failed")

@@ -107,6 +107,15 @@ class BusConfig:
                 if "/" not in ep:
                     raise ConfigError(name, ep, "expected an endpoint like tcp/127.0.0.1:7447")
 
+    def or_default(
+        self, *, connect: tuple[str, ...] = (), listen: tuple[str, ...] = ()
+    ) -> BusConfig:
+        """This configuration, or -- when it names no endpoint and no Zenoh file -- one with
+        these endpoints (``telesdm intent`` alone connects to :data:`DEFAULT_ENDPOINT`)."""
+        if self.connect or self.listen or self.zenoh_config is not None:
+            return self
+        return self.with_endpoints(connect=connect, listen=listen)
+
     def with_endpoints(
         self, *, connect: tuple[str, ...] | None = None, listen: tuple[str, ...] | None = None
     ) -> BusConfig:
