@@ -2,7 +2,7 @@
 
 Usage::
 
-    telesdm bench --name ik -- --n 1000
+    telesdm bench --name ik -- --n 1000     # flags after -- go to the script
 """
 
 from __future__ import annotations

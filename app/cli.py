@@ -10,7 +10,7 @@ Usage::
     telesdm intent --connect tcp/127.0.0.1:7447
     telesdm record --out data/recordings
     telesdm eval memory | telesdm eval intention
-    telesdm bench ik
+    telesdm bench --name ik -- --n 1000     # flags after -- go to the benchmark script
 
 Every subcommand's settings are a typed dataclass (see :mod:`telesdm.config`). They come, in
 increasing precedence, from the dataclass defaults, from the table named after the subcommand in
@@ -99,7 +99,10 @@ def _parser_for(name: str, cmd: Command, prog: str) -> tuple[argparse.ArgumentPa
     cfg_cls, entry = _load(cmd)
     doc = (sys.modules[cmd.module].__doc__ or cmd.help).strip()
     parser = argparse.ArgumentParser(
-        prog=f"{prog} {name}", description=doc, formatter_class=argparse.RawDescriptionHelpFormatter
+        prog=f"{prog} {name}",
+        description=doc,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        allow_abbrev=False,
     )
     _common(parser)
     add_arguments(parser, cfg_cls)
@@ -143,10 +146,17 @@ def parse(argv: Sequence[str]) -> tuple[str, Any, Any, argparse.Namespace]:
     that check the deployment files' command lines.
     """
     argv = list(argv)
+    passthrough: list[str] = []
+    if "--" in argv:  # what follows "--" is for the subcommand's own ``args`` field
+        cut = argv.index("--")
+        argv, passthrough = argv[:cut], argv[cut + 1 :]
     prog = "telesdm"
     name = argv[0] if argv and not argv[0].startswith("-") else None
     if name == "eval" and len(argv) > 1 and not argv[1].startswith("-"):
         name, argv = f"eval {argv[1]}", argv[1:]
+    if name == "eval":
+        choices = " | ".join(n for n in COMMANDS if n.startswith("eval "))
+        _top_parser(prog).error(f"eval needs an experiment: {choices}")
     if name is None or name not in COMMANDS:
         top = _top_parser(prog)
         if name is None:
@@ -157,6 +167,10 @@ def parse(argv: Sequence[str]) -> tuple[str, Any, Any, argparse.Namespace]:
     cmd = COMMANDS[name]
     parser, cfg_cls, entry = _parser_for(name, cmd, prog)
     args = parser.parse_args(argv[1:])
+    if passthrough:
+        if "args" not in {f.name for f in dataclasses.fields(cfg_cls)}:
+            parser.error(f"unexpected arguments after --: {' '.join(passthrough)}")
+        args.args = [*getattr(args, "args", []), *passthrough]
     try:
         data = load_toml(args.config) if args.config else {}
         cfg: Any = build(cfg_cls, args, _section(data, name, cfg_cls))

@@ -5,6 +5,7 @@ probe joins the bus, asks for such tokens and exits 0 if one answers, 1 otherwis
 ``HEALTHCHECK`` of ``docker/Dockerfile`` and reads its settings from the environment::
 
     TELESDM_HEALTH_ROLE=server TELESDM_ROBOT=pa10 ZENOH_ENDPOINT=tcp/zenohd:7447 telesdm-healthcheck
+    TELESDM_HEALTH_ROLE=client TELESDM_HEALTH_ID='viewer-*' ... telesdm-healthcheck
 """
 
 from __future__ import annotations
@@ -17,10 +18,16 @@ from telesdm.server.bus import BusConfig, open_session
 from telesdm.server.protocol import Keys
 
 
-def is_alive(cfg: BusConfig, role: str, timeout_s: float = 3.0) -> bool:
-    """Whether a liveliness token of ``role`` exists under ``cfg.robot``."""
+def is_alive(cfg: BusConfig, role: str, ident: str = "*", timeout_s: float = 3.0) -> bool:
+    """Whether a liveliness token ``alive/<role>/<ident>`` exists under ``cfg.robot``.
+
+    ``ident`` may be a key-expression chunk with ``*``, e.g. ``viewer-*``: the intention service
+    also holds an ``alive/client/…`` token, so the viewer's container checks its own kind.
+    """
+    if ident != "*":
+        ident = ident.replace("$*", "*").replace("*", "$*")  # a wildcard inside a key chunk
     with open_session(cfg) as session:
-        replies = session.liveliness().get(Keys(cfg.robot).alive(role, "*"), timeout=timeout_s)
+        replies = session.liveliness().get(Keys(cfg.robot).alive(role, ident), timeout=timeout_s)
         return any(r.ok is not None for r in replies)
 
 
@@ -35,8 +42,9 @@ def main() -> int:
         mode="client",
     )
     role = os.environ.get("TELESDM_HEALTH_ROLE", "server")
-    ok = is_alive(cfg, role)
-    print(f"{role} on {cfg.robot}: {'alive' if ok else 'not found'}")
+    ident = os.environ.get("TELESDM_HEALTH_ID", "*")
+    ok = is_alive(cfg, role, ident)
+    print(f"{role}/{ident} on {cfg.robot}: {'alive' if ok else 'not found'}")
     return 0 if ok else 1
 
 

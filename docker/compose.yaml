@@ -2,7 +2,7 @@
 #   TELESDM_ROBOT    robot id, the key prefix telesdm/<robot>/        (default pa10)
 #   ZENOH_ENDPOINT   where the telesdm processes reach the router      (default tcp/zenohd:7447)
 #   ZENOH_CONFIG     a Zenoh JSON5 file inside the container (TLS, user/password); see README
-#   VIEWER_PORT      host port of the browser viewer                   (default 8080)
+#   VIEWER_PORT      host port of the browser viewer, on 127.0.0.1     (default 8080)
 # Build: docker compose -f docker/compose.yaml build ; run: docker compose -f docker/compose.yaml up
 name: telesdm
 
@@ -57,8 +57,11 @@ services:
     environment:
       <<: *telesdm-env
       TELESDM_HEALTH_ROLE: client
+      TELESDM_HEALTH_ID: viewer-*
     ports:
-      - "${VIEWER_PORT:-8080}:8080"
+      # The viewer has no login of its own and drives the arm: publish it on the host's
+      # loopback only, and put an authenticating reverse proxy in front for remote operators.
+      - "127.0.0.1:${VIEWER_PORT:-8080}:8080"
 
 volumes:
   telesdm-cache:

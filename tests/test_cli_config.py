@@ -12,7 +12,7 @@ from typing import Literal
 
 import pytest
 
-from telesdm.cli import COMMANDS, _load, main
+from telesdm.cli import COMMANDS, _load, main, parse
 from telesdm.config import add_arguments, build, from_dict, load_toml
 from telesdm.errors import ConfigError
 from telesdm.server.bus import BusConfig
@@ -103,3 +103,16 @@ def test_every_subcommand_has_help_with_shared_flags(name: str) -> None:
 
 def test_bench_names_missing_script(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["bench", "--name", "nope", "--dir", str(tmp_path)]) == 1
+
+
+def test_bench_forwards_flags_after_double_dash() -> None:
+    name, cfg, _entry, _args = parse(["bench", "--name", "ik", "--", "--n", "1000"])
+    assert name == "bench" and cfg.name == "ik" and cfg.args == ("--n", "1000")
+    with pytest.raises(SystemExit):
+        parse(["server", "--", "--n", "3"])  # server takes no passthrough arguments
+
+
+def test_eval_alone_names_the_experiments(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["eval"]) == 2
+    err = capsys.readouterr().err
+    assert "eval memory" in err and "eval intention" in err

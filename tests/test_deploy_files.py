@@ -70,8 +70,20 @@ def test_healthcheck_sees_a_liveliness_token(endpoint: str) -> None:
     with open_session(BusConfig(listen=(endpoint,))) as session:
         probe = BusConfig(connect=(endpoint,))
         assert not is_alive(probe, "server", timeout_s=0.5)
-        token = session.liveliness().declare_token(Keys("pa10").alive("server", "test"))
+        token = session.liveliness().declare_token(Keys("pa10").alive("server", "server-1"))
+        other = session.liveliness().declare_token(Keys("pa10").alive("client", "assist-1"))
         try:
             assert is_alive(probe, "server", timeout_s=1.0)
+            assert is_alive(probe, "client", timeout_s=1.0)
+            assert not is_alive(probe, "client", "viewer-*", timeout_s=0.5)
+            viewer = session.liveliness().declare_token(Keys("pa10").alive("client", "viewer-9"))
+            assert is_alive(probe, "client", "viewer-*", timeout_s=1.0)
+            viewer.undeclare()
         finally:
             token.undeclare()
+            other.undeclare()
+
+
+def test_viewer_port_is_published_on_loopback_only() -> None:
+    ports = _compose()["services"]["viewer"]["ports"]
+    assert all(_defaults(p).startswith("127.0.0.1:") for p in ports)
