@@ -9,13 +9,15 @@ Usage::
 
 It prints the viewer's URL (default http://127.0.0.1:8080) and runs until Ctrl-C. With
 ``--device browser`` the gizmo in the page is the stylus; with any other device the device
-drives through its own teleop loop and the page watches.
+drives through its own teleop loop, the page watches, and its *Accept assistance* button
+yields that loop's lease.
 """
 
 from __future__ import annotations
 
 import logging
 import threading
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 
 from telesdm.client.devices import available_devices, make_device
@@ -47,7 +49,11 @@ class ClientConfig:
 
 
 def main(cfg: ClientConfig) -> int:
-    """Serve the viewer (and the teleop loop) until interrupted or ``duration_s`` passed."""
+    """Serve the viewer (and the teleop loop) until interrupted or ``duration_s`` passed.
+
+    With a device other than ``browser`` the device's :class:`TeleopLoop` drives and is handed
+    to the viewer (``loop=``), so *Accept assistance* yields that loop's lease.
+    """
     from telesdm.server.link import RobotLink
 
     bus = (
@@ -58,24 +64,23 @@ def main(cfg: ClientConfig) -> int:
     browser = cfg.device == "browser"
     vcfg = ViewerConfig(robot=bus.robot, host=cfg.host, port=cfg.port, drive=cfg.drive and browser)
     stop = threading.Event()
-    with open_session(bus) as session:
+    with open_session(bus) as session, ExitStack() as stack:
+        loop = None
+        if cfg.drive and not browser:
+            link = RobotLink(session, robot=bus.robot, client_id=new_client_id("client"))
+            stack.callback(link.close)
+            loop = TeleopLoop(
+                link, make_device(cfg.device), config=TeleopConfig(rate_hz=cfg.rate_hz)
+            )
+            stack.callback(loop.stop)
+            loop.start()
         viewer = Viewer(
-            session, vcfg, teleop=TeleopConfig(rate_hz=cfg.rate_hz, acquire_on_start=False)
+            session,
+            vcfg,
+            teleop=TeleopConfig(rate_hz=cfg.rate_hz, acquire_on_start=False),
+            loop=loop,
         )
-        loop = link = None
-        try:
-            print(f"viewer: {viewer.url}", flush=True)
-            if cfg.drive and not browser:
-                link = RobotLink(session, robot=bus.robot, client_id=new_client_id("client"))
-                loop = TeleopLoop(
-                    link, make_device(cfg.device), config=TeleopConfig(rate_hz=cfg.rate_hz)
-                )
-                loop.start()
-            stop.wait(cfg.duration_s if cfg.duration_s > 0 else None)
-        finally:
-            if loop is not None:
-                loop.stop()
-            if link is not None:
-                link.close()
-            viewer.close()
+        stack.callback(viewer.close)
+        print(f"viewer: {viewer.url}", flush=True)
+        stop.wait(cfg.duration_s if cfg.duration_s > 0 else None)
     return 0

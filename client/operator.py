@@ -56,7 +56,9 @@ class OperatorConfig:
         if self.device == "replay" and self.file is None:
             raise ConfigError("file", None, "--device replay needs --file F.npz")
         if self.device == "scripted" and not self.task:
-            raise ConfigError("task", "", "--device scripted needs --task (see --list-tasks)")
+            raise ConfigError(
+                "task", "", "--device scripted needs --task (see telesdm demo --list-tasks)"
+            )
 
 
 def main(cfg: OperatorConfig) -> int:
@@ -76,7 +78,8 @@ def main(cfg: OperatorConfig) -> int:
         if not link.wait_for_server(10.0):
             log.error("no robot server at %s", list(bus.connect) or list(bus.listen))
             return 1
-        scene = Scene.from_dict(link.info().scene) if link.info().scene else Scene.load()
+        info = link.info()  # one query: each reply carries the URDF
+        scene = Scene.from_dict(info.scene) if info.scene else Scene.load()
         if cfg.device == "scripted":
             device = make_device(
                 "scripted",

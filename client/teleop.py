@@ -26,8 +26,9 @@ Safety and bad input, by rule:
   link disconnected; when states resume the loop re-anchors at the new arm pose and the link
   re-acquires the lease (:class:`~telesdm.server.link.RobotLink` does that in the background).
 
-Latency (command sent -> first state that reflects it, ``cmd_seq``) is measured on every
-command: :attr:`TeleopLoop.stats`.
+Latency (command sent -> first state of this client's commands that reflects it: ``controller``
+is this link's client id and ``cmd_seq`` the command's) is measured on every command:
+:attr:`TeleopLoop.stats`.
 """
 
 from __future__ import annotations
@@ -44,10 +45,11 @@ import numpy as np
 
 from telesdm.client.devices.base import StylusDevice, StylusSample, quat_to_matrix
 from telesdm.errors import ConfigError, TelesdmError
-from telesdm.server.protocol import ArmState, AssistRequest, Keys, encode, now_ns
+from telesdm.server.protocol import ArmState
 
 if TYPE_CHECKING:
     from telesdm.kinematics import RobotModel
+    from telesdm.memory.intent_client import IntentClient
     from telesdm.server.link import RobotLink
 
 __all__ = ["TeleopConfig", "TeleopLoop", "TeleopStats"]
@@ -159,7 +161,10 @@ class TeleopLoop:
         self._anchored = False
         self._was_engaged = False
         self._lease_lost_at: np.ndarray | None = None
-        self._sent: dict[int, float] = {}
+        # (seq, perf_counter at send) of the commands in flight, oldest first: appended on the
+        # loop thread, consumed on the link's state thread.
+        self._sent: deque[tuple[int, float]] = deque(maxlen=200)
+        self._sent_lock = threading.Lock()
         self._last_state_t = 0.0
         self._last_rx = 0.0
         self._server_gap = False
@@ -167,8 +172,7 @@ class TeleopLoop:
         self._invalid_logged = 0.0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._assist_key = Keys(link.robot).assist
-        self._assist_seq = 0
+        self._intent: IntentClient | None = None
         link.on_state(self._on_state)
 
     @property
@@ -197,8 +201,12 @@ class TeleopLoop:
             )
 
     def begin(self, timeout_s: float = 5.0) -> None:
-        """Connect the device, wait for the server and its first state, acquire the lease."""
+        """Connect the device, wait for the server and its first state, acquire the lease.
+
+        Also makes :attr:`intent` now, so a first take-over does not wait for its import.
+        """
         self.device.connect()
+        _ = self.intent
         if not self.link.wait_for_server(timeout_s):
             raise TelesdmError(f"no robot server for {self.link.robot!r} within {timeout_s} s")
         granted = False
@@ -224,7 +232,8 @@ class TeleopLoop:
         return self
 
     def stop(self) -> None:
-        """Stop the thread (if any), release the lease, disconnect the device."""
+        """Stop the thread (if any), release the lease, disconnect the device, and close the
+        intention-service client (a later :meth:`begin` makes a new one when needed)."""
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
@@ -234,7 +243,22 @@ class TeleopLoop:
                 self.link.release()
             except Exception:
                 log.exception("lease release failed")
+        if self._intent is not None:
+            self._intent.close()
+            self._intent = None
         self.device.disconnect()
+
+    @property
+    def intent(self) -> IntentClient:
+        """This loop's client of the intention service (its id is the link's), made by
+        :meth:`begin` (or here, on first use) and closed by :meth:`stop`. The loop cancels
+        the assistance through it when the operator takes control back."""
+        if self._intent is None:
+            # Imported here: telesdm.memory is heavy and not needed to import the loop.
+            from telesdm.memory.intent_client import IntentClient
+
+            self._intent = IntentClient(self.link.session, self.link.robot, self.link.client_id)
+        return self._intent
 
     def yield_lease(self) -> None:
         """Give the lease away (e.g. to the intention service's completion). The loop then
@@ -274,11 +298,16 @@ class TeleopLoop:
         if self._last_rx and now - self._last_rx > self.cfg.reconnect_gap_s:
             self._server_gap = True
         self._last_rx = now
-        t_sent = self._sent.pop(st.cmd_seq, None)
+        if st.controller != self.link.client_id:
+            return  # cmd_seq counts another client's commands
+        t_sent = None
+        with self._sent_lock:
+            while self._sent and self._sent[0][0] <= st.cmd_seq:
+                seq, t = self._sent.popleft()
+                if seq == st.cmd_seq:
+                    t_sent = t
         if t_sent is not None:
             self.stats.latency_ms.append((time.perf_counter() - t_sent) * 1e3)
-            for seq in [s for s in self._sent if s < st.cmd_seq]:
-                self._sent.pop(seq, None)
 
     def _accept_state(self, st: ArmState) -> None:
         now = time.monotonic()
@@ -393,9 +422,8 @@ class TeleopLoop:
             self._accept_state(st)
             return st
         seq = self.link.send(q)
-        self._sent[seq] = t0
-        if len(self._sent) > 200:
-            self._sent.pop(min(self._sent))
+        with self._sent_lock:
+            self._sent.append((seq, t0))
         self.stats.count("sent")
         return None
 
@@ -432,15 +460,9 @@ class TeleopLoop:
         return False
 
     def _take_over(self) -> None:
-        req = AssistRequest(
-            robot=self.link.robot,
-            seq=1,
-            stamp_ns=now_ns(),
-            client=self.link.client_id,
-            action="cancel",
-        )
+        """Cancel the assistance (if any answers) and ask for the lease."""
         try:
-            list(self.link.session.get(self._assist_key, payload=encode(req), timeout=0.5))
+            self.intent.cancel(timeout_s=0.5)
         except Exception:
             log.exception("assist cancel failed")
         rep = self.link.acquire(self.cfg.lease_ms, timeout_s=0.5)

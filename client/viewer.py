@@ -14,7 +14,9 @@
 - a **panel**: connection, lease, mode, controller and latency; live **intention bars** per
   task (probability as the bar; belief and confidence in the label) from ``Keys.intent``; an
   **Accept assistance** button, enabled while the estimate's ``offer`` is true, that sends
-  :class:`~telesdm.server.protocol.AssistRequest` ``accept`` to the ``Keys.assist`` queryable;
+  ``accept`` through :class:`~telesdm.memory.intent_client.IntentClient` and, once the service
+  answers ``running``, yields the driving loop's lease (the gizmo's, or a haptic device's loop
+  passed as ``loop=``);
   **record / label / teach**: record a demonstration, label it with a known task or a new
   task's name, and save it (see :mod:`telesdm.client.teach`).
 """
@@ -25,6 +27,7 @@ import logging
 import tempfile
 import threading
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -35,17 +38,7 @@ from telesdm.client.devices.browser import BrowserStylus, browser_mapping_config
 from telesdm.client.teach import DemoRecorder
 from telesdm.client.teleop import TeleopConfig, TeleopLoop
 from telesdm.server.bus import new_client_id, zenoh
-from telesdm.server.protocol import (
-    ArmState,
-    AssistReply,
-    AssistRequest,
-    IntentEstimate,
-    Keys,
-    ProtocolError,
-    decode,
-    encode,
-    now_ns,
-)
+from telesdm.server.protocol import ArmState, AssistReply, IntentEstimate, Keys
 from telesdm.server.scene import Scene
 
 __all__ = ["Viewer", "ViewerConfig"]
@@ -76,13 +69,17 @@ class Viewer:
     Args:
         session: An open Zenoh session (left open by :meth:`close`).
         cfg: Settings.
-        teleop: Teleop settings of the browser-stylus loop.
+        teleop: Teleop settings of the browser-stylus loop (``drive=True`` without ``loop``).
+        loop: A teleop loop that drives the arm from another device (a haptic stylus). The
+            viewer then does not drive from the gizmo; *Accept assistance* yields this loop's
+            lease. The caller starts and stops it.
 
     Attributes:
         url: The page's address, e.g. ``http://127.0.0.1:8080``.
         stylus: The browser stylus device the gizmo feeds.
-        loop: The teleop loop (``None`` with ``drive=False``).
-        estimate: The latest intention estimate, or ``None``.
+        loop: The teleop loop whose lease *Accept* yields: the gizmo's (``drive=True``), the
+            one passed in, or ``None``.
+        intent: The viewer's client of the intention service.
         assist_replies: Replies received for accept requests (newest last).
     """
 
@@ -91,30 +88,43 @@ class Viewer:
         session: zenoh.Session,
         cfg: ViewerConfig | None = None,
         teleop: TeleopConfig | None = None,
+        loop: TeleopLoop | None = None,
     ) -> None:
-        import viser
-        import yourdfpy
-        from viser.extras import ViserUrdf
-
-        from telesdm.kinematics import StylusMapping
         from telesdm.server.link import RobotLink
 
         self.cfg = cfg or ViewerConfig()
         self.session = session
         self.keys = Keys(self.cfg.robot)
         self.client_id = new_client_id("viewer")
-        self.link = RobotLink(session, robot=self.cfg.robot, client_id=self.client_id)
         self._closed = threading.Event()
+        # What close() undoes, in reverse order; filled as each part comes up, so a failure
+        # half-way through the construction tears down exactly what exists.
+        self._teardown: list[tuple[str, Callable[[], None]]] = []
+        self.link = RobotLink(session, robot=self.cfg.robot, client_id=self.client_id)
+        self._teardown.append(("link", lambda: self.link.close()))
         try:
-            if not self.link.wait_for_server(self.cfg.server_timeout_s):
-                raise ConnectionError(f"no robot server {self.cfg.robot!r}")
-            self.info = self.link.info(timeout_s=self.cfg.server_timeout_s)
-            self.scene = Scene.from_dict(self.info.scene) if self.info.scene else Scene.load()
-            self._urdf_file = self._write_urdf(self.info.urdf)
-            self.server = viser.ViserServer(host=self.cfg.host, port=self.cfg.port, verbose=False)
+            self._build(teleop, loop)
         except BaseException:
-            self.link.close()
+            self._close_parts()
             raise
+        log.info("viewer at %s", self.url)
+
+    def _build(self, teleop: TeleopConfig | None, loop: TeleopLoop | None) -> None:
+        import viser
+        import yourdfpy
+        from viser.extras import ViserUrdf
+
+        from telesdm.client.viewer_panel import Panel
+        from telesdm.kinematics import StylusMapping
+        from telesdm.memory.intent_client import IntentClient
+
+        if not self.link.wait_for_server(self.cfg.server_timeout_s):
+            raise ConnectionError(f"no robot server {self.cfg.robot!r}")
+        self.info = self.link.info(timeout_s=self.cfg.server_timeout_s)
+        self.scene = Scene.from_dict(self.info.scene) if self.info.scene else Scene.load()
+        self._urdf_file = self._write_urdf(self.info.urdf)
+        self.server = viser.ViserServer(host=self.cfg.host, port=self.cfg.port, verbose=False)
+        self._teardown.append(("viser server", lambda: self.server.stop()))
         self.url = f"http://{self.cfg.host}:{self.server.get_port()}"
         urdf = yourdfpy.URDF.load(str(self._urdf_file))
         ghost = yourdfpy.URDF.load(str(self._urdf_file))
@@ -123,25 +133,21 @@ class Viewer:
             self.server, ghost, root_node_name="/ghost", mesh_color_override=(0.3, 0.6, 1.0, 0.3)
         )
         self._add_scene()
-        self.estimate: IntentEstimate | None = None
-        self.assist_status: AssistReply | None = None
         self.assist_replies: list[AssistReply] = []
         self._trail: deque[np.ndarray] = deque(maxlen=max(2, int(self.cfg.trail_s * 10)))
         self._driver: int | None = None
         self.stylus = BrowserStylus()
+        self.stylus.set_enabled(False)  # no tab drives yet: the first drag holds enable
         self.recorder = DemoRecorder(self.cfg.demo_dir)
-        self.loop: TeleopLoop | None = None
-        self._subs = [
-            session.declare_subscriber(self.keys.intent, self._on_intent),
-            session.declare_subscriber(self.keys.assist_status, self._on_assist_status),
-        ]
-        from telesdm.client.viewer_panel import Panel
-
+        self.intent = IntentClient(self.session, self.cfg.robot, client_id=self.client_id)
+        self._teardown.append(("intention client", lambda: self.intent.close()))
+        self.loop = loop
+        self._gizmo_drives = loop is None and self.cfg.drive
         self.panel = Panel(self)
         self._add_gizmo()
-        if self.cfg.drive:
+        if self._gizmo_drives:
             mcfg = browser_mapping_config()
-            self.loop = TeleopLoop(
+            own = TeleopLoop(
                 self.link,
                 self.stylus,
                 config=teleop or TeleopConfig(acquire_on_start=False),
@@ -152,10 +158,22 @@ class Viewer:
                 self.stylus.set_pose(
                     np.asarray(st.tool_pos, float), np.asarray(st.tool_quat, float)
                 )
-            self.loop.start()
+            self._teardown.append(("teleop loop", lambda: own.stop()))
+            own.start()
+            self.loop = own
         self._thread = threading.Thread(target=self._refresh_loop, name="viewer", daemon=True)
         self._thread.start()
-        log.info("viewer at %s", self.url)
+        self._teardown.append(("refresh thread", lambda: self._thread.join(timeout=2.0)))
+
+    @property
+    def estimate(self) -> IntentEstimate | None:
+        """The latest intention estimate, or ``None``."""
+        return self.intent.latest
+
+    @property
+    def assist_status(self) -> AssistReply | None:
+        """The latest completion status on ``Keys.assist_status``, or ``None``."""
+        return self.intent.status
 
     # -- setup -------------------------------------------------------------------------------
     def _write_urdf(self, text: str) -> Path:
@@ -208,6 +226,8 @@ class Viewer:
     # -- the browser stylus ------------------------------------------------------------------
     def on_gizmo(self, event: Any) -> None:
         """The gizmo's ``on_update`` handler (a test may call it with a stand-in event)."""
+        if not self._gizmo_drives:
+            return  # another device drives (or nobody): the gizmo only shows the tool
         client_id = getattr(event, "client_id", None)
         if self._driver is None:
             self._driver = client_id
@@ -221,44 +241,29 @@ class Viewer:
         """Make ``client_id``'s tab the driver."""
         self._driver = client_id
 
-    # -- bus callbacks -----------------------------------------------------------------------
-    def _on_intent(self, sample: zenoh.Sample) -> None:
-        try:
-            self.estimate = decode(sample.payload.to_bytes(), IntentEstimate)
-        except ProtocolError as exc:
-            log.warning("bad intent estimate: %s", exc)
-
-    def _on_assist_status(self, sample: zenoh.Sample) -> None:
-        try:
-            self.assist_status = decode(sample.payload.to_bytes(), AssistReply)
-        except ProtocolError as exc:
-            log.warning("bad assist status: %s", exc)
-
+    # -- assistance ------------------------------------------------------------------------
     def accept_assistance(
         self, task: str | None = None, timeout_s: float = 2.0
     ) -> AssistReply | None:
-        """Send ``AssistRequest(action="accept")`` to the ``assist`` queryable; the reply."""
-        est = self.estimate
-        if self.loop is not None:
-            self.loop.yield_lease()  # the service needs the lease to complete the task
-        req = AssistRequest(
-            robot=self.cfg.robot,
-            seq=len(self.assist_replies) + 1,
-            stamp_ns=now_ns(),
-            client=self.client_id,
-            action="accept",
-            task=task if task is not None else (est.label if est is not None else ""),
-        )
-        for reply in self.session.get(self.keys.assist, payload=encode(req), timeout=timeout_s):
-            if reply.ok is not None:
-                try:
-                    rep = decode(reply.ok.payload.to_bytes(), AssistReply)
-                except ProtocolError as exc:
-                    log.warning("bad assist reply: %s", exc)
-                    continue
-                self.assist_replies.append(rep)
-                return rep
-        return None
+        """Accept the offered completion of ``task`` (default: the latest estimate's label).
+
+        Sends ``AssistRequest(action="accept")`` through :attr:`intent` first and yields the
+        loop's lease only when the service answers ``running`` (it then waits a few seconds for
+        the lease). Without an answer, or with ``failed``, the operator keeps the lease.
+
+        Returns:
+            The service's reply, or ``None`` if no service answered within ``timeout_s``.
+        """
+        if task is None:
+            est = self.intent.latest
+            task = est.label if est is not None else ""
+        rep = self.intent.accept(task, timeout_s=timeout_s)
+        if rep is None:
+            return None
+        self.assist_replies.append(rep)
+        if rep.state == "running" and self.loop is not None:
+            self.loop.yield_lease()  # the service takes the lease to complete the task
+        return rep
 
     # -- refresh -----------------------------------------------------------------------------
     def _refresh_loop(self) -> None:
@@ -299,7 +304,10 @@ class Viewer:
                 visible=bool(np.linalg.norm(force) > 1e-3),
             )
             driving = (
-                self.loop is not None and self.loop.link.holds_lease and self._driver is not None
+                self._gizmo_drives
+                and self.loop is not None
+                and self.loop.link.holds_lease
+                and self._driver is not None
             )
             if not driving:
                 # The gizmo follows the tool (server-side writes do not fire on_update).
@@ -308,17 +316,21 @@ class Viewer:
 
     # -- lifecycle ---------------------------------------------------------------------------
     def close(self) -> None:
-        """Stop the refresh thread and the teleop loop, close the page, undeclare."""
+        """Stop the refresh thread and the viewer's own teleop loop, close the intention
+        client, the page and the link. Every part is closed even if another one fails."""
         if self._closed.is_set():
             return
         self._closed.set()
-        self._thread.join(timeout=2.0)
-        if self.loop is not None:
-            self.loop.stop()
-        for sub in self._subs:
-            sub.undeclare()
-        self.link.close()
-        self.server.stop()
+        self._close_parts()
+
+    def _close_parts(self) -> None:
+        self._closed.set()
+        while self._teardown:
+            what, close = self._teardown.pop()
+            try:
+                close()
+            except Exception:
+                log.exception("viewer: closing the %s failed", what)
 
     def __enter__(self) -> Viewer:
         return self

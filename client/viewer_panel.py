@@ -52,11 +52,12 @@ class Panel:
     # -- callbacks ---------------------------------------------------------------------------
     def _on_accept(self) -> None:
         rep = self.viewer.accept_assistance()
-        self.assist_md.content = (
-            "**assistance** no intention service answered"
-            if rep is None
-            else f"**assistance** {rep.state} {rep.task} {rep.detail}".strip()
-        )
+        if rep is None:
+            self.assist_md.content = "**assistance** no intention service answered (lease kept)"
+        else:
+            kept = "" if rep.state == "running" else " (lease kept)"
+            text = f"**assistance** {rep.state} {rep.task} {rep.detail}".strip()
+            self.assist_md.content = text + kept
 
     def _on_record(self) -> None:
         rec = self.viewer.recorder
@@ -94,7 +95,7 @@ class Panel:
         if st is None:
             self.status.content = "**connection** no state from the robot server"
         else:
-            lease = "held" if (loop is not None and v.link.holds_lease) else "not held"
+            lease = "held" if (loop is not None and loop.link.holds_lease) else "not held"
             lat = loop.stats.latency_p50_ms() if loop is not None else float("nan")
             driver = "none" if v._driver is None else f"tab {v._driver}"
             touched = f"{st.touched} ({st.side})" if st.touched else "-"

@@ -9,6 +9,13 @@ robot's world frame, so this device's frame *is* the world frame: use
 Buttons: *enable* is held while a tab drives (:meth:`set_enabled`); the browser has no
 clutch. When the driving tab goes away the viewer calls ``set_enabled(False)``, so commands
 stop and the server's watchdog holds the arm.
+
+Staleness: the gizmo sends updates only while it is dragged. A pose older than ``stale_s``
+(default 1 s) is not read any more (:meth:`read` returns ``None``): the teleop loop stops
+sending, so the server's watchdog holds the arm where it is, and the lease stays held (the link
+renews it). A frozen page or a tab that stopped dragging therefore never re-sends an old
+target forever; the next drag resumes from the gizmo's pose (the mapping stays anchored, so
+the arm does not jump).
 """
 
 from __future__ import annotations
@@ -21,6 +28,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from telesdm.client.devices.base import BUTTON_ENABLE, DeviceConfig, StylusDevice, StylusSample
+from telesdm.errors import ConfigError
 
 __all__ = ["BrowserConfig", "BrowserStylus", "browser_mapping_config"]
 
@@ -31,8 +39,13 @@ class BrowserConfig(DeviceConfig):
 
     name: ClassVar[str] = "browser"
     stale_s: float = field(
-        default=0.0, metadata={"help": "stop after this long without a gizmo update (0: never)"}
+        default=1.0,
+        metadata={"help": "stop sending after this long without a gizmo update (0: never), s"},
     )
+
+    def __post_init__(self) -> None:
+        if not self.stale_s >= 0:
+            raise ConfigError("stale_s", self.stale_s, "must be >= 0")
 
 
 def browser_mapping_config() -> Any:

@@ -1,7 +1,10 @@
-"""Helpers shared by the client tests: an in-process robot server and a list-driven device."""
+"""Helpers shared by the client tests: an in-process robot server, a list-driven device and a
+stand-in for the intention service's ``Keys.assist`` queryable."""
 
 from __future__ import annotations
 
+import threading
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any, ClassVar
@@ -10,6 +13,8 @@ import numpy as np
 
 from telesdm.client.devices.base import BUTTON_ENABLE, DeviceConfig, StylusDevice, StylusSample
 from telesdm.server.bus import BusConfig, open_session
+from telesdm.server.link import RobotLink
+from telesdm.server.protocol import AssistReply, AssistRequest, Keys, decode, encode, now_ns
 
 
 @contextmanager
@@ -61,3 +66,82 @@ def sample(
     return StylusSample(
         t=0.0, pos=np.asarray(pos, float), quat=np.asarray(quat, float), buttons=buttons
     )
+
+
+class FakeAssist:
+    """The assist side of the intention service, without the service: a queryable on
+    ``Keys.assist`` and a lease holder (a second :class:`RobotLink`, role ``assist``).
+
+    ``accept`` is answered with ``accept_state``; when that is ``running`` a thread takes the
+    lease, retrying for ``lease_wait_s`` like the service (:attr:`granted` is set once it has
+    it; never cleared). ``cancel`` releases the lease and is answered ``cancelled``. Every request is kept in
+    :attr:`requests`. A context manager.
+    """
+
+    def __init__(
+        self,
+        session: Any,
+        robot: str = "pa10",
+        accept_state: str = "running",
+        lease_wait_s: float = 3.0,
+    ) -> None:
+        self.keys = Keys(robot)
+        self.accept_state = accept_state
+        self.lease_wait_s = lease_wait_s
+        self.requests: list[AssistRequest] = []
+        self.granted = threading.Event()
+        self.holder = RobotLink(session, robot=robot, client_id="fake-assist", role="assist")
+        self._threads: list[threading.Thread] = []
+        self._queryable = session.declare_queryable(self.keys.assist, self._on_query)
+
+    def take_lease(self, timeout_s: float = 5.0) -> bool:
+        """Take the lease now (as if a completion were running)."""
+        ok = self.holder.acquire(timeout_s=timeout_s).granted
+        if ok:
+            self.granted.set()
+        return ok
+
+    def _on_query(self, query: Any) -> None:
+        req = decode(query.payload.to_bytes(), AssistRequest)
+        self.requests.append(req)
+        if req.action == "accept":
+            state = self.accept_state
+            if state == "running":
+                self._spawn(self._acquire)
+        else:
+            state = "cancelled"
+            self._spawn(self._release)
+        rep = AssistReply(
+            robot=req.robot, seq=req.seq, stamp_ns=now_ns(), state=state, task=req.task
+        )
+        query.reply(self.keys.assist, encode(rep))
+
+    def _spawn(self, fn: Any) -> None:
+        # Lease requests are queries: not from inside the queryable's callback.
+        t = threading.Thread(target=fn, daemon=True)
+        self._threads.append(t)
+        t.start()
+
+    def _acquire(self) -> None:
+        deadline = time.monotonic() + self.lease_wait_s
+        while time.monotonic() < deadline:
+            if self.holder.acquire(timeout_s=0.5).granted:
+                self.granted.set()
+                return
+            time.sleep(0.05)
+
+    def _release(self) -> None:
+        if self.holder.holds_lease:
+            self.holder.release()
+
+    def close(self) -> None:
+        self._queryable.undeclare()
+        for t in self._threads:
+            t.join(timeout=5.0)
+        self.holder.close()
+
+    def __enter__(self) -> FakeAssist:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -4,14 +4,15 @@ One page, one robot server (real time) and the viewer on one in-process Zenoh se
 plays the intention service: it publishes estimates on ``Keys.intent`` and answers the
 ``Keys.assist`` queryable, recording what the accept button sends. It drags the gizmo with the
 mouse (projecting its handle through the browser's camera), checks the arm moved in the
-server's state, and saves the screenshot README uses (docs/img/viewer.png).
+server's state, and takes a screenshot: into the test's tmp_path, or with
+``TELESDM_UPDATE_SCREENSHOT=1`` into docs/img/viewer.png (the one README and docs/client.md use).
 """
 
 from __future__ import annotations
 
 import io
+import os
 import shutil
-import tempfile
 import threading
 import time
 from pathlib import Path
@@ -45,6 +46,7 @@ ARGS = [
 ]
 W, H = 1200, 800
 SCREENSHOT = Path(__file__).resolve().parents[2] / "docs" / "img" / "viewer.png"
+UPDATE_SCREENSHOT = os.environ.get("TELESDM_UPDATE_SCREENSHOT") == "1"
 
 playwright_api = pytest.importorskip("playwright.sync_api")
 if shutil.which(CHROMIUM) is None:
@@ -135,7 +137,7 @@ def _retry(fn, attempts: int = 3) -> None:  # type: ignore[no-untyped-def]
             time.sleep(2.0)
 
 
-def test_viewer_in_browser() -> None:
+def test_viewer_in_browser(tmp_path: Path) -> None:
     from telesdm.client.devices.base import quat_to_matrix
     from telesdm.client.viewer import Viewer, ViewerConfig
     from telesdm.server.app import RobotServer, ServerConfig
@@ -144,14 +146,15 @@ def test_viewer_in_browser() -> None:
     server = RobotServer(ServerConfig(bus=BusConfig()), session=session).start()
     viewer = None
     intent = None
-    demo_dir = Path(tempfile.mkdtemp()) / "demos"
+    demo_dir = tmp_path / "demos"
+    shot = SCREENSHOT if UPDATE_SCREENSHOT else tmp_path / "viewer.png"
     try:
         viewer = Viewer(session, ViewerConfig(port=free_port(), demo_dir=demo_dir))
         intent = FakeIntentService(session, viewer.keys, viewer.scene.task_names)
         frames = [0]
         with playwright_api.sync_playwright() as pw:
             ctx = pw.chromium.launch_persistent_context(
-                tempfile.mkdtemp(prefix="telesdm-chromium-"),
+                str(tmp_path / "chromium-profile"),
                 executable_path=CHROMIUM,
                 headless=True,
                 args=ARGS,
@@ -232,7 +235,8 @@ def test_viewer_in_browser() -> None:
                 assert req.action == "accept" and req.task == viewer.scene.task_names[0]
                 page.get_by_text("running").first.wait_for(timeout=30_000)
 
-                # Screenshot for README (close the software-rendering notice first).
+                # Screenshot (for README with TELESDM_UPDATE_SCREENSHOT=1; close the
+                # software-rendering notice first).
                 notice = page.locator("div", has_text="Software WebGL rendering detected")
                 try:
                     notice.locator("button").last.click(timeout=5_000)
@@ -244,9 +248,9 @@ def test_viewer_in_browser() -> None:
                 client.camera.position = (1.7, -1.5, 1.1)  # a view of the whole scene
                 client.camera.look_at = (0.45, 0.0, 0.2)
                 time.sleep(2.0)
-                SCREENSHOT.parent.mkdir(parents=True, exist_ok=True)
-                page.screenshot(path=str(SCREENSHOT), timeout=60_000)
-                assert SCREENSHOT.stat().st_size > 10_000
+                shot.parent.mkdir(parents=True, exist_ok=True)
+                page.screenshot(path=str(shot), timeout=60_000)
+                assert shot.stat().st_size > 10_000
             finally:
                 ctx.close()
     finally:

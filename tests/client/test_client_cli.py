@@ -100,7 +100,7 @@ def test_record_writes_a_loadable_data_set(tmp_path: Path) -> None:
     assert sorted({t.task for t in trajs}) == ["bottom_object", "top_object"]
 
 
-@pytest.mark.parametrize("device", ["browser"])
+@pytest.mark.parametrize("device", ["browser", "fake-haptic"])
 def test_client_serves_the_viewer_and_prints_its_url(device: str) -> None:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     port = free_port()

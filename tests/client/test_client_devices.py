@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import time
 from pathlib import Path
 
 import numpy as np
@@ -149,3 +150,27 @@ def test_physical_haptic_device_reads_a_pose() -> None:  # pragma: no cover - ne
             if s is not None:
                 break
         assert s is not None and s.invalid_reason() == ""
+
+
+def test_a_stale_browser_pose_is_not_read() -> None:
+    from telesdm.client.devices.browser import BrowserConfig, BrowserStylus
+
+    assert BrowserConfig().stale_s == 1.0  # a frozen page stops the commands by default
+    with pytest.raises(ConfigError):
+        BrowserConfig(stale_s=-1.0)
+    dev = BrowserStylus(BrowserConfig(stale_s=0.2))
+    dev.connect()
+    assert dev.read() is None  # no pose yet
+    dev.set_pose(np.array([0.1, 0.2, 0.3]), np.array([1.0, 0.0, 0.0, 0.0]))
+    s = dev.read()
+    assert s is not None and s.enabled and np.allclose(s.pos, [0.1, 0.2, 0.3])
+    time.sleep(0.3)
+    assert dev.read() is None  # the gizmo stopped sending: stale
+    dev.set_pose(np.array([0.1, 0.2, 0.35]), np.array([1.0, 0.0, 0.0, 0.0]))
+    s = dev.read()
+    assert s is not None and np.allclose(s.pos, [0.1, 0.2, 0.35])
+    never = BrowserStylus(BrowserConfig(stale_s=0.0))
+    never.connect()
+    never.set_pose(np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]))
+    time.sleep(0.05)
+    assert never.read() is not None  # stale_s=0: never stale

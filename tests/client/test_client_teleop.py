@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
 import pytest
-from client_fixtures import ListDevice, robot, sample
+from client_fixtures import FakeAssist, ListDevice, robot, sample
 from conftest import free_port
 
 from telesdm.client.devices import BUTTON_ENABLE, make_device
@@ -191,3 +192,104 @@ def test_nothing_is_sent_without_the_enable_button(buttons: int) -> None:
             assert loop.tick(lockstep=True) is None
         assert loop.stats.counters.get("sent", 0) == 0 and loop.stats.counters["deadman"] == 3
         assert loop.tick(lockstep=True) is not None
+
+
+def test_moving_the_stylus_cancels_the_assistance_and_takes_the_lease_back() -> None:
+    with (
+        robot(lockstep=False) as (session, _s),
+        FakeAssist(session) as assist,
+        RobotLink(session, client_id="op-t") as link,
+    ):
+        assert assist.take_lease()  # a completion runs
+        dev = BrowserStylus()
+        loop = _browser_loop(link, dev)
+        st = link.wait_state(timeout_s=5)
+        assert st is not None
+        tool, quat = np.asarray(st.tool_pos, float), np.asarray(st.tool_quat, float)
+        dev.set_pose(tool, quat)
+        try:
+            loop.begin()
+            assert not link.holds_lease  # refused: the loop watches
+            for _ in range(20):  # a still stylus does not take over
+                loop.tick()
+                time.sleep(0.01)
+            assert not assist.requests and assist.holder.holds_lease
+            assert loop.stats.counters.get("sent", 0) == 0
+            dev.set_pose(tool + np.array([0.0, 0.0, 0.02]), quat)  # 2 cm > takeover_m
+            deadline = time.monotonic() + 5
+            while not link.holds_lease and time.monotonic() < deadline:
+                loop.tick()
+                time.sleep(0.01)
+            assert link.holds_lease, "the loop did not take the lease back"
+            assert assist.requests and {r.action for r in assist.requests} == {"cancel"}
+            assert all(r.client == "op-t" for r in assist.requests)
+            seqs = [r.seq for r in assist.requests]
+            assert seqs == sorted(set(seqs))  # one IntentClient numbers the requests
+            assert loop.stats.counters["takeovers"] == 1 and not assist.holder.holds_lease
+            deadline = time.monotonic() + 5
+            while time.monotonic() < deadline:
+                loop.tick()
+                s = link.state()
+                if s is not None and s.controller == "op-t" and s.mode == "teleop":
+                    break
+                time.sleep(0.01)
+            assert s is not None and (s.controller, s.mode) == ("op-t", "teleop")
+        finally:
+            loop.stop()
+
+
+def test_a_still_gizmo_stops_the_commands_but_keeps_the_lease() -> None:
+    """Default stale_s: the gizmo stops sending -> the watchdog holds; no lease flapping."""
+    with robot(lockstep=False, watchdog_ms=200) as (session, _s), RobotLink(session) as link:
+        dev = BrowserStylus()  # default BrowserConfig: stale after 1 s
+        loop = _browser_loop(link, dev)
+        st = link.wait_state(timeout_s=5)
+        assert st is not None
+        tool, quat = np.asarray(st.tool_pos, float), np.asarray(st.tool_quat, float)
+        dev.set_pose(tool, quat)
+        loop.start()
+        try:
+            for k in range(1, 6):  # drag 2.5 cm up
+                dev.set_pose(tool + np.array([0.0, 0.0, 0.005 * k]), quat)
+                time.sleep(0.05)
+            time.sleep(0.3)
+            assert link.state().mode == "teleop"  # type: ignore[union-attr]
+            time.sleep(1.2)  # the tab stopped dragging: stale
+            held = link.state()
+            assert held is not None and held.mode == "hold" and loop.device_stopped
+            sent = loop.stats.counters["sent"]
+            time.sleep(0.5)
+            now = link.state()
+            assert now is not None and now.mode == "hold"
+            assert loop.stats.counters["sent"] == sent  # no old target re-sent
+            assert np.allclose(now.tool_pos, held.tool_pos, atol=1e-3)  # the arm stays
+            assert link.holds_lease and now.controller == link.client_id
+            assert loop.stats.counters.get("no_lease", 0) == 0
+            assert loop.stats.counters.get("takeovers", 0) == 0
+            # The next drag resumes from the gizmo's pose without a jump.
+            dev.set_pose(tool + np.array([0.0, 0.0, 0.03]), quat)
+            time.sleep(0.3)
+            s = link.state()
+            assert s is not None and s.mode == "teleop"
+            assert abs(s.tool_pos[2] - (tool[2] + 0.03)) < 0.01
+        finally:
+            loop.stop()
+
+
+def test_latency_counts_only_states_of_this_clients_commands() -> None:
+    with robot(lockstep=True) as (session, _s), RobotLink(session, client_id="op-l") as link:
+        loop = TeleopLoop(link, ListDevice([]))
+        loop.begin()
+        st = link.state()
+        assert st is not None
+        q = np.asarray(st.q, float)
+        loop._send(q, lockstep=False)  # one command in flight, seq = link's last
+        seq = loop._sent[-1][0]
+        other = dataclasses.replace(st, controller="someone-else", cmd_seq=seq)
+        loop._on_state(other)  # the same cmd_seq from another client's commands
+        assert not loop.stats.latency_ms
+        loop._on_state(dataclasses.replace(st, controller="op-l", cmd_seq=seq))
+        assert len(loop.stats.latency_ms) == 1
+        loop._on_state(dataclasses.replace(st, controller="op-l", cmd_seq=seq))
+        assert len(loop.stats.latency_ms) == 1  # counted once
+        loop.stop()

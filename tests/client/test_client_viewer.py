@@ -1,17 +1,26 @@
-"""The viewer without a browser: one tab drives, the teach recorder, accept without a service."""
+"""The viewer without a browser: one tab drives, the teach recorder, accept (no service, a
+failing one, one that runs), a haptic device's loop, and teardown on failure."""
 
 from __future__ import annotations
 
+import socket
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
-from client_fixtures import robot
+import pytest
+from client_fixtures import FakeAssist, robot
 from conftest import free_port
 
+from telesdm.client import viewer_panel
 from telesdm.client.dataset import load_dataset
+from telesdm.client.devices import make_device
+from telesdm.client.teleop import TeleopLoop
 from telesdm.client.viewer import Viewer, ViewerConfig
+from telesdm.server.link import RobotLink
+from telesdm.server.protocol import Keys
 
 
 @dataclass
@@ -61,8 +70,100 @@ def test_one_tab_drives_others_watch_and_teach_saves(tmp_path: Path) -> None:
             demo = load_dataset(path.parent)
             assert [t.task for t in demo] == ["lift_up"] and demo[0].operator == "viewer"
             assert demo[0].tool_pos[-1, 2] > demo[0].tool_pos[0, 2] + 0.03
-            # No intention service: accepting gives the lease away and gets no reply.
+            # No intention service: no reply, and the operator keeps the lease.
+            assert viewer.link.holds_lease
             assert viewer.accept_assistance("top_object", timeout_s=0.5) is None
-            assert not viewer.link.holds_lease
+            assert viewer.link.holds_lease
+            # A service that answers "failed": the lease is kept too.
+            with FakeAssist(session, accept_state="failed") as assist:
+                rep = viewer.accept_assistance("top_object", timeout_s=1.0)
+                assert rep is not None and rep.state == "failed"
+                assert not assist.granted.wait(0.5) and viewer.link.holds_lease
+            # A service that answers "running": the lease is yielded and the service takes it.
+            with FakeAssist(session) as assist:
+                rep = viewer.accept_assistance("top_object", timeout_s=1.0)
+                assert rep is not None and rep.state == "running"
+                assert assist.granted.wait(4.0), "the viewer kept the lease"
+                assert not viewer.link.holds_lease
+                req = assist.requests[-1]
+                assert (req.action, req.task, req.client) == (
+                    "accept",
+                    "top_object",
+                    viewer.client_id,
+                )
+                assert viewer.assist_replies[-1].state == "running"
         finally:
             viewer.close()
+
+
+def test_accept_yields_the_lease_of_a_haptic_devices_loop() -> None:
+    """``telesdm client --device fake-haptic``: the device's loop drives; Accept yields it."""
+    with (
+        robot(lockstep=False) as (session, _server),
+        RobotLink(session, client_id="haptic-op") as link,
+    ):
+        loop = TeleopLoop(link, make_device("fake-haptic"))
+        loop.start()
+        viewer = None
+        try:
+            assert _wait(lambda: link.holds_lease)
+            viewer = Viewer(session, ViewerConfig(port=free_port(), drive=False), loop=loop)
+            assert viewer.loop is loop
+            assert _wait(lambda: getattr(link.state(), "controller", "") == "haptic-op")
+            with FakeAssist(session) as assist:
+                rep = viewer.accept_assistance("top_object", timeout_s=1.0)
+                assert rep is not None and rep.state == "running"
+                assert assist.granted.wait(4.0), "the haptic loop kept the lease"
+            assert loop.stats.counters.get("sent", 0) > 0
+        finally:
+            if viewer is not None:
+                viewer.close()
+            loop.stop()
+        assert loop._thread is None  # the caller's loop is stopped by the caller, once
+
+
+def _port_free(port: int) -> bool:
+    with socket.socket() as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def _viewer_tokens(session: Any) -> list[str]:
+    key = Keys("pa10").alive("client", "*")
+    replies = session.liveliness().get(key, timeout=1.0)
+    keys = [str(r.ok.key_expr) for r in replies if r.ok is not None]
+    return [k for k in keys if k.rsplit("/", 1)[-1].startswith("viewer-")]
+
+
+def test_a_failed_construction_closes_the_page_and_the_link(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    def broken_panel(self: object, viewer: object) -> None:
+        raise RuntimeError("the panel broke")
+
+    monkeypatch.setattr(viewer_panel.Panel, "__init__", broken_panel)
+    port = free_port()
+    with robot(lockstep=False) as (session, _server):
+        with pytest.raises(RuntimeError, match="the panel broke"):
+            Viewer(session, ViewerConfig(port=port))
+        assert _wait(lambda: _port_free(port)), "the viser server was left running"
+        assert _wait(lambda: not _viewer_tokens(session)), "the viewer's link was left open"
+
+
+def test_close_closes_every_part_when_one_fails(monkeypatch: pytest.MonkeyPatch) -> None:
+    port = free_port()
+    with robot(lockstep=False) as (session, _server):
+        viewer = Viewer(session, ViewerConfig(port=port))
+        assert _viewer_tokens(session) and not _port_free(port)
+
+        def broken_close() -> None:
+            raise RuntimeError("undeclare failed")
+
+        monkeypatch.setattr(viewer.intent, "close", broken_close)
+        viewer.close()
+        assert _wait(lambda: _port_free(port)), "the viser server was left running"
+        assert _wait(lambda: not _viewer_tokens(session)), "the viewer's link was left open"
+        assert viewer.loop is not None and viewer.loop._thread is None
