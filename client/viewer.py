@@ -182,6 +182,7 @@ class Viewer:
 
             return RobotModel.pa10().urdf_path
         self._tmpdir = tempfile.TemporaryDirectory(prefix="telesdm-viewer-")
+        self._teardown.append(("URDF copy", self._tmpdir.cleanup))
         path = Path(self._tmpdir.name) / "robot.urdf"
         path.write_text(text)
         return path
