@@ -56,6 +56,11 @@ class MultiSDMClassifier:
         weights: Block weights, ``name -> weight`` (default 1 each; Sect. 8.2.3).
         commit_precision: Precision the commit rule must reach on held-out training data.
         commit_keyframes: Consecutive keyframes above the threshold before committing.
+        commit_typicality: Quantile of the held-out training keyframes' own-task prediction
+            error and nearest-location distance that bounds a commit (the novelty gate): the
+            default 1.0 (their maximum) forbids committing while the motion is unlike every
+            held-out training motion; lower values (e.g. 0.99) trade earliness for reliability
+            with users the memory has not seen.
         cv_folds: Cross-validation folds used for the calibration.
         relevance: Weight features by their Fisher ratio between tasks (see
             :meth:`~telesdm.memory.intent_features.Scaler.fit`).
@@ -75,6 +80,7 @@ class MultiSDMClassifier:
         weights: Mapping[str, float] | None = None,
         commit_precision: float = 0.99,
         commit_keyframes: int = 2,
+        commit_typicality: float = 1.0,
         cv_folds: int = 4,
         relevance: bool = True,
         max_locations: int = 20000,
@@ -89,6 +95,7 @@ class MultiSDMClassifier:
         self.weights = weights
         self.commit_precision = commit_precision
         self.commit_keyframes = commit_keyframes
+        self.commit_typicality = commit_typicality
         self.cv_folds = cv_folds
         self.relevance = relevance
         self.max_locations = max_locations
@@ -242,6 +249,23 @@ class MultiSDMClassifier:
     def _cross_validate(
         self, trajs: list[np.ndarray], labels: list[str], groups: Sequence[Any] | None
     ) -> Calibration:
+        records = self._cv_records(trajs, labels, groups)
+        if records is None:
+            return Calibration()
+        return fit_calibration(
+            records,
+            commit_precision=self.commit_precision,
+            commit_keyframes=self.commit_keyframes,
+            min_keyframes=2 * self.horizon,
+            typicality=self.commit_typicality,
+        )
+
+    def _cv_records(
+        self, trajs: list[np.ndarray], labels: list[str], groups: Sequence[Any] | None
+    ) -> list[KeyframeRecord] | None:
+        """Per-keyframe records of every training trajectory tracked by a classifier that did
+        not learn it (its fold; leave one group out with two or more groups); ``None`` when
+        there are too few trajectories to cross-validate."""
         counts = {c: labels.count(c) for c in set(labels)}
         k = min(self.cv_folds, min(counts.values()))
         names = sorted({str(g) for g in groups}) if groups is not None else []
@@ -249,7 +273,7 @@ class MultiSDMClassifier:
             fold = np.array([names.index(str(g)) for g in groups])  # type: ignore[union-attr]
             k = len(names)
         elif k < 2 or len(counts) < 2:
-            return Calibration()
+            return None
         else:
             rng = np.random.default_rng(self.seed)
             fold = np.empty(len(labels), dtype=int)
@@ -271,12 +295,7 @@ class MultiSDMClassifier:
                 continue
             for i in (i for i in range(len(trajs)) if fold[i] == f):
                 records.append(sub._record(trajs[i], list(self.classes_).index(labels[i])))
-        return fit_calibration(
-            records,
-            commit_precision=self.commit_precision,
-            commit_keyframes=self.commit_keyframes,
-            min_keyframes=2 * self.horizon,
-        )
+        return records
 
     def _record(self, traj: np.ndarray, label: int) -> KeyframeRecord:
         tracker = self.tracker()
@@ -428,6 +447,7 @@ class MultiSDMClassifier:
                 "weights",
                 "commit_precision",
                 "commit_keyframes",
+                "commit_typicality",
                 "cv_folds",
                 "relevance",
                 "max_locations",

@@ -429,6 +429,11 @@ def main(cfg: EvalIntentionConfig) -> int:
         "acc_10_dtw": round(float(base["dtw"]["acc_at"][0]), 4) if "dtw" in base else None,  # type: ignore[index]
         "acc_30_dtw": round(float(base["dtw"]["acc_at"][2]), 4) if "dtw" in base else None,  # type: ignore[index]
         "brier": round(brier, 4),
+        "decided_acc": round(acc_c, 4),
+        **{
+            f"decided_{e}": round(float(np.mean([o.commit_correct for o in out[e]])), 4)
+            for e in EXPERIMENTS
+        },
         "earliness": round(earl, 4),
         "unknown_detected": round(unknown_rate, 4),
         "unknown_false_alarm": round(false_unknown, 4),

@@ -20,7 +20,7 @@ weighted sample count) and the raw Eq. 7.2 quantity. From these records:
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -41,6 +41,8 @@ class Calibration:
     error_ref: float = 1.0
     motion_ref: float = 1.0
     commit_threshold: float = 0.95
+    commit_error_max: float = math.inf
+    commit_nearest_max: float = math.inf
     novelty_threshold: float = math.inf
     cv_brier: float = math.nan
     cv_log_loss: float = math.nan
@@ -58,6 +60,24 @@ class Calibration:
             -self.beta * np.log(errors + self.eps)
             - self.beta_motion * np.log(motion + self.eps_motion)
             - self.beta_nearest * np.log(nearest + self.eps_nearest)
+        )
+
+    def typical(self, errors: np.ndarray, nearest: np.ndarray, top: np.ndarray) -> np.ndarray:
+        """The novelty gate of the commit rule: is the top task's motion as well explained as
+        held-out training motions of their own task?
+
+        Args:
+            errors: Weighted mean prediction errors, array of shape (n_keyframes, n_classes).
+            nearest: Squared distances to each task's closest hard location, same shape.
+            top: Index of the top task per keyframe, int array of shape (n_keyframes,).
+
+        Returns:
+            Bool array of shape (n_keyframes,): the top task's error is at most
+            ``commit_error_max`` and its distance at most ``commit_nearest_max``.
+        """
+        rows = np.arange(len(top))
+        return (errors[rows, top] <= self.commit_error_max) & (
+            nearest[rows, top] <= self.commit_nearest_max
         )
 
     def to_meta(self) -> dict[str, Any]:
@@ -101,16 +121,28 @@ def _softmax(logits: np.ndarray) -> np.ndarray:
     return p / p.sum(axis=-1, keepdims=True)
 
 
-def commit_index(proba: np.ndarray, threshold: float, n_stable: int) -> int | None:
+def commit_index(
+    proba: np.ndarray,
+    threshold: float,
+    n_stable: int,
+    typical: np.ndarray | None = None,
+    min_keyframes: int = 0,
+) -> int | None:
     """First keyframe at which the commit rule fires, or ``None``.
 
     Args:
         proba: Probabilities per keyframe, array of shape (n_keyframes, n_classes).
         threshold: Probability the top task must reach.
         n_stable: Consecutive keyframes with the same top task above the threshold.
+        typical: Whether the top task's motion is typical at each keyframe (the novelty gate,
+            :meth:`Calibration.typical`), bool array of shape (n_keyframes,); ``None``: always.
+        min_keyframes: Keyframes that must have been seen before a commit (minimum evidence).
     """
     top = np.argmax(proba, axis=1)
     ok = proba[np.arange(len(top)), top] >= threshold
+    if typical is not None:
+        ok &= typical
+    ok[: max(0, min_keyframes - 1)] = False  # keyframe j is the (j + 1)-th one seen
     run = 0
     for j in range(len(top)):
         run = run + 1 if ok[j] and (run == 0 or top[j] == top[j - 1]) else (1 if ok[j] else 0)
@@ -126,6 +158,7 @@ def fit_calibration(
     commit_keyframes: int,
     min_keyframes: int,
     commit_floor: float = 0.9,
+    typicality: float = 1.0,
 ) -> Calibration:
     """Fit the :class:`Calibration` from cross-validation records (see the module docstring)."""
     usable = [r for r in records if len(r.errors)]
@@ -173,7 +206,16 @@ def fit_calibration(
         error_ref=error_ref,
         motion_ref=motion_ref,
     )
+    # Novelty gate: the ``typicality`` quantile of the true task's error (where predictions
+    # were compared) and of its nearest-location distance over the held-out keyframes.
+    true_e, true_n = E[idx, labels], N[idx, labels]
+    err_max = float(np.quantile(true_e[true_e > 0], typicality)) if (true_e > 0).any() else math.inf
+    near_max = float(np.quantile(true_n, typicality))
+    cal = replace(cal, commit_error_max=err_max, commit_nearest_max=near_max)
     probas = [_softmax(cal.logits(e, m, d)) for e, m, d in zip(rows, mrows, nrows, strict=True)]
+    gates = [
+        cal.typical(e, d, np.argmax(p, axis=1)) for e, d, p in zip(rows, nrows, probas, strict=True)
+    ]
     brier = float(
         np.mean(
             [
@@ -186,8 +228,8 @@ def fit_calibration(
     chosen, chosen_prec = 0.999, math.nan
     for t in np.linspace(commit_floor, 0.999, 100):
         right = wrong = 0
-        for p, r in zip(probas, usable, strict=True):
-            j = commit_index(p, float(t), commit_keyframes)
+        for p, g, r in zip(probas, gates, usable, strict=True):
+            j = commit_index(p, float(t), commit_keyframes, g, min_keyframes)
             if j is None:
                 continue
             if int(np.argmax(p[j])) == r.label:
@@ -214,6 +256,8 @@ def fit_calibration(
         error_ref=error_ref,
         motion_ref=motion_ref,
         commit_threshold=threshold,
+        commit_error_max=err_max,
+        commit_nearest_max=near_max,
         novelty_threshold=xi,
         cv_brier=brier,
         cv_log_loss=float(best[0]),

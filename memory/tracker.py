@@ -244,7 +244,9 @@ class IntentTracker:
             self._novel_run = self._novel_run + 1 if above else 0
         unknown = bool(above and self._novel_run >= 2)
         # Commit rule with a latch.
-        if conf >= cal.commit_threshold and self._history:
+        typical = bool(cal.typical(errors[None], self._near[None], np.array([k]))[0])
+        evidence = n_kf >= 2 * clf.horizon  # as much as the unknown decision needs
+        if conf >= cal.commit_threshold and typical and evidence:
             prev = self._est.label if hasattr(self, "_est") else None
             self._stable = self._stable + 1 if prev == label else 1
         else:

@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 
 from telesdm.errors import NotFittedError
 from telesdm.memory.classifier import MultiSDMClassifier
+from telesdm.memory.intent_calibration import commit_index
 from telesdm.memory.intent_errors import IntentInputError, UnknownTaskError
 from telesdm.memory.intent_synthetic import make_tasks, task_goals
 
@@ -181,3 +182,45 @@ def test_complete_reaches_the_learnt_end(clf, data) -> None:
         assert np.max(np.abs(rest[-1] - goals[k])) < 0.1
     with pytest.raises(UnknownTaskError):
         clf.complete(Xt[0][:10], "no_such_task")
+
+
+def test_commit_index_needs_evidence_and_typical_motion() -> None:
+    """The commit rule waits for the minimum evidence and skips keyframes the gate rejects."""
+    proba = np.array([[0.99, 0.01]] * 10)
+    assert commit_index(proba, 0.95, 2) == 1
+    assert commit_index(proba, 0.95, 2, min_keyframes=6) == 6  # the 6th and 7th keyframes
+    typical = np.ones(10, bool)
+    typical[5:8] = False  # the run restarts after the gap
+    assert commit_index(proba, 0.95, 2, typical, min_keyframes=6) == 9
+    assert commit_index(proba, 0.995, 2) is None
+
+
+def test_decided_needs_evidence_and_a_typical_motion(clf, data) -> None:
+    """No commit before two prediction intervals (2 h keyframes, as the unknown decision), nor
+    while the top task's motion is farther from its memory than every held-out training
+    keyframe was (the novelty gate)."""
+    _, _, Xt, _ = data
+    cal = clf.calibration_
+    assert np.isfinite(cal.commit_nearest_max) and np.isfinite(cal.commit_error_max)
+    n_decided = 0
+    for x in Xt:
+        tracker = clf.tracker()
+        prev = tracker.estimate
+        for row in x:
+            est = tracker.update(row)
+            if est.decided and not prev.decided:  # the moment of the commit
+                n_decided += 1
+                k = list(clf.classes_).index(est.label)
+                assert est.n_keyframes >= 2 * clf.horizon
+                assert est.nearest[k] <= cal.commit_nearest_max
+                assert est.errors[k] <= cal.commit_error_max
+            prev = est
+    assert n_decided >= len(Xt) // 2
+
+
+def test_typicality_quantile_tightens_the_gate(data) -> None:
+    X, y, _, _ = data
+    loose = MultiSDMClassifier(seed=0).fit(X, y).calibration_
+    tight = MultiSDMClassifier(seed=0, commit_typicality=0.5).fit(X, y).calibration_
+    assert tight.commit_nearest_max < loose.commit_nearest_max
+    assert tight.commit_error_max < loose.commit_error_max
