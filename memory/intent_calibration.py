@@ -8,8 +8,13 @@ weighted sample count) and the raw Eq. 7.2 quantity. From these records:
 - ``error_ref``: the median error of the true task (the scale of "a known motion");
 - ``beta``: the temperature of ``softmax(-beta * log E)``, by minimum log loss -- calibrated
   probabilities whose Brier score the evaluation reports;
+- ``commit_error_max``, ``commit_nearest_max`` (the novelty gate of the commit rule): the
+  ``typicality`` quantile (default 1.0, the maximum) of the true task's error and of its
+  nearest-location distance over the held-out keyframes -- no commit while the motion is
+  less like the label's memory than every held-out training motion was like its own;
 - ``commit_threshold``: the smallest probability threshold, from ``commit_floor`` (0.9) up,
-  whose commits on the held-out trajectories are right with at least ``commit_precision``; then
+  whose commits on the held-out trajectories (with the gate and the minimum evidence of
+  ``min_keyframes`` keyframes) are right with at least ``commit_precision``; then
   the remaining error mass is halved (``1 - (1 - t) / 2``) as a safety margin for users the
   training data never saw;
 - ``novelty_threshold`` (``xi`` of Eq. 7.2): 3 times the 95th percentile of the novelty over

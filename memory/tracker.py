@@ -14,8 +14,12 @@ The estimate derived from it:
   fitted by cross-validation on the training data (``N_q`` is the weighted sample count);
 - ``belief``: the belief value of Eq. 8.5, ``(S - Theta_c) / sum_k (S - Theta_k)``;
 - ``decided``: the commit rule -- ``proba[label] >= commit_threshold`` for ``commit_keyframes``
-  keyframes in a row; the threshold is calibrated by cross-validation so that commits on held-out
-  training trajectories are right; once decided it stays decided while the label holds;
+  keyframes in a row, counted only from the ``2 h``-th keyframe on (two prediction intervals of
+  evidence, as much as the unknown decision needs) and only while the motion is typical of the
+  label's memory (its error and nearest-location distance within ``commit_error_max`` and
+  ``commit_nearest_max``, the novelty gate), never while ``unknown``; the threshold is calibrated
+  by cross-validation so that commits on held-out training trajectories are right; once decided
+  it stays decided while the label holds;
 - ``novelty``: the Eq. 7.2 decision quantity ``theta * delta`` -- the winner's mean error relative
   to the error of known tasks (``theta``) times the tendency of its error (``delta``, the last
   interval's error over the mean, clipped to [0.5, 2]); ``unknown`` when it exceeds the
