@@ -16,9 +16,10 @@ token ``telesdm/<robot>/alive/server/<id>``. See ``docs/server.md``.
 Timing. In real-time mode the loop is paced to the wall clock: every control period
 (``1 / rate_hz``) it advances the physics to the current time and publishes the state; an
 accepted command is applied at once and a state reflecting it (``cmd_seq``) is published
-immediately, restarting the period. In lockstep mode the server advances exactly one control
-period (``physics_hz / rate_hz`` physics steps) per accepted command and then publishes the
-state: deterministic and as fast as the client drives it. The loop always waits by sleeping
+immediately, restarting the period; the physics catches up with the clock after that state
+(longer catch-ups a quarter period later on the loop thread, off the round trip). In lockstep
+mode the server advances exactly one control period (``physics_hz / rate_hz`` physics steps)
+per accepted command and then publishes the state: deterministic and as fast as the client drives it. The loop always waits by sleeping
 on an event, so other components in the same process keep the GIL.
 """
 
@@ -67,9 +68,10 @@ COMMAND_HOLDOFF_PERIODS = 1.5
 INLINE_CATCH_UP_STEPS = 2
 """A command callback advances the physics itself when at most this many steps are due."""
 
-CATCH_UP_DELAY_S = 1e-3
-"""Otherwise the loop thread catches up this long after the command's state was published
-(by then the state has reached the client: ~0.3-0.8 ms on loopback)."""
+CATCH_UP_DELAY_PERIODS = 0.25
+"""Otherwise the loop thread catches up this many control periods after the command's state
+was published (2.5 ms at 100 Hz; by then the state has reached the client, 0.5-1.5 ms on
+loopback with ten observers)."""
 
 HEALTH_LOG_PERIOD_S = 10.0
 """Health figures are published every ``health_period_s`` and logged at INFO this often."""
@@ -274,7 +276,7 @@ class RobotServer:
                         self._catch_up(now)
                         self.sim.read()  # the next command's state is read off its path
                     else:
-                        self._catch_up_at = now + CATCH_UP_DELAY_S
+                        self._catch_up_at = now + CATCH_UP_DELAY_PERIODS / self.cfg.rate_hz
                     # Commands at about the state rate drive the stream; the periodic tick
                     # only fills in 1.5 periods after the last one (never colliding with it).
                     self._next_tick = now + COMMAND_HOLDOFF_PERIODS / self.cfg.rate_hz
