@@ -56,6 +56,10 @@ class MultiSDMClassifier:
         weights: Block weights, ``name -> weight`` (default 1 each; Sect. 8.2.3).
         commit_precision: Precision the commit rule must reach on held-out training data.
         commit_keyframes: Consecutive keyframes above the threshold before committing.
+        commit_min_keyframes: Keyframes that must have been seen before a commit may fire
+            (minimum evidence; ``2 * horizon`` is the evidence the unknown decision needs).
+            The default 0 commits as early as the calibrated threshold allows; larger values
+            trade earliness for reliability with users the memory has not seen.
         commit_typicality: Quantile of the held-out training keyframes' own-task prediction
             error and nearest-location distance that bounds a commit (the novelty gate): the
             default 1.0 (their maximum) forbids committing while the motion is unlike every
@@ -80,6 +84,7 @@ class MultiSDMClassifier:
         weights: Mapping[str, float] | None = None,
         commit_precision: float = 0.99,
         commit_keyframes: int = 2,
+        commit_min_keyframes: int = 0,
         commit_typicality: float = 1.0,
         cv_folds: int = 4,
         relevance: bool = True,
@@ -95,6 +100,7 @@ class MultiSDMClassifier:
         self.weights = weights
         self.commit_precision = commit_precision
         self.commit_keyframes = commit_keyframes
+        self.commit_min_keyframes = commit_min_keyframes
         self.commit_typicality = commit_typicality
         self.cv_folds = cv_folds
         self.relevance = relevance
@@ -258,6 +264,7 @@ class MultiSDMClassifier:
             commit_keyframes=self.commit_keyframes,
             min_keyframes=2 * self.horizon,
             typicality=self.commit_typicality,
+            commit_min_keyframes=self.commit_min_keyframes,
         )
 
     def _cv_records(
@@ -447,6 +454,7 @@ class MultiSDMClassifier:
                 "weights",
                 "commit_precision",
                 "commit_keyframes",
+                "commit_min_keyframes",
                 "commit_typicality",
                 "cv_folds",
                 "relevance",

@@ -14,7 +14,7 @@ weighted sample count) and the raw Eq. 7.2 quantity. From these records:
   less like the label's memory than every held-out training motion was like its own;
 - ``commit_threshold``: the smallest probability threshold, from ``commit_floor`` (0.9) up,
   whose commits on the held-out trajectories (with the gate and the minimum evidence of
-  ``min_keyframes`` keyframes) are right with at least ``commit_precision``; then
+  ``commit_min_keyframes`` keyframes) are right with at least ``commit_precision``; then
   the remaining error mass is halved (``1 - (1 - t) / 2``) as a safety margin for users the
   training data never saw;
 - ``novelty_threshold`` (``xi`` of Eq. 7.2): 3 times the 95th percentile of the novelty over
@@ -164,6 +164,7 @@ def fit_calibration(
     min_keyframes: int,
     commit_floor: float = 0.9,
     typicality: float = 1.0,
+    commit_min_keyframes: int = 0,
 ) -> Calibration:
     """Fit the :class:`Calibration` from cross-validation records (see the module docstring)."""
     usable = [r for r in records if len(r.errors)]
@@ -234,7 +235,7 @@ def fit_calibration(
     for t in np.linspace(commit_floor, 0.999, 100):
         right = wrong = 0
         for p, g, r in zip(probas, gates, usable, strict=True):
-            j = commit_index(p, float(t), commit_keyframes, g, min_keyframes)
+            j = commit_index(p, float(t), commit_keyframes, g, commit_min_keyframes)
             if j is None:
                 continue
             if int(np.argmax(p[j])) == r.label:

@@ -14,8 +14,8 @@ The estimate derived from it:
   fitted by cross-validation on the training data (``N_q`` is the weighted sample count);
 - ``belief``: the belief value of Eq. 8.5, ``(S - Theta_c) / sum_k (S - Theta_k)``;
 - ``decided``: the commit rule -- ``proba[label] >= commit_threshold`` for ``commit_keyframes``
-  keyframes in a row, counted only from the ``2 h``-th keyframe on (two prediction intervals of
-  evidence, as much as the unknown decision needs) and only while the motion is typical of the
+  keyframes in a row, counted only from the ``commit_min_keyframes``-th keyframe on (minimum
+  evidence; default 0) and only while the motion is typical of the
   label's memory (its error and nearest-location distance within ``commit_error_max`` and
   ``commit_nearest_max``, the novelty gate), never while ``unknown``; the threshold is calibrated
   by cross-validation so that commits on held-out training trajectories are right; once decided
@@ -249,7 +249,7 @@ class IntentTracker:
         unknown = bool(above and self._novel_run >= 2)
         # Commit rule with a latch.
         typical = bool(cal.typical(errors[None], self._near[None], np.array([k]))[0])
-        evidence = n_kf >= 2 * clf.horizon  # as much as the unknown decision needs
+        evidence = n_kf >= clf.commit_min_keyframes
         if conf >= cal.commit_threshold and typical and evidence:
             prev = self._est.label if hasattr(self, "_est") else None
             self._stable = self._stable + 1 if prev == label else 1

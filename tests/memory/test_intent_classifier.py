@@ -195,11 +195,12 @@ def test_commit_index_needs_evidence_and_typical_motion() -> None:
     assert commit_index(proba, 0.995, 2) is None
 
 
-def test_decided_needs_evidence_and_a_typical_motion(clf, data) -> None:
-    """No commit before two prediction intervals (2 h keyframes, as the unknown decision), nor
-    while the top task's motion is farther from its memory than every held-out training
-    keyframe was (the novelty gate)."""
-    _, _, Xt, _ = data
+def test_decided_needs_evidence_and_a_typical_motion(data) -> None:
+    """No commit before ``commit_min_keyframes`` (here two prediction intervals), nor while the
+    top task's motion is farther from its memory than every held-out training keyframe was
+    (the novelty gate)."""
+    X, y, Xt, _ = data
+    clf = MultiSDMClassifier(seed=0, commit_min_keyframes=6).fit(X, y)
     cal = clf.calibration_
     assert np.isfinite(cal.commit_nearest_max) and np.isfinite(cal.commit_error_max)
     n_decided = 0
@@ -211,7 +212,7 @@ def test_decided_needs_evidence_and_a_typical_motion(clf, data) -> None:
             if est.decided and not prev.decided:  # the moment of the commit
                 n_decided += 1
                 k = list(clf.classes_).index(est.label)
-                assert est.n_keyframes >= 2 * clf.horizon
+                assert est.n_keyframes >= 6
                 assert est.nearest[k] <= cal.commit_nearest_max
                 assert est.errors[k] <= cal.commit_error_max
             prev = est
