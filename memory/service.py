@@ -144,6 +144,7 @@ class IntentService:
         self.clf = classifier
         self._lock = threading.RLock()
         self._save_lock = threading.Lock()
+        self._runner: threading.Thread | None = None
         self._completed = False
         self._stop = threading.Event()
         self._history: collections.deque[IntentEstimate] = collections.deque(maxlen=cfg.history)
@@ -226,6 +227,8 @@ class IntentService:
             t.join(2.0)
         if self._assist is not None:
             self._assist.join(2.0)
+        if self._runner is not None:
+            self._runner.join(3.0)
         for d in reversed(self._declared):
             try:
                 d.undeclare()
@@ -428,7 +431,11 @@ class IntentService:
             self._cancel = ""
             self._op_cmd_at_accept = None if self._op_cmd is None else self._op_cmd.copy()
             self._busy = True
-        threading.Thread(target=self._run_assist_safely, args=(est.label,), daemon=True).start()
+        runner = threading.Thread(
+            target=self._run_assist_safely, args=(est.label,), name="intent-assist", daemon=True
+        )
+        self._runner = runner
+        runner.start()
         return self._status("running", est.label, detail="taking the lease")
 
     def _run_assist_safely(self, task: str) -> None:
@@ -436,6 +443,9 @@ class IntentService:
         try:
             self._run_assist(task)
         except Exception as exc:
+            if self._stop.is_set():
+                log.info("completion of %s ended by the shutdown (%s)", task, exc)
+                return
             log.exception("completing %s failed", task)
             try:
                 self.link.release()

@@ -16,6 +16,7 @@ Example:
 
 from __future__ import annotations
 
+import secrets
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -37,6 +38,7 @@ class LeaseDecision:
     holder: str
     expires_ns: int
     reason: str = ""
+    token: str = ""
 
 
 class LeaseManager:
@@ -47,6 +49,7 @@ class LeaseManager:
         max_ms: Longest lease granted (longer requests are shortened).
         clock_ns: Time source in nanoseconds (default: wall clock, as on the wire).
         require_alive: Grant only to clients whose liveliness token the server has seen.
+        token_factory: Makes the secret of each new lease (default: 128 random bits).
     """
 
     def __init__(
@@ -56,6 +59,7 @@ class LeaseManager:
         max_ms: int = 10_000,
         clock_ns: Callable[[], int] = now_ns,
         require_alive: bool = True,
+        token_factory: Callable[[], str] = lambda: secrets.token_hex(16),
     ) -> None:
         self.min_ms = min_ms
         self.max_ms = max_ms
@@ -63,9 +67,11 @@ class LeaseManager:
         self.require_alive = require_alive
         self._lock = threading.Lock()
         self._alive: set[str] = set()
+        self._new_token = token_factory
         self.holder = ""
         self.role = ""
         self.expires_ns = 0
+        self._token = ""
         self.epoch = 0
         """Incremented on every change of holder (a new holder starts a new sequence)."""
 
@@ -87,8 +93,14 @@ class LeaseManager:
 
     # -- requests ----------------------------------------------------------------------------
 
-    def handle(self, client: str, action: str, duration_ms: int, role: str) -> LeaseDecision:
-        """Apply one request; never raises for a bad request, it is refused with a reason."""
+    def handle(
+        self, client: str, action: str, duration_ms: int, role: str, token: str = ""
+    ) -> LeaseDecision:
+        """Apply one request; never raises for a bad request, it is refused with a reason.
+
+        A grant to a new holder comes with a fresh token; ``renew``, ``release`` and a repeated
+        ``acquire`` by the holder must present it (the holder's id alone is public).
+        """
         with self._lock:
             now = self._clock()
             self._expire(now)
@@ -96,26 +108,32 @@ class LeaseManager:
                 return self._refuse("bad_client")
             if action not in LEASE_ACTIONS:
                 return self._refuse("bad_action")
+            holds = bool(self.holder) and client == self.holder
             if action == "release":
-                if client != self.holder:
+                if not holds:
                     return self._refuse("not_holder")
+                if not secrets.compare_digest(token, self._token):
+                    return self._refuse("bad_token")
                 self._clear()
                 return LeaseDecision(False, "", 0, "released")
             if role not in LEASE_ROLES:
                 return self._refuse("bad_role")
             if self.require_alive and client not in self._alive:
                 return self._refuse("not_alive")
-            if self.holder and client != self.holder:
+            if self.holder and not holds:
                 return self._refuse("held_by_other")
-            if action == "renew" and client != self.holder:
+            if action == "renew" and not holds:
                 return self._refuse("not_holder")
-            if client != self.holder:
+            if holds and not secrets.compare_digest(token, self._token):
+                return self._refuse("bad_token")
+            if not holds:
                 self.epoch += 1
+                self._token = self._new_token()
             length_ms = min(max(int(duration_ms), self.min_ms), self.max_ms)
             self.holder = client
             self.role = role
             self.expires_ns = now + length_ms * 1_000_000
-            return LeaseDecision(True, client, self.expires_ns)
+            return LeaseDecision(True, client, self.expires_ns, token=self._token)
 
     def check(self) -> str:
         """Expire the lease if its time is up; returns the holder now (``""``: none)."""
@@ -123,11 +141,13 @@ class LeaseManager:
             self._expire(self._clock())
             return self.holder
 
-    def is_holder(self, client: str) -> bool:
-        """Whether ``client`` holds an unexpired lease now."""
+    def is_holder(self, client: str, token: str) -> bool:
+        """Whether ``client``, presenting ``token``, holds an unexpired lease now."""
         with self._lock:
             self._expire(self._clock())
-            return bool(client) and client == self.holder
+            if not client or client != self.holder:
+                return False
+            return secrets.compare_digest(token, self._token)
 
     # -- internals ---------------------------------------------------------------------------
 
@@ -141,6 +161,7 @@ class LeaseManager:
         self.holder = ""
         self.role = ""
         self.expires_ns = 0
+        self._token = ""
 
     def _refuse(self, reason: str) -> LeaseDecision:
         return LeaseDecision(False, self.holder, self.expires_ns, reason)
@@ -167,7 +188,7 @@ def answer_lease_request(
     if req.robot != robot:
         d = LeaseDecision(False, leases.holder, 0, "wrong_robot")
     else:
-        d = leases.handle(req.client, req.action, req.duration_ms, req.role)
+        d = leases.handle(req.client, req.action, req.duration_ms, req.role, req.token)
     if not d.granted and d.reason != "released":
         counters.add(f"lease_rejected/{d.reason}")
     return LeaseReply(
@@ -178,4 +199,5 @@ def answer_lease_request(
         holder=d.holder,
         expires_ns=d.expires_ns,
         reason=d.reason,
+        token=d.token,
     )

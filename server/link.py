@@ -95,6 +95,7 @@ class RobotLink:
         self._lease_seq = 0
         self._want_lease = False
         self._holds = False
+        self._lease_token = ""
         self._expires_ns = 0
         self._duration_ms = 2000
         self._closed = threading.Event()
@@ -268,6 +269,7 @@ class RobotLink:
             action=action,
             duration_ms=duration_ms,
             role=self.role,
+            token=self._lease_token,
         )
         raw = self._query(self.keys.lease, encode(req), timeout_s)
         if raw is None:
@@ -304,7 +306,13 @@ class RobotLink:
         rep = self._lease_request("release", 0, timeout_s)
         self._holds = False
         self._expires_ns = 0
+        self._lease_token = ""
         return rep
+
+    @property
+    def token(self) -> str:
+        """The secret of the lease held (``""`` without one); it goes into every command."""
+        return self._lease_token
 
     @property
     def holds_lease(self) -> bool:
@@ -314,6 +322,7 @@ class RobotLink:
     def _update_lease(self, rep: LeaseReply) -> None:
         self._holds = bool(rep.granted)
         self._expires_ns = rep.expires_ns if rep.granted else 0
+        self._lease_token = rep.token if rep.granted else ""
 
     def _ensure_renewer(self) -> None:
         if self._renewer is None or not self._renewer.is_alive():
@@ -330,7 +339,9 @@ class RobotLink:
             try:
                 action = "renew" if self._holds else "acquire"
                 rep = self._lease_request(action, self._duration_ms, 0.5)
-                if not rep.granted and action == "renew" and rep.reason == "not_holder":
+                lost = rep.reason in ("not_holder", "bad_token")
+                if not rep.granted and action == "renew" and lost and self._want_lease:
+                    self._lease_token = ""  # a new lease (e.g. after a server restart)
                     rep = self._lease_request("acquire", self._duration_ms, 0.5)
                 if self._want_lease:
                     if rep.granted and not self._holds:
@@ -350,7 +361,12 @@ class RobotLink:
             raise ValueError(f"expected {N_JOINTS} joint targets, got shape {arr.shape}")
         self._seq += 1
         cmd = JointCommand(
-            robot=self.robot, seq=self._seq, stamp_ns=now_ns(), client=self.client_id, q=arr
+            robot=self.robot,
+            seq=self._seq,
+            stamp_ns=now_ns(),
+            client=self.client_id,
+            q=arr,
+            token=self._lease_token,
         )
         self._pub.put(encode(cmd))
         return self._seq

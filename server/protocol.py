@@ -22,6 +22,7 @@ See ``docs/protocol.md`` for the field-by-field description.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from collections.abc import Callable
@@ -190,11 +191,14 @@ class JointCommand(Message):
     Attributes:
         client: Id of the sender; must hold the control lease.
         q: Joint targets, array of shape (6,), radians.
+        token: The lease token of the sender's :class:`LeaseReply` (it proves the lease: the
+            holder's id is public in every state, the token only ever travels to the holder).
     """
 
     TYPE: ClassVar[str] = "cmd"
     client: str
     q: np.ndarray = field(metadata=_f32(N_JOINTS))
+    token: str = ""
 
 
 @dataclass(kw_only=True)
@@ -238,6 +242,7 @@ class LeaseRequest(Message):
         action: ``acquire``, ``renew`` or ``release``.
         duration_ms: Requested lease length; the server may shorten it.
         role: ``teleop`` or ``assist``; becomes the server's mode while the lease is held.
+        token: For ``renew`` and ``release``: the token of the lease held.
     """
 
     TYPE: ClassVar[str] = "lease_req"
@@ -245,6 +250,7 @@ class LeaseRequest(Message):
     action: str
     duration_ms: int = 2000
     role: str = "teleop"
+    token: str = ""
 
 
 @dataclass(kw_only=True)
@@ -256,6 +262,8 @@ class LeaseReply(Message):
         holder: Current holder, or ``""``.
         expires_ns: When the lease runs out unless renewed (0 if none).
         reason: Why a request was refused, or ``""``.
+        token: When granted: the secret the holder puts in its commands and renewals (a reply
+            goes to the asking client only).
     """
 
     TYPE: ClassVar[str] = "lease_rep"
@@ -263,6 +271,7 @@ class LeaseReply(Message):
     holder: str = ""
     expires_ns: int = 0
     reason: str = ""
+    token: str = ""
 
 
 @dataclass(kw_only=True)
@@ -392,16 +401,35 @@ _HEADER = {"robot": "r", "seq": "s", "stamp_ns": "ns"}
 M = TypeVar("M", bound=Message)
 
 
+@dataclass(frozen=True)
+class _FieldSpec:
+    """How one message field travels: its wire key, its codec and its type check."""
+
+    name: str
+    key: str
+    codec: _Vec | None
+    required: bool
+    tname: str
+
+
+@functools.cache
+def _specs(cls: type[Message]) -> tuple[tuple[_FieldSpec, ...], frozenset[str]]:
+    """The field specs of a message class and the set of keys it may carry (computed once)."""
+    specs = []
+    for f in dataclasses.fields(cls):
+        tname = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", str(f.type))
+        required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+        key = _HEADER.get(f.name, f.name)
+        specs.append(_FieldSpec(f.name, key, f.metadata.get("codec"), required, tname))
+    return tuple(specs), frozenset({"v", "t", *(sp.key for sp in specs)})
+
+
 def encode(msg: Message) -> bytes:
     """Encode a message to msgpack bytes (header keys ``v t r s ns``, then its fields)."""
     out: dict[str, Any] = {"v": PROTOCOL_VERSION, "t": msg.TYPE}
-    for f in dataclasses.fields(msg):
-        value = getattr(msg, f.name)
-        key = _HEADER.get(f.name, f.name)
-        if "codec" in f.metadata:
-            out[key] = _pack_array(value)
-        else:
-            out[key] = value
+    for sp in _specs(type(msg))[0]:
+        value = getattr(msg, sp.name)
+        out[sp.key] = _pack_array(value) if sp.codec is not None else value
     return msgpack.packb(out, use_bin_type=True)
 
 
@@ -430,19 +458,19 @@ _SCALAR_CHECK: dict[Any, Callable[[Any], bool]] = {
 _TYPE_NAMES = {"int": int, "float": float, "str": str, "bool": bool}
 
 
-def _check_scalar(f: dataclasses.Field[Any], value: Any, size: int) -> Any:
-    tname = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", str(f.type))
+def _check_scalar(sp: _FieldSpec, value: Any, size: int) -> Any:
+    tname = sp.tname
     check = _SCALAR_CHECK.get(_TYPE_NAMES.get(tname, tname))
     if check is None or not check(value):
         raise ProtocolError(
-            "bad_field", size, f"{f.name}: expected {tname}, got {type(value).__name__}"
+            "bad_field", size, f"{sp.name}: expected {tname}, got {type(value).__name__}"
         )
     if tname == "float":
         if not math.isfinite(value):
-            raise ProtocolError("not_finite", size, f"{f.name}={value}")
+            raise ProtocolError("not_finite", size, f"{sp.name}={value}")
         return float(value)
     if tname == "dict[str, float]" and not all(math.isfinite(x) for x in value.values()):
-        raise ProtocolError("not_finite", size, f.name)
+        raise ProtocolError("not_finite", size, sp.name)
     return value
 
 
@@ -501,20 +529,19 @@ def decode(payload: bytes | bytearray | memoryview, expected: type[M] | None = N
     if expected is not None and cls is not expected:
         raise ProtocolError("wrong_type", size, f"got {cls.TYPE!r}, expected {expected.TYPE!r}")
     kwargs: dict[str, Any] = {}
-    known = {"v", "t"}
-    for f in dataclasses.fields(cls):
-        key = _HEADER.get(f.name, f.name)
-        known.add(key)
-        if key not in raw:
-            if f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING:
-                continue
-            raise ProtocolError("missing_field", size, f.name)
-        value = raw[key]
-        codec = f.metadata.get("codec")
-        kwargs[f.name] = (
-            _check_array(f.name, codec, value, size) if codec else _check_scalar(f, value, size)
+    specs, known = _specs(cls)
+    for sp in specs:
+        if sp.key not in raw:
+            if sp.required:
+                raise ProtocolError("missing_field", size, sp.name)
+            continue
+        value = raw[sp.key]
+        kwargs[sp.name] = (
+            _check_array(sp.name, sp.codec, value, size)
+            if sp.codec is not None
+            else _check_scalar(sp, value, size)
         )
-    extra = set(raw) - known
+    extra = raw.keys() - known
     if extra:
         raise ProtocolError("unknown_field", size, ", ".join(sorted(map(str, extra))))
     if kwargs["seq"] < 0:

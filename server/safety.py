@@ -89,7 +89,7 @@ class CommandFilter:
         if cmd.robot != self.robot:
             return self._reject("wrong_robot")
         with self._lock:
-            if not self.leases.is_holder(cmd.client):
+            if not self.leases.is_holder(cmd.client, cmd.token):
                 return self._reject("no_lease")
             if self.leases.epoch != self._epoch:
                 self._epoch, self._last_seq = self.leases.epoch, -1

@@ -134,7 +134,7 @@ other_payload = st.one_of(
 
 def _build(rig: Rig, op: dict[str, Any]) -> tuple[bytes, str | None]:
     """The payload and the predicted reason ("" = accepted, None = some rejection)."""
-    head = {"robot": "pa10", "stamp_ns": now_ns(), "client": "fuzzer"}
+    head = {"robot": "pa10", "stamp_ns": now_ns(), "client": "fuzzer", "token": rig.link.token}
     kind = op["kind"]
     if kind == "holder":
         seq = max(rig.last_seq + op["seq_step"], 0)
@@ -168,7 +168,7 @@ def _build(rig: Rig, op: dict[str, Any]) -> tuple[bytes, str | None]:
         cmd = JointCommand(**{**head, "robot": "other"}, seq=10**9, q=np.zeros(6, np.float32))
         return encode(cmd), "wrong_robot"
     # From a client without the lease, so that no mutation can make it acceptable.
-    intruder = {**head, "client": "intruder"}
+    intruder = {**head, "client": "intruder", "token": ""}
     base = msgpack.unpackb(encode(JointCommand(**intruder, seq=1, q=np.zeros(6, np.float32))))
     base.update(op["changes"])
     return msgpack.packb(base, use_bin_type=True), None

@@ -44,27 +44,28 @@ def test_expiry_and_renewal(leases: LeaseManager, clock: Clock) -> None:
     d = leases.handle("a", "acquire", 1000, "teleop")
     assert d.expires_ns == clock.ns + 1_000_000_000
     clock.advance_ms(900)
-    assert leases.handle("a", "renew", 1000, "teleop").granted
+    assert leases.handle("a", "renew", 1000, "teleop", d.token).granted
     clock.advance_ms(900)
     assert leases.check() == "a"
     clock.advance_ms(200)
     assert leases.check() == ""
-    assert leases.handle("a", "renew", 1000, "teleop").reason == "not_holder"
+    assert leases.handle("a", "renew", 1000, "teleop", d.token).reason == "not_holder"
     assert leases.handle("b", "acquire", 1000, "teleop").granted
 
 
 def test_duration_is_bounded(leases: LeaseManager, clock: Clock) -> None:
-    assert leases.handle("a", "acquire", 10**9, "teleop").expires_ns == clock.ns + 5_000_000_000
-    assert leases.handle("a", "renew", -5, "teleop").expires_ns == clock.ns + 100_000_000
+    d = leases.handle("a", "acquire", 10**9, "teleop")
+    assert d.expires_ns == clock.ns + 5_000_000_000
+    assert leases.handle("a", "renew", -5, "teleop", d.token).expires_ns == clock.ns + 100_000_000
 
 
 def test_release_and_epoch(leases: LeaseManager) -> None:
     e0 = leases.epoch
-    leases.handle("a", "acquire", 1000, "assist")
+    d = leases.handle("a", "acquire", 1000, "assist")
     assert leases.role == "assist" and leases.epoch == e0 + 1
-    leases.handle("a", "renew", 1000, "assist")
+    leases.handle("a", "renew", 1000, "assist", d.token)
     assert leases.epoch == e0 + 1, "a renewal is not a new holder"
-    assert leases.handle("a", "release", 0, "assist").reason == "released"
+    assert leases.handle("a", "release", 0, "assist", d.token).reason == "released"
     assert leases.holder == "" and leases.epoch == e0 + 2
 
 
@@ -92,3 +93,18 @@ def test_bad_requests_are_refused(
     d = leases.handle(client, action, 1000, role)
     assert not d.granted and d.reason == reason
     assert leases.holder == ""
+
+
+def test_the_lease_token_proves_the_holder(leases: LeaseManager) -> None:
+    """Anyone can name the holder (its id is in every state); only the token renews,
+    releases or re-acquires, and each new lease has a new token."""
+    d = leases.handle("a", "acquire", 1000, "teleop")
+    assert d.granted and len(d.token) >= 16
+    for action in ("renew", "release", "acquire"):
+        refused = leases.handle("a", action, 1000, "teleop", "forged")
+        assert not refused.granted and refused.reason == "bad_token" and not refused.token
+    assert leases.holder == "a" and leases.is_holder("a", d.token)
+    assert not leases.is_holder("a", "") and not leases.is_holder("b", d.token)
+    assert leases.handle("a", "release", 0, "teleop", d.token).reason == "released"
+    d2 = leases.handle("a", "acquire", 1000, "teleop")
+    assert d2.granted and d2.token != d.token

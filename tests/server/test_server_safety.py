@@ -14,11 +14,12 @@ from telesdm.server.safety import CommandFilter
 Q_MIN = -np.ones(6)
 Q_MAX = np.ones(6)
 NOW = 10_000_000_000
+TOKEN = "secret"
 
 
 @pytest.fixture
 def flt() -> CommandFilter:
-    leases = LeaseManager(clock_ns=lambda: NOW)
+    leases = LeaseManager(clock_ns=lambda: NOW, token_factory=lambda: TOKEN)
     leases.client_alive("op")
     leases.client_alive("other")
     assert leases.handle("op", "acquire", 1000, "teleop").granted
@@ -35,7 +36,13 @@ def flt() -> CommandFilter:
 
 
 def cmd(seq: int, q: object = None, **kw: object) -> bytes:
-    fields: dict[str, object] = {"robot": "pa10", "seq": seq, "stamp_ns": NOW, "client": "op"}
+    fields: dict[str, object] = {
+        "robot": "pa10",
+        "seq": seq,
+        "stamp_ns": NOW,
+        "client": "op",
+        "token": TOKEN,
+    }
     fields.update(kw)
     arr = np.zeros(6, np.float32) if q is None else np.asarray(q, np.float32)
     return encode(JointCommand(q=arr, **fields))  # type: ignore[arg-type]
@@ -78,7 +85,15 @@ def test_sequence_must_increase_per_lease(flt: CommandFilter) -> None:
     assert flt.check(cmd(3)).reason == "seq_not_increasing"
     assert flt.check(cmd(6)).accepted
     # A new lease starts a new sequence.
-    flt.leases.handle("op", "release", 0, "teleop")
+    flt.leases.handle("op", "release", 0, "teleop", TOKEN)
     flt.leases.handle("op", "acquire", 1000, "teleop")
     assert flt.check(cmd(1)).accepted
     assert flt.counters.rejected() == {"seq_not_increasing": 2}
+
+
+def test_the_holders_id_without_its_token_is_refused(flt: CommandFilter) -> None:
+    """The holder's id is public (every state names it); only its token proves the lease."""
+    assert flt.check(cmd(1)).accepted
+    for token in ("", "guess"):
+        assert flt.check(cmd(2**40, token=token)).reason == "no_lease"
+    assert flt.check(cmd(2)).accepted, "a spoofed command must not advance the sequence"
