@@ -175,7 +175,9 @@ class RobotLink:
             after_seq: Return a state whose ``seq`` is larger. ``None``: the next state
                 received after this call.
             timeout_s: How long to wait.
-            cmd_seq: If given, wait instead for a state with ``cmd_seq >= cmd_seq``.
+            cmd_seq: If given, wait instead for a state that reflects this link's command
+                ``cmd_seq``: its ``controller`` is this link and its ``cmd_seq >= cmd_seq``
+                (``cmd_seq`` counts the commands of whichever client sent the last one).
 
         Returns:
             The state, or ``None`` on timeout.
@@ -189,7 +191,7 @@ class RobotLink:
                 if st is None:
                     return False
                 if cmd_seq is not None:
-                    return st.cmd_seq >= cmd_seq
+                    return st.controller == self.client_id and st.cmd_seq >= cmd_seq
                 if after_seq is None:
                     return self._n_received > n0
                 return st.seq > after_seq

@@ -22,7 +22,6 @@ See ``docs/protocol.md`` for the field-by-field description.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 import time
 from collections.abc import Callable
@@ -412,16 +411,23 @@ class _FieldSpec:
     tname: str
 
 
-@functools.cache
+_SPECS: dict[str, tuple[tuple[_FieldSpec, ...], frozenset[str]]] = {}
+
+
 def _specs(cls: type[Message]) -> tuple[tuple[_FieldSpec, ...], frozenset[str]]:
     """The field specs of a message class and the set of keys it may carry (computed once)."""
+    cached = _SPECS.get(cls.TYPE)
+    if cached is not None:
+        return cached
     specs = []
     for f in dataclasses.fields(cls):
         tname = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", str(f.type))
         required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
         key = _HEADER.get(f.name, f.name)
         specs.append(_FieldSpec(f.name, key, f.metadata.get("codec"), required, tname))
-    return tuple(specs), frozenset({"v", "t", *(sp.key for sp in specs)})
+    result = (tuple(specs), frozenset({"v", "t", *(sp.key for sp in specs)}))
+    _SPECS[cls.TYPE] = result
+    return result
 
 
 def encode(msg: Message) -> bytes:
