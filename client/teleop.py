@@ -149,6 +149,8 @@ class TeleopLoop:
         self.mapping_factory = mapping_factory or (lambda: StylusMapping(MappingConfig()))
         self.mapping = mapping if mapping is not None else self.mapping_factory()
         self.ik = ik if ik is not None else GradientDescentIK(self.model)
+        if hasattr(self.ik, "warm_up"):
+            self.ik.warm_up()  # compile the IK now, not on the operator's first motion
         self.stats = TeleopStats()
         self.q_cmd: np.ndarray | None = None
         self.tool_cmd: np.ndarray | None = None

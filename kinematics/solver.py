@@ -157,6 +157,18 @@ class IKSolver(ABC):
         self._q_prev = q0
         return self._result(raw, use_rot, raw[3], 0, raw[4])
 
+    def warm_up(self) -> None:
+        """Run one solve and one tracking step, then :meth:`reset`.
+
+        The compiled kernels are built (or loaded from numba's cache) on their first call: a
+        few seconds on a fresh install. A control loop calls this before its first tick, so the
+        first stylus motion is not the one that waits.
+        """
+        pos, rot = self.model.fk(self.model.q_home)
+        self.solve(pos, rot, q_init=self.model.q_home)
+        self.track(pos, rot)
+        self.reset()
+
     def reset(self, seed: int | None = None) -> None:
         """Forget the last solution (back to ``q_home``) and re-seed the random numbers."""
         self.seed = self.seed if seed is None else seed

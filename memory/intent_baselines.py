@@ -20,6 +20,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from telesdm.errors import ConfigError
+
 __all__ = ["NearestDTW", "NearestEuclid", "harmonic_mean"]
 
 FRACTIONS = np.linspace(0.05, 1.0, 20)
@@ -106,7 +108,12 @@ class NearestDTW(_Nearest):
     """1-NN multivariate DTW on the prefix, open end on the training side."""
 
     def _distances(self, prefix: np.ndarray, skip: int | None = None) -> np.ndarray:
-        from dtaidistance import dtw_ndim
+        try:
+            from dtaidistance import dtw_ndim
+        except ImportError as exc:
+            raise ConfigError(
+                "baseline", "dtw", "1-NN DTW needs dtaidistance: pip install 'telesdm[eval]'"
+            ) from exc
 
         q = self._prep(prefix) if prefix.shape[1] == self.mean_.shape[0] else prefix
         out = np.empty(len(self.X_))
