@@ -31,20 +31,28 @@ class DemoWatcher:
         store: The memory store whose file names the "already learnt" list.
     """
 
-    def __init__(self, directory: str | os.PathLike[str] | None, store: MemoryStore) -> None:
+    def __init__(
+        self,
+        directory: str | os.PathLike[str] | None,
+        store: MemoryStore,
+        modalities: tuple[str, ...] = ("joints",),
+    ) -> None:
         if directory is None:
             from telesdm.client.dataset import default_demo_dir
 
             directory = default_demo_dir()
         self.directory = Path(directory).expanduser()
+        self.modalities = modalities
         self.seen_file = store.path.with_name(store.path.name + ".demos.json")
         try:
             self.seen: set[str] = set(json.loads(self.seen_file.read_text()))
         except (OSError, ValueError):
             self.seen = set()
+        self._pending: list[str] = []
 
     def poll(self) -> list[tuple[np.ndarray, str]]:
-        """``(features, task)`` of each demonstration not returned before (joints only)."""
+        """``(features, task)`` of each demonstration not returned before, with the columns of
+        ``modalities`` (the service's input); call :meth:`mark_seen` once they are learnt."""
         index = self.directory / "index.json"
         if not index.exists():
             return []
@@ -62,8 +70,13 @@ class DemoWatcher:
         out = []
         for traj, entry in zip(load_dataset(self.directory), entries, strict=False):
             if entry.get("file") in new and len(traj.q) >= 2 and traj.task:
-                out.append((arm_features(traj), str(traj.task)))
-        self.seen.update(new)
+                out.append((arm_features(traj, self.modalities), str(traj.task)))
+        self._pending = new
+        return out
+
+    def mark_seen(self) -> None:
+        """Remember the demonstrations of the last :meth:`poll` as learnt (and saved)."""
+        self.seen.update(getattr(self, "_pending", []))
+        self._pending = []
         self.seen_file.parent.mkdir(parents=True, exist_ok=True)
         self.seen_file.write_text(json.dumps(sorted(self.seen)))
-        return out

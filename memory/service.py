@@ -212,7 +212,7 @@ class IntentService:
             self.scene = None
         self._reset_tracker()
         self.link.on_state(self._on_state)
-        self._watcher = DemoWatcher(self.cfg.demos, self.store)
+        self._watcher = DemoWatcher(self.cfg.demos, self.store, self.cfg.modalities)
         for target, name in ((self._publish_loop, "intent-pub"), (self._demo_loop, "intent-demos")):
             t = threading.Thread(target=target, name=name, daemon=True)
             t.start()
@@ -561,6 +561,7 @@ class IntentService:
                         for x, task in new:
                             self.clf.learn(x, task)
                     self._save()
+                    self._watcher.mark_seen()  # only once learnt and saved
                     log.info("learnt %d taught demonstration(s)", len(new))
             except Exception:
                 log.exception("learning demonstrations failed")

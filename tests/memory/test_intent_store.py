@@ -102,6 +102,8 @@ def test_taught_demonstrations_are_learnt_once(tmp_path, fitted) -> None:
     new = watcher.poll()
     assert [task for _, task in new] == ["task_0", "new_task"]
     np.testing.assert_allclose(new[0][0], Xt[0])
+    assert len(DemoWatcher(demos, store).poll()) == 2, "not learnt yet: a restart sees them again"
+    watcher.mark_seen()
     assert watcher.poll() == []
     assert DemoWatcher(demos, store).poll() == []  # remembered across restarts
     for x, task in new:
