@@ -273,7 +273,7 @@ class MultiSDMClassifier:
         """Per-keyframe records of every training trajectory tracked by a classifier that did
         not learn it (its fold; leave one group out with two or more groups); ``None`` when
         there are too few trajectories to cross-validate."""
-        counts = {c: labels.count(c) for c in set(labels)}
+        counts = {c: labels.count(c) for c in sorted(set(labels))}  # set order varies by process
         k = min(self.cv_folds, min(counts.values()))
         names = sorted({str(g) for g in groups}) if groups is not None else []
         if len(names) >= 2:  # leave one group out
