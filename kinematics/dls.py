@@ -71,14 +71,7 @@ class DampedLeastSquaresIK(IKSolver):
     def __init__(self, model: RobotModel, config: DLSConfig | None = None, seed: int = 0) -> None:
         super().__init__(model, seed=seed)
         self.config = config or DLSConfig()
-        cfg = self.config
-        self.pos_tol_m = cfg.pos_tol_m
-        self.rot_tol_rad = cfg.rot_tol_rad
-        self.n_restarts = cfg.n_restarts
-        self.max_iters = cfg.max_iters
-        self.track_max_iters = cfg.track_max_iters
-        self.max_time_ms = cfg.max_time_ms
-        self.track_extrapolate = cfg.track_extrapolate
+        self._use_settings(self.config)
 
     def _attempt(
         self, q0: np.ndarray, pos: np.ndarray, rot: np.ndarray, use_rot: bool, max_iters: int

@@ -123,13 +123,7 @@ class GradientDescentIK(IKSolver):
         super().__init__(model, seed=seed)
         self.config = config or GDConfig()
         cfg = self.config
-        self.pos_tol_m = cfg.pos_tol_m
-        self.rot_tol_rad = cfg.rot_tol_rad
-        self.n_restarts = cfg.n_restarts
-        self.max_iters = cfg.max_iters
-        self.track_max_iters = cfg.track_max_iters
-        self.max_time_ms = cfg.max_time_ms
-        self.track_extrapolate = cfg.track_extrapolate
+        self._use_settings(cfg)
         self._noise_pool = np.empty((0, model.n_joints))  # (rows, n) rad, see _noise
         self._noise_used = 0
         self._precond = (

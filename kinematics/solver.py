@@ -19,6 +19,7 @@ from __future__ import annotations
 import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -82,6 +83,21 @@ class IKSolver(ABC):
         self._q_prev: np.ndarray | None = None
         self.track_extrapolate = True
         self._no_rot = np.eye(3)
+
+    _SHARED_SETTINGS = (
+        "pos_tol_m",
+        "rot_tol_rad",
+        "n_restarts",
+        "max_iters",
+        "track_max_iters",
+        "max_time_ms",
+        "track_extrapolate",
+    )
+
+    def _use_settings(self, cfg: Any) -> None:
+        """Take the settings every solver has (:attr:`_SHARED_SETTINGS`) from its config."""
+        for name in self._SHARED_SETTINGS:
+            setattr(self, name, getattr(cfg, name))
 
     def solve(
         self,
