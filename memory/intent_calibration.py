@@ -252,18 +252,9 @@ def fit_calibration(
     ]
     pooled = np.concatenate(values) if values else np.empty(0)
     xi = 3.0 * float(np.quantile(pooled, 0.95)) if pooled.size else math.inf
-    return Calibration(
-        beta=float(beta),
-        beta_motion=float(beta_m),
-        beta_nearest=float(beta_n),
-        eps=eps,
-        eps_motion=eps_m,
-        eps_nearest=eps_n,
-        error_ref=error_ref,
-        motion_ref=motion_ref,
+    return replace(
+        cal,
         commit_threshold=threshold,
-        commit_error_max=err_max,
-        commit_nearest_max=near_max,
         novelty_threshold=xi,
         cv_brier=brier,
         cv_log_loss=float(best[0]),
