@@ -240,16 +240,16 @@ class RobotServer:
     # -- Zenoh callbacks (Zenoh threads) -----------------------------------------------------
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
-        parts = str(sample.key_expr).split("/")
-        if len(parts) < 5:
+        prefix = f"{self.keys.base}/alive/"  # the token is <prefix><role>/<id>
+        role, _, ident = str(sample.key_expr).removeprefix(prefix).partition("/")
+        if not ident:
             return
-        ident = parts[-1]
         if sample.kind == zenoh.SampleKind.DELETE:
-            if self.leases.client_gone(ident):
+            if self.leases.client_gone(ident, role):
                 log.warning("lease holder %s vanished: lease revoked", ident)
                 self._wake.set()
         else:
-            self.leases.client_alive(ident)
+            self.leases.client_alive(ident, role)
 
     def _on_command(self, sample: zenoh.Sample) -> None:
         # The command tick runs right here, on the Zenoh thread, under the simulation lock:

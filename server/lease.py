@@ -1,13 +1,16 @@
 """The control lease: one controller at a time, any number of observers.
 
 A client acquires the lease through the ``lease`` queryable, renews it before it expires and
-releases it when done. The lease also ends when it expires unrenewed, or at once when the
-holder's liveliness token vanishes (its process died or lost the network). Only the holder's
-commands are executed. Pure logic with an injectable clock, so it is tested without a bus.
+releases it when done. The lease also ends when it expires unrenewed, or at once when the last
+liveliness token of the holder vanishes (its process died or lost the network). Presence is
+kept per token, ``alive/<role>/<id>``: a process that declares tokens under several roles with
+one id (the intention service is both ``client`` and ``intent``) keeps its lease until all of
+them are gone. Only the holder's commands are executed. Pure logic with an injectable clock,
+so it is tested without a bus.
 
 Example:
     >>> leases = LeaseManager(clock_ns=lambda: 0)
-    >>> leases.client_alive("op-1")
+    >>> leases.client_alive("op-1", "client")
     >>> leases.handle("op-1", "acquire", 2000, "teleop").granted
     True
     >>> leases.handle("op-2", "acquire", 2000, "teleop").reason
@@ -66,7 +69,7 @@ class LeaseManager:
         self._clock = clock_ns
         self.require_alive = require_alive
         self._lock = threading.Lock()
-        self._alive: set[str] = set()
+        self._alive: dict[str, set[str]] = {}  # client id -> roles of its live tokens
         self._new_token = token_factory
         self.holder = ""
         self.role = ""
@@ -77,19 +80,30 @@ class LeaseManager:
 
     # -- presence ----------------------------------------------------------------------------
 
-    def client_alive(self, client: str) -> None:
-        """A liveliness token of ``client`` appeared."""
+    def client_alive(self, client: str, role: str = "") -> None:
+        """The liveliness token ``alive/<role>/<client>`` appeared."""
         with self._lock:
-            self._alive.add(client)
+            self._alive.setdefault(client, set()).add(role)
 
-    def client_gone(self, client: str) -> bool:
-        """``client``'s liveliness token vanished; revoke its lease. Returns True if revoked."""
+    def client_gone(self, client: str, role: str = "") -> bool:
+        """The token ``alive/<role>/<client>`` vanished. When it was the client's last token,
+        its lease (if it holds one) is revoked at once. Returns True if revoked."""
         with self._lock:
-            self._alive.discard(client)
+            roles = self._alive.get(client)
+            if roles is not None:
+                roles.discard(role)
+                if roles:
+                    return False  # another token of this client is still there
+                del self._alive[client]
             if client and client == self.holder:
                 self._clear()
                 return True
             return False
+
+    def presence(self, client: str) -> frozenset[str]:
+        """The roles under which ``client`` has a live token (empty: not present)."""
+        with self._lock:
+            return frozenset(self._alive.get(client, ()))
 
     # -- requests ----------------------------------------------------------------------------
 

@@ -69,6 +69,24 @@ def test_release_and_epoch(leases: LeaseManager) -> None:
     assert leases.holder == "" and leases.epoch == e0 + 2
 
 
+def test_presence_is_kept_per_token(clock: Clock) -> None:
+    """A holder with tokens under two roles (the intention service: ``client`` and ``intent``)
+    keeps its lease until the last one is gone; then loses it at once."""
+    m = LeaseManager(clock_ns=clock)
+    m.client_alive("svc", "client")
+    m.client_alive("svc", "intent")
+    m.client_alive("svc", "intent")  # a repeated appearance is one token
+    assert m.handle("svc", "acquire", 5000, "assist").granted
+    assert m.presence("svc") == {"client", "intent"}
+    assert not m.client_gone("svc", "intent")
+    assert m.holder == "svc" and m.presence("svc") == {"client"}
+    assert not m.client_gone("svc", "viewer"), "a token it never had changes nothing"
+    assert m.holder == "svc"
+    assert m.client_gone("svc", "client")
+    assert m.holder == "" and not m.presence("svc")
+    assert m.handle("svc", "acquire", 1000, "assist").reason == "not_alive"
+
+
 def test_vanished_holder_loses_lease_at_once(leases: LeaseManager) -> None:
     leases.handle("a", "acquire", 5000, "teleop")
     assert not leases.client_gone("b")
