@@ -254,16 +254,21 @@ class RobotServer:
     def _on_command(self, sample: zenoh.Sample) -> None:
         # The command tick runs right here, on the Zenoh thread, under the simulation lock:
         # no hand-over to the loop thread between a command and the state reflecting it.
+        # Admission and application happen under the lease's lock too: a lease that is
+        # revoked, released or expires cannot end between the check and the arm's motion.
         try:
-            verdict = self.filter.check(sample.payload.to_bytes())
-            if verdict.command is None:
+            cmd = self.filter.decode(sample.payload.to_bytes())
+            if not isinstance(cmd, JointCommand):
                 return
             with self._sim_lock:
                 if self._stop.is_set():
                     return
                 now = time.perf_counter()
-                self._supervise(now, watchdog=False)
-                self._apply(verdict.command, now)
+                with self.leases.lock:
+                    self._supervise(now, watchdog=False)
+                    if not self.filter.admit(cmd).accepted:
+                        return
+                    self._apply(cmd, now)
                 if self.cfg.lockstep:
                     self.sim.step(self.cfg.steps_per_period)
                     self._publish()

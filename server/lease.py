@@ -68,7 +68,7 @@ class LeaseManager:
         self.max_ms = max_ms
         self._clock = clock_ns
         self.require_alive = require_alive
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()
         self._alive: dict[str, set[str]] = {}  # client id -> roles of its live tokens
         self._new_token = token_factory
         self.holder = ""
@@ -77,6 +77,17 @@ class LeaseManager:
         self._token = ""
         self.epoch = 0
         """Incremented on every change of holder (a new holder starts a new sequence)."""
+
+    @property
+    def lock(self) -> threading.RLock:
+        """The lock every change of the lease takes (grant, release, expiry, revocation).
+
+        Hold it around a holder check *and* what the check allows (applying a command), so
+        that no lease ends in between: once a revocation has returned, no command admitted
+        under the revoked lease can still act. Re-entrant, so the methods below can be called
+        while it is held.
+        """
+        return self._lock
 
     # -- presence ----------------------------------------------------------------------------
 

@@ -13,6 +13,11 @@ The checks, in order (the first that fails names the rejection reason):
 An accepted target is clamped into the joint limits (counted as ``clamped``, not a rejection);
 the simulation then approaches it under the joint velocity limits. Rejected commands never
 reach the arm. :class:`Counters` counts accepted commands and rejections by reason.
+
+Checking and applying are one step: :meth:`CommandFilter.decode` runs without locks, and the
+caller holds :attr:`LeaseManager.lock <telesdm.server.lease.LeaseManager.lock>` around
+:meth:`CommandFilter.admit` and the application of the admitted command, so a lease that is
+revoked, released or expires cannot end between the check and the arm's motion.
 """
 
 from __future__ import annotations
@@ -81,13 +86,30 @@ class CommandFilter:
         self._epoch = -1
 
     def check(self, payload: bytes) -> Verdict:
-        """Decode and validate one command payload; counts the outcome."""
+        """Decode and admit one command payload (both steps below); counts the outcome."""
+        cmd = self.decode(payload)
+        if isinstance(cmd, Verdict):
+            return cmd
+        with self.leases.lock:
+            return self.admit(cmd)
+
+    def decode(self, payload: bytes) -> JointCommand | Verdict:
+        """The command in ``payload``, or the rejection (counted) if it does not decode or
+        names another robot. Needs no lock."""
         try:
             cmd = decode(payload, JointCommand)
         except ProtocolError as exc:
             return self._reject(exc.reason)
         if cmd.robot != self.robot:
             return self._reject("wrong_robot")
+        return cmd
+
+    def admit(self, cmd: JointCommand) -> Verdict:
+        """Check a decoded command against the lease, its order and its age; counts the outcome.
+
+        Call it while holding ``leases.lock`` and apply an accepted command before releasing
+        it: the verdict is only valid as long as the lease cannot change.
+        """
         with self._lock:
             if not self.leases.is_holder(cmd.client, cmd.token):
                 return self._reject("no_lease")
