@@ -11,9 +11,12 @@ and publishes an :class:`~telesdm.server.protocol.IntentEstimate` at ``publish_h
 ``?history=N``, the last N. When the tracker is decided it offers to complete (``offer``);
 an :class:`~telesdm.server.protocol.AssistRequest` ``accept`` on ``Keys.assist`` makes it take
 the lease (``role="assist"``) and stream the SDM's completion, smooth and velocity-limited, one
-target per control period; it hands control back when the operator's own commanded target moves more than
-``takeover_rad`` from where it was at acceptance, on ``cancel``, or at the end, and reports on
-``Keys.assist_status`` whether the task's object was touched from its required side.
+target per control period; it hands control back on ``cancel`` (the operator's
+:class:`~telesdm.client.teleop.TeleopLoop` sends it when the stylus moves more than its
+``takeover_m``, then takes the lease back), when the lease is lost, or at the end, and reports
+on ``Keys.assist_status`` whether the task's object was touched from its required side.
+Joint commands other peers publish meanwhile are not the service's business: the server refuses
+them (they lack the lease token) and they do not end the completion.
 
 The memory lives in ``memory`` (a :class:`~telesdm.memory.intent_store.MemoryStore`: a
 corrupt file is refused and the last good copy used). Without one it is trained from the
@@ -47,7 +50,6 @@ from telesdm.server.protocol import (
     AssistReply,
     AssistRequest,
     IntentEstimate,
-    JointCommand,
     Keys,
     ProtocolError,
     decode,
@@ -84,9 +86,6 @@ class IntentConfig:
     history: int = field(default=600, metadata={"help": "estimates kept for history queries"})
     speed_scale: float = field(
         default=0.3, metadata={"help": "completion speed as a share of the joint speed limits"}
-    )
-    takeover_rad: float = field(
-        default=0.08, metadata={"help": "operator target motion that takes control back"}
     )
     home_rad: float = field(
         default=0.05, metadata={"help": "distance to home that starts a new trajectory"}
@@ -155,9 +154,6 @@ class IntentService:
         self._left_home = False
         self._assist: AssistRun | None = None
         self._assist_task = ""
-        self._assist_state = "idle"
-        self._op_cmd: np.ndarray | None = None
-        self._op_cmd_at_accept: np.ndarray | None = None
         self._touched_ok = False
         self._cancel = ""
         self._busy = False
@@ -199,7 +195,6 @@ class IntentService:
             self._status_pub,
             s.declare_queryable(self.keys.intent_query, self._on_query),
             s.declare_queryable(self.keys.assist, self._on_assist),
-            s.declare_subscriber(self.keys.command, self._on_command),
             s.liveliness().declare_token(self.keys.alive("intent", self.link.client_id)),
         ]
         self._q_home: np.ndarray | None = None
@@ -369,20 +364,12 @@ class IntentService:
 
     # ---------------------------------------------------------------------------- assisting
 
-    def _on_command(self, sample: zenoh.Sample) -> None:
-        try:
-            cmd = decode(sample.payload.to_bytes(), JointCommand)
-        except ProtocolError:
-            return
-        if cmd.client != (self.link.client_id if self.link else ""):
-            self._op_cmd = np.asarray(cmd.q, dtype=float)
-
-    def _status(
+    def _reply(
         self, state: str, task: str = "", success: bool = False, detail: str = ""
     ) -> AssistReply:
-        self._assist_state = state
+        """An answer to a request that changes nothing (not published)."""
         self._seq += 1
-        rep = AssistReply(
+        return AssistReply(
             robot=self.cfg.bus.robot,
             seq=self._seq,
             stamp_ns=now_ns(),
@@ -391,6 +378,12 @@ class IntentService:
             success=success,
             detail=detail,
         )
+
+    def _status(
+        self, state: str, task: str = "", success: bool = False, detail: str = ""
+    ) -> AssistReply:
+        """A change of the completion's state: published on ``Keys.assist_status``."""
+        rep = self._reply(state, task, success, detail)
         try:
             self._status_pub.put(encode(rep))
         except Exception:
@@ -403,10 +396,10 @@ class IntentService:
             req = decode(payload.to_bytes() if payload is not None else b"", AssistRequest)
             rep = self._handle_assist(req)
         except ProtocolError as exc:
-            rep = self._status("failed", detail=f"bad request: {exc.reason}")
+            rep = self._reply("failed", detail=f"bad request: {exc.reason}")
         except Exception as exc:
             log.exception("assist request failed")
-            rep = self._status("failed", detail=str(exc))
+            rep = self._reply("failed", detail=str(exc))
         query.reply(self.keys.assist, encode(rep))
 
     def _handle_assist(self, req: AssistRequest) -> AssistReply:
@@ -414,22 +407,22 @@ class IntentService:
         if req.action == "cancel":
             if self._assisting:
                 self._cancel = "cancelled by " + req.client
-                return self._status("cancelled", self._assist_task, detail=self._cancel)
-            return self._status("idle", detail="nothing to cancel")
+                # Published as ``cancelled`` once the lease is given back (the run's end).
+                return self._reply("cancelled", self._assist_task, detail=self._cancel)
+            return self._reply("idle", detail="nothing to cancel")
         if req.action != "accept":
-            return self._status("failed", detail=f"unknown action {req.action!r}")
+            return self._reply("failed", detail=f"unknown action {req.action!r}")
         with self._lock:  # check and claim at once: two tabs may accept together
             est = self._est
             if self._assisting:
-                return self._status("running", self._assist_task, detail="already running")
+                return self._reply("running", self._assist_task, detail="already running")
             if est is None or not est.decided or est.unknown or self._completed:
-                return self._status("failed", detail="nothing is offered")
+                return self._reply("failed", detail="nothing is offered")
             if req.task and req.task != est.label:
-                return self._status("failed", req.task, detail=f"the offer is {est.label!r}")
+                return self._reply("failed", req.task, detail=f"the offer is {est.label!r}")
             self._assist_task = est.label
             self._touched_ok = False
             self._cancel = ""
-            self._op_cmd_at_accept = None if self._op_cmd is None else self._op_cmd.copy()
             self._busy = True
         runner = threading.Thread(
             target=self._run_assist_safely, args=(est.label,), name="intent-assist", daemon=True
@@ -513,9 +506,6 @@ class IntentService:
             return "service stopping"
         if self._cancel:
             return self._cancel
-        if self._op_cmd is not None and self._op_cmd_at_accept is not None:
-            if float(np.max(np.abs(self._op_cmd - self._op_cmd_at_accept))) > self.cfg.takeover_rad:
-                return "the operator took over"
         if not self.link.holds_lease:
             return "lease lost"
         return None

@@ -7,8 +7,13 @@ from the robot's home pose to IK solutions of the scene's touch points.
 
 from __future__ import annotations
 
+import copy
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import pytest
@@ -25,12 +30,16 @@ from telesdm.server.protocol import (
     AssistReply,
     AssistRequest,
     IntentEstimate,
+    JointCommand,
     Keys,
     decode,
     encode,
     now_ns,
 )
 from telesdm.server.scene import Scene
+
+TASK = "bottom_object"
+OPERATOR = "op-test"
 
 
 def _goals(scene: Scene, model: RobotModel) -> np.ndarray:
@@ -47,118 +56,192 @@ def _goals(scene: Scene, model: RobotModel) -> np.ndarray:
 
 
 @pytest.fixture(scope="module")
-def trained() -> tuple[MultiSDMClassifier, np.ndarray, list[str], np.ndarray]:
+def trained() -> tuple[MultiSDMClassifier, np.ndarray]:
+    """The classifier and the operator's (unseen) trajectory of ``TASK``."""
     scene, model = Scene.load(), RobotModel.pa10()
     goals = _goals(scene, model)
     X, y = make_tasks(8, len(goals), 6, seed=0, goals=goals, home=model.q_home)
     names = scene.task_names
     labels = [names[int(v.split("_")[1])] for v in y]
     clf = MultiSDMClassifier(seed=0).fit(X, labels)
-    return clf, goals, names, model.q_home
+    Xt, _ = make_tasks(1, len(goals), 6, seed=11, goals=goals, home=model.q_home)
+    return clf, Xt[names.index(TASK)]
 
 
-@pytest.mark.parametrize("ending", ["complete", "takeover"])
-def test_service_estimates_offer_and_completes(bus_pair, tmp_path, trained, ending: str) -> None:
-    clf, goals, names, q_home = trained
+@dataclass
+class Rig:
+    """A server, the service and the operator's session and link, with what they published."""
+
+    svc: IntentService
+    session: Any
+    link: RobotLink
+    keys: Keys
+    estimates: list[IntentEstimate] = field(default_factory=list)
+    statuses: list[AssistReply] = field(default_factory=list)
+    service_targets: list[np.ndarray] = field(default_factory=list)
+    ended: threading.Event = field(default_factory=threading.Event)
+
+    def on_status(self, sample: Any) -> None:
+        rep = decode(sample.payload.to_bytes(), AssistReply)
+        self.statuses.append(rep)
+        if rep.state in ("done", "failed", "cancelled"):
+            self.ended.set()
+
+    def on_command(self, sample: Any) -> None:
+        cmd = decode(sample.payload.to_bytes(), JointCommand)
+        if cmd.client == self.svc.link.client_id:
+            self.service_targets.append(np.asarray(cmd.q, dtype=float))
+
+    def final(self, timeout_s: float = 30.0) -> AssistReply:
+        assert self.ended.wait(timeout_s), [s.state for s in self.statuses]
+        return self.statuses[-1]
+
+
+@contextmanager
+def _rig(bus_pair: Any, tmp_path: Any, clf: MultiSDMClassifier, **svc: Any) -> Iterator[Rig]:
     listen, connect = bus_pair
-    keys = Keys(listen.robot)
     # Peers do not route for each other: the operator connects to the server and the service.
     svc_ep = f"tcp/127.0.0.1:{free_port()}"
     svc_bus = connect.with_endpoints(listen=(svc_ep,))
     op_bus = connect.with_endpoints(connect=(*connect.connect, svc_ep))
-    task = "bottom_object"
-    Xt, _ = make_tasks(1, len(goals), 6, seed=11, goals=goals, home=q_home)
-    trigger = Xt[names.index(task)]
     server_cfg = ServerConfig(bus=listen, lockstep=True, rate_hz=50.0, watchdog_ms=1e6)
     svc_cfg = IntentConfig(
-        bus=svc_bus,
-        memory=tmp_path / "memory.tsdm",
-        demos=tmp_path / "demos",
-        publish_hz=20.0,
-        speed_scale=0.3 if ending == "complete" else 0.05,  # a slow completion to interrupt
+        bus=svc_bus, memory=tmp_path / "memory.tsdm", demos=tmp_path / "demos", **svc
     )
-    estimates: list[IntentEstimate] = []
-    statuses: list[AssistReply] = []
-    got_done = threading.Event()
-
-    def on_status(sample) -> None:
-        rep = decode(sample.payload.to_bytes(), AssistReply)
-        statuses.append(rep)
-        if rep.state in ("done", "failed", "cancelled"):
-            got_done.set()
-
+    keys = Keys(listen.robot)
     with (
         RobotServer(server_cfg) as server,
-        IntentService(svc_cfg, classifier=clf) as svc,
-        open_session(op_bus) as op_session,
+        IntentService(svc_cfg, classifier=copy.deepcopy(clf)) as service,  # it learns
+        open_session(op_bus) as session,
+        RobotLink(session, robot=listen.robot, client_id=OPERATOR) as link,
     ):
         server.start()
-        sub = op_session.declare_subscriber(
-            keys.intent, lambda s: estimates.append(decode(s.payload.to_bytes(), IntentEstimate))
-        )
-        status_sub = op_session.declare_subscriber(keys.assist_status, on_status)
-        with RobotLink(op_session, robot=listen.robot, client_id="op-test") as link:
+        rig = Rig(service, session, link, keys)
+        subs = [
+            session.declare_subscriber(
+                keys.intent,
+                lambda s: rig.estimates.append(decode(s.payload.to_bytes(), IntentEstimate)),
+            ),
+            session.declare_subscriber(keys.assist_status, rig.on_status),
+            session.declare_subscriber(keys.command, rig.on_command),
+        ]
+        try:
             assert link.wait_for_server(5.0)
             assert link.acquire(duration_ms=5000).granted
-            # Drive the scripted motion until the service offers the right task.
-            offered_at = None
-            for i, q in enumerate(trigger):
-                link.step(q, timeout_s=2.0)
-                if i % 5 == 0:
-                    time.sleep(0.06)  # let a few estimates (20 Hz) go out
-                    last = estimates[-1] if estimates else None
-                    if last is not None and last.offer and last.label == task:
-                        offered_at = i / len(trigger)
-                        break
-            assert estimates, "no estimate arrived by subscription"
-            assert offered_at is not None and offered_at < 0.9, [
-                (e.label, e.confidence) for e in estimates[-3:]
-            ]
-            e = estimates[-1]
-            assert e.classes == names and abs(float(e.proba.sum()) - 1.0) < 1e-4
-            # Query the current estimate and the history.
-            replies = op_session.get(f"{keys.intent_query}?history=5", timeout=2.0)
-            got = [decode(r.ok.payload.to_bytes(), IntentEstimate) for r in replies if r.ok]
-            assert 1 <= len(got) <= 5 and got[-1].label == task
-            # Accept: the operator's client gives the lease up, the service takes it.
-            link.release()
-            req = AssistRequest(
-                robot=listen.robot,
-                seq=1,
-                stamp_ns=now_ns(),
-                client="op-test",
-                action="accept",
-                task=task,
-            )
-            rep = [
-                decode(r.ok.payload.to_bytes(), AssistReply)
-                for r in op_session.get(keys.assist, payload=encode(req), timeout=3.0)
-                if r.ok
-            ]
-            assert rep and rep[0].state == "running", rep
-            if ending == "takeover":
-                # The operator moves the stylus: its client's (refused) targets move away.
-                for k in range(5):
-                    link.send(trigger[-1] + 0.05 * (k + 1))
-                    time.sleep(0.02)
-                assert got_done.wait(30.0), [s.state for s in statuses]
-                final = statuses[-1]
-                assert final.state == "cancelled" and "took over" in final.detail, final
-                deadline = time.monotonic() + 3.0
-                while svc.link.holds_lease and time.monotonic() < deadline:
-                    time.sleep(0.05)
-                assert not svc.link.holds_lease  # control handed back
-                assert link.acquire(duration_ms=2000).granted  # the operator can take it
-                return
-            assert got_done.wait(30.0), [s.state for s in statuses]
-            final = statuses[-1]
-            assert final.state == "done", final
-            assert final.task == task
-            assert final.success, final.detail
-            st = link.state()
-            assert st is not None
-            assert np.max(np.abs(st.q - trigger[-1])) < 0.2  # ended near the task's goal
-            assert not svc.link.holds_lease  # control handed back
-        sub.undeclare()
-        status_sub.undeclare()
+            yield rig
+        finally:
+            for sub in subs:
+                sub.undeclare()
+
+
+def _drive_until_offered(rig: Rig, trigger: np.ndarray) -> float:
+    """Drive the scripted motion until the service offers ``TASK``; the share driven."""
+    for i, q in enumerate(trigger):
+        rig.link.step(q, timeout_s=2.0)
+        if i % 5 == 0:
+            time.sleep(0.06)  # let a few estimates (20 Hz) go out
+            last = rig.estimates[-1] if rig.estimates else None
+            if last is not None and last.offer and last.label == TASK:
+                return i / len(trigger)
+    raise AssertionError([(e.label, e.confidence) for e in rig.estimates[-3:]])
+
+
+def _accept(rig: Rig) -> AssistReply:
+    """Give the lease up and accept the offer, as the operator's client does."""
+    rig.link.release()
+    req = AssistRequest(
+        robot=rig.keys.robot, seq=1, stamp_ns=now_ns(), client=OPERATOR, action="accept", task=TASK
+    )
+    rep = [
+        decode(r.ok.payload.to_bytes(), AssistReply)
+        for r in rig.session.get(rig.keys.assist, payload=encode(req), timeout=3.0)
+        if r.ok
+    ]
+    assert rep and rep[0].state == "running", rep
+    return rep[0]
+
+
+def test_service_estimates_offer_and_completes(bus_pair, tmp_path, trained) -> None:
+    clf, trigger = trained
+    with _rig(bus_pair, tmp_path, clf, speed_scale=0.3) as rig:
+        offered_at = _drive_until_offered(rig, trigger)
+        assert offered_at < 0.9
+        e = rig.estimates[-1]
+        assert e.classes == list(clf.classes_) and abs(float(e.proba.sum()) - 1.0) < 1e-4
+        # Query the current estimate and the history.
+        replies = rig.session.get(f"{rig.keys.intent_query}?history=5", timeout=2.0)
+        got = [decode(r.ok.payload.to_bytes(), IntentEstimate) for r in replies if r.ok]
+        assert 1 <= len(got) <= 5 and got[-1].label == TASK
+        _accept(rig)
+        final = rig.final()
+        assert final.state == "done", final
+        assert final.task == TASK
+        assert final.success, final.detail
+        st = rig.link.state()
+        assert st is not None
+        assert np.max(np.abs(st.q - trigger[-1])) < 0.2  # ended near the task's goal
+        assert not rig.svc.link.holds_lease  # control handed back
     assert (tmp_path / "memory.tsdm").exists()  # the confirmed trajectory was learnt and saved
+
+
+def test_a_third_peers_commands_do_not_end_a_completion(bus_pair, tmp_path, trained) -> None:
+    """Only the lease holder commands the arm; a peer publishing targets meanwhile (another
+    client, a stale script) is refused by the server and does not stop the completion."""
+    clf, trigger = trained
+    with (
+        _rig(bus_pair, tmp_path, clf, speed_scale=0.3) as rig,
+        RobotLink(rig.session, robot=rig.keys.robot, client_id="peer-x") as peer,
+    ):
+        _drive_until_offered(rig, trigger)
+        _accept(rig)
+        while not rig.service_targets and not rig.ended.is_set():
+            time.sleep(0.01)
+        for k in range(10):  # far from the completion's path (0.05..0.5 rad away)
+            peer.send(trigger[-1] + 0.05 * (k + 1))
+            time.sleep(0.02)
+        final = rig.final()
+        st = rig.link.state()
+        assert final.state == "done" and final.success, final
+        assert st is not None and np.max(np.abs(st.q - trigger[-1])) < 0.2
+
+
+def test_moving_the_stylus_takes_control_back(bus_pair, tmp_path, trained) -> None:
+    """The operator's teleop loop cancels the completion when its stylus moves more than
+    ``takeover_m`` and takes the lease back; the service reports ``cancelled``."""
+    from telesdm.client.devices.browser import BrowserStylus, browser_mapping_config
+    from telesdm.client.teleop import TeleopConfig, TeleopLoop
+    from telesdm.kinematics import StylusMapping
+
+    clf, trigger = trained
+    with _rig(bus_pair, tmp_path, clf, speed_scale=0.05) as rig:  # a slow completion
+        _drive_until_offered(rig, trigger)
+        stylus = BrowserStylus()
+        loop = TeleopLoop(
+            rig.link,
+            stylus,
+            config=TeleopConfig(acquire_on_start=False),
+            mapping_factory=lambda: StylusMapping(browser_mapping_config()),
+        )
+        _accept(rig)
+        loop.begin()
+        try:
+            st = rig.link.state()
+            assert st is not None
+            tool, quat = np.asarray(st.tool_pos, float), np.asarray(st.tool_quat, float)
+            stylus.set_pose(tool, quat)
+            for _ in range(10):  # a still stylus watches
+                loop.tick()
+                time.sleep(0.01)
+            assert rig.svc.link.holds_lease and not rig.link.holds_lease
+            stylus.set_pose(tool + np.array([0.0, 0.0, 2 * loop.config.takeover_m]), quat)
+            deadline = time.monotonic() + 5.0
+            while not rig.link.holds_lease and time.monotonic() < deadline:
+                loop.tick()
+                time.sleep(0.01)
+            assert rig.link.holds_lease, "the operator did not get the lease back"
+            final = rig.final(5.0)
+            assert final.state == "cancelled" and OPERATOR in final.detail, final
+            assert loop.stats.counters["takeovers"] == 1
+            assert not rig.svc.link.holds_lease  # control handed back
+        finally:
+            loop.stop()
