@@ -70,7 +70,12 @@ def _default_memory() -> Path:
 
 @dataclass(frozen=True, kw_only=True)
 class IntentConfig:
-    """Settings of the intention service."""
+    """Settings of the intention service.
+
+    There is no takeover threshold here: the one threshold is the operator's teleop loop's
+    :attr:`~telesdm.client.teleop.TeleopConfig.takeover_m` (metres of stylus motion), which
+    cancels the completion and takes the lease back.
+    """
 
     bus: BusConfig = field(default_factory=BusConfig)
     memory: Path | None = field(
