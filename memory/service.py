@@ -95,6 +95,13 @@ class IntentConfig:
     home_rad: float = field(
         default=0.05, metadata={"help": "distance to home that starts a new trajectory"}
     )
+    lease_ms: int = field(
+        default=2000,
+        metadata={
+            "help": "control lease asked for while completing, ms (renewed every quarter of it;"
+            " the server may shorten it): how long the arm stays claimed if the service dies"
+        },
+    )
     lease_wait_s: float = field(
         default=3.0, metadata={"help": "how long an accepted completion waits for the lease"}
     )
@@ -115,6 +122,8 @@ class IntentConfig:
     def __post_init__(self) -> None:
         if not self.publish_hz > 0:
             raise ConfigError("publish_hz", self.publish_hz, "must be > 0")
+        if not self.lease_ms > 0:
+            raise ConfigError("lease_ms", self.lease_ms, "must be > 0")
         if not 0 < self.speed_scale <= 1:
             raise ConfigError("speed_scale", self.speed_scale, "must be in (0, 1]")
         if (
@@ -456,10 +465,10 @@ class IntentService:
         """Take the lease (the operator's client gives it up on accept), plan, stream, report."""
         assert self.clf is not None
         deadline = time.monotonic() + self.cfg.lease_wait_s
-        rep = self.link.acquire(duration_ms=2000)
+        rep = self.link.acquire(duration_ms=self.cfg.lease_ms)
         while not rep.granted and time.monotonic() < deadline and not self._stop.is_set():
             time.sleep(0.05)
-            rep = self.link.acquire(duration_ms=2000)
+            rep = self.link.acquire(duration_ms=self.cfg.lease_ms)
         if not rep.granted:
             self._busy = False
             self._status("failed", task, detail=f"lease refused: {rep.reason} {rep.holder}")

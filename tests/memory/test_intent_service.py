@@ -72,6 +72,7 @@ def trained() -> tuple[MultiSDMClassifier, np.ndarray]:
 class Rig:
     """A server, the service and the operator's session and link, with what they published."""
 
+    server: RobotServer
     svc: IntentService
     session: Any
     link: RobotLink
@@ -116,7 +117,7 @@ def _rig(bus_pair: Any, tmp_path: Any, clf: MultiSDMClassifier, **svc: Any) -> I
         RobotLink(session, robot=listen.robot, client_id=OPERATOR) as link,
     ):
         server.start()
-        rig = Rig(service, session, link, keys)
+        rig = Rig(server, service, session, link, keys)
         subs = [
             session.declare_subscriber(
                 keys.intent,
@@ -188,14 +189,18 @@ def test_a_third_peers_commands_do_not_end_a_completion(bus_pair, tmp_path, trai
     """Only the lease holder commands the arm; a peer publishing targets meanwhile (another
     client, a stale script) is refused by the server and does not stop the completion."""
     clf, trigger = trained
+    lease_ms = 700  # not the default 2000: the service asks for what it is configured to
     with (
-        _rig(bus_pair, tmp_path, clf, speed_scale=0.3) as rig,
+        _rig(bus_pair, tmp_path, clf, speed_scale=0.3, lease_ms=lease_ms) as rig,
         RobotLink(rig.session, robot=rig.keys.robot, client_id="peer-x") as peer,
     ):
         _drive_until_offered(rig, trigger)
         _accept(rig)
         while not rig.service_targets and not rig.ended.is_set():
             time.sleep(0.01)
+        leases = rig.server.leases
+        assert leases.holder == rig.svc.link.client_id
+        assert 0 < leases.expires_ns - time.monotonic_ns() <= lease_ms * 1_000_000
         for k in range(10):  # far from the completion's path (0.05..0.5 rad away)
             peer.send(trigger[-1] + 0.05 * (k + 1))
             time.sleep(0.02)
