@@ -35,7 +35,11 @@ class ServerConfig:
     )
     lease_max_ms: int = field(default=10_000, metadata={"help": "longest lease granted"})
     max_command_age_ms: float = field(
-        default=500.0, metadata={"help": "reject older commands (0: no check)"}
+        default=500.0,
+        metadata={
+            "help": "reject commands arriving this much later than the holder's fastest "
+            "(its clock offset cancels; 0: no check)"
+        },
     )
     scene: Path | None = field(default=None, metadata={"help": "scene TOML (default: thesis)"})
     urdf: Path | None = field(default=None, metadata={"help": "robot URDF (default: PA10-6C)"})

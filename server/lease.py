@@ -8,6 +8,13 @@ one id (the intention service is both ``client`` and ``intent``) keeps its lease
 them are gone. Only the holder's commands are executed. Pure logic with an injectable clock,
 so it is tested without a bus.
 
+Clocks. Expiry uses only the server's monotonic clock; a reply's ``expires_ns`` is put on the
+wire as the server's wall clock plus the time left, so a client reads the time left as
+``expires_ns - stamp_ns`` of the reply and never compares two machines' clocks. The manager
+also keeps the holder's :class:`~telesdm.server.clock.DelayFloor` (its clock offset plus the
+latency floor, from the stamps of its lease requests and commands), which the command filter
+asks for each command's lateness.
+
 Example:
     >>> leases = LeaseManager(clock_ns=lambda: 0)
     >>> leases.client_alive("op-1", "client")
@@ -21,9 +28,11 @@ from __future__ import annotations
 
 import secrets
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from telesdm.server.clock import DelayFloor
 from telesdm.server.health import Counters
 from telesdm.server.protocol import LeaseReply, LeaseRequest, ProtocolError, decode, now_ns
 
@@ -40,8 +49,11 @@ class LeaseDecision:
     granted: bool
     holder: str
     expires_ns: int
+    """When the holder's lease ends, on the manager's clock (0: no holder)."""
     reason: str = ""
     token: str = ""
+    remaining_ns: int = 0
+    """Time left of the holder's lease when decided, ns."""
 
 
 class LeaseManager:
@@ -50,7 +62,8 @@ class LeaseManager:
     Args:
         min_ms: Shortest lease granted (shorter requests are lengthened).
         max_ms: Longest lease granted (longer requests are shortened).
-        clock_ns: Time source in nanoseconds (default: wall clock, as on the wire).
+        clock_ns: Time source in nanoseconds (default: the monotonic clock; lease expiry and
+            the receive times of stamps use it, never a clock of another machine).
         require_alive: Grant only to clients whose liveliness token the server has seen.
         token_factory: Makes the secret of each new lease (default: 128 random bits).
     """
@@ -60,7 +73,7 @@ class LeaseManager:
         *,
         min_ms: int = 100,
         max_ms: int = 10_000,
-        clock_ns: Callable[[], int] = now_ns,
+        clock_ns: Callable[[], int] = time.monotonic_ns,
         require_alive: bool = True,
         token_factory: Callable[[], str] = lambda: secrets.token_hex(16),
     ) -> None:
@@ -75,6 +88,7 @@ class LeaseManager:
         self.role = ""
         self.expires_ns = 0
         self._token = ""
+        self._stamps = DelayFloor()  # the holder's clock, from its stamps
         self.epoch = 0
         """Incremented on every change of holder (a new holder starts a new sequence)."""
 
@@ -119,12 +133,21 @@ class LeaseManager:
     # -- requests ----------------------------------------------------------------------------
 
     def handle(
-        self, client: str, action: str, duration_ms: int, role: str, token: str = ""
+        self,
+        client: str,
+        action: str,
+        duration_ms: int,
+        role: str,
+        token: str = "",
+        *,
+        stamp_ns: int | None = None,
     ) -> LeaseDecision:
         """Apply one request; never raises for a bad request, it is refused with a reason.
 
         A grant to a new holder comes with a fresh token; ``renew``, ``release`` and a repeated
-        ``acquire`` by the holder must present it (the holder's id alone is public).
+        ``acquire`` by the holder must present it (the holder's id alone is public). The
+        ``stamp_ns`` of a granted request (sender's clock) feeds the holder's delay floor, so
+        the first command of a lease is already judged against it.
         """
         with self._lock:
             now = self._clock()
@@ -154,11 +177,16 @@ class LeaseManager:
             if not holds:
                 self.epoch += 1
                 self._token = self._new_token()
-            length_ms = min(max(int(duration_ms), self.min_ms), self.max_ms)
+                self._stamps.reset()
+            length_ns = min(max(int(duration_ms), self.min_ms), self.max_ms) * 1_000_000
             self.holder = client
             self.role = role
-            self.expires_ns = now + length_ms * 1_000_000
-            return LeaseDecision(True, client, self.expires_ns, token=self._token)
+            self.expires_ns = now + length_ns
+            if stamp_ns is not None:
+                self._stamps.lateness_ns(now, stamp_ns)
+            return LeaseDecision(
+                True, client, self.expires_ns, token=self._token, remaining_ns=length_ns
+            )
 
     def check(self) -> str:
         """Expire the lease if its time is up; returns the holder now (``""``: none)."""
@@ -174,6 +202,14 @@ class LeaseManager:
                 return False
             return secrets.compare_digest(token, self._token)
 
+    def lateness_ns(self, stamp_ns: int) -> int:
+        """How much later than the holder's fastest message one stamped ``stamp_ns`` (holder's
+        clock) arrives now, ns; the holder's clock offset cancels out. Feeds the floor. Call
+        it only for a message of the holder (checked with :meth:`is_holder` under :attr:`lock`).
+        """
+        with self._lock:
+            return self._stamps.lateness_ns(self._clock(), stamp_ns)
+
     # -- internals ---------------------------------------------------------------------------
 
     def _expire(self, now: int) -> None:
@@ -187,9 +223,11 @@ class LeaseManager:
         self.role = ""
         self.expires_ns = 0
         self._token = ""
+        self._stamps.reset()
 
     def _refuse(self, reason: str) -> LeaseDecision:
-        return LeaseDecision(False, self.holder, self.expires_ns, reason)
+        remaining = max(self.expires_ns - self._clock(), 0) if self.holder else 0
+        return LeaseDecision(False, self.holder, self.expires_ns, reason, remaining_ns=remaining)
 
 
 def answer_lease_request(
@@ -213,16 +251,19 @@ def answer_lease_request(
     if req.robot != robot:
         d = LeaseDecision(False, leases.holder, 0, "wrong_robot")
     else:
-        d = leases.handle(req.client, req.action, req.duration_ms, req.role, req.token)
+        d = leases.handle(
+            req.client, req.action, req.duration_ms, req.role, req.token, stamp_ns=req.stamp_ns
+        )
     if not d.granted and d.reason != "released":
         counters.add(f"lease_rejected/{d.reason}")
+    stamp = now_ns()
     return LeaseReply(
         robot=robot,
         seq=req.seq,
-        stamp_ns=now_ns(),
+        stamp_ns=stamp,
         granted=d.granted,
         holder=d.holder,
-        expires_ns=d.expires_ns,
+        expires_ns=stamp + d.remaining_ns if d.expires_ns else 0,  # wall clock + time left
         reason=d.reason,
         token=d.token,
     )

@@ -5,6 +5,12 @@ A link declares the liveliness token ``telesdm/<robot>/alive/client/<id>``, keep
 controller -- acquires the control lease, renews it in the background while it is held, and
 sends joint commands with increasing sequence numbers and fresh stamps.
 
+Clocks. Stamps are Unix nanoseconds from the wall clock read once, when the link is made, and
+advanced by the monotonic clock after that: a step of this machine's clock during the link's
+life (an NTP correction) does not make its commands look stale to the server, which judges
+them only relative to this link's own earlier messages (``docs/protocol.md``). The lease's
+expiry is kept on the monotonic clock too, from the time left that the server replies.
+
 If the server restarts, the session reconnects by itself (Zenoh retries its ``connect``
 endpoints); a link that wanted the lease re-acquires it as soon as the new server answers and
 resumes: :meth:`send` keeps numbering upwards.
@@ -96,8 +102,9 @@ class RobotLink:
         self._want_lease = False
         self._holds = False
         self._lease_token = ""
-        self._expires_ns = 0
+        self._expires_mono_ns = 0  # when the lease held runs out, on time.monotonic_ns
         self._duration_ms = 2000
+        self._wall0_ns, self._mono0_ns = now_ns(), time.monotonic_ns()
         self._closed = threading.Event()
         self._renewer: threading.Thread | None = None
         self.decode_errors = 0
@@ -261,12 +268,20 @@ class RobotLink:
 
     # -- lease -------------------------------------------------------------------------------
 
-    def _lease_request(self, action: str, duration_ms: int, timeout_s: float) -> LeaseReply:
+    def stamp_ns(self) -> int:
+        """The stamp for a message sent now: Unix ns that never step (see the module doc)."""
+        return self._wall0_ns + time.monotonic_ns() - self._mono0_ns
+
+    def _lease_request(
+        self, action: str, duration_ms: int, timeout_s: float
+    ) -> tuple[LeaseReply, int]:
+        """The reply, and when the lease it grants runs out on this link's monotonic clock."""
         self._lease_seq += 1
+        sent_mono_ns = time.monotonic_ns()
         req = LeaseRequest(
             robot=self.robot,
             seq=self._lease_seq,
-            stamp_ns=now_ns(),
+            stamp_ns=self.stamp_ns(),
             client=self.client_id,
             action=action,
             duration_ms=duration_ms,
@@ -275,10 +290,14 @@ class RobotLink:
         )
         raw = self._query(self.keys.lease, encode(req), timeout_s)
         if raw is None:
-            return LeaseReply(
+            no_server = LeaseReply(
                 robot=self.robot, seq=0, stamp_ns=now_ns(), granted=False, reason="no_server"
             )
-        return decode(raw, LeaseReply)
+            return no_server, 0
+        rep = decode(raw, LeaseReply)
+        # The server's time left counts from its decision; counted here from the request (a
+        # little earlier), the lease ends a little early on this side, never late.
+        return rep, sent_mono_ns + max(rep.expires_ns - rep.stamp_ns, 0)
 
     def acquire(self, duration_ms: int = 2000, timeout_s: float = 2.0) -> LeaseReply:
         """Ask for the control lease; while held it is renewed in the background.
@@ -290,13 +309,13 @@ class RobotLink:
         self._duration_ms = int(duration_ms)
         deadline = time.monotonic() + timeout_s
         while True:
-            rep = self._lease_request("acquire", self._duration_ms, max(timeout_s, 0.1))
+            rep, expires = self._lease_request("acquire", self._duration_ms, max(timeout_s, 0.1))
             if rep.granted or rep.reason not in ("not_alive", "no_server"):
                 break
             if time.monotonic() >= deadline:
                 break
             time.sleep(0.02)
-        self._update_lease(rep)
+        self._update_lease(rep, expires)
         if rep.granted:
             self._want_lease = True
             self._ensure_renewer()
@@ -305,9 +324,9 @@ class RobotLink:
     def release(self, timeout_s: float = 1.0) -> LeaseReply:
         """Give the lease back (and stop renewing)."""
         self._want_lease = False
-        rep = self._lease_request("release", 0, timeout_s)
+        rep, _ = self._lease_request("release", 0, timeout_s)
         self._holds = False
-        self._expires_ns = 0
+        self._expires_mono_ns = 0
         self._lease_token = ""
         return rep
 
@@ -319,11 +338,11 @@ class RobotLink:
     @property
     def holds_lease(self) -> bool:
         """Whether this link holds the lease (as of the last reply, and not expired)."""
-        return self._holds and now_ns() < self._expires_ns
+        return self._holds and time.monotonic_ns() < self._expires_mono_ns
 
-    def _update_lease(self, rep: LeaseReply) -> None:
+    def _update_lease(self, rep: LeaseReply, expires_mono_ns: int) -> None:
         self._holds = bool(rep.granted)
-        self._expires_ns = rep.expires_ns if rep.granted else 0
+        self._expires_mono_ns = expires_mono_ns if rep.granted else 0
         self._lease_token = rep.token if rep.granted else ""
 
     def _ensure_renewer(self) -> None:
@@ -340,17 +359,17 @@ class RobotLink:
                 return
             try:
                 action = "renew" if self._holds else "acquire"
-                rep = self._lease_request(action, self._duration_ms, 0.5)
+                rep, expires = self._lease_request(action, self._duration_ms, 0.5)
                 lost = rep.reason in ("not_holder", "bad_token")
                 if not rep.granted and action == "renew" and lost and self._want_lease:
                     self._lease_token = ""  # a new lease (e.g. after a server restart)
-                    rep = self._lease_request("acquire", self._duration_ms, 0.5)
+                    rep, expires = self._lease_request("acquire", self._duration_ms, 0.5)
                 if self._want_lease:
                     if rep.granted and not self._holds:
                         log.info("%s: lease (re)acquired", self.client_id)
                     elif not rep.granted and self._holds:
                         log.warning("%s: lease lost (%s)", self.client_id, rep.reason)
-                    self._update_lease(rep)
+                    self._update_lease(rep, expires)
             except Exception:
                 log.exception("lease renewal failed")
 
@@ -365,7 +384,7 @@ class RobotLink:
         cmd = JointCommand(
             robot=self.robot,
             seq=self._seq,
-            stamp_ns=now_ns(),
+            stamp_ns=self.stamp_ns(),
             client=self.client_id,
             q=arr,
             token=self._lease_token,

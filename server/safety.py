@@ -7,8 +7,12 @@ The checks, in order (the first that fails names the rejection reason):
 * ``robot`` is this server's robot id (``wrong_robot``);
 * the sender holds the control lease (``no_lease``);
 * its sequence number is larger than the last accepted one of this lease (``seq_not_increasing``);
-* its stamp is not older than ``max_age_ms`` (``stale``) nor in the future by more than
-  ``max_future_ms`` (``future``).
+* it arrives no more than ``max_age_ms`` later than the holder's fastest message of this
+  lease (``stale``): the lateness of :meth:`LeaseManager.lateness_ns
+  <telesdm.server.lease.LeaseManager.lateness_ns>`, which cancels the offset between the
+  holder's clock and the server's (see :mod:`telesdm.server.clock`). The first command of a
+  lease is judged against the stamp of the lease request that granted it; a lease granted
+  without a stamp (tests) starts its floor with its first command, which then counts as on time.
 
 An accepted target is clamped into the joint limits (counted as ``clamped``, not a rejection);
 the simulation then approaches it under the joint velocity limits. Rejected commands never
@@ -23,14 +27,13 @@ revoked, released or expires cannot end between the check and the arm's motion.
 from __future__ import annotations
 
 import threading
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from telesdm.server.health import Counters
 from telesdm.server.lease import LeaseManager
-from telesdm.server.protocol import JointCommand, ProtocolError, decode, now_ns
+from telesdm.server.protocol import JointCommand, ProtocolError, decode
 
 __all__ = ["CommandFilter", "Counters", "Verdict"]
 
@@ -56,9 +59,7 @@ class CommandFilter:
         leases: The lease manager deciding who may command.
         q_min, q_max: Joint limits, shape (6,), rad.
         counters: Where accepted and rejected commands are counted.
-        max_age_ms: Oldest command stamp accepted (0 disables the check).
-        max_future_ms: How far in the future a stamp may lie (clock skew).
-        clock_ns: Time source, nanoseconds.
+        max_age_ms: Largest lateness accepted, ms (0 disables the check).
     """
 
     def __init__(
@@ -70,8 +71,6 @@ class CommandFilter:
         q_max: np.ndarray,
         counters: Counters,
         max_age_ms: float = 500.0,
-        max_future_ms: float = 100.0,
-        clock_ns: Callable[[], int] = now_ns,
     ) -> None:
         self.robot = robot
         self.leases = leases
@@ -79,8 +78,6 @@ class CommandFilter:
         self.q_max = np.asarray(q_max, dtype=float)
         self.counters = counters
         self.max_age_ns = int(max_age_ms * 1e6)
-        self.max_future_ns = int(max_future_ms * 1e6)
-        self._clock = clock_ns
         self._lock = threading.Lock()
         self._last_seq = -1
         self._epoch = -1
@@ -117,11 +114,9 @@ class CommandFilter:
                 self._epoch, self._last_seq = self.leases.epoch, -1
             if cmd.seq <= self._last_seq:
                 return self._reject("seq_not_increasing")
-            now = self._clock()
-            if self.max_age_ns and now - cmd.stamp_ns > self.max_age_ns:
+            late_ns = self.leases.lateness_ns(cmd.stamp_ns)
+            if self.max_age_ns and late_ns > self.max_age_ns:
                 return self._reject("stale")
-            if cmd.stamp_ns - now > self.max_future_ns:
-                return self._reject("future")
             self._last_seq = cmd.seq
         q = np.clip(cmd.q, self.q_min, self.q_max)
         clamped = not np.array_equal(q, cmd.q)

@@ -108,7 +108,9 @@ def holder_command(draw: st.DrawFn) -> dict[str, Any]:
         "kind": "holder",
         "q": draw(st.lists(finite_or_not, min_size=6, max_size=6)),
         "seq_step": draw(st.sampled_from([-1, 0, 1, 1, 1, 7])),
-        "age_ms": draw(st.sampled_from([0, 0, 0, 5_000, -5_000])),
+        # -50: sent "from the future" (a clock that stepped forward): on time, it lowers the
+        # server's delay floor by 50 ms, well inside the 500 ms bound.
+        "age_ms": draw(st.sampled_from([0, 0, 0, 5_000, -50])),
     }
 
 
@@ -148,8 +150,6 @@ def _build(rig: Rig, op: dict[str, Any]) -> tuple[bytes, str | None]:
             return payload, "seq_not_increasing"
         if op["age_ms"] > 0:
             return payload, "stale"
-        if op["age_ms"] < 0:
-            return payload, "future"
         rig.last_seq = seq
         return payload, ""
     if kind == "raw":

@@ -1,4 +1,5 @@
-"""Command validation: every rejection has its reason, accepted targets are clamped."""
+"""Command validation: every rejection has its reason, accepted targets are clamped, and the
+age of a command is judged without trusting the sender's clock."""
 
 from __future__ import annotations
 
@@ -17,22 +18,33 @@ NOW = 10_000_000_000
 TOKEN = "secret"
 
 
-@pytest.fixture
-def flt() -> CommandFilter:
-    leases = LeaseManager(clock_ns=lambda: NOW, token_factory=lambda: TOKEN)
+class Clock:
+    """The server's monotonic clock, set by hand (ns)."""
+
+    def __init__(self) -> None:
+        self.ns = NOW
+
+    def __call__(self) -> int:
+        return self.ns
+
+
+def make_filter(clock: Clock, client_offset_ns: int = 0) -> CommandFilter:
+    """A filter whose lease ``op`` holds; its acquire was stamped by a clock ``client_offset_ns``
+    ahead of the server's and arrived at once."""
+    leases = LeaseManager(clock_ns=clock, token_factory=lambda: TOKEN)
     leases.client_alive("op")
     leases.client_alive("other")
-    assert leases.handle("op", "acquire", 1000, "teleop").granted
+    assert leases.handle(
+        "op", "acquire", 5000, "teleop", stamp_ns=clock.ns + client_offset_ns
+    ).granted
     return CommandFilter(
-        robot="pa10",
-        leases=leases,
-        q_min=Q_MIN,
-        q_max=Q_MAX,
-        counters=Counters(),
-        max_age_ms=500,
-        max_future_ms=100,
-        clock_ns=lambda: NOW,
+        robot="pa10", leases=leases, q_min=Q_MIN, q_max=Q_MAX, counters=Counters(), max_age_ms=500
     )
+
+
+@pytest.fixture
+def flt() -> CommandFilter:
+    return make_filter(Clock())
 
 
 def cmd(seq: int, q: object = None, **kw: object) -> bytes:
@@ -69,7 +81,6 @@ def test_accepts_and_clamps(flt: CommandFilter) -> None:
         (cmd(1, robot="other"), "wrong_robot"),
         (cmd(1, client="other"), "no_lease"),
         (cmd(1, stamp_ns=NOW - 600_000_000), "stale"),
-        (cmd(1, stamp_ns=NOW + 200_000_000), "future"),
     ],
 )
 def test_rejections_have_reasons(flt: CommandFilter, payload: bytes, reason: str) -> None:
@@ -97,3 +108,47 @@ def test_the_holders_id_without_its_token_is_refused(flt: CommandFilter) -> None
     for token in ("", "guess"):
         assert flt.check(cmd(2**40, token=token)).reason == "no_lease"
     assert flt.check(cmd(2)).accepted, "a spoofed command must not advance the sequence"
+
+
+@pytest.mark.parametrize("offset_s", [10.0, -10.0, 3600.0, 0.0])
+def test_a_constant_clock_offset_does_not_matter(offset_s: float) -> None:
+    """A client whose clock is far ahead or behind commands normally; a command held up by
+    more than the bound is still stale."""
+    clock = Clock()
+    offset = int(offset_s * 1e9)
+    flt = make_filter(clock, offset)
+    rng = np.random.default_rng(0)
+    seq = 0
+    for _ in range(200):  # 2 s of commands at 100 Hz with 0.2-3 ms latency
+        clock.ns += 10_000_000
+        seq += 1
+        sent = clock.ns + offset - int(rng.uniform(0.2e6, 3e6))
+        assert flt.check(cmd(seq, stamp_ns=sent)).accepted
+    clock.ns += 10_000_000
+    delayed = clock.ns + offset - 700_000_000  # sent 700 ms ago, held up in a queue
+    assert flt.check(cmd(seq + 1, stamp_ns=delayed)).reason == "stale"
+    clock.ns += 10_000_000
+    assert flt.check(cmd(seq + 2, stamp_ns=clock.ns + offset)).accepted
+    assert flt.counters.rejected() == {"stale": 1}
+
+
+def test_the_first_command_is_judged_against_the_lease_request() -> None:
+    """The acquire's stamp starts the floor: a first command that arrives 700 ms late is
+    stale even from a client 10 s ahead."""
+    clock = Clock()
+    flt = make_filter(clock, client_offset_ns=10_000_000_000)
+    clock.ns += 800_000_000
+    assert flt.check(cmd(1, stamp_ns=clock.ns + 10_000_000_000 - 700_000_000)).reason == "stale"
+    assert flt.check(cmd(2, stamp_ns=clock.ns + 10_000_000_000)).accepted
+
+
+def test_a_new_lease_forgets_the_old_holders_clock() -> None:
+    clock = Clock()
+    flt = make_filter(clock, client_offset_ns=-20_000_000_000)  # 20 s behind
+    assert flt.check(cmd(1, stamp_ns=clock.ns - 20_000_000_000)).accepted
+    flt.leases.handle("op", "release", 0, "teleop", TOKEN)
+    # The next holder's clock is right; judged against the old floor it would be 20 s early.
+    assert flt.leases.handle("op", "acquire", 1000, "teleop", stamp_ns=clock.ns).granted
+    clock.ns += 10_000_000
+    assert flt.check(cmd(1, stamp_ns=clock.ns - 600_000_000)).reason == "stale"
+    assert flt.check(cmd(2, stamp_ns=clock.ns)).accepted

@@ -1,0 +1,78 @@
+"""How late a message from another machine arrives, without trusting that machine's clock.
+
+Every message carries its sender's wall-clock stamp (``stamp_ns``, Unix ns). Two machines'
+clocks differ by an unknown offset, so ``receive - stamp`` is that offset plus the one-way
+latency, not an age. What *can* be judged is how much later one message arrives than the
+fastest one of the same sender: :class:`DelayFloor` keeps the lowest ``receive - stamp`` seen
+(the offset plus the latency floor) and reports each message's *lateness* above it. A constant
+offset cancels out; a message held up in a queue or a stalled link shows up as lateness.
+
+The receive times are the server's monotonic clock (``time.monotonic_ns``), so steps of the
+server's wall clock change nothing either. Two safeguards keep the floor honest over a long
+lease: it rises by at most :data:`DRIFT_PPM` of the elapsed time (two clocks that drift apart
+would otherwise make every message look later and later), and one message lowers it by at most
+:data:`MAX_DROP_NS` (a wild stamp cannot push it so low that every later message looks stale).
+
+Example:
+    >>> floor = DelayFloor(drift_ppm=0.0)
+    >>> floor.lateness_ns(recv_ns=5_000_000_000, stamp_ns=15_000_000_000)  # 10 s ahead
+    0
+    >>> floor.lateness_ns(recv_ns=5_020_000_000, stamp_ns=15_010_000_000)  # 10 ms later
+    10000000
+"""
+
+from __future__ import annotations
+
+__all__ = ["DRIFT_PPM", "MAX_DROP_NS", "DelayFloor"]
+
+DRIFT_PPM = 500.0
+"""How fast the floor may rise, parts per million of elapsed time: above the rate error of an
+undisciplined quartz clock (tens of ppm); after a 1 s stall it has risen by only 0.5 ms."""
+
+MAX_DROP_NS = 100_000_000
+"""How far one message may lower the floor (100 ms): a clock that steps forward is followed
+within a few messages; a single bogus stamp shifts the floor by this much at most."""
+
+
+class DelayFloor:
+    """The lowest ``receive - stamp`` of one sender's messages, and each message's lateness.
+
+    Args:
+        drift_ppm: How fast the floor may rise, parts per million of elapsed receive time.
+        max_drop_ns: How far one message may lower the floor, ns.
+    """
+
+    def __init__(self, *, drift_ppm: float = DRIFT_PPM, max_drop_ns: int = MAX_DROP_NS) -> None:
+        self.drift = drift_ppm * 1e-6
+        self.max_drop_ns = max_drop_ns
+        self._floor_ns: int | None = None
+        self._at_ns = 0
+
+    @property
+    def floor_ns(self) -> int | None:
+        """The current floor (sender offset + latency floor), ns; ``None`` before a message."""
+        return self._floor_ns
+
+    def reset(self) -> None:
+        """Forget the sender (a new lease, possibly another machine)."""
+        self._floor_ns = None
+
+    def lateness_ns(self, recv_ns: int, stamp_ns: int) -> int:
+        """How much later than the floor a message arrives, ns, and update the floor with it.
+
+        Args:
+            recv_ns: When it was received, on the receiver's monotonic clock, ns.
+            stamp_ns: The sender's stamp, on the sender's clock, ns.
+
+        Returns:
+            Its lateness: ``(recv_ns - stamp_ns) - floor``; 0 for the first message (it
+            defines the floor), negative for a message faster than all before it.
+        """
+        delay = recv_ns - stamp_ns
+        if self._floor_ns is None:
+            self._floor_ns, self._at_ns = delay, recv_ns
+            return 0
+        floor = self._floor_ns + int(self.drift * max(recv_ns - self._at_ns, 0))
+        self._floor_ns = max(min(floor, delay), floor - self.max_drop_ns)
+        self._at_ns = recv_ns
+        return delay - floor
