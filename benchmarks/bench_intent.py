@@ -24,7 +24,7 @@ import numpy as np
 
 from telesdm.memory.classifier import MultiSDMClassifier
 from telesdm.memory.intent_baselines import NearestDTW
-from telesdm.memory.intent_data import Demo, load_demos, synthetic_demos
+from telesdm.memory.intent_data import Demo, load_demos, periodic_for, synthetic_demos
 
 
 def _demos(path: str | None) -> tuple[list[Demo], str]:
@@ -48,7 +48,9 @@ def main() -> None:
     train = [demos[i] for i in order[: args.n]]
     test = [demos[i] for i in order[: args.test]]
     t0 = time.perf_counter()
-    clf = MultiSDMClassifier(seed=0).fit([d.x for d in train], [d.task for d in train])
+    clf = MultiSDMClassifier(seed=0, periodic=periodic_for(("joints",))).fit(
+        [d.x for d in train], [d.task for d in train]
+    )
     fit_s = time.perf_counter() - t0
     times, key_times = [], []
     for d in test:

@@ -68,6 +68,10 @@ class MultiSDMClassifier:
         cv_folds: Cross-validation folds used for the calibration.
         relevance: Weight features by their Fisher ratio between tasks (see
             :meth:`~telesdm.memory.intent_features.Scaler.fit`).
+        periodic: Columns that are angles in rad (revolute joints), compared on the circle:
+            ``q`` and ``q + 2 pi`` are the same pose (see
+            :class:`~telesdm.memory.intent_features.Scaler`);
+            :data:`~telesdm.memory.intent_features.ARM_PERIODIC` for the arm's layout.
         max_locations: Capacity of every task memory.
         seed: Seed of the memories and the cross-validation split.
     """
@@ -88,6 +92,7 @@ class MultiSDMClassifier:
         commit_typicality: float = 1.0,
         cv_folds: int = 4,
         relevance: bool = True,
+        periodic: Sequence[int] = (),
         max_locations: int = 20000,
         seed: int = 0,
     ) -> None:
@@ -104,6 +109,7 @@ class MultiSDMClassifier:
         self.commit_typicality = commit_typicality
         self.cv_folds = cv_folds
         self.relevance = relevance
+        self.periodic = periodic
         self.max_locations = max_locations
         self.seed = seed
 
@@ -197,7 +203,9 @@ class MultiSDMClassifier:
     def _init_from(self, trajs: list[np.ndarray], labels: list[str]) -> None:
         self.n_features_in_ = trajs[0].shape[1]
         self.blocks_ = Blocks.from_spec(self.blocks, self.weights, self.n_features_in_)
-        self.scaler_ = Scaler.fit(trajs, self.blocks_, labels if self.relevance else None)
+        self.scaler_ = Scaler.fit(
+            trajs, self.blocks_, labels if self.relevance else None, periodic=self.periodic
+        )
         median_len = float(np.median([len(t) for t in trajs]))
         window = self.smoothing * median_len
         self.alpha_ = float(2.0 / (window + 1.0)) if window > 1.0 else 1.0
@@ -258,6 +266,7 @@ class MultiSDMClassifier:
         records = self._cv_records(trajs, labels, groups)
         if records is None:
             return Calibration()
+        n_groups = len({str(g) for g in groups}) if groups is not None else 1
         return fit_calibration(
             records,
             commit_precision=self.commit_precision,
@@ -265,6 +274,7 @@ class MultiSDMClassifier:
             min_keyframes=2 * self.horizon,
             typicality=self.commit_typicality,
             commit_min_keyframes=self.commit_min_keyframes,
+            fixed_temperatures=None if n_groups >= 2 else (1.0, 1.0, 1.0),
         )
 
     def _cv_records(
@@ -436,7 +446,7 @@ class MultiSDMClassifier:
         for p, cols in zip(parts, self.blocks_.columns, strict=True):
             padded = np.concatenate([p, np.repeat(p[-1:], n - len(p), axis=0)]) if len(p) < n else p
             out[:, list(cols)] = padded
-        return self.scaler_.inverse(out)
+        return self.scaler_.inverse(out, like=prefix[-1])
 
     # ------------------------------------------------------------------------- conventions
 
@@ -458,6 +468,7 @@ class MultiSDMClassifier:
                 "commit_typicality",
                 "cv_folds",
                 "relevance",
+                "periodic",
                 "max_locations",
                 "seed",
             )

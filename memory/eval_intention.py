@@ -30,7 +30,13 @@ import numpy as np
 from telesdm.memory.classifier import MultiSDMClassifier
 from telesdm.memory.intent_baselines import FRACTIONS, NearestDTW, NearestEuclid, commit_stats
 from telesdm.memory.intent_baselines import harmonic_mean as hm_of
-from telesdm.memory.intent_data import Demo, blocks_for, load_demos, synthetic_demos
+from telesdm.memory.intent_data import (
+    Demo,
+    blocks_for,
+    load_demos,
+    periodic_for,
+    synthetic_demos,
+)
 from telesdm.memory.intent_experiments import (
     EXPERIMENTS,
     PREFIXES,
@@ -97,7 +103,7 @@ def _run(
     for cand in candidates:
         cols = list(range(sum(len(c) for c in blocks_for(cand).values())))
         blocks = blocks_for(cand) if len(cand) > 1 else None
-        clf = MultiSDMClassifier(seed=seed, blocks=blocks).fit(
+        clf = MultiSDMClassifier(seed=seed, blocks=blocks, periodic=periodic_for(cand)).fit(
             [d.x[:, cols] for d in train],
             [d.task for d in train],
             groups=[d.operator for d in train],
@@ -145,7 +151,7 @@ def _noise_table(
     cols = list(range(sum(len(c) for c in blocks_for(features).values())))
     train = [Demo(demos[i].x[:, cols], demos[i].task, demos[i].operator, True) for i in split[0]]
     test = [Demo(demos[i].x[:, cols], demos[i].task, demos[i].operator, True) for i in split[1]]
-    clf = MultiSDMClassifier(seed=cfg.seed, blocks=blocks).fit(
+    clf = MultiSDMClassifier(seed=cfg.seed, blocks=blocks, periodic=periodic_for(features)).fit(
         [d.x for d in train], [d.task for d in train]
     )
     task = "bottom_object" if any(d.task == "bottom_object" for d in test) else test[0].task
@@ -182,7 +188,7 @@ def _unknown_table(
     hits, alarms = [], []
     for t in tasks:
         train = [demos[i] for i in split[0] if demos[i].task != t]
-        clf = MultiSDMClassifier(seed=cfg.seed, blocks=blocks).fit(
+        clf = MultiSDMClassifier(seed=cfg.seed, blocks=blocks, periodic=periodic_for(features)).fit(
             [d.x[:, cols] for d in train],
             [d.task for d in train],
             groups=[d.operator for d in train],

@@ -7,7 +7,12 @@ weighted sample count) and the raw Eq. 7.2 quantity. From these records:
 
 - ``error_ref``: the median error of the true task (the scale of "a known motion");
 - ``beta``: the temperature of ``softmax(-beta * log E)``, by minimum log loss -- calibrated
-  probabilities whose Brier score the evaluation reports;
+  probabilities whose Brier score the evaluation reports. Only when the folds held out whole
+  operators: folds of one operator's runs measure how well that operator repeats itself, not
+  how far a new operator deviates, and the temperatures they fit (up to 30: a 10 % smaller error
+  then reads as 17:1 odds) made the commit rule fire wrongly early for new users. With one
+  operator the temperatures stay at 1 (odds in proportion to the inverse errors and distances);
+  see ``docs/intention.md`` for the measured effect;
 - ``commit_error_max``, ``commit_nearest_max`` (the novelty gate of the commit rule): the
   ``typicality`` quantile (default 1.0, the maximum) of the true task's error and of its
   nearest-location distance over the held-out keyframes -- no commit while the motion is
@@ -165,8 +170,13 @@ def fit_calibration(
     commit_floor: float = 0.9,
     typicality: float = 1.0,
     commit_min_keyframes: int = 0,
+    fixed_temperatures: tuple[float, float, float] | None = None,
 ) -> Calibration:
-    """Fit the :class:`Calibration` from cross-validation records (see the module docstring)."""
+    """Fit the :class:`Calibration` from cross-validation records (see the module docstring).
+
+    ``fixed_temperatures`` (``beta``, ``beta_motion``, ``beta_nearest``) skips the temperature
+    fit: the records then serve only the reference scales, the commit threshold and ``xi``.
+    """
     usable = [r for r in records if len(r.errors)]
     if not usable:
         return Calibration()
@@ -192,15 +202,18 @@ def fit_calibration(
         lse = np.log(np.exp(logits).sum(axis=1))
         return float(np.sum(weight * (lse - logits[idx, labels])) / weight.sum())
 
-    # Temperatures by minimum log loss on a log grid (every trajectory weighs the same).
-    grid = np.concatenate([[0.0], np.exp(np.linspace(np.log(0.05), np.log(30.0), 11))])
-    best = min(
-        (loss(np.array([a, m, d])), a, m, d)
-        for a in grid
-        for m in grid
-        for d in grid
-        if a + m + d > 0
-    )
+    if fixed_temperatures is not None:
+        a, m, d = fixed_temperatures
+        best = (loss(np.array([a, m, d])), a, m, d)
+    else:  # by minimum log loss on a log grid (every trajectory weighs the same)
+        grid = np.concatenate([[0.0], np.exp(np.linspace(np.log(0.05), np.log(30.0), 11))])
+        best = min(
+            (loss(np.array([a, m, d])), a, m, d)
+            for a in grid
+            for m in grid
+            for d in grid
+            if a + m + d > 0
+        )
     _, beta, beta_m, beta_n = best
     cal = Calibration(
         beta=float(beta),

@@ -19,7 +19,7 @@ import numpy as np
 
 from telesdm.memory.intent_synthetic import make_tasks, task_goals
 
-__all__ = ["Demo", "arm_features", "blocks_for", "load_demos", "synthetic_demos"]
+__all__ = ["Demo", "arm_features", "blocks_for", "load_demos", "periodic_for", "synthetic_demos"]
 
 MODALITIES = ("joints", "tool_pose", "stylus", "force")
 
@@ -71,6 +71,12 @@ def blocks_for(modalities: Sequence[str]) -> dict[str, tuple[int, ...]]:
         out[m] = tuple(range(start, start + widths[m]))
         start += widths[m]
     return out
+
+
+def periodic_for(modalities: Sequence[str]) -> tuple[int, ...]:
+    """Columns of :func:`arm_features` with these modalities that are angles (the joints, rad),
+    for :class:`~telesdm.memory.classifier.MultiSDMClassifier`'s ``periodic``."""
+    return tuple(blocks_for(modalities).get("joints", ()))
 
 
 def load_demos(

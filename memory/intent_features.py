@@ -25,13 +25,22 @@ Example:
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from telesdm.memory.intent_errors import IntentInputError
 
-__all__ = ["ARM_BLOCKS", "Blocks", "Keyframer", "Scaler", "block_path_lengths", "keyframes"]
+__all__ = [
+    "ARM_BLOCKS",
+    "ARM_PERIODIC",
+    "Blocks",
+    "Keyframer",
+    "Scaler",
+    "block_path_lengths",
+    "keyframes",
+    "wrap_centers",
+]
 
 ARM_BLOCKS: dict[str, tuple[int, ...]] = {
     "joints": tuple(range(0, 6)),
@@ -41,6 +50,9 @@ ARM_BLOCKS: dict[str, tuple[int, ...]] = {
 }
 """Column layout of :func:`telesdm.memory.intent_data.arm_features` with every modality:
 joints (6, rad), tool pose (position 3 m + quaternion 4), stylus pose (3 + 4), force (3, N)."""
+
+ARM_PERIODIC: tuple[int, ...] = ARM_BLOCKS["joints"]
+"""Columns of :data:`ARM_BLOCKS` that are angles (the revolute joints, rad)."""
 
 
 @dataclass(frozen=True)
@@ -104,18 +116,35 @@ class Blocks:
 class Scaler:
     """Per-feature standardisation learnt from training trajectories.
 
+    Angles (``periodic`` columns, rad) are first wrapped onto one turn around ``wrap_center``:
+    a revolute joint at ``q`` and at ``q + 2 pi`` puts the arm in the same pose, and without the
+    wrap two demonstrations ending in the same pose on different windings of a joint look
+    unrelated. The cut of the turn lies in the widest arc that no training sample visits, so
+    training trajectories are never cut (see :func:`wrap_centers`).
+
     Attributes:
         center: Mean of every feature, array of shape (n_features,).
         scale: Standard deviation (floored), array of shape (n_features,).
         block_scale: ``1 / sqrt(block width)`` per column, array of shape (n_features,).
+        periodic: Columns that are angles in rad (period 2 pi).
+        wrap_center: Centre of the turn each periodic column is wrapped onto, array of shape
+            (len(periodic),).
     """
 
     center: np.ndarray
     scale: np.ndarray
     block_scale: np.ndarray
+    periodic: tuple[int, ...] = ()
+    wrap_center: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @classmethod
-    def fit(cls, X: Sequence[np.ndarray], blocks: Blocks, y: Sequence[str] | None = None) -> Scaler:
+    def fit(
+        cls,
+        X: Sequence[np.ndarray],
+        blocks: Blocks,
+        y: Sequence[str] | None = None,
+        periodic: Sequence[int] = (),
+    ) -> Scaler:
         """Learn centre and scale from trajectories of shape (n_steps_i, n_features).
 
         With labels ``y`` the scale also carries each feature's relevance: the square root of
@@ -123,8 +152,23 @@ class Scaler:
         the time-normalised trajectories), relative to the block's mean and clipped to
         [0.2, 2]. A joint that every task uses alike (the tool roll when touching a sphere)
         then counts less than one that tells the tasks apart.
+
+        Args:
+            X: Training trajectories.
+            blocks: The modality blocks.
+            y: Task labels (for the relevance weights), or ``None``.
+            periodic: Columns that are angles in rad, wrapped onto one turn first.
         """
+        periodic = tuple(int(c) for c in periodic)
+        n = np.asarray(X[0]).shape[1]
+        if any(not 0 <= c < n for c in periodic) or len(set(periodic)) != len(periodic):
+            raise IntentInputError(
+                "periodic", f"{periodic}: columns must be distinct, in 0..{n - 1}"
+            )
         data = np.concatenate([np.asarray(x, dtype=float) for x in X], axis=0)
+        centers = wrap_centers(data[:, list(periodic)])
+        X = [_wrap(np.asarray(x, dtype=float), periodic, centers) for x in X]
+        data = _wrap(data, periodic, centers)
         center = data.mean(axis=0)
         scale = data.std(axis=0)
         floor = max(1e-9, 1e-6 * float(scale.max(initial=0.0)))
@@ -134,15 +178,65 @@ class Scaler:
         block_scale = np.zeros(data.shape[1])
         for cols in blocks.columns:
             block_scale[list(cols)] = 1.0 / np.sqrt(len(cols))
-        return cls(center, scale, block_scale)
+        return cls(center, scale, block_scale, periodic, centers)
 
     def transform(self, x: np.ndarray) -> np.ndarray:
-        """Scaled features: ``(x - center) / scale / sqrt(block width)``; same shape as ``x``."""
-        return (np.asarray(x, dtype=float) - self.center) / self.scale * self.block_scale
+        """Scaled features: ``(wrap(x) - center) / scale / sqrt(block width)``; same shape."""
+        x = _wrap(np.asarray(x, dtype=float), self.periodic, self.wrap_center)
+        return (x - self.center) / self.scale * self.block_scale
 
-    def inverse(self, z: np.ndarray) -> np.ndarray:
-        """Back to the caller's units: the inverse of :meth:`transform`."""
-        return np.asarray(z, dtype=float) / self.block_scale * self.scale + self.center
+    def inverse(self, z: np.ndarray, like: np.ndarray | None = None) -> np.ndarray:
+        """Back to the caller's units: the inverse of :meth:`transform`.
+
+        Args:
+            z: Scaled features, array of shape (n_steps, n_features).
+            like: A sample in the caller's units, shape (n_features,): periodic columns are
+                then unwrapped into a continuous path that starts on the winding of ``like``
+                (so a completion continues from where the joints actually are). ``None``:
+                periodic columns stay on the wrapped turn.
+        """
+        x = np.asarray(z, dtype=float) / self.block_scale * self.scale + self.center
+        if like is None or not self.periodic:
+            return x
+        cols = list(self.periodic)
+        ref = np.asarray(like, dtype=float)[cols]
+        path = np.concatenate([ref[None], x[:, cols]], axis=0)
+        x[:, cols] = np.unwrap(path, axis=0)[1:]
+        return x
+
+
+def wrap_centers(angles: np.ndarray) -> np.ndarray:
+    """Centre of the turn to wrap each column of angles onto, shape (n_columns,).
+
+    The turn's cut (centre + pi) is put in the middle of the widest arc that no sample visits,
+    and the centre moved by whole turns next to the samples' median, so that data already on
+    one turn is left as it is.
+
+    Args:
+        angles: Samples in rad, array of shape (n_samples, n_columns).
+    """
+    out = np.zeros(angles.shape[1])
+    for j in range(angles.shape[1]):
+        a = np.sort(np.mod(angles[:, j], 2 * np.pi))
+        if a.size == 0:
+            continue
+        gaps = np.diff(np.concatenate([a, a[:1] + 2 * np.pi]))
+        k = int(np.argmax(gaps))
+        cut = a[k] + gaps[k] / 2.0
+        center = cut - np.pi
+        med = float(np.median(angles[:, j]))
+        out[j] = center + 2 * np.pi * np.round((med - center) / (2 * np.pi))
+    return out
+
+
+def _wrap(x: np.ndarray, periodic: tuple[int, ...], centers: np.ndarray) -> np.ndarray:
+    """``x`` with its periodic columns wrapped onto ``center +- pi``."""
+    if not periodic:
+        return x
+    x = x.copy()
+    cols = list(periodic)
+    x[..., cols] = centers + np.mod(x[..., cols] - centers + np.pi, 2 * np.pi) - np.pi
+    return x
 
 
 def _relevance(X: Sequence[np.ndarray], y: Sequence[str], blocks: Blocks) -> np.ndarray:

@@ -51,6 +51,7 @@ def save_classifier(clf: MultiSDMClassifier, path: str | os.PathLike[str]) -> No
         "scaler_center": clf.scaler_.center,
         "scaler_scale": clf.scaler_.scale,
         "scaler_block_scale": clf.scaler_.block_scale,
+        "scaler_wrap_center": clf.scaler_.wrap_center,
     }
     memories: list[list[dict[str, Any]]] = []
     for c, label in enumerate(clf.classes_):
@@ -66,6 +67,7 @@ def save_classifier(clf: MultiSDMClassifier, path: str | os.PathLike[str]) -> No
         None if params["blocks"] is None else {k: list(v) for k, v in params["blocks"].items()}
     )
     params["weights"] = None if params["weights"] is None else dict(params["weights"])
+    params["periodic"] = [int(c) for c in params["periodic"]]
     meta = {
         "kind": KIND,
         "version": VERSION,
@@ -95,15 +97,23 @@ def load_classifier(path: str | os.PathLike[str]) -> MultiSDMClassifier:
     if meta.get("kind") != KIND or meta.get("version") != VERSION:
         raise CorruptMemoryFile(str(path), f"not a {KIND} v{VERSION} archive: {meta.get('kind')!r}")
     try:
-        clf = MultiSDMClassifier(**meta["params"])
+        params = dict(meta["params"])
+        params["periodic"] = tuple(int(c) for c in params.get("periodic", ()))
+        clf = MultiSDMClassifier(**params)
         clf.n_features_in_ = int(meta["n_features"])
         b = meta["blocks"]
         clf.blocks_ = Blocks(
             tuple(b["names"]), tuple(tuple(c) for c in b["columns"]), tuple(b["weights"])
         )
         clf.scaler_ = Scaler(
-            arrays["scaler_center"], arrays["scaler_scale"], arrays["scaler_block_scale"]
+            arrays["scaler_center"],
+            arrays["scaler_scale"],
+            arrays["scaler_block_scale"],
+            tuple(int(c) for c in clf.periodic),  # archives before 0.2 have none
+            arrays.get("scaler_wrap_center", np.zeros(0)),
         )
+        if len(clf.scaler_.wrap_center) != len(clf.scaler_.periodic):
+            raise ValueError("periodic columns and wrap centres differ in number")
         clf.step_ = np.asarray(meta["step"], dtype=float)
         clf.alpha_ = float(meta["alpha"])
         clf.calibration_ = Calibration.from_meta(meta["calibration"])

@@ -225,3 +225,53 @@ def test_typicality_quantile_tightens_the_gate(data) -> None:
     tight = MultiSDMClassifier(seed=0, commit_typicality=0.5).fit(X, y).calibration_
     assert tight.commit_nearest_max < loose.commit_nearest_max
     assert tight.commit_error_max < loose.commit_error_max
+
+
+def test_periodic_joints_are_compared_on_the_circle(data) -> None:
+    """A revolute joint a whole turn away puts the arm in the same pose: with the joint marked
+    periodic the classifier sees the same trajectory; without, it does not."""
+    X, y, Xt, yt = data
+    turned = [x + np.array([0.0, 0.0, 0.0, 2 * np.pi, 0.0, 0.0]) for x in Xt]
+    circ = MultiSDMClassifier(seed=0, periodic=range(6)).fit(X, y)
+    np.testing.assert_allclose(circ.predict_proba(turned), circ.predict_proba(Xt), atol=1e-9)
+    assert (circ.predict(turned) == yt).mean() >= 0.9
+    assert (clf_plain := MultiSDMClassifier(seed=0).fit(X, y)).scaler_.periodic == ()
+    assert (clf_plain.predict(turned) == yt).mean() < 0.5
+
+
+def test_completion_continues_on_the_joints_winding(data) -> None:
+    """``complete`` returns joint angles on the winding the prefix is on, continuously."""
+    X, y, Xt, yt = data
+    circ = MultiSDMClassifier(seed=0, periodic=range(6)).fit(X, y)
+    prefix = Xt[0][: len(Xt[0]) // 2]
+    turn = np.array([0.0, 0.0, 0.0, -2 * np.pi, 0.0, 0.0])
+    rest = circ.complete(prefix, yt[0])
+    np.testing.assert_allclose(circ.complete(prefix + turn, yt[0]), rest + turn, atol=1e-9)
+    assert np.max(np.abs(np.diff(np.concatenate([prefix[-1:], rest]), axis=0))) < 1.0
+
+
+def test_wrap_keeps_one_turn_data_and_cuts_in_the_widest_gap() -> None:
+    from telesdm.memory.intent_features import Blocks, Scaler, wrap_centers
+
+    a = np.array([[-3.0], [-2.5], [2.9], [3.1]])  # straddles +-pi: the gap is around 0
+    c = wrap_centers(a)[0]
+    assert abs(np.mod(c, 2 * np.pi) - np.pi) < 0.3  # centred opposite the empty arc near 0
+    on_turn = np.linspace(-1.0, 2.0, 50)[:, None]  # no need to wrap: left as it is
+    s = Scaler.fit([on_turn], Blocks.from_spec(None, None, 1), periodic=(0,))
+    z = s.transform(on_turn)
+    np.testing.assert_allclose(s.inverse(z), on_turn, atol=1e-12)
+    np.testing.assert_allclose(s.transform(on_turn + 2 * np.pi), z, atol=1e-12)
+    with pytest.raises(IntentInputError):
+        Scaler.fit([on_turn], Blocks.from_spec(None, None, 1), periodic=(3,))
+
+
+def test_one_operator_keeps_the_temperatures_unfitted(data) -> None:
+    """Folds of one operator's runs cannot measure how far a new operator deviates: the
+    temperatures stay at 1 without groups, and are fitted leaving one operator out."""
+    X, y, _, _ = data
+    one = MultiSDMClassifier(seed=0).fit(X, y)
+    cal = one.calibration_
+    assert (cal.beta, cal.beta_motion, cal.beta_nearest) == (1.0, 1.0, 1.0)
+    groups = [i % 2 for i in range(len(X))]
+    two = MultiSDMClassifier(seed=0).fit(X, y, groups=groups).calibration_
+    assert (two.beta, two.beta_motion, two.beta_nearest) != (1.0, 1.0, 1.0)

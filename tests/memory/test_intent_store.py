@@ -15,7 +15,7 @@ from telesdm.memory.intent_synthetic import make_tasks
 def fitted() -> tuple[MultiSDMClassifier, list[np.ndarray]]:
     X, y = make_tasks(5, n_tasks=3, seed=2)
     Xt, _ = make_tasks(2, n_tasks=3, seed=3)
-    return MultiSDMClassifier(seed=0).fit(X, y), Xt
+    return MultiSDMClassifier(seed=0, periodic=(0, 3)).fit(X, y), Xt
 
 
 def test_round_trip_is_the_identity(tmp_path, fitted) -> None:
