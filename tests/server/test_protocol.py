@@ -195,3 +195,16 @@ def test_keys() -> None:
         and k.alive("client", "op") == "telesdm/arm2/alive/client/op"
     )
     assert k.alive_all == "telesdm/arm2/alive/**"
+
+
+def test_the_codec_module_is_re_exported_and_registers_every_type() -> None:
+    """``protocol`` is the import path; ``codec`` holds the implementation behind it."""
+    import telesdm.server.codec as codec
+    import telesdm.server.protocol as protocol
+
+    for name in codec.__all__:
+        if name not in ("f32", "register"):
+            assert getattr(protocol, name) is getattr(codec, name), name
+    assert set(protocol.MESSAGE_TYPES.values()) == set(codec._TYPES.values())
+    with pytest.raises(ValueError, match="taken"):
+        codec.register(type("Fake", (protocol.JointCommand,), {}))
