@@ -28,6 +28,7 @@ A new trajectory starts whenever the arm comes back to rest near its home pose.
 from __future__ import annotations
 
 import collections
+import copy
 import logging
 import sys
 import threading
@@ -156,7 +157,7 @@ class IntentService:
         self.store = MemoryStore(cfg.memory or _default_memory())
         self.clf = classifier
         self._lock = threading.RLock()
-        self._save_lock = threading.Lock()
+        self._learn_lock = threading.Lock()  # one learner at a time
         self._runner: threading.Thread | None = None
         self._completed = False
         self._stop = threading.Event()
@@ -336,7 +337,7 @@ class IntentService:
                 robot=self.cfg.bus.robot,
                 seq=self._seq,
                 stamp_ns=now_ns(),
-                classes=[str(c) for c in self.clf.classes_],
+                classes=[str(c) for c in self._tracker.classes],  # its memory's, see learn
                 proba=est.proba.astype(np.float32),
                 belief=est.belief.astype(np.float32),
                 label=est.label,
@@ -540,8 +541,8 @@ class IntentService:
             if success and self.cfg.learn_confirmed:
                 try:
                     with self._lock:
-                        self.clf.learn(np.asarray(self._traj), task)
-                    self._save()
+                        traj = np.asarray(self._traj)
+                    self.learn([traj], [task])
                 except Exception:
                     log.exception("learning the confirmed trajectory failed")
             self._status("done", task, success=success, detail="" if success else "not touched")
@@ -550,21 +551,38 @@ class IntentService:
         else:
             self._status("failed", task, detail=f"ended as {run.result!r}: {run.detail}")
 
-    def _save(self) -> None:
-        """Write the memory; one writer at a time."""
-        assert self.clf is not None
-        with self._save_lock:
-            self.store.save(self.clf)
+    def learn(self, X: list[np.ndarray], y: list[str]) -> MultiSDMClassifier:
+        """Learn trajectories into a copy of the memory, save it, then swap it in.
+
+        The live path never waits for it: fitting and saving run outside the tracker lock, and
+        only the swap takes it. The tracker of the trajectory under way keeps the memory it
+        started with (its classes stay those of its estimates); the next trajectory's tracker
+        uses the new one. Learners run one at a time, each from the latest memory. If learning
+        or saving fails the memory in use is unchanged.
+
+        Args:
+            X: Trajectories, each an array of shape (n_steps_i, n_features).
+            y: Task label of each (a new label adds a task).
+
+        Returns:
+            The new memory (now :attr:`clf`).
+        """
+        with self._learn_lock:
+            # ``self.clf`` is replaced, never changed in place: copying it needs no lock.
+            clf = copy.deepcopy(self.clf)
+            assert clf is not None
+            clf.partial_fit(X, y)
+            self.store.save(clf)
+            with self._lock:
+                self.clf = clf
+        return clf
 
     def _demo_loop(self) -> None:
         while not self._stop.wait(1.0):
             try:
                 new = self._watcher.poll()
                 if new and self.clf is not None:
-                    with self._lock:
-                        for x, task in new:
-                            self.clf.learn(x, task)
-                    self._save()
+                    self.learn([x for x, _ in new], [task for _, task in new])
                     self._watcher.mark_seen()  # only once learnt and saved
                     log.info("learnt %d taught demonstration(s)", len(new))
             except Exception:

@@ -7,7 +7,6 @@ from the robot's home pose to IK solutions of the scene's touch points.
 
 from __future__ import annotations
 
-import copy
 import threading
 import time
 from collections.abc import Iterator
@@ -112,7 +111,7 @@ def _rig(bus_pair: Any, tmp_path: Any, clf: MultiSDMClassifier, **svc: Any) -> I
     keys = Keys(listen.robot)
     with (
         RobotServer(server_cfg) as server,
-        IntentService(svc_cfg, classifier=copy.deepcopy(clf)) as service,  # it learns
+        IntentService(svc_cfg, classifier=clf) as service,
         open_session(op_bus) as session,
         RobotLink(session, robot=listen.robot, client_id=OPERATOR) as link,
     ):
