@@ -1,11 +1,10 @@
-"""Streaming a completion to the robot: smooth, velocity-limited, interruptible.
+"""Streaming a completion to the robot, one target per control period, interruptible.
 
-:func:`plan_path` turns the SDM's completion (keyframes in joint space) into a dense joint
-path at the control rate: the polyline from the current pose through the keyframes is followed
-at a speed that ramps up and down (a trapezoidal profile along the arc length) and never lets
-any joint exceed ``v_max``. :class:`AssistRun` sends that path through a
+:func:`~telesdm.memory.intent_path.plan_path` (re-exported here) makes the joint path,
+velocity- and acceleration-limited. :class:`AssistRun` sends it through a
 :class:`~telesdm.server.link.RobotLink` that holds the lease, one target per received state,
-and stops early when asked to (cancel, the operator taking over).
+and stops early when asked to (cancel, lease lost). :class:`CompletionPlan` records what one
+completion streams.
 """
 
 from __future__ import annotations
@@ -13,54 +12,33 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-__all__ = ["AssistRun", "plan_path"]
+from telesdm.memory.intent_path import plan_path
+
+__all__ = ["AssistRun", "CompletionPlan", "plan_path"]
 
 
-def plan_path(
-    q_start: np.ndarray,
-    keyframes: np.ndarray,
-    v_max: np.ndarray,
-    dt_s: float,
-    accel_time_s: float = 0.4,
-) -> np.ndarray:
-    """A dense joint path from ``q_start`` through ``keyframes``.
+@dataclass(frozen=True)
+class CompletionPlan:
+    """What one completion streams.
 
-    Args:
-        q_start: Current joint angles, shape (n_joints,), rad.
-        keyframes: Completion keyframes, shape (n, n_joints), rad.
-        v_max: Joint speed limits, shape (n_joints,), rad/s (use a fraction of the robot's).
-        dt_s: Control period, s.
-        accel_time_s: Time to ramp the speed up (and down).
-
-    Returns:
-        Targets, one per control period, array of shape (n_steps, n_joints); the last row is
-        the last keyframe.
+    Attributes:
+        task: The task completed.
+        q_start: The joints it starts from, shape (n_joints,), rad.
+        keyframes: The memory's completion, clipped to the joint limits, shape (n, n_joints).
+        path: The targets from :func:`plan_path`, shape (n_steps, n_joints), one per period.
+        dt_s: The control period, s.
     """
-    pts = np.vstack([q_start[None], keyframes])
-    seg = np.diff(pts, axis=0)
-    # Time each segment needs at full speed: the slowest joint decides.
-    seg_t = np.max(np.abs(seg) / v_max, axis=1)
-    total = float(seg_t.sum())
-    if total <= 0:
-        return pts[-1:].copy()
-    ramp = min(accel_time_s, total / 2)
-    duration = total + ramp  # trapezoid: same area as the full-speed time
-    t = np.arange(dt_s, duration + dt_s, dt_s)
-    # Progress in "full-speed seconds" along the path (integral of the trapezoidal speed).
-    s = np.where(
-        t < ramp,
-        0.5 * t**2 / ramp,
-        np.where(t < duration - ramp, t - 0.5 * ramp, total - 0.5 * (duration - t) ** 2 / ramp),
-    )
-    s = np.clip(s, 0.0, total)
-    knots = np.concatenate([[0.0], np.cumsum(seg_t)])
-    out = np.stack([np.interp(s, knots, pts[:, j]) for j in range(pts.shape[1])], axis=1)
-    out[-1] = pts[-1]
-    return out
+
+    task: str
+    q_start: np.ndarray
+    keyframes: np.ndarray
+    path: np.ndarray
+    dt_s: float
 
 
 class AssistRun:

@@ -41,7 +41,7 @@ import numpy as np
 
 from telesdm.errors import ConfigError
 from telesdm.memory.classifier import MultiSDMClassifier
-from telesdm.memory.intent_assist import AssistRun, plan_path
+from telesdm.memory.intent_assist import AssistRun, CompletionPlan, plan_path
 from telesdm.memory.intent_demos import DemoWatcher
 from telesdm.memory.intent_store import MemoryStore
 from telesdm.memory.tracker import Estimate
@@ -93,6 +93,10 @@ class IntentConfig:
     speed_scale: float = field(
         default=0.3, metadata={"help": "completion speed as a share of the joint speed limits"}
     )
+    accel_rad_s2: float = field(
+        default=2.0,
+        metadata={"help": "joint acceleration limit of the completion, rad/s^2 (every joint)"},
+    )
     home_rad: float = field(
         default=0.05, metadata={"help": "distance to home that starts a new trajectory"}
     )
@@ -125,6 +129,8 @@ class IntentConfig:
             raise ConfigError("publish_hz", self.publish_hz, "must be > 0")
         if not self.lease_ms > 0:
             raise ConfigError("lease_ms", self.lease_ms, "must be > 0")
+        if not (self.accel_rad_s2 > 0 and np.isfinite(self.accel_rad_s2)):
+            raise ConfigError("accel_rad_s2", self.accel_rad_s2, "must be > 0 and finite")
         if not 0 < self.speed_scale <= 1:
             raise ConfigError("speed_scale", self.speed_scale, "must be in (0, 1]")
         if (
@@ -175,6 +181,8 @@ class IntentService:
         self._threads: list[threading.Thread] = []
         self._declared: list[Any] = []
         self.link: Any = None
+        self.last_plan: CompletionPlan | None = None
+        """The latest completion's keyframes and path (for logs and tests)."""
         self.scene: Any = None
 
     # -------------------------------------------------------------------------- lifecycle
@@ -486,9 +494,10 @@ class IntentService:
             raise ValueError(f"the memory's completion of {task} is not finite")
         keyframes = np.clip(keyframes, np.asarray(info.q_min), np.asarray(info.q_max))
         dt = 1.0 / max(info.state_rate_hz, 1.0)
-        path = plan_path(
-            prefix[-1, :6], keyframes, np.asarray(info.v_max) * self.cfg.speed_scale, dt
-        )
+        q_start = prefix[-1, :6]
+        v_max = np.asarray(info.v_max) * self.cfg.speed_scale
+        path = plan_path(q_start, keyframes, v_max, dt, self.cfg.accel_rad_s2)
+        self.last_plan = CompletionPlan(task, q_start, keyframes, path, dt)
         log.info(
             "completing %s from %d states: %d keyframes, %d targets (%.1f s)",
             task,

@@ -181,7 +181,25 @@ def test_service_estimates_offer_and_completes(bus_pair, tmp_path, trained) -> N
         assert st is not None
         assert np.max(np.abs(st.q - trigger[-1])) < 0.2  # ended near the task's goal
         assert not rig.svc.link.holds_lease  # control handed back
+        _check_streamed_path(rig, v_max=np.asarray(rig.link.info().v_max) * 0.3)
     assert (tmp_path / "memory.tsdm").exists()  # the confirmed trajectory was learnt and saved
+
+
+def _check_streamed_path(rig: Rig, v_max: np.ndarray) -> None:
+    """What the service sent is its plan: within the speed and acceleration limits from rest
+    to rest, one target per period, ending at the memory's last keyframe."""
+    plan = rig.svc.last_plan
+    assert plan is not None and plan.task == TASK
+    sent = np.asarray(rig.service_targets)
+    n = len(plan.path)
+    assert len(sent) >= n  # the path, then the last target held while the tool settles
+    np.testing.assert_allclose(sent[:n], plan.path, atol=1e-6)  # float32 on the wire
+    np.testing.assert_allclose(sent[-1], plan.keyframes[-1], atol=1e-6)
+    vel = np.diff(np.vstack([plan.q_start, sent, sent[-1:]]), axis=0) / plan.dt_s
+    acc = np.diff(np.vstack([np.zeros(6), vel]), axis=0) / plan.dt_s
+    assert np.all(np.abs(vel) <= v_max + 1e-4), np.max(np.abs(vel) / v_max)
+    a_max = rig.svc.cfg.accel_rad_s2
+    assert np.max(np.abs(acc)) <= a_max + 1e-2, np.max(np.abs(acc))
 
 
 def test_a_third_peers_commands_do_not_end_a_completion(bus_pair, tmp_path, trained) -> None:
