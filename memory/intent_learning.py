@@ -1,0 +1,70 @@
+"""The intention service's memory over time: trained on the first run, learnt into later.
+
+:func:`load_or_train` gives the service its memory at start: the stored one (a
+:class:`~telesdm.memory.intent_store.MemoryStore` refuses a corrupt file and falls back to the
+last good copy), or one trained on the recorded data set — recorded first, with the scripted
+operators, if there is none. :func:`learnt_copy` is how the running service learns (taught
+demonstrations, confirmed completions): into a copy, so that the memory in use, which the live
+tracker reads, never changes under it.
+"""
+
+from __future__ import annotations
+
+import copy
+import logging
+import sys
+
+import numpy as np
+
+from telesdm.memory.classifier import MultiSDMClassifier
+from telesdm.memory.intent_config import IntentConfig
+from telesdm.memory.intent_store import MemoryStore
+
+__all__ = ["learnt_copy", "load_or_train"]
+
+log = logging.getLogger(__name__)
+
+
+def load_or_train(cfg: IntentConfig, store: MemoryStore) -> MultiSDMClassifier:
+    """The stored memory (the last good copy if the file is refused), or one trained (and
+    saved) from ``cfg.data``, recorded first if missing and ``cfg.record_if_missing``.
+
+    Raises:
+        DatasetError: There is neither a memory nor a data set, and recording is off.
+    """
+    clf = store.load()
+    if clf is not None:
+        log.info("memory loaded from %s: %s", store.path, list(clf.classes_))
+        return clf
+    from telesdm.client.dataset import DatasetError, default_dataset_dir, generate_dataset
+    from telesdm.memory.intent_data import blocks_for, load_demos
+
+    try:
+        demos = load_demos(cfg.data, cfg.modalities)
+    except DatasetError:
+        if not cfg.record_if_missing:
+            raise
+        out = cfg.data or default_dataset_dir()
+        log.info("no data set in %s: recording it with the scripted operators", out)
+        generate_dataset(out, progress=sys.stderr.isatty())  # its own session and server
+        demos = load_demos(out, cfg.modalities)
+    blocks = blocks_for(cfg.modalities) if len(cfg.modalities) > 1 else None
+    clf = MultiSDMClassifier(blocks=blocks).fit(
+        [d.x for d in demos], [d.task for d in demos], groups=[d.operator for d in demos]
+    )
+    store.save(clf)
+    log.info("memory trained on %d demonstrations, saved to %s", len(demos), store.path)
+    return clf
+
+
+def learnt_copy(clf: MultiSDMClassifier, X: list[np.ndarray], y: list[str]) -> MultiSDMClassifier:
+    """A copy of ``clf`` that has also learnt ``X`` (``clf`` itself is not changed).
+
+    Args:
+        clf: A fitted memory.
+        X: Trajectories, each an array of shape (n_steps_i, n_features).
+        y: Task label of each (a new label adds a task).
+    """
+    new = copy.deepcopy(clf)
+    new.partial_fit(X, y)
+    return new
