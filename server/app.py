@@ -28,6 +28,7 @@ from __future__ import annotations
 import logging
 import os
 import signal
+import sys
 import threading
 import time
 from types import TracebackType
@@ -126,6 +127,7 @@ class RobotServer:
         self._next_tick = 0.0
         self._catch_up_at = float("inf")  # a physics catch-up the loop thread owes a command
         self._thread: threading.Thread | None = None
+        self._saved_switch_interval_s: float | None = None
         self._state_seq = 0
         self._cmd_seq = -1
         self._holder = ""
@@ -197,6 +199,9 @@ class RobotServer:
             s.declare_queryable(k.health, self._on_health_query),
             s.liveliness().declare_token(k.alive("server", self.server_id)),
         ]
+        if self.cfg.switch_interval_ms > 0:
+            self._saved_switch_interval_s = sys.getswitchinterval()
+            sys.setswitchinterval(self.cfg.switch_interval_ms * 1e-3)
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="robot-server", daemon=True)
         self._thread.start()
@@ -235,6 +240,9 @@ class RobotServer:
             self._session = None
         with self._sim_lock:
             self.sim.close()
+        if self._saved_switch_interval_s is not None:
+            sys.setswitchinterval(self._saved_switch_interval_s)
+            self._saved_switch_interval_s = None
         log.info("robot server %s stopped: %s", self.server_id, self.counters.snapshot())
 
     # -- Zenoh callbacks (Zenoh threads) -----------------------------------------------------

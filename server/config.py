@@ -51,6 +51,13 @@ class ServerConfig:
         default=0,
         metadata={"help": "SCHED_FIFO priority of the loop thread (1-99; 0: normal scheduling)"},
     )
+    switch_interval_ms: float = field(
+        default=0.0,
+        metadata={
+            "help": "CPython thread switch interval while the server runs (sys.setswitchinterval; "
+            "process-wide); 0: leave the interpreter's (5 ms)"
+        },
+    )
     state_congestion: Literal["drop", "block"] = field(
         default="drop",
         metadata={"help": "state publisher congestion control (block never loses a state)"},
@@ -67,6 +74,8 @@ class ServerConfig:
             raise ConfigError("q_home", self.q_home, "expected 6 joint angles")
         if not 0 <= self.realtime_priority <= 99:
             raise ConfigError("realtime_priority", self.realtime_priority, "must be in 0..99")
+        if not 0 <= self.switch_interval_ms <= 100:
+            raise ConfigError("switch_interval_ms", self.switch_interval_ms, "must be in 0..100")
         if not self.health_period_s > 0:
             raise ConfigError("health_period_s", self.health_period_s, "must be > 0")
 

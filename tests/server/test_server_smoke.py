@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 import pytest
 from conftest import free_port
 
+from telesdm.errors import ConfigError
 from telesdm.server.app import RobotServer, ServerConfig
 from telesdm.server.bus import BusConfig, open_session
 from telesdm.server.link import RobotLink
@@ -106,3 +109,15 @@ def test_reset_teleports_home(bus_pair: tuple[BusConfig, BusConfig]) -> None:
         np.testing.assert_allclose(st.q, home, atol=1e-6)
         np.testing.assert_allclose(st.q_cmd, home, atol=1e-6)
         np.testing.assert_allclose(server.joint_positions(), home, atol=1e-6)
+
+
+def test_switch_interval_is_set_while_running_and_restored(
+    bus_pair: tuple[BusConfig, BusConfig],
+) -> None:
+    before = sys.getswitchinterval()
+    cfg = ServerConfig(bus=bus_pair[0], lockstep=True, switch_interval_ms=0.5)
+    with RobotServer(cfg):
+        assert sys.getswitchinterval() == pytest.approx(0.5e-3)
+    assert sys.getswitchinterval() == before
+    with pytest.raises(ConfigError):
+        ServerConfig(switch_interval_ms=-1.0)
