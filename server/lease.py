@@ -18,6 +18,7 @@ asks for each command's lateness.
 Example:
     >>> leases = LeaseManager(clock_ns=lambda: 0)
     >>> leases.client_alive("op-1", "client")
+    >>> leases.client_alive("op-2", "client")
     >>> leases.handle("op-1", "acquire", 2000, "teleop").granted
     True
     >>> leases.handle("op-2", "acquire", 2000, "teleop").reason
