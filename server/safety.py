@@ -107,7 +107,7 @@ class CommandFilter:
         Call it while holding ``leases.lock`` and apply an accepted command before releasing
         it: the verdict is only valid as long as the lease cannot change.
         """
-        with self._lock:
+        with self.leases.lock, self._lock:  # re-entrant; fixes the order lease -> filter
             if not self.leases.is_holder(cmd.client, cmd.token):
                 return self._reject("no_lease")
             if self.leases.epoch != self._epoch:
