@@ -10,15 +10,15 @@ Prints Table 7.2 (success per teacher-user skill), Fig. 7.11 (time until correct
 classification: median and quartiles), Tables 7.3/7.4 (per task), Table 7.5 (white noise on the
 trigger), accuracy at 10/20/30/50/100 % of the trajectory, earliness and the harmonic mean of
 the ``decided`` commit rule against 1-NN DTW and 1-NN Euclidean on the same splits, the Brier
-score, and the accuracy-at-prefix table on UEA BasicMotions (shipped inside the ``aeon`` wheel)
-against 1-NN DTW. The last line is one JSON object. No hyperparameter is tuned on test data:
+score, unknown-task detection and the learning of confirmed trajectories (Sect. 7.6), and the
+accuracy-at-prefix table on UEA BasicMotions (shipped inside the ``aeon`` wheel) against
+1-NN DTW (:mod:`telesdm.memory.intent_studies`). The last line is one JSON object. No hyperparameter is tuned on test data:
 the classifier runs with its defaults, its calibration is fitted by cross-validation on each
 training split, and the baselines' thresholds by leave-one-out on the training split.
 """
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import logging
 import time
@@ -27,16 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
-from telesdm.memory.classifier import MultiSDMClassifier
 from telesdm.memory.intent_baselines import FRACTIONS, NearestDTW, NearestEuclid, commit_stats
 from telesdm.memory.intent_baselines import harmonic_mean as hm_of
-from telesdm.memory.intent_data import (
-    Demo,
-    blocks_for,
-    load_demos,
-    periodic_for,
-    synthetic_demos,
-)
+from telesdm.memory.intent_data import Demo, blocks_for, load_demos, synthetic_demos
 from telesdm.memory.intent_experiments import (
     EXPERIMENTS,
     PREFIXES,
@@ -45,8 +38,17 @@ from telesdm.memory.intent_experiments import (
     score_trace,
     splits,
 )
+from telesdm.memory.intent_studies import (
+    arm_classifier,
+    basic_motions_table,
+    learning_table,
+    noise_table,
+    pct,
+    plots,
+    unknown_table,
+)
 
-__all__ = ["EvalIntentionConfig", "load_basic_motions", "main"]
+__all__ = ["EvalIntentionConfig", "main"]
 
 log = logging.getLogger(__name__)
 _FRAC_IDX = [int(np.argmin(np.abs(FRACTIONS - p))) for p in PREFIXES]
@@ -102,8 +104,7 @@ def _run(
     best = None
     for cand in candidates:
         cols = list(range(sum(len(c) for c in blocks_for(cand).values())))
-        blocks = blocks_for(cand) if len(cand) > 1 else None
-        clf = MultiSDMClassifier(seed=seed, blocks=blocks, periodic=periodic_for(cand)).fit(
+        clf = arm_classifier(cand, seed).fit(
             [d.x[:, cols] for d in train],
             [d.task for d in train],
             groups=[d.operator for d in train],
@@ -130,144 +131,11 @@ def _run(
     return res
 
 
-def _pct(v: float) -> str:
-    return f"{100 * v:6.1f}%"
-
-
 def _quart(v: list[float]) -> str:
     if not v:
         return "   -"
     q = np.percentile(v, [0, 25, 50, 75, 100])
     return "  ".join(f"{100 * x:5.1f}" for x in q)
-
-
-def _noise_table(
-    demos: list[Demo],
-    split: tuple[list[int], list[int]],
-    cfg: EvalIntentionConfig,
-    features: tuple[str, ...],
-) -> list[tuple[int, float, float]]:
-    blocks = blocks_for(features) if len(features) > 1 else None
-    cols = list(range(sum(len(c) for c in blocks_for(features).values())))
-    train = [Demo(demos[i].x[:, cols], demos[i].task, demos[i].operator, True) for i in split[0]]
-    test = [Demo(demos[i].x[:, cols], demos[i].task, demos[i].operator, True) for i in split[1]]
-    clf = MultiSDMClassifier(seed=cfg.seed, blocks=blocks, periodic=periodic_for(features)).fit(
-        [d.x for d in train], [d.task for d in train]
-    )
-    task = "bottom_object" if any(d.task == "bottom_object" for d in test) else test[0].task
-    trig = next(d for d in test if d.task == task)
-    std = np.concatenate([d.x for d in train]).std(axis=0)
-    rng = np.random.default_rng(cfg.seed)
-    rows = []
-    for level in range(0, 101, 10):
-        ttc, errors = [], 0
-        for _ in range(cfg.noise_runs):
-            noisy = trig.x + rng.normal(size=trig.x.shape) * std * level / 100.0
-            o = score_trace(clf.trace(noisy), list(clf.classes_), task)
-            if o.correct:
-                ttc.append(o.time_to_correct)
-            else:
-                errors += 1
-        rows.append((level, float(np.mean(ttc)) if ttc else float("nan"), errors / cfg.noise_runs))
-    return rows
-
-
-def _unknown_table(
-    demos: list[Demo],
-    split: tuple[list[int], list[int]],
-    features: tuple[str, ...],
-    cfg: EvalIntentionConfig,
-) -> tuple[float, float]:
-    """Sect. 7.6: leave one task out of experiment D's training set; how often is a trajectory
-    of the left-out task flagged ``unknown`` at its end, and how often one of a learnt task."""
-    blocks = blocks_for(features) if len(features) > 1 else None
-    cols = list(range(sum(len(c) for c in blocks_for(features).values())))
-    tasks = sorted({demos[i].task for i in split[0]})
-    print("\n## Unknown tasks (Sect. 7.6, Eq. 7.2): one task left out of experiment D's training")
-    print(f"{'left-out task':<20} unknown (left out)   unknown (learnt tasks)")
-    hits, alarms = [], []
-    for t in tasks:
-        train = [demos[i] for i in split[0] if demos[i].task != t]
-        clf = MultiSDMClassifier(seed=cfg.seed, blocks=blocks, periodic=periodic_for(features)).fit(
-            [d.x[:, cols] for d in train],
-            [d.task for d in train],
-            groups=[d.operator for d in train],
-        )
-        test = [demos[i] for i in split[1]]
-        flags = clf.is_unknown([d.x[:, cols] for d in test])
-        new = [f for f, d in zip(flags, test, strict=True) if d.task == t]
-        old = [f for f, d in zip(flags, test, strict=True) if d.task != t]
-        hits += new
-        alarms += old
-        print(f"{t:<20} {_pct(float(np.mean(new))):>12}        {_pct(float(np.mean(old))):>12}")
-    print(f"{'all':<20} {_pct(float(np.mean(hits))):>12}        {_pct(float(np.mean(alarms))):>12}")
-    return float(np.mean(hits)), float(np.mean(alarms))
-
-
-def _plots(folder: Path, results: dict[str, list[dict]], ttc: dict[str, list[float]]) -> None:
-    """Fig. 7.8 (relative error of each SDM over progress) and Fig. 7.11 (box plot)."""
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        print("plots: matplotlib is not installed; skipped")
-        return
-    folder.mkdir(parents=True, exist_ok=True)
-    r = results["A"][0]
-    clf, demo = r["clf"], r["test"][0]
-    trace = clf.trace(demo.x)
-    theta = trace.errors
-    rel = 100 * theta / np.maximum(theta.sum(axis=1, keepdims=True), 1e-300)
-    prog = 100 * np.arange(1, len(rel) + 1) / len(rel)
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    for c, name in enumerate(clf.classes_):
-        ax.plot(prog, rel[:, c], lw=2.5 if name == demo.task else 1.2, label=str(name))
-    ax.set_xlabel("Progress in %")
-    ax.set_ylabel("Relative error Θ in %")
-    ax.set_title(f"Fig. 7.8: trigger {demo.task} (operator {demo.operator}), experiment A")
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(folder / "fig_7_8_relative_error.png", dpi=120)
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    ax.boxplot([[100 * v for v in ttc[e]] for e in EXPERIMENTS], whis=(0, 100))
-    ax.set_xticks(range(1, len(EXPERIMENTS) + 1), [SKILL_CELL[e] for e in EXPERIMENTS], fontsize=7)
-    ax.set_ylabel("% of the trajectory")
-    ax.set_title("Fig. 7.11: duration until correct classification")
-    fig.tight_layout()
-    fig.savefig(folder / "fig_7_11_time_to_correct.png", dpi=120)
-    plt.close("all")
-    print(f"plots written to {folder}")
-
-
-def _read_ts(path: Path) -> tuple[list[np.ndarray], list[str]]:
-    X, y = [], []
-    data = False
-    for line in path.read_text().splitlines():
-        line = line.strip()
-        if not line or line.startswith("#"):
-            continue
-        if line.lower().startswith("@data"):
-            data = True
-            continue
-        if data:
-            *dims, label = line.split(":")
-            X.append(np.array([[float(v) for v in d.split(",")] for d in dims]).T)
-            y.append(label)
-    return X, y
-
-
-def load_basic_motions() -> tuple[list[np.ndarray], list[str], list[np.ndarray], list[str]] | None:
-    """UEA BasicMotions from the ``aeon`` package's data folder (read without importing aeon),
-    as ``(X_train, y_train, X_test, y_test)`` with series of shape (100, 6); ``None`` if absent."""
-    spec = importlib.util.find_spec("aeon")
-    if spec is None or not spec.submodule_search_locations:
-        return None
-    base = Path(next(iter(spec.submodule_search_locations))) / "datasets" / "data" / "BasicMotions"
-    if not (base / "BasicMotions_TRAIN.ts").exists():
-        return None
-    return (*_read_ts(base / "BasicMotions_TRAIN.ts"), *_read_ts(base / "BasicMotions_TEST.ts"))
 
 
 def main(cfg: EvalIntentionConfig) -> int:
@@ -308,9 +176,9 @@ def main(cfg: EvalIntentionConfig) -> int:
 
     print("\n## Table 7.2: success rate of correct classification (teacher-user)")
     print("teacher \\ user      skilled           unskilled")
-    print(f"skilled            {_pct(success['B'])} (B)     {_pct(success['A'])} (A)")
+    print(f"skilled            {pct(success['B'])} (B)     {pct(success['A'])} (A)")
     print(
-        f"unskilled          {_pct(success['D'])} (D)     {_pct(success['C'])} (C) / {_pct(success['E'])} (E)"
+        f"unskilled          {pct(success['D'])} (D)     {pct(success['C'])} (C) / {pct(success['E'])} (E)"
     )
 
     print("\n## Fig. 7.11: time until correct classification, % of the trajectory")
@@ -328,12 +196,12 @@ def main(cfg: EvalIntentionConfig) -> int:
         cells = []
         for e in EXPERIMENTS:
             v = [o.correct for o in out[e] if o.task == t]
-            cells.append(_pct(float(np.mean(v))) if v else "     -")
+            cells.append(pct(float(np.mean(v))) if v else "     -")
         print(f"{t:<20}" + "".join(f"{c:>9}" for c in cells))
     print("\n## Table 7.4: success rate per task, all experiments")
     for t in tasks:
         v = [o.correct for e in EXPERIMENTS for o in out[e] if o.task == t]
-        print(f"{t:<20} {_pct(float(np.mean(v)))}")
+        print(f"{t:<20} {pct(float(np.mean(v)))}")
 
     pooled = [o for e in EXPERIMENTS for o in out[e]]
     acc_at = [float(np.mean([o.acc_at[k] for o in pooled])) for k in range(len(PREFIXES))]
@@ -359,68 +227,34 @@ def main(cfg: EvalIntentionConfig) -> int:
             }
     print("\n## Accuracy at a share of the trajectory (all test sets of A-E pooled)")
     print(f"{'method':<22}" + "".join(f"{int(100 * p):>8}%" for p in PREFIXES))
-    print(f"{'multi-SDM':<22}" + "".join(f"{_pct(a):>9}" for a in acc_at))
+    print(f"{'multi-SDM':<22}" + "".join(f"{pct(a):>9}" for a in acc_at))
     for name, label in (("dtw", "1-NN DTW (open end)"), ("euclid", "1-NN Euclid resampled")):
         if name in base:
-            print(f"{label:<22}" + "".join(f"{_pct(a):>9}" for a in base[name]["acc_at"]))  # type: ignore[union-attr]
+            print(f"{label:<22}" + "".join(f"{pct(a):>9}" for a in base[name]["acc_at"]))  # type: ignore[union-attr]
     print("\n## Early classification: commit rule accuracy, earliness, harmonic mean")
     print(f"{'method':<22} accuracy  earliness    HM")
     for e in EXPERIMENTS:
         a = float(np.mean([o.commit_correct for o in out[e]]))
         r = float(np.mean([o.earliness for o in out[e]]))
-        print(f"{'multi-SDM decided, ' + e:<22} {_pct(a)}  {_pct(r)}   {hm_of(a, r):.3f}")
-    print(f"{'multi-SDM decided':<22} {_pct(acc_c)}  {_pct(earl)}   {hm:.3f}")
+        print(f"{'multi-SDM decided, ' + e:<22} {pct(a)}  {pct(r)}   {hm_of(a, r):.3f}")
+    print(f"{'multi-SDM decided':<22} {pct(acc_c)}  {pct(earl)}   {hm:.3f}")
     for name, label in (("dtw", "1-NN DTW + threshold"), ("euclid", "1-NN Euclid + thresh.")):
         if name in base:
             b = base[name]
-            print(f"{label:<22} {_pct(b['acc'])}  {_pct(b['earl'])}   {b['hm']:.3f}")  # type: ignore[arg-type]
+            print(f"{label:<22} {pct(b['acc'])}  {pct(b['earl'])}   {b['hm']:.3f}")  # type: ignore[arg-type]
     print(
         f"\nBrier score (mean over samples, pooled): {brier:.4f}; "
         f"cross-validated on training (A): {results['A'][0]['clf'].calibration_.cv_brier:.4f}"
     )
 
-    print(
-        "\n## Table 7.5: white noise on the trigger (std = n% of each feature's std), experiment A"
+    noise_table(demos, sp["A"][0], results["A"][0]["features"], cfg.seed, cfg.noise_runs)
+    unknown_rate, false_unknown = unknown_table(
+        demos, sp["D"][0], results["D"][0]["features"], cfg.seed
     )
-    print("noise   time to correct   error rate")
-    for level, ttc, err in _noise_table(demos, sp["A"][0], cfg, results["A"][0]["features"]):
-        print(f"{level:4d}%      {_pct(ttc) if ttc == ttc else '    -':>9}      {_pct(err)}")
-
-    unknown_rate, false_unknown = _unknown_table(
-        demos, sp["D"][0], results["D"][0]["features"], cfg
-    )
-
+    learning = learning_table(demos, sp["A"][0], results["A"][0]["features"], cfg.seed)
     if cfg.plots is not None:
-        _plots(cfg.plots, results, ttc_all)
-
-    acc10_bm = acc10_bm_dtw = None
-    if cfg.basic_motions:
-        bm = load_basic_motions()
-        if bm is None:
-            print("\nBasicMotions: aeon is not installed; skipped")
-        else:
-            Xtr, ytr, Xte, yte = bm
-            clf = MultiSDMClassifier(seed=cfg.seed).fit(Xtr, ytr)
-            dtw = NearestDTW().fit(Xtr, ytr)
-            print("\n## UEA BasicMotions (aeon's copy): accuracy at a share of the series")
-            print(f"{'method':<22}" + "".join(f"{int(100 * p):>8}%" for p in PREFIXES))
-            ours = [
-                float(
-                    np.mean(
-                        clf.predict([x[: max(2, int(p * len(x)))] for x in Xte]) == np.array(yte)
-                    )
-                )
-                for p in PREFIXES
-            ]
-            theirs = [
-                float(
-                    np.mean([dtw.predict_prefix(x, p) == t for x, t in zip(Xte, yte, strict=True)])
-                )
-                for p in PREFIXES
-            ]
-            print(f"{'multi-SDM':<22}" + "".join(f"{_pct(a):>9}" for a in ours))
-            print(f"{'1-NN DTW (open end)':<22}" + "".join(f"{_pct(a):>9}" for a in theirs))
-            acc10_bm, acc10_bm_dtw = ours[0], theirs[0]
+        plots(cfg.plots, results, ttc_all)
+    bm = basic_motions_table(cfg.seed) if cfg.basic_motions else None
 
     summary = {
         **{e: round(success[e], 4) for e in EXPERIMENTS},
@@ -443,8 +277,8 @@ def main(cfg: EvalIntentionConfig) -> int:
         "earliness": round(earl, 4),
         "unknown_detected": round(unknown_rate, 4),
         "unknown_false_alarm": round(false_unknown, 4),
-        "basic_motions_acc_10": acc10_bm,
-        "basic_motions_acc_10_dtw": acc10_bm_dtw,
+        **{f"learning_{k}": round(v, 4) for k, v in learning.items()},
+        **{f"basic_motions_{k}": v for k, v in (bm or {}).items()},
         "data": source,
         "features": {e: "/".join(v) for e, v in chosen.items()},
         "seconds": round(time.perf_counter() - t0, 1),
