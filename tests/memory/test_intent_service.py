@@ -251,7 +251,12 @@ def test_moving_the_stylus_takes_control_back(bus_pair, tmp_path, trained) -> No
             assert st is not None
             tool, quat = np.asarray(st.tool_pos, float), np.asarray(st.tool_quat, float)
             stylus.set_pose(tool, quat)
-            for _ in range(10):  # a still stylus watches
+            deadline = time.monotonic() + 5.0
+            while not rig.service_targets and time.monotonic() < deadline:
+                loop.tick()  # a still stylus watches
+                time.sleep(0.01)
+            assert rig.service_targets, "the completion did not start"
+            for _ in range(10):
                 loop.tick()
                 time.sleep(0.01)
             assert rig.svc.link.holds_lease and not rig.link.holds_lease
