@@ -29,7 +29,13 @@ import numpy as np
 
 from telesdm.memory.intent_baselines import FRACTIONS, NearestDTW, NearestEuclid, commit_stats
 from telesdm.memory.intent_baselines import harmonic_mean as hm_of
-from telesdm.memory.intent_data import Demo, blocks_for, load_demos, synthetic_demos
+from telesdm.memory.intent_data import (
+    Demo,
+    arm_classifier,
+    blocks_for,
+    load_demos,
+    synthetic_demos,
+)
 from telesdm.memory.intent_experiments import (
     EXPERIMENTS,
     PREFIXES,
@@ -39,7 +45,6 @@ from telesdm.memory.intent_experiments import (
     splits,
 )
 from telesdm.memory.intent_studies import (
-    arm_classifier,
     basic_motions_table,
     learning_table,
     noise_table,

@@ -17,9 +17,18 @@ from typing import Any
 
 import numpy as np
 
+from telesdm.memory.classifier import MultiSDMClassifier
 from telesdm.memory.intent_synthetic import make_tasks, task_goals
 
-__all__ = ["Demo", "arm_features", "blocks_for", "load_demos", "periodic_for", "synthetic_demos"]
+__all__ = [
+    "Demo",
+    "arm_classifier",
+    "arm_features",
+    "blocks_for",
+    "load_demos",
+    "periodic_for",
+    "synthetic_demos",
+]
 
 MODALITIES = ("joints", "tool_pose", "stylus", "force")
 
@@ -77,6 +86,13 @@ def periodic_for(modalities: Sequence[str]) -> tuple[int, ...]:
     """Columns of :func:`arm_features` with these modalities that are angles (the joints, rad),
     for :class:`~telesdm.memory.classifier.MultiSDMClassifier`'s ``periodic``."""
     return tuple(blocks_for(modalities).get("joints", ()))
+
+
+def arm_classifier(modalities: Sequence[str], seed: int = 0) -> MultiSDMClassifier:
+    """An unfitted classifier for :func:`arm_features` columns with these modalities: one
+    modality block each (one block if there is one modality), the joints periodic."""
+    blocks = blocks_for(modalities) if len(modalities) > 1 else None
+    return MultiSDMClassifier(seed=seed, blocks=blocks, periodic=periodic_for(modalities))
 
 
 def load_demos(

@@ -37,7 +37,7 @@ def load_or_train(cfg: IntentConfig, store: MemoryStore) -> MultiSDMClassifier:
         log.info("memory loaded from %s: %s", store.path, list(clf.classes_))
         return clf
     from telesdm.client.dataset import DatasetError, default_dataset_dir, generate_dataset
-    from telesdm.memory.intent_data import blocks_for, load_demos
+    from telesdm.memory.intent_data import arm_classifier, load_demos
 
     try:
         demos = load_demos(cfg.data, cfg.modalities)
@@ -48,8 +48,7 @@ def load_or_train(cfg: IntentConfig, store: MemoryStore) -> MultiSDMClassifier:
         log.info("no data set in %s: recording it with the scripted operators", out)
         generate_dataset(out, progress=sys.stderr.isatty())  # its own session and server
         demos = load_demos(out, cfg.modalities)
-    blocks = blocks_for(cfg.modalities) if len(cfg.modalities) > 1 else None
-    clf = MultiSDMClassifier(blocks=blocks).fit(
+    clf = arm_classifier(cfg.modalities).fit(
         [d.x for d in demos], [d.task for d in demos], groups=[d.operator for d in demos]
     )
     store.save(clf)

@@ -25,7 +25,7 @@ import numpy as np
 from telesdm.memory.classifier import MultiSDMClassifier
 from telesdm.memory.intent_baselines import NearestDTW
 from telesdm.memory.intent_baselines import harmonic_mean as hm_of
-from telesdm.memory.intent_data import Demo, blocks_for, periodic_for
+from telesdm.memory.intent_data import Demo, arm_classifier, blocks_for
 from telesdm.memory.intent_experiments import (
     EXPERIMENTS,
     PREFIXES,
@@ -54,12 +54,6 @@ Split = tuple[list[int], list[int]]
 def pct(v: float) -> str:
     """``v`` as a percentage, 6 characters wide."""
     return f"{100 * v:6.1f}%"
-
-
-def arm_classifier(features: Sequence[str], seed: int) -> MultiSDMClassifier:
-    """An unfitted classifier for :func:`~telesdm.memory.intent_data.arm_features` columns."""
-    blocks = blocks_for(features) if len(features) > 1 else None
-    return MultiSDMClassifier(seed=seed, blocks=blocks, periodic=periodic_for(features))
 
 
 def _columns(features: Sequence[str]) -> list[int]:
