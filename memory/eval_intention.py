@@ -256,7 +256,9 @@ def main(cfg: EvalIntentionConfig) -> int:
     unknown_rate, false_unknown = unknown_table(
         demos, sp["D"][0], results["D"][0]["features"], cfg.seed
     )
-    learning = learning_table(demos, sp["A"][0], results["A"][0]["features"], cfg.seed)
+    learning = {  # one teacher (A) and four, with leave-one-operator-out calibration (D)
+        e: learning_table(demos, sp[e][0], results[e][0]["features"], cfg.seed, e) for e in "AD"
+    }
     if cfg.plots is not None:
         plots(cfg.plots, results, ttc_all)
     bm = basic_motions_table(cfg.seed) if cfg.basic_motions else None
@@ -282,7 +284,7 @@ def main(cfg: EvalIntentionConfig) -> int:
         "earliness": round(earl, 4),
         "unknown_detected": round(unknown_rate, 4),
         "unknown_false_alarm": round(false_unknown, 4),
-        **{f"learning_{k}": round(v, 4) for k, v in learning.items()},
+        **{f"learning_{e}_{k}": round(v, 4) for e in learning for k, v in learning[e].items()},
         **{f"basic_motions_{k}": v for k, v in (bm or {}).items()},
         "data": source,
         "features": {e: "/".join(v) for e, v in chosen.items()},

@@ -129,7 +129,7 @@ def unknown_table(
 
 
 def learning_table(
-    demos: list[Demo], split: Split, features: Sequence[str], seed: int
+    demos: list[Demo], split: Split, features: Sequence[str], seed: int, name: str = ""
 ) -> dict[str, float]:
     """Sect. 7.6, learning confirmed trajectories: the test users' runs arrive one after the
     other (a seeded random order); one memory learns each run into its task's SDM once it has
@@ -138,6 +138,7 @@ def learning_table(
     Returns:
         ``decided_static``, ``decided_learning``, ``hm_static``, ``hm_learning`` over the
         second half of the stream (the runs that come after the first half was learnt).
+        ``name`` labels the printed table.
     """
     cols = _columns(features)
     train = [demos[i] for i in split[0]]
@@ -159,19 +160,19 @@ def learning_table(
     )
     print(f"{'memory':<10} {'runs':<8} success  decided  earliness    HM   time to correct")
     out: dict[str, float] = {}
-    for name, outs in outcomes.items():
+    for memory, outs in outcomes.items():
         for part, sel in (("1st half", outs[:half]), ("2nd half", outs[half:])):
             acc = float(np.mean([o.commit_correct for o in sel]))
             earl = float(np.mean([o.earliness for o in sel]))
             ok = float(np.mean([o.correct for o in sel]))
             ttc = float(np.median([o.time_to_correct for o in sel if o.correct]))
             print(
-                f"{name:<10} {part:<8} {pct(ok)}  {pct(acc)}  {pct(earl)}   "
+                f"{memory:<10} {part:<8} {pct(ok)}  {pct(acc)}  {pct(earl)}   "
                 f"{hm_of(acc, earl):.3f}   {pct(ttc)}"
             )
             if part == "2nd half":
-                out[f"decided_{name}"] = acc
-                out[f"hm_{name}"] = hm_of(acc, earl)
+                out[f"decided_{memory}"] = acc
+                out[f"hm_{memory}"] = hm_of(acc, earl)
     return out
 
 
