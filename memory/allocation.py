@@ -10,12 +10,15 @@ existing location. With the similarity ``mu(a, b) = max(0, 1 - d(a, b) / r)`` th
 (``r / 2`` for F = 2); for F = 1 a location is only added where none lies within ``r`` (and
 never on top of an existing one).
 
-At the size cap ``max_locations`` room is made first, with one of two policies:
+At the size cap ``max_locations`` room is made first for every location to be added (the thesis:
+"the corresponding number of new locations is added"), with one of two policies:
 
 - ``"remove"``: a random *inactive* location (outside the ball of ``x``) is dropped with its
   contents (Ratitch and Precup's random removal);
 - ``"merge"``: a random location and its nearest neighbour are replaced by their midpoint,
-  whose content is the write-weighted average of theirs (their merge rule).
+  whose content combines theirs (:meth:`~telesdm.memory.storage.Storage.merge`). This applies
+  the thesis' merge rule -- which merges a location with its nearest *active* neighbour when
+  the similarity condition fails inside the active set -- to the size cap, over all locations.
 
 Both forget gradually: knowledge spread over many locations degrades, it is not cut off.
 """
@@ -120,8 +123,9 @@ class DynamicAllocation:
                 accepted.append(cand)
         if not accepted:
             return keys
-        for _ in accepted:
-            if sdm.n_locations >= self.max_locations and not self._make_room(sdm, row, rng):
+        # At the cap: make room for all of them ("the corresponding number", Sect. 3.5.3).
+        for _ in range(sdm.n_locations + len(accepted) - self.max_locations):
+            if not self._make_room(sdm, row, rng):
                 break
         room = self.max_locations - sdm.n_locations
         if room > 0:
@@ -140,7 +144,7 @@ class DynamicAllocation:
         if sdm.n_locations < 2:
             return False
         i = int(rng.integers(sdm.n_locations))
-        k_i = space.keys(sdm.rows, sdm.rows[i], masks)
+        k_i = space.keys(sdm.rows, sdm.rows[i], masks).astype(np.float64)  # binary keys: int
         k_i[i] = np.inf
         sdm.merge_locations(i, int(np.argmin(k_i)), rng)
         return True

@@ -61,21 +61,23 @@ def save_archive(
         MemoryInputError: An array is not numeric or ``meta`` is not JSON-serialisable.
     """
     _check_arrays(arrays)
-    entries, blobs, offset = [], [], 0
+    entries: list[dict[str, Any]] = []
+    views: list[memoryview] = []
+    offset = 0
     for name, arr in arrays.items():
         data = np.asarray(arr, order="C")  # (ascontiguousarray would make 0-d arrays 1-d)
-        raw = data.tobytes()
+        raw = data.reshape(-1).view(np.uint8).data  # the array's own bytes, no copy
         entries.append(
             {
                 "name": name,
                 "dtype": data.dtype.str,
                 "shape": list(data.shape),
                 "offset": offset,
-                "nbytes": len(raw),
+                "nbytes": raw.nbytes,
             }
         )
-        blobs.append(raw)
-        offset += len(raw)
+        views.append(raw)
+        offset += raw.nbytes
     try:
         header = json.dumps({"meta": meta, "arrays": entries}, allow_nan=True).encode()
     except (TypeError, ValueError) as exc:
@@ -84,8 +86,10 @@ def save_archive(
     digest = hashlib.sha256()
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
     try:
+        os.fchmod(fd, _file_mode(target))  # mkstemp makes it owner-only
         with os.fdopen(fd, "wb") as f:
-            for chunk in (_PREFIX.pack(MAGIC, FORMAT_VERSION, len(header)), header, *blobs):
+            prefix = _PREFIX.pack(MAGIC, FORMAT_VERSION, len(header))
+            for chunk in (memoryview(prefix), memoryview(header), *views):
                 digest.update(chunk)
                 f.write(chunk)
             f.write(digest.digest())
@@ -95,6 +99,24 @@ def save_archive(
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def _file_mode(target: Path) -> int:
+    """The permissions a new archive gets: those of the file it replaces, else ``0o666`` less
+    the process umask (what ``open()`` would give)."""
+    try:
+        return target.stat().st_mode & 0o777
+    except OSError:
+        pass
+    try:  # Linux: read the umask without changing it (os.umask would, for every thread)
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return 0o666 & ~int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return 0o666 & ~mask
 
 
 def load_archive(path: str | os.PathLike[str]) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
@@ -109,7 +131,8 @@ def load_archive(path: str | os.PathLike[str]) -> tuple[dict[str, NDArray[Any]],
     """
     name = str(path)
     try:
-        blob = Path(path).read_bytes()
+        with open(path, "rb") as f:
+            blob = bytearray(f.read())  # one copy in memory; the arrays below are views of it
     except OSError as exc:
         raise CorruptMemoryFile(name, f"cannot read: {exc.strerror or exc}") from exc
     if len(blob) < _PREFIX.size + _DIGEST:
@@ -121,20 +144,24 @@ def load_archive(path: str | os.PathLike[str]) -> tuple[dict[str, NDArray[Any]],
         raise CorruptMemoryFile(
             name, f"format version {version}, this telesdm reads {FORMAT_VERSION}"
         )
-    body, digest = blob[:-_DIGEST], blob[-_DIGEST:]
+    view = memoryview(blob)
+    body, digest = view[:-_DIGEST], bytes(view[-_DIGEST:])
     if hashlib.sha256(body).digest() != digest:
         raise CorruptMemoryFile(name, "checksum mismatch: the file is truncated or corrupted")
     start = _PREFIX.size + header_len
     try:
-        header = json.loads(body[_PREFIX.size : start])
+        header = json.loads(bytes(body[_PREFIX.size : start]))
         payload = body[start:]
         arrays = {}
         for e in header["arrays"]:
             dtype = np.dtype(e["dtype"])
             if dtype.kind not in "biuf":
                 raise ValueError(f"dtype {dtype} not allowed")
-            raw = payload[e["offset"] : e["offset"] + e["nbytes"]]
-            arrays[e["name"]] = np.frombuffer(raw, dtype=dtype).reshape(e["shape"]).copy()
+            lo, n = int(e["offset"]), int(e["nbytes"])
+            if lo < 0 or n < 0 or lo + n > len(payload):
+                raise ValueError(f"array {e['name']!r} lies outside the file")
+            arr = np.frombuffer(payload[lo : lo + n], dtype=dtype).reshape(e["shape"])
+            arrays[e["name"]] = arr if arr.flags.aligned else arr.copy()
         return arrays, header["meta"]
     except (KeyError, TypeError, ValueError) as exc:
         raise CorruptMemoryFile(name, f"malformed header: {exc}") from exc

@@ -72,7 +72,9 @@ class Storage:
         self.n = last
 
     def merge(self, i: int, j: int) -> None:
-        """Put into slot ``i`` the write-weighted average of locations ``i`` and ``j``."""
+        """Put into slot ``i`` the combination of locations ``i`` and ``j``: the write-weighted
+        average of real contents, the (saturating) sum of counters, the bits of the more
+        written one; the write counts add."""
         wi, wj = self.writes[i], self.writes[j]
         if wi + wj > 0:
             self.data[i] = self._merged(i, j, wi, wj)

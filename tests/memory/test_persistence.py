@@ -133,3 +133,31 @@ def test_a_failed_save_leaves_the_previous_file_intact(
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m.tsdm"]  # no temporary left over
     arrays_, meta = load_archive(path)
     assert meta == {"v": 1} and arrays_["a"].tolist() == [0, 1, 2, 3, 4]
+
+
+def test_archives_get_the_usual_file_mode(tmp_path: Path) -> None:
+    """A new archive gets 0o666 less the umask (mkstemp alone gives 0o600); a replaced one
+    keeps the mode it had."""
+    mask = os.umask(0o022)
+    try:
+        path = tmp_path / "m.tsdm"
+        save_archive(path, {"a": np.arange(3)}, {})
+        assert path.stat().st_mode & 0o777 == 0o644
+        path.chmod(0o640)
+        save_archive(path, {"a": np.arange(4)}, {})
+        assert path.stat().st_mode & 0o777 == 0o640
+    finally:
+        os.umask(mask)
+
+
+def test_loaded_arrays_are_writable_and_aligned(tmp_path: Path) -> None:
+    """Arrays come back as views of one buffer where they can, writable, and aligned (the
+    numba kernels need it) even when an odd-sized array comes before them."""
+    arrays = {"odd": np.arange(3, dtype=np.uint8), "rows": np.arange(12, dtype=np.uint64)}
+    save_archive(tmp_path / "m.tsdm", arrays, {"k": 1})
+    back, meta = load_archive(tmp_path / "m.tsdm")
+    assert meta == {"k": 1}
+    for name, arr in arrays.items():
+        np.testing.assert_array_equal(back[name], arr)
+        assert back[name].flags.writeable and back[name].flags.aligned
+    back["rows"][0] = 7  # memories are written after loading

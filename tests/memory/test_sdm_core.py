@@ -176,6 +176,36 @@ def test_size_cap_forgets_gracefully(policy: str) -> None:
         assert sdm.stores[0].writes[: sdm.n_locations].max() > 1
 
 
+@pytest.mark.parametrize("policy", ["remove", "merge"])
+def test_at_the_cap_a_novel_address_still_gets_min_active_locations(policy: str) -> None:
+    """Room is made for every location the write adds (F - F'), not for one, in binary and
+    real spaces alike."""
+    f = 4
+    for space, radius, x_of in (
+        (RealSpace(2), 0.2, lambda r: r.uniform(-5, 5, 2)),
+        (BinarySpace(64), 12, lambda r: r.integers(0, 2, 64).astype(np.uint8)),
+    ):
+        rng = np.random.default_rng(1)
+        sdm = SDM(
+            space,
+            storage="real" if isinstance(space, RealSpace) else "counter",
+            radius=radius,
+            min_active=f,
+            max_locations=40,
+            at_capacity=policy,  # type: ignore[arg-type]
+            seed=0,
+        )
+        for _ in range(60):
+            x = x_of(rng)
+            sdm.write(x, x)
+        assert sdm.n_locations == 40
+        x = x_of(rng)  # a novel address, far from everything
+        sdm.write(x, x)
+        idx, _ = sdm.activate(x)
+        assert len(idx) >= f - 1  # the separation rule may reject one random candidate
+        assert sdm.n_locations <= 40
+
+
 def test_damage_erases_a_fraction_deterministically() -> None:
     def build() -> SDM:
         s = SDM(RealSpace(2), storage="real", seed=3)
