@@ -8,6 +8,9 @@ build from files that exist, run as a non-root user and declare a health check.
 from __future__ import annotations
 
 import re
+import subprocess
+import sys
+import time
 import tomllib
 from pathlib import Path
 
@@ -15,7 +18,8 @@ import pytest
 import yaml
 
 from telesdm.cli import parse
-from telesdm.healthcheck import is_alive
+from telesdm.healthcheck import DEFAULT_TIMEOUT_S, is_alive
+from telesdm.healthcheck import main as healthcheck
 from telesdm.server.bus import BusConfig, open_session, zenoh
 from telesdm.server.protocol import Keys
 
@@ -73,6 +77,9 @@ def test_healthcheck_sees_a_liveliness_token(endpoint: str) -> None:
         token = session.liveliness().declare_token(Keys("pa10").alive("server", "server-1"))
         other = session.liveliness().declare_token(Keys("pa10").alive("client", "assist-1"))
         try:
+            env = {"ZENOH_ENDPOINT": endpoint, "TELESDM_HEALTH_ROLE": "server"}
+            assert healthcheck([], env) == 0
+            assert healthcheck([], {**env, "TELESDM_HEALTH_ROLE": "intent"}) == 1
             assert is_alive(probe, "server", timeout_s=1.0)
             assert is_alive(probe, "client", timeout_s=1.0)
             assert not is_alive(probe, "client", "viewer-*", timeout_s=0.5)
@@ -87,3 +94,40 @@ def test_healthcheck_sees_a_liveliness_token(endpoint: str) -> None:
 def test_viewer_port_is_published_on_loopback_only() -> None:
     ports = _compose()["services"]["viewer"]["ports"]
     assert all(_defaults(p).startswith("127.0.0.1:") for p in ports)
+
+
+def test_healthcheck_fails_fast_with_one_line(
+    endpoint: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Nobody listens on ``endpoint``: the probe says so in one line, well within Docker's 10 s."""
+    t0 = time.monotonic()
+    assert healthcheck([], {"ZENOH_ENDPOINT": endpoint}) == 1
+    elapsed = time.monotonic() - t0
+    out = capsys.readouterr().out
+    assert elapsed < 2 * DEFAULT_TIMEOUT_S + 1.0, elapsed
+    assert out.count("\n") == 1 and "bus unreachable" in out and endpoint in out, out
+    assert ".rs:" not in out  # zenoh's source location is cut
+
+
+def test_dockerfile_healthcheck_timeout_outlasts_the_probe() -> None:
+    text = (DOCKER / "Dockerfile").read_text()
+    timeout = re.search(r"HEALTHCHECK\b.*--timeout=(\d+)s", text)
+    assert timeout is not None
+    assert 2 * DEFAULT_TIMEOUT_S < int(timeout.group(1))
+
+
+def test_healthcheck_help_and_bad_settings(capsys: pytest.CaptureFixture[str]) -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "telesdm.healthcheck", "--help"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 0, proc.stderr
+    for name in ("TELESDM_HEALTH_ROLE", "ZENOH_ENDPOINT", "TELESDM_HEALTH_TIMEOUT_S"):
+        assert name in proc.stdout
+    assert healthcheck(["--bogus"], {}) == 2
+    assert healthcheck([], {"TELESDM_HEALTH_TIMEOUT_S": "soon"}) == 2
+    assert healthcheck([], {"TELESDM_HEALTH_TIMEOUT_S": "0"}) == 2
+    err = capsys.readouterr().err
+    assert "TELESDM_HEALTH_TIMEOUT_S='soon'" in err and "must be > 0" in err
