@@ -11,6 +11,10 @@ The CLI turns such a class into flags (:func:`add_arguments`) and back into an i
 (:func:`build`), with the precedence *dataclass default < TOML file < command line*. A field
 whose type is itself a dataclass is flattened (``--bus-connect``) unless the dataclass declares
 ``__cli_flat__ = True``, in which case its flags keep their own names (the shared Zenoh flags).
+
+``--help`` shows each flag's unit as its meta-variable (``--rate-hz HZ``, ``--accel-rad-s2
+RAD/S2``; else ``PATH``, ``N`` for integers, or the name; ``metadata={"metavar": ...}``
+overrides it) and appends the default, unless the help text already names it.
 """
 
 from __future__ import annotations
@@ -75,11 +79,10 @@ def add_arguments(parser: argparse.ArgumentParser, cls: type, prefix: str = "") 
             continue
         dest = f"{prefix}{f.name}"
         flag = _flag(f.metadata.get("flag", dest))
-        help_text = f.metadata.get("help", "")
         default = f.default if f.default is not dataclasses.MISSING else None
         if f.default_factory is not dataclasses.MISSING:
             default = f.default_factory()
-        help_text = f"{help_text} (default: {default!r})" if help_text else f"default: {default!r}"
+        help_text = _help_with_default(f.metadata.get("help", ""), default)
         kwargs: dict[str, Any] = {"dest": dest, "default": argparse.SUPPRESS, "help": help_text}
         origin = get_origin(tp)
         if tp is bool:
@@ -88,10 +91,77 @@ def add_arguments(parser: argparse.ArgumentParser, cls: type, prefix: str = "") 
             parser.add_argument(flag, choices=[str(a) for a in get_args(tp)], **kwargs)
         elif origin is tuple:
             (item, *_rest) = get_args(tp)
-            parser.add_argument(flag, nargs="*", type=item, metavar="VALUE", **kwargs)
+            metavar = f.metadata.get("metavar") or _unit_metavar(f.name) or "VALUE"
+            parser.add_argument(flag, nargs="*", type=item, metavar=metavar, **kwargs)
         else:
             conv = tp if tp in (int, float, str) else (Path if tp is Path else str)
-            parser.add_argument(flag, type=conv, metavar=f.name.split("_")[-1].upper(), **kwargs)
+            metavar = f.metadata.get("metavar") or _metavar(f.name, tp)
+            parser.add_argument(flag, type=conv, metavar=metavar, **kwargs)
+
+
+# Unit chunks of field-name suffixes (``rate_hz``, ``accel_rad_s2``, ``gain_n_per_m``).
+_UNITS = frozenset(
+    {"hz", "khz", "s", "s2", "ms", "us", "m", "mm", "cm", "m2", "rad", "deg", "n", "kg"}
+    | {"bits", "bytes", "kb", "mb", "gb", "px"}
+)
+_TIME_UNITS = frozenset({"s", "s2", "ms", "us"})
+
+
+def _unit_metavar(name: str) -> str | None:
+    """The unit that a field name ends with, as a meta-variable; ``None`` if it has none.
+
+    The trailing unit chunks of ``name`` (at least one chunk is left for the quantity) are
+    written as a unit: ``rate_hz`` -> ``HZ``, ``gain_n_per_m`` -> ``N/M``,
+    ``damping_n_s_per_m`` -> ``N*S/M``, and, without ``per``, a length or angle followed by a
+    time is a rate: ``accel_rad_s2`` -> ``RAD/S2``, ``speed_m_s`` -> ``M/S``.
+    """
+    chunks = name.split("_")
+    start = len(chunks)
+    while start > 1 and (chunks[start - 1] in _UNITS or chunks[start - 1] == "per"):
+        start -= 1
+    while start < len(chunks) and chunks[start] == "per":  # "n_per_task": "per" ends no unit
+        start += 1
+    unit = chunks[start:]
+    if not unit or unit[-1] == "per":
+        return None
+    if "per" not in unit and len(unit) == 2 and unit[1] in _TIME_UNITS:
+        return f"{unit[0]}/{unit[1]}".upper()
+    num, _, den = "_".join(unit).partition("_per_")
+    text = "*".join(num.split("_")) + (f"/{'*'.join(den.split('_'))}" if den else "")
+    return text.upper()
+
+
+def _metavar(name: str, tp: Any) -> str:
+    """A flag's meta-variable: its unit (``HZ``), else ``PATH``, ``N`` (integers) or the name."""
+    unit = _unit_metavar(name)
+    if unit:
+        return unit
+    if tp is Path:
+        return "PATH"
+    if tp is int:
+        return "N"
+    return name.upper()
+
+
+def _show(value: Any) -> str:
+    """A default as it would be typed on the command line (``10``, ``a b``, ``none``)."""
+    if value is None:
+        return "none"
+    if isinstance(value, tuple | list):
+        return " ".join(_show(v) for v in value) if value else "none"
+    if isinstance(value, float):
+        return f"{value:g}"
+    if isinstance(value, str):
+        return value if value else '""'
+    return str(value)
+
+
+def _help_with_default(help_text: str, default: Any) -> str:
+    """``help_text`` plus ``(default: …)``, unless the text already says what the default is."""
+    if "default" in help_text.lower():
+        return help_text
+    shown = _show(default).replace("%", "%%")  # argparse %-formats help strings
+    return f"{help_text} (default: {shown})" if help_text else f"default: {shown}"
 
 
 def _coerce(field_name: str, tp: Any, value: Any) -> Any:

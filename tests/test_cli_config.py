@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import re
 import subprocess
 import sys
 from dataclasses import dataclass, field
@@ -12,8 +13,8 @@ from typing import Literal
 
 import pytest
 
-from telesdm.cli import COMMANDS, _load, main, parse
-from telesdm.config import add_arguments, build, from_dict, load_toml
+from telesdm.cli import COMMANDS, _load, _parser_for, main, parse
+from telesdm.config import _UNITS, add_arguments, build, from_dict, load_toml
 from telesdm.errors import ConfigError
 from telesdm.server.bus import BusConfig
 
@@ -116,3 +117,67 @@ def test_eval_alone_names_the_experiments(capsys: pytest.CaptureFixture[str]) ->
     assert main(["eval"]) == 2
     err = capsys.readouterr().err
     assert "eval memory" in err and "eval intention" in err
+
+
+@dataclass(frozen=True, kw_only=True)
+class _Units:
+    rate_hz: float = field(default=10.0, metadata={"help": "rate"})
+    accel_rad_s2: float = field(default=2.0, metadata={"help": "acceleration"})
+    gain_n_per_m: float = field(default=50.0, metadata={"help": "gain"})
+    damping_n_s_per_m: float = field(default=1.0, metadata={"help": "damping"})
+    q_home_rad: tuple[float, ...] = field(default=(0.0, 0.5), metadata={"help": "home"})
+    runs_skilled: int = field(default=20, metadata={"help": "runs"})
+    n_per_task: int = field(default=3, metadata={"help": "count"})
+    save_stylus: Path | None = field(default=None, metadata={"help": "where"})
+    out: Path = field(default=Path("reports/x"), metadata={"help": "folder (default: cache)"})
+    speed_scale: float = field(default=0.3, metadata={"help": "share", "metavar": "SHARE"})
+
+
+def _actions(cls: type) -> dict[str, argparse.Action]:
+    parser = argparse.ArgumentParser()
+    add_arguments(parser, cls)
+    return {a.dest: a for a in parser._actions}
+
+
+def test_metavars_are_units_else_kinds() -> None:
+    metavars = {dest: a.metavar for dest, a in _actions(_Units).items() if dest != "help"}
+    assert metavars == {
+        "rate_hz": "HZ",
+        "accel_rad_s2": "RAD/S2",
+        "gain_n_per_m": "N/M",
+        "damping_n_s_per_m": "N*S/M",
+        "q_home_rad": "RAD",
+        "runs_skilled": "N",
+        "n_per_task": "N",
+        "save_stylus": "PATH",
+        "out": "PATH",
+        "speed_scale": "SHARE",
+    }
+
+
+def test_defaults_are_shown_once_as_typed() -> None:
+    helps = {dest: a.help for dest, a in _actions(_Units).items()}
+    assert helps["out"] == "folder (default: cache)"  # the text already names it
+    assert helps["rate_hz"] == "rate (default: 10)"
+    assert helps["q_home_rad"] == "home (default: 0 0.5)"
+    assert helps["save_stylus"] == "where (default: none)"
+    plain = _actions(_Cfg)
+    assert plain["out"].help == "default: none" and plain["name"].help == "default: x"
+
+
+@pytest.mark.parametrize("name", sorted(COMMANDS))
+def test_every_flag_shows_its_default_once_and_a_readable_metavar(name: str) -> None:
+    parser, _cls, _entry = _parser_for(name, COMMANDS[name], "telesdm")
+    for action in parser._actions:
+        text = action.help or ""
+        assert text.lower().count("default") <= 1, (action.dest, text)
+        assert "PosixPath" not in text and "(default: None)" not in text, (action.dest, text)
+        if isinstance(action.metavar, str) and action.dest != "config":
+            # a unit made of the field name's last chunks (HZ, RAD/S2), a kind, or the name
+            metavar = action.metavar.lower()
+            chunks = re.split(r"[/*]", metavar)
+            units = set(action.dest.split("_")) & _UNITS
+            assert metavar in {"path", "n", "value", action.dest} or set(chunks) <= units, (
+                action.dest,
+                action.metavar,
+            )
