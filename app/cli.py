@@ -15,9 +15,11 @@ Usage::
 Every subcommand's settings are a typed dataclass (see :mod:`telesdm.config`). They come, in
 increasing precedence, from the dataclass defaults, from the table named after the subcommand in
 the TOML file given by ``--config`` (plus a shared ``[bus]`` table), and from the flags. The
-Zenoh flags ``--robot``, ``--connect``, ``--listen``, ``--zenoh-config`` and ``--mode`` are the
-same on every subcommand (:class:`telesdm.server.bus.BusConfig`). Mains are pure: ``main(cfg)``
-takes the built configuration and returns an exit code; parsing happens only here.
+subcommands that join a bus (``server``, ``client``, ``operator``, ``intent``, ``demo``) have a
+``bus`` field and share the Zenoh flags ``--robot``, ``--connect``, ``--listen``,
+``--zenoh-config``, ``--mode`` and ``--connect-timeout-s`` (:class:`telesdm.server.bus.BusConfig`);
+``record``, ``bench`` and ``eval`` have none. Mains are pure: ``main(cfg)`` takes the built
+configuration and returns an exit code; parsing happens only here.
 """
 
 from __future__ import annotations

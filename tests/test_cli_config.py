@@ -181,3 +181,23 @@ def test_every_flag_shows_its_default_once_and_a_readable_metavar(name: str) -> 
                 action.dest,
                 action.metavar,
             )
+
+
+def test_docs_name_the_subcommands_that_take_the_zenoh_flags() -> None:
+    """README, docs/deployment.md and the CLI docstring list exactly the bus subcommands."""
+    with_bus = {
+        name
+        for name, cmd in COMMANDS.items()
+        if "bus" in {f.name for f in dataclasses.fields(_load(cmd)[0])}
+    }
+    root = Path(__file__).resolve().parents[1]
+    pages = {
+        "README.md": (root / "README.md").read_text(),
+        "docs/deployment.md": (root / "docs" / "deployment.md").read_text(),
+        "telesdm.cli": sys.modules["telesdm.cli"].__doc__ or "",
+    }
+    for page, text in pages.items():
+        found = re.search(r"subcommands that join a bus\s*\(([^)]*)", text)
+        assert found is not None, page
+        listed = set(re.findall(r"`+([a-z]+)`+", found.group(1)))
+        assert listed == with_bus, (page, listed)
