@@ -219,8 +219,11 @@ def damped_least_squares(
     damping: float,
     max_step: float,
 ) -> tuple[np.ndarray, float, float, int, int]:
-    """Classic damped least squares: ``dq = J^T (J J^T + lambda^2 I)^-1 W err``, then clip.
+    """Classic damped least squares on the weighted task rows, then clip to the limits.
 
+    With ``A = W^1/2 J`` and ``b = W^1/2 err`` (``W^1/2 = diag(1, 1, 1, w_rot, w_rot, w_rot)``)
+    the step is ``dq = A^T (A A^T + lambda^2 I)^-1 b``, that is
+    ``dq = J^T W^1/2 (W^1/2 J J^T W^1/2 + lambda^2 I)^-1 W^1/2 err`` with ``lambda = damping``.
     Fixed damping, no line search, no perturbation (the comparison baseline). Task rows are
     weighted as in :func:`gradient_descent`; without ``use_rot`` only the 3 position rows are
     used. Steps longer than ``max_step`` (rad, max-norm) are scaled down.
