@@ -22,6 +22,7 @@ from pathlib import Path
 
 from telesdm.client.dataset import default_dataset_dir
 from telesdm.errors import ConfigError
+from telesdm.server.scene import Scene
 
 __all__ = ["RecordConfig", "main"]
 
@@ -50,6 +51,14 @@ class RecordConfig:
             )
         if self.runs_skilled < 0 or self.runs_unskilled < 0:
             raise ConfigError("runs", (self.runs_skilled, self.runs_unskilled), "must be >= 0")
+        if self.runs_skilled + self.runs_unskilled == 0:
+            raise ConfigError(
+                "runs", (self.runs_skilled, self.runs_unskilled), "nothing to record: all zero"
+            )
+        known = Scene.load().task_names
+        unknown = [t for t in self.tasks if t not in known]
+        if unknown:
+            raise ConfigError("tasks", unknown[0], f"unknown task; choose from {known}")
 
 
 def main(cfg: RecordConfig) -> int:

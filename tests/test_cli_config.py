@@ -201,3 +201,19 @@ def test_docs_name_the_subcommands_that_take_the_zenoh_flags() -> None:
         assert found is not None, page
         listed = set(re.findall(r"`+([a-z]+)`+", found.group(1)))
         assert listed == with_bus, (page, listed)
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--runs-skilled", "0", "--runs-unskilled", "0"], "nothing to record"),
+        (["--tasks", "top_object", "nosuch"], "tasks='nosuch': unknown task"),
+    ],
+)
+def test_record_refuses_an_empty_or_unknown_plan_before_starting(
+    argv: list[str], message: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "dataset"
+    assert main(["record", "--out", str(out), "--no-progress", *argv]) == 2
+    assert message in capsys.readouterr().err
+    assert not out.exists()  # refused while parsing: no server started, nothing written
