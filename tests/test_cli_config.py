@@ -217,3 +217,19 @@ def test_record_refuses_an_empty_or_unknown_plan_before_starting(
     assert main(["record", "--out", str(out), "--no-progress", *argv]) == 2
     assert message in capsys.readouterr().err
     assert not out.exists()  # refused while parsing: no server started, nothing written
+
+
+def _readme_commands() -> list[str]:
+    """Every ``telesdm ...`` command line of README.md: in code blocks and in inline code."""
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    blocks = re.findall(r"```bash\n(.*?)```", text, re.S)
+    lines = [ln.split("#", 1)[0] for block in blocks for ln in block.splitlines()]
+    inline = re.findall(r"`(telesdm [^`]+)`", re.sub(r"```.*?```", "", text, flags=re.S))
+    commands = [ln.strip() for ln in [*lines, *inline] if ln.strip().startswith("telesdm ")]
+    return [" ".join(c.split()) for c in commands]  # an inline command may wrap a line
+
+
+@pytest.mark.parametrize("command", _readme_commands())
+def test_readme_commands_parse(command: str) -> None:
+    name, _cfg, _entry, _args = parse(command.split()[1:])
+    assert name in COMMANDS
