@@ -31,11 +31,8 @@ def main(cfg: BenchConfig) -> int:
     script = cfg.dir / f"bench_{cfg.name}.py"
     if not script.is_file():
         known = sorted(p.stem.removeprefix("bench_") for p in cfg.dir.glob("bench_*.py"))
-        raise ConfigError(
-            "name",
-            cfg.name,
-            f"no {script}; known: {known or 'none (run from the repository root)'}",
-        )
+        hint = "none (run from the repository root, or pass --dir)"
+        raise ConfigError("name", cfg.name, f"no {script}; known: {known or hint}")
     sys.argv = [str(script), *cfg.args]
     runpy.run_path(str(script), run_name="__main__")
     return 0
