@@ -9,6 +9,9 @@ position-position architecture (commanded minus actual tool position) on the sty
 
 Safety and bad input, by rule:
 
+- **Force feedback only while the arm follows**: the force is rendered while the stylus is
+  engaged and the IK solved; on every other path (deadman up, clutched, no lease, IK rejected,
+  no or an invalid sample, the loop stopped or died) the device is sent zero force.
 - **Deadman**: commands flow only while the enable button is held; let go and the loop stops
   sending, so the server's watchdog holds the arm. Press again and the mapping re-anchors at
   the arm's current tool pose (no jump).
@@ -19,9 +22,17 @@ Safety and bad input, by rule:
 - **IK without convergence**: if the full pose cannot be reached the tool position alone is
   tracked (counted ``ik_position_only``); if that fails too, beyond ``accept_pos_err_m``, the
   last good command stays (``ik_rejected``).
-- **Lease**: acquired at start and renewed by the link; if another controller holds it (the
-  intention service completing the task), the loop watches, and moving the stylus by more than
-  ``takeover_m`` cancels the assistance and takes the lease back.
+- **Lease**: acquired at start and renewed by the link; if another controller holds it, the
+  loop watches. It takes control back (``cancel`` to the intention service, then ``acquire``,
+  retried every ``takeover_retry_s``) only when the lease holder is the *assistance* (a
+  controller seen in mode ``assist``), only if this loop's operator is the one the assistance
+  took over from (this loop yielded or held the lease, or it has seen no other operator drive),
+  and only on a deliberate act measured from when the assistance started: the stylus moved by
+  more than ``takeover_m`` with enable held (:attr:`StylusDevice.takeover_gesture`
+  ``"motion"``), or, for a hand-held haptic stylus (``"press"``), a fresh press of the enable
+  button. A watching second operator never cancels another operator's assistance.
+- **Loop thread dies** (an exception from the device, the IK, ...): the error is kept in
+  :attr:`TeleopLoop.error`, the lease is released and the force zeroed.
 - **Server restart**: a gap in the state stream (or a state counter going backwards) marks the
   link disconnected; when states resume the loop re-anchors at the new arm pose and the link
   re-acquires the lease (:class:`~telesdm.server.link.RobotLink` does that in the background).
@@ -52,9 +63,23 @@ if TYPE_CHECKING:
     from telesdm.memory.intent_client import IntentClient
     from telesdm.server.link import RobotLink
 
-__all__ = ["TeleopConfig", "TeleopLoop", "TeleopStats"]
+__all__ = ["ServerNotFoundError", "TeleopConfig", "TeleopLoop", "TeleopStats"]
 
 log = logging.getLogger(__name__)
+
+
+class ServerNotFoundError(TelesdmError, ConnectionError):
+    """No robot server answered within the timeout.
+
+    Attributes:
+        robot: The robot id looked for.
+        timeout_s: How long it was waited for, seconds.
+    """
+
+    def __init__(self, robot: str, timeout_s: float) -> None:
+        super().__init__(f"no robot server for {robot!r} within {timeout_s:g} s")
+        self.robot = robot
+        self.timeout_s = timeout_s
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -74,6 +99,9 @@ class TeleopConfig:
     takeover_m: float = field(
         default=0.01, metadata={"help": "stylus motion that takes control back from assistance"}
     )
+    takeover_retry_s: float = field(
+        default=0.25, metadata={"help": "time between two attempts to take control back"}
+    )
     reconnect_gap_s: float = field(
         default=0.5, metadata={"help": "no state this long: the server is gone"}
     )
@@ -86,8 +114,21 @@ class TeleopConfig:
     def __post_init__(self) -> None:
         if not self.rate_hz > 0:
             raise ConfigError("rate_hz", self.rate_hz, "must be > 0")
-        if not self.accept_pos_err_m > 0:
-            raise ConfigError("accept_pos_err_m", self.accept_pos_err_m, "must be > 0")
+        for name in (
+            "accept_pos_err_m",
+            "lease_ms",
+            "takeover_m",
+            "takeover_retry_s",
+            "reconnect_gap_s",
+            "step_timeout_s",
+        ):
+            value = getattr(self, name)
+            if not value > 0:  # also refuses NaN
+                raise ConfigError(name, value, "must be > 0")
+        for name in ("force_gain_n_per_m", "max_force_n"):
+            value = getattr(self, name)
+            if not value >= 0:
+                raise ConfigError(name, value, "must be >= 0")
 
 
 @dataclass
@@ -96,7 +137,9 @@ class TeleopStats:
 
     Attributes:
         counters: ``ticks``, ``sent``, ``no_sample``, ``invalid_sample``, ``deadman``,
-            ``clutched``, ``ik_rejected``, ``no_lease``, ``reconnects``, ``takeovers``.
+            ``clutched``, ``ik_position_only`` (full pose out of reach: position tracked),
+            ``ik_rejected``, ``no_lease``, ``reconnects``, ``takeover_tries`` (cancel +
+            acquire sent), ``takeovers`` (lease taken back).
         latency_ms: Recent command -> state latencies, milliseconds.
         ik_ms: Recent IK solve times, milliseconds.
         last_invalid: Reason the last invalid sample was ignored.
@@ -159,10 +202,15 @@ class TeleopLoop:
         self.last_sample: StylusSample | None = None
         self.device_stopped = False
         """The device delivered samples and then stopped (``read`` returned ``None``)."""
+        self.error: BaseException | None = None
+        """Why the background thread died (``None`` while it runs or after a clean stop)."""
         self._q_ik: np.ndarray | None = None
         self._anchored = False
-        self._was_engaged = False
-        self._lease_lost_at: np.ndarray | None = None
+        self._watch: _Watch | None = None
+        # Mode (``teleop`` / ``assist``) each lease holder was last seen driving in, and the
+        # last operator (``teleop`` controller) seen: who an assistance took over from.
+        self._roles: dict[str, str] = {}
+        self._last_operator: str | None = None
         # (seq, perf_counter at send) of the commands in flight, oldest first: appended on the
         # loop thread, consumed on the link's state thread.
         self._sent: deque[tuple[int, float]] = deque(maxlen=200)
@@ -203,14 +251,18 @@ class TeleopLoop:
             )
 
     def begin(self, timeout_s: float = 5.0) -> None:
-        """Connect the device, wait for the server and its first state, acquire the lease.
+        """Wait for the server and its first state, acquire the lease, connect the device.
 
-        Also makes :attr:`intent` now, so a first take-over does not wait for its import.
+        The device is connected last, so a real-time device's clock (a replay) starts when
+        the loop can use it. Also makes :attr:`intent` now, so a first take-over does not
+        wait for its import.
+
+        Raises:
+            ServerNotFoundError: No robot server within ``timeout_s``.
         """
-        self.device.connect()
         _ = self.intent
         if not self.link.wait_for_server(timeout_s):
-            raise TelesdmError(f"no robot server for {self.link.robot!r} within {timeout_s} s")
+            raise ServerNotFoundError(self.link.robot, timeout_s)
         granted = False
         if self.cfg.acquire_on_start:
             rep = self.link.acquire(self.cfg.lease_ms, timeout_s=timeout_s)
@@ -223,11 +275,13 @@ class TeleopLoop:
             st = self.link.step(self.link.info(timeout_s).q_home, timeout_s=timeout_s)
         if st is None:
             raise TelesdmError("no state from the robot server")
+        self.device.connect()
         self._accept_state(st)
 
-    def start(self) -> TeleopLoop:
+    def start(self, timeout_s: float = 5.0) -> TeleopLoop:
         """:meth:`begin`, then run the loop at ``rate_hz`` in a background thread."""
-        self.begin()
+        self.begin(timeout_s)
+        self.error = None
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="teleop", daemon=True)
         self._thread.start()
@@ -264,11 +318,13 @@ class TeleopLoop:
 
     def yield_lease(self) -> None:
         """Give the lease away (e.g. to the intention service's completion). The loop then
-        watches; moving the stylus by ``takeover_m`` takes control back."""
+        watches; the take-over gesture (see the module doc) takes control back."""
         if self.link.holds_lease:
             self.link.release()
-        self._lease_lost_at = None
+        self._last_operator = self.link.client_id  # the assistance takes over from us
+        self._watch = None
         self._anchored = False
+        self._zero_feedback()
 
     def run(self, duration_s: float | None = None, until: Callable[[], bool] | None = None) -> None:
         """Run in this thread at ``rate_hz`` until ``duration_s`` passed or ``until()``."""
@@ -291,8 +347,24 @@ class TeleopLoop:
     def _run(self) -> None:
         try:
             self.run()
-        except Exception:
+        except Exception as exc:
             log.exception("teleop loop died")
+            self.error = exc
+            self.stats.connected = False
+            try:
+                if self.link.holds_lease:
+                    self.link.release()  # nobody commands any more: let another client drive
+            except Exception:
+                log.exception("lease release failed")
+            try:
+                self._zero_feedback(force=True)
+            except Exception:
+                log.exception("zeroing the force failed")
+
+    @property
+    def running(self) -> bool:
+        """Whether the background thread (:meth:`start`) is alive."""
+        return self._thread is not None and self._thread.is_alive()
 
     # -- states ------------------------------------------------------------------------------
     def _on_state(self, st: ArmState) -> None:
@@ -322,6 +394,10 @@ class TeleopLoop:
             self.q_cmd = None
         if self._q_ik is None or not self._anchored:
             self._q_ik = np.asarray(st.q, float).copy()
+        if st.controller and st.mode in ("teleop", "assist"):
+            self._roles[st.controller] = st.mode
+            if st.mode == "teleop":
+                self._last_operator = st.controller
         self.last_state, self._last_state_t, self._last_state_seq = st, now, st.seq
         self.stats.connected = True
         self.device.observe(np.asarray(st.tool_pos, float), quat_to_matrix(st.tool_quat))
@@ -345,27 +421,33 @@ class TeleopLoop:
         if sample is None:
             self.stats.count("no_sample")
             self.device_stopped = self.last_sample is not None
+            self._zero_feedback()
             return None
         self.device_stopped = False
         reason = sample.invalid_reason()
         if reason:
             self._ignore(reason)
+            self._zero_feedback()
             return None
         self.last_sample = sample
         if not self._lease_ok(sample):
+            self._zero_feedback()
             return None
         if not sample.enabled:
             self.stats.count("deadman")
             self._anchored = False
+            self._zero_feedback()
             return None
         if not self._anchored:
             self._anchor(sample)
         tool_pos, tool_rot = self.mapping.map(sample.pos, sample.rot, sample.engaged)
         if not sample.engaged:
             self.stats.count("clutched")
+            self._zero_feedback()  # the stylus moves freely while clutched
             return self._send(self.q_cmd, lockstep) if self.q_cmd is not None else None
         q = self._solve(np.asarray(tool_pos, float), np.asarray(tool_rot, float))
         if q is None:
+            self._zero_feedback()
             return self._send(self.q_cmd, lockstep) if self.q_cmd is not None else None
         self.q_cmd = q
         self.tool_cmd = np.asarray(tool_pos, float)
@@ -429,11 +511,19 @@ class TeleopLoop:
         self.stats.count("sent")
         return None
 
+    def _zero_feedback(self, force: bool = False) -> None:
+        """Stop rendering a force (sent only when one is rendered, or with ``force``)."""
+        if force or self.force.any() or self.device.last_force.any():
+            self.force = np.zeros(3)
+            if self.device.is_connected:
+                self.device.send_feedback(self.force)
+
     def _feedback(self) -> None:
         from telesdm.kinematics import force_feedback
 
         st = self.last_state
         if st is None or self.tool_cmd is None:
+            self._zero_feedback()
             return
         f_world = force_feedback(
             self.tool_cmd,
@@ -447,22 +537,62 @@ class TeleopLoop:
         self.device.send_feedback(np.asarray(f_dev, float))
 
     def _lease_ok(self, sample: StylusSample) -> bool:
-        """Whether we hold the lease; take it back from assistance when the stylus moves."""
+        """Whether we hold the lease; take it back from the assistance on the operator's
+        gesture (see the module doc)."""
         if self.link.holds_lease:
-            self._lease_lost_at = None
+            self._watch = None
+            self._last_operator = self.link.client_id
             return True
         self.stats.count("no_lease")
-        if self._lease_lost_at is None:
-            self._lease_lost_at = np.asarray(sample.pos, float).copy()
+        if self._watch is None:
+            self._watch = _Watch()
             self._anchored = False
+        w = self._watch
+        holder = self._assistance_holder()
+        st = self.last_state
+        if w.armed and st is not None and not st.controller:
+            # Cancelled: the assistance gave the lease back (after our last attempt).
+            self._retry_take_over(w)
             return False
-        moved = float(np.linalg.norm(np.asarray(sample.pos) - self._lease_lost_at))
-        if moved > self.cfg.takeover_m and sample.enabled:
-            self._take_over()
+        if not holder or self._last_operator not in (None, self.link.client_id):
+            w.reset()  # an operator drives, or the assistance is another operator's
+            return False
+        if holder != w.assist_holder:
+            # The assistance started (or a new one): gestures count from here.
+            w.reset(holder, sample)
+            return False
+        if not w.armed:
+            w.armed = self._asks_for_control(sample, w)
+        if w.armed:
+            self._retry_take_over(w)
         return False
+
+    def _retry_take_over(self, w: _Watch) -> None:
+        now = time.monotonic()
+        if now - w.last_try >= self.cfg.takeover_retry_s:
+            w.last_try = now
+            self._take_over()
+
+    def _assistance_holder(self) -> str:
+        """Id of the lease holder if it is the assistance (seen in mode ``assist``), else ``""``."""
+        st = self.last_state
+        if st is None or not st.controller or st.controller == self.link.client_id:
+            return ""
+        return st.controller if self._roles.get(st.controller) == "assist" else ""
+
+    def _asks_for_control(self, sample: StylusSample, w: _Watch) -> bool:
+        """The take-over gesture of this device, since the assistance started."""
+        if self.device.takeover_gesture == "press":
+            if not sample.enabled:
+                w.released = True
+            return sample.enabled and w.released  # a fresh press of the enable button
+        assert w.pos is not None
+        moved = float(np.linalg.norm(np.asarray(sample.pos, float) - w.pos))
+        return sample.enabled and moved > self.cfg.takeover_m
 
     def _take_over(self) -> None:
         """Cancel the assistance (if any answers) and ask for the lease."""
+        self.stats.count("takeover_tries")
         try:
             self.intent.cancel(timeout_s=0.5)
         except Exception:
@@ -471,5 +601,32 @@ class TeleopLoop:
         if rep.granted:
             log.info("took control back from %r", rep.holder or "assistance")
             self.stats.count("takeovers")
-            self._lease_lost_at = None
+            self._watch = None
+            self._last_operator = self.link.client_id
             self.q_cmd = None
+
+
+@dataclass
+class _Watch:
+    """What a loop without the lease has seen since the assistance started.
+
+    Attributes:
+        assist_holder: The assistance's client id, ``""`` while no assistance holds the lease.
+        pos: Stylus position when the assistance started, shape (3,), metres.
+        released: The enable button has been up since then (the ``press`` gesture).
+        armed: The operator asked for control back; attempts repeat until granted.
+        last_try: ``time.monotonic()`` of the last attempt.
+    """
+
+    assist_holder: str = ""
+    pos: np.ndarray | None = None
+    released: bool = False
+    armed: bool = False
+    last_try: float = -np.inf
+
+    def reset(self, holder: str = "", sample: StylusSample | None = None) -> None:
+        self.assist_holder = holder
+        self.pos = None if sample is None else np.asarray(sample.pos, float).copy()
+        self.released = sample is not None and not sample.enabled
+        self.armed = False
+        self.last_try = -np.inf

@@ -22,11 +22,15 @@ import abc
 import math
 from dataclasses import dataclass, field
 from types import TracebackType
-from typing import ClassVar, Self
+from typing import ClassVar, Literal, Self
 
 import numpy as np
 
 from telesdm.errors import TelesdmError
+
+# One implementation for the whole project: validated (a zero or NaN quaternion raises
+# InvalidInputError), re-exported here for the devices.
+from telesdm.kinematics.rotations import matrix_to_quat, quat_to_matrix
 
 __all__ = [
     "BUTTON_CLUTCH",
@@ -142,6 +146,12 @@ class StylusDevice(abc.ABC):
 
     name: ClassVar[str] = ""
     config_class: ClassVar[type[DeviceConfig]] = DeviceConfig
+    takeover_gesture: ClassVar[Literal["motion", "press"]] = "motion"
+    """How the operator takes control back from the assistance (see
+    :mod:`telesdm.client.teleop`): ``"motion"``, moving the stylus by more than
+    ``TeleopConfig.takeover_m`` with enable held (a pointer, a file, a script), or
+    ``"press"``, a fresh press of the enable button (a hand-held stylus, which always
+    drifts)."""
 
     def __init__(self, config: DeviceConfig | None = None) -> None:
         self.config = config if config is not None else self.config_class()
@@ -217,36 +227,3 @@ class StylusDevice(abc.ABC):
 
     @abc.abstractmethod
     def _disconnect(self) -> None: ...
-
-
-def quat_to_matrix(quat: np.ndarray) -> np.ndarray:
-    """Rotation matrix of shape (3, 3) from a quaternion (w, x, y, z) (normalised first)."""
-    w, x, y, z = np.asarray(quat, dtype=float) / np.linalg.norm(quat)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
-def matrix_to_quat(rot: np.ndarray) -> np.ndarray:
-    """Quaternion (w, x, y, z) with w >= 0 from a rotation matrix of shape (3, 3)."""
-    m = np.asarray(rot, dtype=float)
-    tr = m[0, 0] + m[1, 1] + m[2, 2]
-    if tr > 0:
-        s = 2.0 * math.sqrt(tr + 1.0)
-        q = [0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s]
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
-        q = [(m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s]
-    elif m[1, 1] > m[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
-        q = [(m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s]
-    else:
-        s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
-        q = [(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s]
-    out = np.asarray(q)
-    out /= np.linalg.norm(out)
-    return out if out[0] >= 0 else -out

@@ -23,6 +23,7 @@ Example:
 from __future__ import annotations
 
 import threading
+import time
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Literal, Protocol
 
@@ -89,6 +90,7 @@ class HapticDevice(StylusDevice):
 
     name: ClassVar[str] = "haptic"
     config_class: ClassVar[type[DeviceConfig]] = HapticConfig
+    takeover_gesture: ClassVar[Literal["motion", "press"]] = "press"
 
     def __init__(self, config: DeviceConfig | None = None, backend: HapticBackend | None = None):
         super().__init__(config)
@@ -111,9 +113,10 @@ class HapticDevice(StylusDevice):
         if raw is None:
             return None
         t, pos, rot, buttons = raw
-        return StylusSample(
-            t=t, pos=np.asarray(pos, float), quat=matrix_to_quat(rot), buttons=int(buttons)
-        )
+        rot = np.asarray(rot, float)
+        # A non-finite transform becomes a NaN quaternion: the loop ignores the sample.
+        quat = matrix_to_quat(rot) if np.isfinite(rot).all() else np.full(4, np.nan)
+        return StylusSample(t=t, pos=np.asarray(pos, float), quat=quat, buttons=int(buttons))
 
     def _send_feedback(self, force: np.ndarray) -> None:
         assert self.backend is not None
@@ -210,14 +213,37 @@ class OpenHapticsBackend:
 
     The HD scheduler calls :meth:`_servo` at 1 kHz: it copies the device transform (column-major
     4 x 4, millimetres) and buttons under a lock and sets the latest force.
+
+    pyOpenHaptics hands the ctypes trampoline of the servo callback to
+    ``hdScheduleAsynchronous`` without keeping a reference, so this backend keeps it
+    (:attr:`_servo_cb`) until the scheduler is stopped; a freed trampoline would be called by
+    the scheduler thread (a crash). pyOpenHaptics also reports a failed initialisation only by
+    printing: :meth:`open` checks the device handle and waits for the first servo tick.
+
+    Args:
+        device_name: The OpenHaptics device name (``"Default Device"``: the configured one).
+        first_tick_timeout_s: How long :meth:`open` waits for the first servo tick, seconds.
+        stale_s: :meth:`read` returns ``None`` when the servo loop has not run for this long
+            (the scheduler stopped or a callback failed), seconds.
     """
 
-    def __init__(self, device_name: str = "Default Device") -> None:
+    def __init__(
+        self,
+        device_name: str = "Default Device",
+        first_tick_timeout_s: float = 1.0,
+        stale_s: float = 0.05,
+    ) -> None:
         self.device_name = device_name
+        self.first_tick_timeout_s = first_tick_timeout_s
+        self.stale_s = stale_s
         self._lock = threading.Lock()
+        self._ticked = threading.Condition(self._lock)
         self._latest: tuple[float, np.ndarray, np.ndarray, int] | None = None
+        self._latest_mono = 0.0
         self._force = np.zeros(3)
         self._device: Any = None
+        self._servo_cb: Any = None
+        self._hd: Any = None
         self._t = 0.0
 
     def open(self) -> None:
@@ -230,15 +256,36 @@ class OpenHapticsBackend:
                 "haptic", "pyOpenHaptics is not installed (pip install pyOpenHaptics)"
             ) from exc
         self._hd = hd
+        with self._lock:
+            self._latest, self._force, self._t = None, np.zeros(3), 0.0
 
-        @hd_callback  # type: ignore[misc]
         def servo() -> None:
             self._servo()
 
+        # Kept on self: the scheduler calls it from C until close() stops the scheduler.
+        self._servo_cb = hd_callback(servo)
         try:
-            self._device = HDDevice(device_name=self.device_name, callback=servo)
+            device = HDDevice(device_name=self.device_name, callback=self._servo_cb)
         except Exception as exc:  # the driver raises its own errors
+            self._servo_cb = None
             raise DeviceError("haptic", f"cannot open {self.device_name!r}: {exc}") from exc
+        handle = getattr(device, "id", None)
+        if handle is None or handle == getattr(hd, "HD_BAD_HANDLE", 0xFFFFFFFF):
+            self._servo_cb = None
+            raise DeviceError(
+                "haptic", f"cannot open {self.device_name!r}: no device handle (driver, cable?)"
+            )
+        self._device = device
+        with self._ticked:
+            ok = self._ticked.wait_for(
+                lambda: self._latest is not None, timeout=self.first_tick_timeout_s
+            )
+        if not ok:
+            self.close()
+            raise DeviceError(
+                "haptic",
+                f"{self.device_name!r}: no servo tick within {self.first_tick_timeout_s:g} s",
+            )
 
     def _servo(self) -> None:
         hd = self._hd
@@ -247,14 +294,19 @@ class OpenHapticsBackend:
         buttons = (BUTTON_ENABLE if raw_buttons & 1 else 0) | (
             BUTTON_CLUTCH if raw_buttons & 2 else 0
         )
-        self._t += 0.001
-        with self._lock:
+        now = time.monotonic()
+        with self._ticked:
+            self._t += 0.001
             self._latest = (self._t, transform[:3, 3] / 1000.0, transform[:3, :3], buttons)
+            self._latest_mono = now
             force = self._force
+            self._ticked.notify_all()
         hd.set_force(force.tolist())
 
     def read(self) -> tuple[float, np.ndarray, np.ndarray, int] | None:
         with self._lock:
+            if self._latest is None or time.monotonic() - self._latest_mono > self.stale_s:
+                return None  # the servo loop is not running: no pose to trust
             return self._latest
 
     def set_force(self, force: np.ndarray) -> None:
@@ -262,6 +314,13 @@ class OpenHapticsBackend:
             self._force = np.asarray(force, dtype=float).copy()
 
     def close(self) -> None:
-        if self._device is not None:
+        """Render zero force for a few servo ticks, stop the scheduler, release the device."""
+        if self._device is None:
+            return
+        self.set_force(np.zeros(3))
+        time.sleep(0.005)  # ~5 servo ticks render the zero force before the loop stops
+        try:
             self._device.close()
+        finally:
             self._device = None
+            self._servo_cb = None  # the scheduler no longer calls it

@@ -74,8 +74,10 @@ class FakeAssist:
 
     ``accept`` is answered with ``accept_state``; when that is ``running`` a thread takes the
     lease, retrying for ``lease_wait_s`` like the service (:attr:`granted` is set once it has
-    it; never cleared). ``cancel`` releases the lease and is answered ``cancelled``. Every request is kept in
-    :attr:`requests`. A context manager.
+    it; never cleared). While it holds the lease it streams the arm's own pose as commands at
+    50 Hz, as a completion does (so the server reports mode ``assist``). ``cancel`` releases
+    the lease and is answered ``cancelled`` (unless ``obey_cancel`` is false). Every request is kept in :attr:`requests`. A
+    context manager.
     """
 
     def __init__(
@@ -84,15 +86,24 @@ class FakeAssist:
         robot: str = "pa10",
         accept_state: str = "running",
         lease_wait_s: float = 3.0,
+        obey_cancel: bool = True,
     ) -> None:
         self.keys = Keys(robot)
         self.accept_state = accept_state
+        self.obey_cancel = obey_cancel
         self.lease_wait_s = lease_wait_s
         self.requests: list[AssistRequest] = []
         self.granted = threading.Event()
         self.holder = RobotLink(session, robot=robot, client_id="fake-assist", role="assist")
+        self._closed = threading.Event()
         self._threads: list[threading.Thread] = []
         self._queryable = session.declare_queryable(self.keys.assist, self._on_query)
+        self._spawn(self._stream)
+
+    @property
+    def cancels(self) -> list[AssistRequest]:
+        """The ``cancel`` requests received."""
+        return [r for r in self.requests if r.action == "cancel"]
 
     def take_lease(self, timeout_s: float = 5.0) -> bool:
         """Take the lease now (as if a completion were running)."""
@@ -101,6 +112,15 @@ class FakeAssist:
             self.granted.set()
         return ok
 
+    def _stream(self) -> None:
+        while not self._closed.wait(0.02):
+            st = self.holder.state()
+            if self.holder.holds_lease and st is not None:
+                try:
+                    self.holder.send(np.asarray(st.q_cmd, float))
+                except Exception:  # the lease went between the check and the send
+                    pass
+
     def _on_query(self, query: Any) -> None:
         req = decode(query.payload.to_bytes(), AssistRequest)
         self.requests.append(req)
@@ -108,9 +128,11 @@ class FakeAssist:
             state = self.accept_state
             if state == "running":
                 self._spawn(self._acquire)
-        else:
+        elif self.obey_cancel:
             state = "cancelled"
             self._spawn(self._release)
+        else:
+            state = "running"  # a completion that does not stop (the lease stays held)
         rep = AssistReply(
             robot=req.robot, seq=req.seq, stamp_ns=now_ns(), state=state, task=req.task
         )
@@ -135,6 +157,7 @@ class FakeAssist:
             self.holder.release()
 
     def close(self) -> None:
+        self._closed.set()
         self._queryable.undeclare()
         for t in self._threads:
             t.join(timeout=5.0)

@@ -10,18 +10,25 @@ import pytest
 from client_fixtures import FakeAssist, ListDevice, robot, sample
 from conftest import free_port
 
-from telesdm.client.devices import BUTTON_ENABLE, make_device
+from telesdm.client.devices import (
+    BUTTON_ENABLE,
+    DeviceError,
+    StylusDevice,
+    StylusSample,
+    make_device,
+)
 from telesdm.client.devices.browser import BrowserStylus, browser_mapping_config
 from telesdm.client.devices.scripted import ScriptedConfig, ScriptedDevice
 from telesdm.client.recorder import move_to, record_run
 from telesdm.client.teleop import TeleopConfig, TeleopLoop
+from telesdm.errors import ConfigError
 from telesdm.kinematics import StylusMapping
 from telesdm.server.bus import BusConfig, open_session
 from telesdm.server.link import RobotLink
 from telesdm.server.scene import Scene
 
 
-def _browser_loop(link: RobotLink, dev: BrowserStylus, **cfg: object) -> TeleopLoop:
+def _browser_loop(link: RobotLink, dev: StylusDevice, **cfg: object) -> TeleopLoop:
     mcfg = browser_mapping_config()
     return TeleopLoop(
         link, dev, config=TeleopConfig(**cfg), mapping_factory=lambda: StylusMapping(mcfg)
@@ -293,3 +300,187 @@ def test_latency_counts_only_states_of_this_clients_commands() -> None:
         loop._on_state(dataclasses.replace(st, controller="op-l", cmd_seq=seq))
         assert len(loop.stats.latency_ms) == 1  # counted once
         loop.stop()
+
+
+def _force_after(loop: TeleopLoop, dev: ListDevice) -> float:
+    loop.tick(lockstep=True)
+    return float(np.linalg.norm(dev.last_force))
+
+
+def test_the_force_is_zeroed_whenever_the_arm_does_not_follow() -> None:
+    """Deadman up, clutch, an invalid sample, an IK rejection, no sample, no lease: 0 N."""
+    enable, clutch = BUTTON_ENABLE, BUTTON_ENABLE | 2
+    jump = [0.05, 0.0, 0.0]  # 5 cm of stylus: a large commanded - actual error
+    with robot(lockstep=True) as (session, _s), RobotLink(session, client_id="op-f") as link:
+        cases = {
+            "deadman": sample(jump, buttons=0),
+            "clutch": sample([0.06, 0.0, 0.0], buttons=clutch),
+            "invalid": sample([np.nan, 0.0, 0.0]),
+            "ik_rejected": sample([3.0, 0.0, 0.0]),  # 3 m: out of reach
+            "no_sample": None,
+        }
+        for name, stop in cases.items():  # each: anchor, jump (a force), then the case
+            dev = ListDevice([sample([0.0, 0.0, 0.0]), sample(jump, buttons=enable), stop])
+            # The browser's mapping does not clamp to a workspace: 3 m stays out of reach.
+            loop = _browser_loop(link, dev)
+            loop.begin()
+            try:
+                loop.tick(lockstep=True)  # anchors
+                assert _force_after(loop, dev) > 1.0, name  # the jump pushes back
+                assert _force_after(loop, dev) == 0.0, name
+                assert np.array_equal(dev.forces[-1], np.zeros(3)) and not loop.force.any()
+            finally:
+                loop.stop()
+        # The lease goes (the assistance or another operator takes it): 0 N too.
+        dev = ListDevice([sample([0.0, 0.0, 0.0]), sample(jump), sample([0.051, 0.0, 0.0])])
+        loop = TeleopLoop(link, dev)
+        loop.begin()
+        try:
+            loop.tick(lockstep=True)
+            assert _force_after(loop, dev) > 1.0
+            link.release()
+            assert _force_after(loop, dev) == 0.0 and loop.stats.counters["no_lease"] == 1
+        finally:
+            loop.stop()
+
+
+class _FailingDevice(ListDevice):
+    """Reads a still stylus, then fails as a haptic driver can."""
+
+    def _read(self) -> StylusSample | None:
+        if self.i >= 20:
+            raise DeviceError("list", "the driver went away")
+        self.i += 1
+        return sample([0.0005 * self.i, 0.0, 0.0])
+
+
+def test_a_dying_loop_releases_the_lease_and_zeroes_the_force() -> None:
+    with (
+        robot(lockstep=False) as (session, _s),
+        RobotLink(session, client_id="op-d") as link,
+        RobotLink(session, client_id="op-next") as other,
+    ):
+        dev = _FailingDevice([])
+        loop = TeleopLoop(link, dev)
+        dev.last_force = np.array([3.0, 0.0, 0.0])  # as if a force were rendered
+        loop.start()
+        try:
+            deadline = time.monotonic() + 5
+            while loop.running and time.monotonic() < deadline:
+                time.sleep(0.02)
+            assert not loop.running
+            assert isinstance(loop.error, DeviceError) and "went away" in str(loop.error)
+            assert not link.holds_lease and not loop.stats.connected
+            assert not dev.last_force.any() and np.array_equal(dev.forces[-1], np.zeros(3))
+            assert other.acquire(timeout_s=2.0).granted  # another client may drive now
+        finally:
+            loop.stop()
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        {"force_gain_n_per_m": -1.0},
+        {"max_force_n": -1.0},
+        {"takeover_m": -0.01},
+        {"takeover_m": 0.0},
+        {"takeover_retry_s": 0.0},
+        {"lease_ms": 0},
+        {"reconnect_gap_s": 0.0},
+        {"step_timeout_s": float("nan")},
+        {"rate_hz": 0.0},
+    ],
+)
+def test_bad_teleop_settings_are_refused(bad: dict[str, float]) -> None:
+    (name,) = bad
+    with pytest.raises(ConfigError, match=name):
+        TeleopConfig(**bad)  # type: ignore[arg-type]
+
+
+def _drive_then_accept(
+    op1: TeleopLoop, dev1: BrowserStylus, assist: FakeAssist, tool: np.ndarray, quat: np.ndarray
+) -> None:
+    """Operator 1 drives a little, then its completion (the assistance) takes the lease."""
+    for k in range(1, 6):
+        dev1.set_pose(tool + np.array([0.0, 0.0, 0.002 * k]), quat)
+        op1.tick()
+        time.sleep(0.02)
+    assert op1.link.holds_lease
+    op1.yield_lease()  # Accept: the service takes over
+    assert assist.take_lease()
+    deadline = time.monotonic() + 3
+    while time.monotonic() < deadline:  # the completion streams: mode "assist"
+        st = op1.link.state()
+        if st is not None and st.mode == "assist":
+            break
+        time.sleep(0.02)
+
+
+def test_a_watching_second_operator_never_cancels_the_first_ones_assistance() -> None:
+    with (
+        robot(lockstep=False) as (session, _s),
+        FakeAssist(session) as assist,
+        RobotLink(session, client_id="op-1") as l1,
+        RobotLink(session, client_id="op-2") as l2,
+    ):
+        st = l1.wait_state(timeout_s=5)
+        assert st is not None
+        tool, quat = np.asarray(st.tool_pos, float), np.asarray(st.tool_quat, float)
+        dev1, dev2 = BrowserStylus(), BrowserStylus()
+        dev1.set_pose(tool, quat)
+        dev2.set_pose(tool, quat)
+        op1, op2 = _browser_loop(l1, dev1), _browser_loop(l2, dev2)
+        op1.begin()
+        op2.begin()  # refused: op-1 drives, op-2 watches
+        try:
+            assert l1.holds_lease and not l2.holds_lease
+            _drive_then_accept(op1, dev1, assist, tool, quat)
+            for k in range(40):  # operator 2 moves its stylus 8 cm
+                dev2.set_pose(tool + np.array([0.002 * k, 0.0, 0.0]), quat)
+                op1.tick()  # operator 1 holds still
+                op2.tick()
+                time.sleep(0.01)
+            assert not assist.cancels, [r.client for r in assist.cancels]
+            assert assist.holder.holds_lease and not l2.holds_lease
+            assert op2.stats.counters.get("takeover_tries", 0) == 0
+            # Operator 1 moves: its assistance, its take-over.
+            dev1.set_pose(tool + np.array([0.0, 0.03, 0.0]), quat)
+            deadline = time.monotonic() + 5
+            while not l1.holds_lease and time.monotonic() < deadline:
+                op1.tick()
+                time.sleep(0.01)
+            assert l1.holds_lease and {r.client for r in assist.cancels} == {"op-1"}
+        finally:
+            op2.stop()
+            op1.stop()
+
+
+def test_take_over_attempts_are_rate_limited() -> None:
+    """A completion that ignores ``cancel``: the loop retries every ``takeover_retry_s``."""
+    with (
+        robot(lockstep=False) as (session, _s),
+        FakeAssist(session, obey_cancel=False) as assist,
+        RobotLink(session, client_id="op-r") as link,
+    ):
+        st = link.wait_state(timeout_s=5)
+        assert st is not None
+        tool, quat = np.asarray(st.tool_pos, float), np.asarray(st.tool_quat, float)
+        dev = BrowserStylus()
+        dev.set_pose(tool, quat)
+        loop = _browser_loop(link, dev, takeover_retry_s=0.25)
+        loop.begin()
+        try:
+            _drive_then_accept(loop, dev, assist, tool, quat)
+            for _ in range(5):
+                loop.tick()
+                time.sleep(0.01)
+            dev.set_pose(tool + np.array([0.0, 0.03, 0.0]), quat)
+            t0 = time.monotonic()
+            while time.monotonic() - t0 < 1.0:  # 100 Hz for 1 s
+                loop.tick()
+                time.sleep(0.01)
+            n = len(assist.cancels)
+            assert 2 <= n <= 5, n
+            assert loop.stats.counters["takeover_tries"] == n and not link.holds_lease
+        finally:
+            loop.stop()

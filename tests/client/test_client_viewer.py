@@ -16,7 +16,7 @@ from conftest import free_port
 
 from telesdm.client import viewer_panel
 from telesdm.client.dataset import load_dataset
-from telesdm.client.devices import make_device
+from telesdm.client.devices import BUTTON_ENABLE, make_device
 from telesdm.client.teleop import TeleopLoop
 from telesdm.client.viewer import Viewer, ViewerConfig
 from telesdm.server.link import RobotLink
@@ -114,6 +114,19 @@ def test_accept_yields_the_lease_of_a_haptic_devices_loop() -> None:
                 rep = viewer.accept_assistance("top_object", timeout_s=1.0)
                 assert rep is not None and rep.state == "running"
                 assert assist.granted.wait(4.0), "the haptic loop kept the lease"
+                # The simulated hand keeps circling (3 cm) with enable held: that is no
+                # request to take control back, the completion goes on.
+                assert _wait(lambda: getattr(link.state(), "mode", "") == "assist")
+                time.sleep(1.0)
+                assert not assist.cancels and assist.holder.holds_lease
+                # A fresh press of the enable button is: the loop cancels and takes over.
+                backend = loop.device.backend  # type: ignore[attr-defined]
+                backend.buttons = 0
+                time.sleep(0.1)
+                backend.buttons = BUTTON_ENABLE
+                assert _wait(lambda: link.holds_lease), "the press did not take control back"
+                assert {r.client for r in assist.cancels} == {"haptic-op"}
+                assert loop.stats.counters["takeovers"] == 1
             assert loop.stats.counters.get("sent", 0) > 0
         finally:
             if viewer is not None:
