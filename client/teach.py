@@ -1,6 +1,6 @@
 """Teaching from the viewer: record a demonstration, label it, save it for the intention service.
 
-:class:`DemoRecorder` samples the arm state (and the browser stylus) at ``rate_hz`` while
+:class:`DemoRecorder` samples the arm state (and the driving stylus) at ``rate_hz`` while
 recording; :meth:`DemoRecorder.save` turns the samples into a
 :class:`~telesdm.client.dataset.Trajectory` labelled with a task -- one of the scene's, or the
 name of a new task ("teach a new task") -- and appends it to the demonstrations data set
@@ -55,13 +55,22 @@ class DemoRecorder:
             return len(self._rows)
 
     def add(self, state: ArmState, stylus: tuple[np.ndarray, np.ndarray] | None) -> None:
-        """Offer a state (called by the viewer at its refresh rate; sampled at ``rate_hz``)."""
+        """Offer a state (called by the viewer at its refresh rate; sampled at ``rate_hz``).
+
+        Args:
+            state: The latest arm state; one the recording already has (same ``seq``) is
+                skipped.
+            stylus: The driving device's stylus pose ``(pos (3,), quat (4,))``, or ``None``
+                (recorded as the origin and the identity).
+        """
         if not self.recording:
             return
         t = time.monotonic() - self._t0
         with self._lock:
             if self._last >= 0 and t - self._last < 1.0 / self.rate_hz:
                 return
+            if self._rows and self._rows[-1][1].seq == state.seq:
+                return  # no new state (a paused server): no frozen copy of the last one
             self._last = t
             self._rows.append((t, state, stylus))
 

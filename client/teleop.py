@@ -22,8 +22,9 @@ Safety and bad input, by rule:
 - **IK without convergence**: if the full pose cannot be reached the tool position alone is
   tracked (counted ``ik_position_only``); if that fails too, beyond ``accept_pos_err_m``, the
   last good command stays (``ik_rejected``).
-- **Lease**: acquired at start and renewed by the link; if another controller holds it, the
-  loop watches. It takes control back (``cancel`` to the intention service, then ``acquire``,
+- **Lease**: acquired at start (``acquire_on_start``) and renewed by the link; a free lease
+  (no controller) is acquired when the stylus moves by more than ``takeover_m`` with enable
+  held. If another controller holds it, the loop watches. It takes control back (``cancel`` to the intention service, then ``acquire``,
   retried every ``takeover_retry_s``) only when the lease holder is the *assistance* (a
   controller seen in mode ``assist``), only if this loop's operator is the one the assistance
   took over from (this loop yielded or held the lease, or it has seen no other operator drive),
@@ -537,8 +538,8 @@ class TeleopLoop:
         self.device.send_feedback(np.asarray(f_dev, float))
 
     def _lease_ok(self, sample: StylusSample) -> bool:
-        """Whether we hold the lease; take it back from the assistance on the operator's
-        gesture (see the module doc)."""
+        """Whether we hold the lease. Without it: acquire a free lease when the stylus moves,
+        take it back from the assistance on the operator's gesture (see the module doc)."""
         if self.link.holds_lease:
             self._watch = None
             self._last_operator = self.link.client_id
@@ -548,12 +549,17 @@ class TeleopLoop:
             self._watch = _Watch()
             self._anchored = False
         w = self._watch
-        holder = self._assistance_holder()
         st = self.last_state
-        if w.armed and st is not None and not st.controller:
-            # Cancelled: the assistance gave the lease back (after our last attempt).
-            self._retry_take_over(w)
+        if st is not None and not st.controller:  # nobody holds the lease
+            if w.armed:  # cancelled: the assistance gave the lease back since our last try
+                self._try_lease(w, cancel=False)
+            elif w.free_pos is None:
+                w.free_pos = np.asarray(sample.pos, float).copy()
+            elif sample.enabled and self._moved(sample, w.free_pos) > self.cfg.takeover_m:
+                self._try_lease(w, cancel=False)  # the stylus moves: drive
             return False
+        w.free_pos = None
+        holder = self._assistance_holder()
         if not holder or self._last_operator not in (None, self.link.client_id):
             w.reset()  # an operator drives, or the assistance is another operator's
             return False
@@ -564,14 +570,34 @@ class TeleopLoop:
         if not w.armed:
             w.armed = self._asks_for_control(sample, w)
         if w.armed:
-            self._retry_take_over(w)
+            self._try_lease(w, cancel=True)
         return False
 
-    def _retry_take_over(self, w: _Watch) -> None:
+    @staticmethod
+    def _moved(sample: StylusSample, ref: np.ndarray) -> float:
+        return float(np.linalg.norm(np.asarray(sample.pos, float) - ref))
+
+    def _try_lease(self, w: _Watch, cancel: bool) -> None:
+        """Ask for the lease (after cancelling the assistance), at most every
+        ``takeover_retry_s``."""
         now = time.monotonic()
-        if now - w.last_try >= self.cfg.takeover_retry_s:
-            w.last_try = now
-            self._take_over()
+        if now - w.last_try < self.cfg.takeover_retry_s:
+            return
+        w.last_try = now
+        if cancel:
+            self.stats.count("takeover_tries")
+            try:
+                self.intent.cancel(timeout_s=0.5)
+            except Exception:
+                log.exception("assist cancel failed")
+        rep = self.link.acquire(self.cfg.lease_ms, timeout_s=0.5)
+        if rep.granted:
+            if w.armed:
+                log.info("took control back from the assistance")
+                self.stats.count("takeovers")
+            self._watch = None
+            self._last_operator = self.link.client_id
+            self.q_cmd = None
 
     def _assistance_holder(self) -> str:
         """Id of the lease holder if it is the assistance (seen in mode ``assist``), else ``""``."""
@@ -587,23 +613,7 @@ class TeleopLoop:
                 w.released = True
             return sample.enabled and w.released  # a fresh press of the enable button
         assert w.pos is not None
-        moved = float(np.linalg.norm(np.asarray(sample.pos, float) - w.pos))
-        return sample.enabled and moved > self.cfg.takeover_m
-
-    def _take_over(self) -> None:
-        """Cancel the assistance (if any answers) and ask for the lease."""
-        self.stats.count("takeover_tries")
-        try:
-            self.intent.cancel(timeout_s=0.5)
-        except Exception:
-            log.exception("assist cancel failed")
-        rep = self.link.acquire(self.cfg.lease_ms, timeout_s=0.5)
-        if rep.granted:
-            log.info("took control back from %r", rep.holder or "assistance")
-            self.stats.count("takeovers")
-            self._watch = None
-            self._last_operator = self.link.client_id
-            self.q_cmd = None
+        return sample.enabled and self._moved(sample, w.pos) > self.cfg.takeover_m
 
 
 @dataclass
@@ -611,6 +621,7 @@ class _Watch:
     """What a loop without the lease has seen since the assistance started.
 
     Attributes:
+        free_pos: Stylus position when the lease was first seen free (``None`` while held).
         assist_holder: The assistance's client id, ``""`` while no assistance holds the lease.
         pos: Stylus position when the assistance started, shape (3,), metres.
         released: The enable button has been up since then (the ``press`` gesture).
@@ -618,6 +629,7 @@ class _Watch:
         last_try: ``time.monotonic()`` of the last attempt.
     """
 
+    free_pos: np.ndarray | None = None
     assist_holder: str = ""
     pos: np.ndarray | None = None
     released: bool = False

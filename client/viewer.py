@@ -5,7 +5,8 @@
 
 - the **actual arm** from the server's :class:`~telesdm.server.protocol.ArmState` and the
   **commanded arm** as a translucent ghost (``q_cmd``), the scene's fixtures and objects, the
-  **tool trail** and the contact **force vector**;
+  **tool trail** (where the tool tip was in the last ``trail_s`` seconds) and the contact
+  **force vector**;
 - a **transform gizmo**, the browser stylus: the tab that drags it drives the arm through
   the normal teleop loop (:class:`~telesdm.client.teleop.TeleopLoop` with a
   :class:`~telesdm.client.devices.browser.BrowserStylus`). Any number of tabs may watch; the
@@ -18,7 +19,12 @@
   answers ``running``, yields the driving loop's lease (the gizmo's, or a haptic device's loop
   passed as ``loop=``);
   **record / label / teach**: record a demonstration, label it with a known task or a new
-  task's name, and save it (see :mod:`telesdm.client.teach`).
+  task's name, and save it (see :mod:`telesdm.client.teach`). The stylus channel of a
+  demonstration is the driving device's: the gizmo's pose, or the last sample of the loop
+  passed as ``loop=``.
+
+Without a robot server within ``server_timeout_s`` the constructor raises
+:class:`~telesdm.client.teleop.ServerNotFoundError` (a :class:`~telesdm.errors.TelesdmError`).
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ from __future__ import annotations
 import logging
 import tempfile
 import threading
+import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -36,12 +43,13 @@ import numpy as np
 
 from telesdm.client.devices.browser import BrowserStylus, browser_mapping_config
 from telesdm.client.teach import DemoRecorder
-from telesdm.client.teleop import TeleopConfig, TeleopLoop
+from telesdm.client.teleop import ServerNotFoundError, TeleopConfig, TeleopLoop
+from telesdm.errors import ConfigError
 from telesdm.server.bus import new_client_id, zenoh
 from telesdm.server.protocol import ArmState, AssistReply, IntentEstimate, Keys
 from telesdm.server.scene import Scene
 
-__all__ = ["Viewer", "ViewerConfig"]
+__all__ = ["ToolTrail", "Viewer", "ViewerConfig"]
 
 log = logging.getLogger(__name__)
 
@@ -55,12 +63,70 @@ class ViewerConfig:
     port: int = field(default=8080, metadata={"help": "viewer HTTP port (0: any free port)"})
     drive: bool = field(default=True, metadata={"help": "let the browser gizmo drive the arm"})
     update_hz: float = field(default=30.0, metadata={"help": "viewer refresh rate"})
-    trail_s: float = field(default=8.0, metadata={"help": "length of the tool trail"})
+    trail_s: float = field(
+        default=8.0, metadata={"help": "the tool trail shows the last this many seconds"}
+    )
     force_scale_m_per_n: float = field(default=0.03, metadata={"help": "force arrow length"})
     demo_dir: Path | None = field(
         default=None, metadata={"help": "where taught demonstrations go (default: cache)"}
     )
     server_timeout_s: float = field(default=10.0, metadata={"help": "wait for the server"})
+
+    def __post_init__(self) -> None:
+        for name in ("update_hz", "trail_s", "server_timeout_s"):
+            value = getattr(self, name)
+            if not value > 0:  # also refuses NaN
+                raise ConfigError(name, value, "must be > 0")
+        if not 0 <= self.port <= 65535:
+            raise ConfigError("port", self.port, "must be in 0..65535 (0: any free port)")
+        if not self.force_scale_m_per_n >= 0:
+            raise ConfigError("force_scale_m_per_n", self.force_scale_m_per_n, "must be >= 0")
+
+
+class ToolTrail:
+    """The tool tip's recent path: points at least ``min_step_m`` apart, none older than
+    ``span_s`` (the newest point is always kept).
+
+    Args:
+        span_s: How far back the trail reaches, seconds.
+        min_step_m: Smallest distance between two points, metres.
+        max_points: Bound on the points kept (memory), whatever the motion.
+
+    Example:
+        >>> trail = ToolTrail(span_s=1.0)
+        >>> trail.add(0.0, np.zeros(3)), trail.add(0.5, np.array([0.01, 0.0, 0.0]))
+        (True, True)
+        >>> trail.add(2.0, np.array([0.01, 0.0, 0.0])), len(trail)  # the first is too old
+        (True, 1)
+    """
+
+    def __init__(self, span_s: float, min_step_m: float = 0.002, max_points: int = 10_000):
+        self.span_s = span_s
+        self.min_step_m = min_step_m
+        self._pts: deque[tuple[float, np.ndarray]] = deque(maxlen=max_points)
+
+    def __len__(self) -> int:
+        return len(self._pts)
+
+    def add(self, t: float, pos: np.ndarray) -> bool:
+        """Offer the tool position ``pos`` (3,), metres, at time ``t``, seconds.
+
+        Returns:
+            Whether the trail changed (a point added or one dropped).
+        """
+        changed = False
+        if not self._pts or np.linalg.norm(self._pts[-1][1] - pos) > self.min_step_m:
+            self._pts.append((t, np.asarray(pos, float).copy()))
+            changed = True
+        while len(self._pts) > 1 and self._pts[0][0] < t - self.span_s:
+            self._pts.popleft()
+            changed = True
+        return changed
+
+    @property
+    def points(self) -> np.ndarray:
+        """The points, oldest first, array of shape (n_points, 3), metres."""
+        return np.asarray([p for _, p in self._pts]).reshape(-1, 3)
 
 
 class Viewer:
@@ -119,7 +185,7 @@ class Viewer:
         from telesdm.memory.intent_client import IntentClient
 
         if not self.link.wait_for_server(self.cfg.server_timeout_s):
-            raise ConnectionError(f"no robot server {self.cfg.robot!r}")
+            raise ServerNotFoundError(self.cfg.robot, self.cfg.server_timeout_s)
         self.info = self.link.info(timeout_s=self.cfg.server_timeout_s)
         self.scene = Scene.from_dict(self.info.scene) if self.info.scene else Scene.load()
         self._urdf_file = self._write_urdf(self.info.urdf)
@@ -134,7 +200,7 @@ class Viewer:
         )
         self._add_scene()
         self.assist_replies: list[AssistReply] = []
-        self._trail: deque[np.ndarray] = deque(maxlen=max(2, int(self.cfg.trail_s * 10)))
+        self._trail = ToolTrail(self.cfg.trail_s)
         self._driver: int | None = None
         self.stylus = BrowserStylus()
         self.stylus.set_enabled(False)  # no tab drives yet: the first drag holds enable
@@ -280,8 +346,16 @@ class Viewer:
         st = self.link.state()
         if st is not None:
             self._show_state(st)
-            self.recorder.add(st, self.stylus.pose)
+            self.recorder.add(st, self.stylus_pose())
         self.panel.update(st)
+
+    def stylus_pose(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The driving device's stylus pose ``(pos (3,), quat (4,))``: the gizmo's when it
+        drives, else the last sample of :attr:`loop` (a haptic device); ``None`` without."""
+        if self._gizmo_drives:
+            return self.stylus.pose
+        sample = self.loop.last_sample if self.loop is not None else None
+        return None if sample is None else (sample.pos.copy(), sample.quat.copy())
 
     def _show_state(self, st: ArmState) -> None:
         sc = self.server.scene
@@ -289,12 +363,15 @@ class Viewer:
         with self.server.atomic():
             self.arm.update_cfg(np.asarray(st.q, float))
             self.ghost.update_cfg(np.asarray(st.q_cmd, float))
-            if not self._trail or np.linalg.norm(self._trail[-1] - tool) > 0.002:
-                self._trail.append(tool)
-            if len(self._trail) >= 2:
-                pts = np.asarray(self._trail)
-                seg = np.stack([pts[:-1], pts[1:]], axis=1)  # (n - 1, 2, 3)
-                sc.add_line_segments("/trail", seg, colors=(255, 140, 0), thickness=0.004)
+            if self._trail.add(time.monotonic(), tool):
+                pts = self._trail.points
+                if len(pts) >= 2:
+                    seg = np.stack([pts[:-1], pts[1:]], axis=1)  # (n - 1, 2, 3)
+                    sc.add_line_segments("/trail", seg, colors=(255, 140, 0), thickness=0.004)
+                else:  # the arm stood still for trail_s: nothing to draw
+                    sc.add_line_segments(
+                        "/trail", np.zeros((1, 2, 3)), colors=(255, 140, 0), visible=False
+                    )
             force = np.asarray(st.force, float)
             tip = tool + self.cfg.force_scale_m_per_n * force
             sc.add_line_segments(

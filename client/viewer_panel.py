@@ -92,7 +92,12 @@ class Panel:
     def update(self, st: ArmState | None) -> None:
         v = self.viewer
         loop = v.loop
-        if st is None:
+        if loop is not None and loop.error is not None:
+            self.status.content = (
+                f"**teleop stopped**: {type(loop.error).__name__}: {loop.error}  \n"
+                "the lease is released; restart the client"
+            )
+        elif st is None:
             self.status.content = "**connection** no state from the robot server"
         else:
             lease = "held" if (loop is not None and loop.link.holds_lease) else "not held"

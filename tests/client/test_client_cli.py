@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 import time
@@ -121,3 +122,41 @@ def test_client_serves_the_viewer_and_prints_its_url(device: str) -> None:
         )
     assert out.returncode == 0, out.stdout + out.stderr
     assert f"viewer: http://127.0.0.1:{port}" in out.stdout
+
+
+def test_client_without_a_server_fails_in_one_line() -> None:
+    out = _run(
+        [
+            "client",
+            "--listen",
+            f"tcp/127.0.0.1:{free_port()}",
+            "--port",
+            "0",
+            "--server-timeout-s",
+            "1",
+        ],
+        timeout=60,
+    )
+    assert out.returncode == 1, out.stdout + out.stderr
+    assert "no robot server for 'pa10' within 1 s" in out.stderr
+    assert "Traceback" not in out.stderr
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"device": "replay"}, "telesdm operator --device replay"),
+        ({"device": "scripted"}, "telesdm operator --device scripted"),
+        ({"device": "nosuch"}, "fake-haptic"),
+        ({"device": "haptic", "drive": False}, "--no-drive only watches"),
+        ({"port": 70000}, "0..65535"),
+        ({"rate_hz": 0.0}, "rate_hz"),
+    ],
+)
+def test_client_refuses_what_it_cannot_run(kwargs: dict[str, object], message: str) -> None:
+    from telesdm.client.app import ClientConfig
+    from telesdm.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        ClientConfig(**kwargs)  # type: ignore[arg-type]
+    assert ClientConfig(device="fake-haptic").device == "fake-haptic"

@@ -18,7 +18,8 @@ from telesdm.client import viewer_panel
 from telesdm.client.dataset import load_dataset
 from telesdm.client.devices import BUTTON_ENABLE, make_device
 from telesdm.client.teleop import TeleopLoop
-from telesdm.client.viewer import Viewer, ViewerConfig
+from telesdm.client.viewer import ToolTrail, Viewer, ViewerConfig
+from telesdm.errors import ConfigError, TelesdmError
 from telesdm.server.link import RobotLink
 from telesdm.server.protocol import Keys
 
@@ -110,6 +111,13 @@ def test_accept_yields_the_lease_of_a_haptic_devices_loop() -> None:
             viewer = Viewer(session, ViewerConfig(port=free_port(), drive=False), loop=loop)
             assert viewer.loop is loop
             assert _wait(lambda: getattr(link.state(), "controller", "") == "haptic-op")
+            # Teaching records the haptic stylus (the gizmo does not drive).
+            viewer.recorder.start()
+            time.sleep(0.6)
+            viewer.recorder.stop()
+            demo = viewer.recorder.trajectory("circle")
+            assert len(demo) >= 3 and np.abs(demo.stylus_pos).max() > 1e-3
+            assert not np.allclose(demo.stylus_pos[0], demo.stylus_pos[-1])  # the hand circles
             with FakeAssist(session) as assist:
                 rep = viewer.accept_assistance("top_object", timeout_s=1.0)
                 assert rep is not None and rep.state == "running"
@@ -180,3 +188,54 @@ def test_close_closes_every_part_when_one_fails(monkeypatch: pytest.MonkeyPatch)
         assert _wait(lambda: _port_free(port)), "the viser server was left running"
         assert _wait(lambda: not _viewer_tokens(session)), "the viewer's link was left open"
         assert viewer.loop is not None and viewer.loop._thread is None
+
+
+def test_no_server_is_a_telesdm_error_naming_the_robot() -> None:
+    from telesdm.client.teleop import ServerNotFoundError
+    from telesdm.server.bus import BusConfig, open_session
+
+    with open_session(BusConfig(listen=(f"tcp/127.0.0.1:{free_port()}",))) as session:
+        t0 = time.monotonic()
+        with pytest.raises(ServerNotFoundError, match="'pa10' within 0.5 s") as err:
+            Viewer(session, ViewerConfig(port=free_port(), server_timeout_s=0.5))
+        assert isinstance(err.value, TelesdmError) and err.value.timeout_s == 0.5
+        assert time.monotonic() - t0 < 5.0
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [{"update_hz": 0.0}, {"port": 99999}, {"port": -1}, {"trail_s": 0.0}, {"server_timeout_s": 0}],
+)
+def test_bad_viewer_settings_are_refused(bad: dict[str, float]) -> None:
+    (name,) = bad
+    with pytest.raises(ConfigError, match=name):
+        ViewerConfig(**bad)  # type: ignore[arg-type]
+
+
+def test_the_trail_covers_the_last_trail_s_seconds() -> None:
+    trail = ToolTrail(span_s=2.0, min_step_m=0.002)
+    for k in range(50):  # 10 s of motion at 1 cm/s, offered at 5 Hz
+        trail.add(0.2 * k, np.array([0.002 * k, 0.0, 0.0]))
+    pts = trail.points
+    assert pts.shape[1] == 3 and 9 <= len(pts) <= 11  # 2 s, not a number of points
+    assert pts[-1][0] == pytest.approx(0.098)
+    assert not trail.add(9.8, pts[-1] + 0.001)  # within min_step_m, nothing too old
+    assert trail.add(20.0, pts[-1])  # the arm stood still: only the newest point remains
+    assert len(trail) == 1
+
+
+def test_the_recorder_skips_a_state_it_already_has() -> None:
+    from telesdm.client.teach import DemoRecorder
+
+    with robot(lockstep=True) as (session, _s), RobotLink(session) as link:
+        assert link.acquire().granted
+        q = np.asarray(link.info().q_home, float)
+        rec = DemoRecorder(rate_hz=1000.0)
+        rec.start()
+        st1 = link.step(q)
+        rec.add(st1, None)
+        time.sleep(0.01)
+        rec.add(st1, None)  # the server paused: the same state again
+        time.sleep(0.01)
+        rec.add(link.step(q), None)
+        assert rec.n_samples == 2
