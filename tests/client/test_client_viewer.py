@@ -196,7 +196,7 @@ def test_no_server_is_a_telesdm_error_naming_the_robot() -> None:
 
     with open_session(BusConfig(listen=(f"tcp/127.0.0.1:{free_port()}",))) as session:
         t0 = time.monotonic()
-        with pytest.raises(ServerNotFoundError, match="'pa10' within 0.5 s") as err:
+        with pytest.raises(ServerNotFoundError, match=r"'pa10' within 0\.5 s") as err:
             Viewer(session, ViewerConfig(port=free_port(), server_timeout_s=0.5))
         assert isinstance(err.value, TelesdmError) and err.value.timeout_s == 0.5
         assert time.monotonic() - t0 < 5.0
