@@ -155,6 +155,7 @@ def _headless(cfg: DemoConfig, session: zenoh.Session, bus: BusConfig, scene: Sc
             operator="demo",
             seed=cfg.seed,
             realtime=True,
+            scene=scene,  # plan in the server's scene (--scene), not the default one
         )
         loop = TeleopLoop(link, device, config=TeleopConfig())
         if isinstance(device, ScriptedDevice):

@@ -26,9 +26,19 @@ from __future__ import annotations
 
 import json
 import os
+import re
+import zipfile
+import zlib
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - not POSIX: no lock between processes
+    fcntl = None  # type: ignore[assignment]
 
 import numpy as np
 
@@ -180,6 +190,33 @@ def default_demo_dir() -> Path:
     return default_cache_dir() / "demonstrations"
 
 
+NPZ_ERRORS: tuple[type[Exception], ...] = (
+    OSError,
+    ValueError,
+    EOFError,
+    KeyError,
+    zipfile.BadZipFile,
+    zlib.error,
+)
+"""What reading a truncated or corrupted ``.npz`` can raise (``np.load`` and the member reads)."""
+
+_TRAJ_FILE = re.compile(r"traj_(\d+)\.npz")
+
+
+@contextmanager
+def _locked(d: Path) -> Iterator[None]:
+    """Hold the data set directory's advisory lock (``.lock``, ``flock``) while writing, so
+    two writers (two viewers teaching into ``<cache>/demonstrations``) do not interleave."""
+    with open(d / ".lock", "a") as f:
+        if fcntl is not None:
+            fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            if fcntl is not None:
+                fcntl.flock(f, fcntl.LOCK_UN)
+
+
 def _save_traj(path: Path, traj: Trajectory) -> None:
     traj.validate(path)
     arrays: dict[str, np.ndarray] = {}
@@ -203,7 +240,7 @@ def _load_traj(path: Path) -> Trajectory:
             scalars = json.loads(str(z["scalars"])) if "scalars" in z.files else {}
     except FileNotFoundError as exc:
         raise DatasetError(path, "file not found") from exc
-    except (OSError, ValueError) as exc:
+    except NPZ_ERRORS as exc:
         if isinstance(exc, DatasetError):
             raise
         raise DatasetError(path, f"not a trajectory file: {exc}") from exc
@@ -219,26 +256,31 @@ def save_dataset(directory: str | Path, trajs: list[Trajectory], append: bool = 
     Args:
         directory: Target directory (created).
         trajs: The trajectories.
-        append: Keep the trajectories already listed in the directory's index.
+        append: Keep the trajectories already listed in the directory's index; the new files
+            are numbered after the highest listed one, so none that is listed is overwritten.
+
+    The read-modify-write of the index runs under the directory's lock (``.lock``), so
+    concurrent appends (two viewers, a viewer and ``telesdm record``) each keep their entries.
 
     Returns:
         The path of ``index.json``.
     """
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
-    entries: list[dict[str, Any]] = []
     index_path = d / "index.json"
-    if append and index_path.exists():
-        entries = _read_index(d)["trajectories"]
-    start = len(entries)
-    for i, traj in enumerate(trajs, start=start):
-        name = f"traj_{i:04d}.npz"
-        _save_traj(d / name, traj)
-        entries.append({"file": name, **traj.scalars()})
-    index = {"format": "telesdm-dataset", "version": FORMAT_VERSION, "trajectories": entries}
-    tmp = d / "index.json.tmp"
-    tmp.write_text(json.dumps(index, indent=1))
-    tmp.replace(index_path)
+    with _locked(d):
+        entries: list[dict[str, Any]] = []
+        if append and index_path.exists():
+            entries = _read_index(d)["trajectories"]
+        numbers = [int(m[1]) for e in entries if (m := _TRAJ_FILE.fullmatch(str(e["file"])))]
+        for i, traj in enumerate(trajs, start=max(numbers, default=-1) + 1):
+            name = f"traj_{i:04d}.npz"
+            _save_traj(d / name, traj)
+            entries.append({"file": name, **traj.scalars()})
+        index = {"format": "telesdm-dataset", "version": FORMAT_VERSION, "trajectories": entries}
+        tmp = d / "index.json.tmp"
+        tmp.write_text(json.dumps(index, indent=1))
+        tmp.replace(index_path)
     return index_path
 
 

@@ -21,9 +21,8 @@ from pathlib import Path
 from typing import Literal
 
 from telesdm.client.devices import make_device
-from telesdm.client.devices.replay import ReplayDevice
 from telesdm.client.devices.scripted import ScriptedDevice
-from telesdm.client.stylus_file import save_stylus
+from telesdm.client.stylus_file import load_stylus, save_stylus
 from telesdm.client.teleop import TeleopConfig, TeleopLoop
 from telesdm.errors import ConfigError
 from telesdm.server.bus import DEFAULT_ENDPOINT, BusConfig, new_client_id, open_session
@@ -79,7 +78,14 @@ def main(cfg: OperatorConfig) -> int:
             log.error("no robot server at %s", list(bus.connect) or list(bus.listen))
             return 1
         info = link.info()  # one query: each reply carries the URDF
+        # The server's scene: the scripted operator plans in it and the task is checked in it.
         scene = Scene.from_dict(info.scene) if info.scene else Scene.load()
+        recording = load_stylus(cfg.file) if cfg.device == "replay" and cfg.file else None
+        task = cfg.task
+        if not task and recording is not None:
+            task = str(recording.meta.get("task", ""))
+        if task:
+            scene.task(task)  # unknown task -> ConfigError naming the known ones, before begin
         if cfg.device == "scripted":
             device = make_device(
                 "scripted",
@@ -89,26 +95,27 @@ def main(cfg: OperatorConfig) -> int:
                 seed=cfg.seed,
                 realtime=not cfg.lockstep,
                 dt_s=1.0 / cfg.rate_hz,
+                scene=scene,
             )
         elif cfg.device == "replay":
             device = make_device(
-                "replay", file=cfg.file, realtime=not cfg.lockstep, step_s=1.0 / cfg.rate_hz
+                "replay",
+                file=cfg.file,
+                realtime=not cfg.lockstep,
+                step_s=1.0 / cfg.rate_hz,
+                recording=recording,
             )
         else:
             device = make_device(cfg.device)
         loop = TeleopLoop(link, device, config=tcfg)
         if isinstance(device, ScriptedDevice):
             device.mapping_factory = loop.mapping_factory
-        loop.begin(timeout_s=10.0)
-        task = cfg.task
-        if not task and isinstance(device, ReplayDevice) and device.recording is not None:
-            task = str(device.recording.meta.get("task", ""))
-        if task:
-            scene.task(task)  # unknown task -> ConfigError naming the known ones
         done = False
-        t_end = time.monotonic() + cfg.timeout_s
-        period = 1.0 / cfg.rate_hz
+        st = None
         try:
+            loop.begin(timeout_s=10.0)  # connects the device: stopped in finally, whatever
+            t_end = time.monotonic() + cfg.timeout_s
+            period = 1.0 / cfg.rate_hz
             while time.monotonic() < t_end:
                 t0 = time.monotonic()
                 st = loop.tick(lockstep=cfg.lockstep) or link.state()

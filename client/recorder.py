@@ -95,6 +95,7 @@ def record_run(
     device = ScriptedDevice(
         ScriptedConfig(task=task, skill=skill, seed=seed, operator=operator, dt_s=dt),  # type: ignore[arg-type]
         mapping_factory=loop.mapping_factory,
+        scene=scene,
     )
     loop.use_device(device)
     every = max(1, round(loop.cfg.rate_hz / rate_hz))
@@ -104,7 +105,7 @@ def record_run(
     while k * dt < max_s:
         st = loop.tick(lockstep=True)
         if st is None:
-            if device.stylus is not None and device._i >= len(device.stylus):
+            if device.finished:
                 break
             if loop.last_state is None:
                 raise TelesdmError("lockstep server gave no state")

@@ -10,8 +10,9 @@ key        array               meaning
 ``meta``   () str              a JSON object: ``task``, ``operator``, ``skill`` (and more)
 =========  ==================  ===========================================================
 
-Written by :func:`save_stylus` (and by ``telesdm record --stylus``), read by :func:`load_stylus`
-and replayed by ``telesdm operator --device replay --file F.npz``.
+Written by :func:`save_stylus` (and by ``telesdm operator --save-stylus F.npz``, the scripted
+operator's motion), read by :func:`load_stylus` and replayed by
+``telesdm operator --device replay --file F.npz``.
 
 Example:
     >>> import numpy as np, tempfile, pathlib
@@ -32,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from telesdm.client.dataset import NPZ_ERRORS
 from telesdm.errors import TelesdmError
 
 __all__ = ["StylusFileError", "StylusRecording", "load_stylus", "save_stylus"]
@@ -116,7 +118,7 @@ def load_stylus(path: str | Path) -> StylusRecording:
             )
     except FileNotFoundError as exc:
         raise StylusFileError(path, "file not found") from exc
-    except (OSError, ValueError) as exc:
+    except NPZ_ERRORS as exc:
         if isinstance(exc, StylusFileError):
             raise
         raise StylusFileError(path, f"not a stylus .npz file: {exc}") from exc

@@ -1,7 +1,8 @@
 """Replay a stylus file (:mod:`telesdm.client.stylus_file`) as if an operator moved the stylus.
 
-Two clocks: ``realtime=True`` plays the file against the wall clock (a sample is the one whose
-time stamp was last passed); ``realtime=False`` advances the file by ``step_s`` per
+Two clocks: ``realtime=True`` plays the file against the wall clock from the first
+:meth:`~ReplayDevice.read` on (a sample is the one whose time stamp was last passed; the time
+spent connecting, waiting for the server and the lease is not skipped); ``realtime=False`` advances the file by ``step_s`` per
 :meth:`~ReplayDevice.read` (what the lockstep recording and the tests use). After the last
 sample the device returns ``None`` -- it has stopped, so the teleop loop stops commanding and
 the server's watchdog holds the arm -- unless ``loop=True``.
@@ -57,7 +58,7 @@ class ReplayDevice(StylusDevice):
         super().__init__(config)
         self.cfg: ReplayConfig = self.config  # type: ignore[assignment]
         self.recording = recording
-        self._t0 = 0.0
+        self._t0: float | None = None
         self._n_reads = 0
         self.feedback: deque[np.ndarray] = deque(maxlen=10_000)
         """The most recent forces sent back (a file cannot render them; tests inspect them)."""
@@ -67,12 +68,14 @@ class ReplayDevice(StylusDevice):
             if self.cfg.file is None:
                 raise ConfigError("replay.file", None, "give a stylus .npz file")
             self.recording = load_stylus(self.cfg.file)
-        self._t0 = time.monotonic()
+        self._t0 = None  # the clock starts at the first read, not at connect
         self._n_reads = 0
 
     def _now(self) -> float:
         assert self.recording is not None
         if self.cfg.realtime:
+            if self._t0 is None:
+                self._t0 = time.monotonic()
             return float(self.recording.t[0]) + (time.monotonic() - self._t0) * self.cfg.speed
         now = float(self.recording.t[0]) + self._n_reads * self.cfg.step_s * self.cfg.speed
         self._n_reads += 1
@@ -99,3 +102,4 @@ class ReplayDevice(StylusDevice):
 
     def _disconnect(self) -> None:
         self._n_reads = 0
+        self._t0 = None

@@ -16,7 +16,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, Literal
+from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 import numpy as np
 
@@ -32,6 +32,9 @@ from telesdm.client.devices.base import (
 from telesdm.client.inverse_mapping import MappingInverse
 from telesdm.client.operators import ScriptedOperator, ToolPath, minimum_jerk
 from telesdm.client.stylus_file import StylusRecording
+
+if TYPE_CHECKING:
+    from telesdm.server.scene import Scene
 
 __all__ = ["ScriptedConfig", "ScriptedDevice", "default_mapping_factory"]
 
@@ -75,6 +78,12 @@ class ScriptedDevice(StylusDevice):
         operator: An operator to use instead of one built from ``config``.
         mapping_factory: Builds a mapping configured like the teleop loop's (default:
             :func:`default_mapping_factory`); the teleop loop passes its own.
+        scene: The scene the operator plans in: give the server's
+            (``Scene.from_dict(link.info().scene)``); default :meth:`Scene.load`, the
+            thesis scene. Ignored with ``operator``.
+
+    Attributes:
+        n_clutches: Clutch strokes in the current plan.
     """
 
     name: ClassVar[str] = "scripted"
@@ -85,10 +94,12 @@ class ScriptedDevice(StylusDevice):
         config: DeviceConfig | None = None,
         operator: ScriptedOperator | None = None,
         mapping_factory: Callable[[], Any] | None = None,
+        scene: Scene | None = None,
     ) -> None:
         super().__init__(config)
         self.cfg: ScriptedConfig = self.config  # type: ignore[assignment]
         self.operator = operator
+        self.scene = scene
         self.mapping_factory = mapping_factory or default_mapping_factory
         self.path: ToolPath | None = None
         self.stylus: StylusRecording | None = None
@@ -101,12 +112,22 @@ class ScriptedDevice(StylusDevice):
         """Remember the arm's tool pose; the plan starts from the first one seen."""
         self._tool = (np.asarray(tool_pos, float).copy(), np.asarray(tool_rot, float).copy())
 
+    @property
+    def finished(self) -> bool:
+        """Whether the plan has been played to its end (``read`` returns ``None`` from now on,
+        unless ``hold_end``)."""
+        return self.stylus is not None and self._i >= len(self.stylus)
+
     def _connect(self) -> None:
         if self.operator is None:
             self.operator = ScriptedOperator(
-                self.cfg.task, self.cfg.skill, self.cfg.seed, operator=self.cfg.operator
+                self.cfg.task,
+                self.cfg.skill,
+                self.cfg.seed,
+                operator=self.cfg.operator,
+                scene=self.scene,
             )
-        self.path, self.stylus, self._i = None, None, 0
+        self.path, self.stylus, self._i, self.n_clutches = None, None, 0, 0
 
     def _read(self) -> StylusSample | None:
         if self.stylus is None:
@@ -154,6 +175,7 @@ class ScriptedDevice(StylusDevice):
         """Plan from the tool pose and convert the tool path to stylus samples (with clutching)."""
         assert self.operator is not None
         cfg = self.cfg
+        self.n_clutches = 0
         path = self.operator.plan(tool_pos, tool_rot, dt_s=cfg.dt_s)
         half = self._workspace_half() - cfg.clutch_margin_m
         s_rot0 = np.eye(3)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +17,7 @@ from telesdm.client.dataset import (
     save_dataset,
     save_demonstration,
 )
+from telesdm.client.stylus_file import StylusFileError, StylusRecording, load_stylus, save_stylus
 
 
 def _traj(n: int, task: str, skill: str, seed: int) -> Trajectory:
@@ -85,3 +87,52 @@ def test_cache_location_follows_telesdm_cache(
     assert default_dataset_dir() == tmp_path / "dataset"
     monkeypatch.delenv("TELESDM_CACHE")
     assert default_dataset_dir() == Path.home() / ".cache" / "telesdm" / "dataset"
+
+
+def test_appending_never_overwrites_a_listed_file(tmp_path: Path) -> None:
+    save_dataset(tmp_path, [_traj(3 + i, "top_object", "skilled", i) for i in range(3)])
+    index = json.loads((tmp_path / "index.json").read_text())
+    index["trajectories"] = index["trajectories"][1:]  # traj_0000 removed from the list
+    (tmp_path / "index.json").write_text(json.dumps(index))
+    save_demonstration(_traj(9, "new_task", "", 7), tmp_path)
+    files = [e["file"] for e in json.loads((tmp_path / "index.json").read_text())["trajectories"]]
+    assert len(set(files)) == 3 and files[-1] == "traj_0003.npz"
+    assert [t.run for t in load_dataset(tmp_path)] == [1, 2, 7]
+
+
+def test_concurrent_appends_keep_every_demonstration(tmp_path: Path) -> None:
+    """Two writers (two viewers teaching into one directory) append at once."""
+
+    def teach(first_run: int) -> None:
+        for k in range(6):
+            save_demonstration(_traj(3, "new_task", "", first_run + k), tmp_path)
+
+    writers = [threading.Thread(target=teach, args=(100 * w,)) for w in (1, 2)]
+    for t in writers:
+        t.start()
+    for t in writers:
+        t.join()
+    runs = sorted(t.run for t in load_dataset(tmp_path))
+    assert runs == [*range(100, 106), *range(200, 206)]
+
+
+def test_a_truncated_file_is_a_format_error(tmp_path: Path) -> None:
+    save_dataset(tmp_path, [_traj(30, "top_object", "skilled", 0)])
+    f = tmp_path / "traj_0000.npz"
+    f.write_bytes(f.read_bytes()[: f.stat().st_size // 2])
+    with pytest.raises(DatasetError, match="not a trajectory file"):
+        load_dataset(tmp_path)
+    stylus = tmp_path / "s.npz"
+    n = 50
+    save_stylus(
+        stylus,
+        StylusRecording(
+            t=np.arange(n) * 0.01,
+            pos=np.zeros((n, 3)),
+            quat=np.tile([1.0, 0, 0, 0], (n, 1)),
+            buttons=np.ones(n, int),
+        ),
+    )
+    stylus.write_bytes(stylus.read_bytes()[:-40])  # the zip directory is cut off
+    with pytest.raises(StylusFileError, match="not a stylus"):
+        load_stylus(stylus)

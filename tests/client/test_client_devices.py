@@ -174,3 +174,33 @@ def test_a_stale_browser_pose_is_not_read() -> None:
     never.set_pose(np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]))
     time.sleep(0.05)
     assert never.read() is not None  # stale_s=0: never stale
+
+
+def test_a_realtime_replay_starts_its_clock_at_the_first_read() -> None:
+    """The time spent connecting (server wait, lease) does not skip the start of the file."""
+    from telesdm.client.devices.replay import ReplayConfig
+
+    rec = _recording(50)  # 0.49 s of motion
+    with ReplayDevice(ReplayConfig(realtime=True), recording=rec) as dev:
+        time.sleep(0.3)  # begin(): waiting for the server and the lease
+        s = dev.read()
+        assert s is not None and s.t < 0.1 and np.allclose(s.pos, rec.pos[0])
+
+
+def test_scripted_device_reports_the_end_and_counts_clutches_per_plan() -> None:
+    from telesdm.client.devices.scripted import ScriptedConfig, ScriptedDevice
+    from telesdm.kinematics import RobotModel
+
+    model = RobotModel.pa10()
+    p0, r0 = model.fk(model.q_home)
+    dev = ScriptedDevice(ScriptedConfig(task="bottom_object", skill="unskilled", seed=2))
+    counts = []
+    for _ in range(2):  # the same device, reused
+        with dev:
+            dev.observe(p0, r0)
+            assert not dev.finished
+            while dev.read() is not None:
+                pass
+            assert dev.finished
+            counts.append(dev.n_clutches)
+    assert counts[0] > 0 and counts[1] == counts[0]

@@ -3,9 +3,12 @@ stylus paths that reproduce the plan through the real mapping (with clutching)."
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
+import telesdm.server
 from telesdm.client.devices.scripted import ScriptedConfig, ScriptedDevice
 from telesdm.client.operators import STRATEGIES, ScriptedOperator, minimum_jerk
 from telesdm.kinematics import MappingConfig, RobotModel, StylusMapping
@@ -117,3 +120,85 @@ def test_stylus_path_reproduces_the_plan_through_the_mapping(
     tool_arr = np.asarray(tool)
     assert tool_arr.shape == path.pos.shape
     assert np.abs(tool_arr - path.pos).max() < 1e-6
+
+
+def _moved_scene(tmp_path: Path) -> tuple[Path, Scene]:
+    """The thesis scene with the top object 12 cm to the left."""
+    text = (Path(telesdm.server.__file__).parent / "data" / "scene.toml").read_text()
+    old = "center = [0.60, 0.0, 0.85]"
+    assert text.count(old) == 1
+    path = tmp_path / "moved.toml"
+    path.write_text(text.replace(old, "center = [0.60, 0.12, 0.85]"))
+    return path, Scene.load(path)
+
+
+def test_the_scripted_device_plans_in_the_scene_it_is_given(tmp_path: Path) -> None:
+    _, moved = _moved_scene(tmp_path)
+    dev = ScriptedDevice(ScriptedConfig(task="top_object"), scene=moved)
+    with dev:
+        dev.observe(P0, R0)
+        assert dev.read() is not None
+    assert dev.path is not None
+    end = dev.path.pos[-1]
+    point, direction = moved.touch_point("top_object")
+    assert np.linalg.norm(np.cross(end - point, direction)) < 0.005  # at the moved object
+    assert abs(end[1] - SCENE.touch_point("top_object")[0][1]) > 0.1  # not at the default
+
+
+def test_telesdm_operator_plans_in_the_servers_scene(tmp_path: Path) -> None:
+    """``telesdm operator`` against ``telesdm server --scene moved.toml`` touches the task."""
+    from client_fixtures import robot
+    from conftest import free_port
+
+    from telesdm.client.operator import OperatorConfig, main
+    from telesdm.server.bus import BusConfig
+
+    path, _ = _moved_scene(tmp_path)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with robot(lockstep=True, bus=BusConfig(listen=(endpoint,)), scene=path, watchdog_ms=1e6):
+        cfg = OperatorConfig(
+            bus=BusConfig(connect=(endpoint,)), task="top_object", lockstep=True, timeout_s=60
+        )
+        assert main(cfg) == 0
+
+
+def test_telesdm_operator_checks_the_task_before_it_connects(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """An unknown task in a replay file: a ConfigError, and the device never connected."""
+    from client_fixtures import robot
+    from conftest import free_port
+
+    from telesdm.client import operator as operator_cli
+    from telesdm.client.stylus_file import StylusRecording, save_stylus
+    from telesdm.errors import ConfigError
+    from telesdm.server.bus import BusConfig
+
+    file = tmp_path / "run.npz"
+    n = 5
+    save_stylus(
+        file,
+        StylusRecording(
+            t=np.arange(n) * 0.01,
+            pos=np.zeros((n, 3)),
+            quat=np.tile([1.0, 0, 0, 0], (n, 1)),
+            buttons=np.ones(n, int),
+            meta={"task": "nosuch"},
+        ),
+    )
+    made: list[object] = []
+    real = operator_cli.make_device
+
+    def spy(*args: object, **kwargs: object) -> object:
+        made.append(real(*args, **kwargs))  # type: ignore[arg-type]
+        return made[-1]
+
+    monkeypatch.setattr(operator_cli, "make_device", spy)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with robot(lockstep=True, bus=BusConfig(listen=(endpoint,))):
+        cfg = operator_cli.OperatorConfig(
+            bus=BusConfig(connect=(endpoint,)), device="replay", file=file, lockstep=True
+        )
+        with pytest.raises(ConfigError, match="nosuch"):
+            operator_cli.main(cfg)
+    assert not made  # refused before any device was made (none left connected)
