@@ -274,6 +274,7 @@ def run_phase(
                 wait_line(obs_proc, "ready")
             time.sleep(0.5)
             rtts: list[float] = []
+            wakes: list[float] = []
             cpu0, wall0 = cpu_seconds(server.pid), time.perf_counter()
             if command:
                 assert link.acquire(duration_ms=2000).granted
@@ -293,6 +294,8 @@ def run_phase(
                     delay = next_t - time.perf_counter()
                     if delay > 0:
                         time.sleep(delay)
+                        # The floor under the tail: how late this idle client itself wakes.
+                        wakes.append((time.perf_counter() - next_t) * 1e3)
                 link.release()
             else:
                 time.sleep(duration_s)
@@ -304,6 +307,7 @@ def run_phase(
                 out["arrival_jitter_ms"] = np.asarray(arrival_jitter)
         # Publish jitter from the server's own stamps: sample one observer's view (here: link).
         out["rtt_ms"] = np.asarray(rtts)
+        out["wake_ms"] = np.asarray(wakes)
         out["cpu_percent"] = 100 * (cpu1 - cpu0) / (wall1 - wall0)
         out["health"] = health.counters
         link.close()
@@ -513,6 +517,7 @@ def main() -> int:
     rows = [
         ("zenoh echo (baseline)", "rtt p50/p99 ms", pct(echo, 50), pct(echo, 99)),
         ("100 Hz, 1 observer", "rtt p50/p99 ms", pct(p100_1["rtt_ms"], 50), pct(p100_1["rtt_ms"], 99)),
+        ("100 Hz client's own sleep", "wake-up lateness p50/p99 ms", pct(p100_1["wake_ms"], 50), pct(p100_1["wake_ms"], 99)),
         (f"100 Hz, {args.observers} observers", "rtt p50/p99 ms", pct(p100_n["rtt_ms"], 50), pct(p100_n["rtt_ms"], 99)),
         ("1 kHz, 1 observer", "rtt p50/p99 ms", pct(p1k_1["rtt_ms"], 50), pct(p1k_1["rtt_ms"], 99)),
         ("1 kHz stamps", "jitter p50/p99 ms", pct(jit, 50), pct(jit, 99)),
@@ -522,9 +527,9 @@ def main() -> int:
     print(
         f"load average {load:.2f} on {os.cpu_count()} CPUs; server loop priority {prio or 'normal'}"
     )
-    print(f"{'phase':<26} {'figure':<26} {'p50':>8} {'p99':>8}")
+    print(f"{'phase':<26} {'figure':<28} {'p50':>8} {'p99':>8}")
     for name, fig, a, b in rows:
-        print(f"{name:<26} {fig:<26} {a:8.3f} {b:8.3f}")
+        print(f"{name:<26} {fig:<28} {a:8.3f} {b:8.3f}")
     print(f"{'drops':<26} 100 Hz: 1 obs {p100_1['drops']}, {args.observers} obs {p100_n['drops']};"
           f" 1 kHz: 1 obs {p1k_1['drops']}, {args.observers} obs {p1k_n['drops']}")  # fmt: skip
     print(f"{'server CPU %':<26} 100 Hz {p100_1['cpu_percent']:.1f} ({args.observers} obs "
@@ -535,6 +540,7 @@ def main() -> int:
         "zenoh_echo_p50_ms": round(pct(echo, 50), 4),
         "rtt_p50_ms_100hz": round(rtt50, 4),
         "rtt_p99_ms_100hz": round(pct(p100_1["rtt_ms"], 99), 4),
+        "client_wake_lateness_p99_ms_100hz": round(pct(p100_1["wake_ms"], 99), 4),
         "rtt_p50_ms_100hz_10_observers": round(pct(p100_n["rtt_ms"], 50), 4),
         "rtt_p50_ms_1khz": round(pct(p1k_1["rtt_ms"], 50), 4),
         "rtt_p99_ms_1khz": round(pct(p1k_1["rtt_ms"], 99), 4),
