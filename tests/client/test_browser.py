@@ -101,6 +101,8 @@ class FakeIntentService:
         n = len(self.classes)
         proba = np.full(n, 0.3 / (n - 1), np.float32)
         proba[0] = 0.7
+        theta = np.where(np.arange(n) == 0, 0.2, 1.0)  # Eq. 7.1 errors; the belief of Eq. 8.5:
+        belief = ((theta.sum() - theta) / ((n - 1) * theta.sum())).astype(np.float32)
         seq = 0
         while not self._stop.wait(0.1):
             seq += 1
@@ -110,7 +112,7 @@ class FakeIntentService:
                 stamp_ns=now_ns(),
                 classes=self.classes,
                 proba=proba,
-                belief=proba * 2,
+                belief=belief,
                 label=self.classes[0],
                 confidence=0.7,
                 progress=0.4,
