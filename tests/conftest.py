@@ -30,3 +30,14 @@ def endpoint() -> str:
 def bus_pair(endpoint: str) -> tuple[BusConfig, BusConfig]:
     """A listening bus config (the server side) and a connecting one, on a fresh port."""
     return BusConfig(listen=(endpoint,)), BusConfig(connect=(endpoint,))
+
+
+@pytest.fixture(scope="session")
+def synthetic_classifier():  # type: ignore[no-untyped-def]
+    """A memory of five synthetic six-joint tasks (six demonstrations each), shared by the tests
+    that run an intention service (the service learns into a copy: it never changes it)."""
+    from telesdm.memory.classifier import MultiSDMClassifier
+    from telesdm.memory.intent_synthetic import make_tasks
+
+    X, y = make_tasks(6, 5, 6, seed=0)
+    return MultiSDMClassifier(seed=0).fit(X, list(y))

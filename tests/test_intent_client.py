@@ -8,30 +8,21 @@ from __future__ import annotations
 
 import time
 
-import pytest
-
 from telesdm.memory.classifier import MultiSDMClassifier
 from telesdm.memory.intent_client import IntentClient
-from telesdm.memory.intent_synthetic import make_tasks
 from telesdm.memory.service import IntentConfig, IntentService
 from telesdm.server.app import RobotServer, ServerConfig
 from telesdm.server.bus import BusConfig, open_session
 
 
-@pytest.fixture(scope="module")
-def classifier() -> MultiSDMClassifier:
-    X, y = make_tasks(6, 5, 6, seed=0)
-    return MultiSDMClassifier(seed=0).fit(X, list(y))
-
-
 def test_estimates_history_and_offer_replies(
-    endpoint: str, tmp_path, classifier: MultiSDMClassifier
+    endpoint: str, tmp_path, synthetic_classifier: MultiSDMClassifier
 ) -> None:
     server_bus, other = BusConfig(listen=(endpoint,)), BusConfig(connect=(endpoint,))
     svc_cfg = IntentConfig(bus=other, memory=tmp_path / "m.tsdm", demos=tmp_path / "demos")
     with (
         RobotServer(ServerConfig(bus=server_bus, lockstep=True)),
-        IntentService(svc_cfg, classifier=classifier),
+        IntentService(svc_cfg, classifier=synthetic_classifier),
         open_session(other) as session,
         IntentClient(session) as intent,
     ):
@@ -39,7 +30,7 @@ def test_estimates_history_and_offer_replies(
         while intent.latest is None and time.monotonic() < deadline:
             time.sleep(0.05)
         assert intent.latest is not None, "no estimate reached the client by subscription"
-        assert intent.latest.classes == list(classifier.classes_)
+        assert intent.latest.classes == list(synthetic_classifier.classes_)
         time.sleep(0.5)  # the service publishes at 20 Hz: its history holds more than 5 now
         history = intent.history(5)
         assert len(history) == 5

@@ -168,3 +168,16 @@ class FakeAssist:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def still_recording(n: int, **meta: Any) -> Any:
+    """A stylus recording of ``n`` samples at 100 Hz that holds still with enable pressed."""
+    from telesdm.client.stylus_file import StylusRecording
+
+    return StylusRecording(
+        t=np.arange(n) * 0.01,
+        pos=np.zeros((n, 3)),
+        quat=np.tile([1.0, 0, 0, 0], (n, 1)),
+        buttons=np.ones(n, int),
+        meta=dict(meta),
+    )

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from client_fixtures import still_recording
 
 from telesdm.client.dataset import (
     DatasetError,
@@ -17,7 +18,7 @@ from telesdm.client.dataset import (
     save_dataset,
     save_demonstration,
 )
-from telesdm.client.stylus_file import StylusFileError, StylusRecording, load_stylus, save_stylus
+from telesdm.client.stylus_file import StylusFileError, load_stylus, save_stylus
 
 
 def _traj(n: int, task: str, skill: str, seed: int) -> Trajectory:
@@ -123,16 +124,7 @@ def test_a_truncated_file_is_a_format_error(tmp_path: Path) -> None:
     with pytest.raises(DatasetError, match="not a trajectory file"):
         load_dataset(tmp_path)
     stylus = tmp_path / "s.npz"
-    n = 50
-    save_stylus(
-        stylus,
-        StylusRecording(
-            t=np.arange(n) * 0.01,
-            pos=np.zeros((n, 3)),
-            quat=np.tile([1.0, 0, 0, 0], (n, 1)),
-            buttons=np.ones(n, int),
-        ),
-    )
+    save_stylus(stylus, still_recording(50))
     stylus.write_bytes(stylus.read_bytes()[:-40])  # the zip directory is cut off
     with pytest.raises(StylusFileError, match="not a stylus"):
         load_stylus(stylus)

@@ -166,26 +166,16 @@ def test_telesdm_operator_checks_the_task_before_it_connects(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """An unknown task in a replay file: a ConfigError, and the device never connected."""
-    from client_fixtures import robot
+    from client_fixtures import robot, still_recording
     from conftest import free_port
 
     from telesdm.client import operator as operator_cli
-    from telesdm.client.stylus_file import StylusRecording, save_stylus
+    from telesdm.client.stylus_file import save_stylus
     from telesdm.errors import ConfigError
     from telesdm.server.bus import BusConfig
 
     file = tmp_path / "run.npz"
-    n = 5
-    save_stylus(
-        file,
-        StylusRecording(
-            t=np.arange(n) * 0.01,
-            pos=np.zeros((n, 3)),
-            quat=np.tile([1.0, 0, 0, 0], (n, 1)),
-            buttons=np.ones(n, int),
-            meta={"task": "nosuch"},
-        ),
-    )
+    save_stylus(file, still_recording(5, task="nosuch"))
     made: list[object] = []
     real = operator_cli.make_device
 

@@ -11,7 +11,6 @@ import threading
 import time
 
 import numpy as np
-import pytest
 
 from telesdm.memory.classifier import MultiSDMClassifier
 from telesdm.memory.intent_client import IntentClient
@@ -25,14 +24,8 @@ MIN_HZ = 10.0  # what the issue asks of the estimate stream
 MAX_GAP_S = 0.5  # no single silence longer than this (publishing is at 20 Hz)
 
 
-@pytest.fixture(scope="module")
-def classifier() -> MultiSDMClassifier:
-    X, y = make_tasks(6, 5, 6, seed=0)
-    return MultiSDMClassifier(seed=0).fit(X, list(y))
-
-
 def test_estimates_keep_flowing_while_the_service_learns(
-    endpoint: str, tmp_path, classifier: MultiSDMClassifier
+    endpoint: str, tmp_path, synthetic_classifier: MultiSDMClassifier
 ) -> None:
     # A big batch with a new task: slow to learn (1.5-3 s here), and it adds a class.
     X, y = make_tasks(80, 6, 6, seed=1)
@@ -41,7 +34,7 @@ def test_estimates_keep_flowing_while_the_service_learns(
     arrivals: list[tuple[float, int, int]] = []  # (time, len(classes), len(proba))
     with (
         RobotServer(ServerConfig(bus=server_bus, rate_hz=100.0)),  # states flow all along
-        IntentService(svc_cfg, classifier=classifier) as svc,
+        IntentService(svc_cfg, classifier=synthetic_classifier) as svc,
         open_session(other) as session,
         IntentClient(session) as intent,
     ):
@@ -80,5 +73,5 @@ def test_estimates_keep_flowing_while_the_service_learns(
         # Every estimate is consistent: the current trajectory's tracker keeps its classes.
         assert all(nc == n_p == 5 for _, nc, n_p in arrivals)
         assert "task_5" in svc.clf.classes_  # swapped in for the next trajectory
-    assert "task_5" not in classifier.classes_  # the caller's classifier is left alone
+    assert "task_5" not in synthetic_classifier.classes_  # the caller's classifier is left alone
     assert "task_5" in load_classifier(tmp_path / "m.tsdm").classes_  # and saved
