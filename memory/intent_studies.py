@@ -156,7 +156,7 @@ def learning_table(
         learner.learn(x, d.task)
     half = len(stream) // 2
     print(
-        "\n## Learning confirmed trajectories (Sect. 7.6), experiment A's users one after another"
+        f"\n## Learning confirmed trajectories (Sect. 7.6): experiment {name}'s test runs in turn"
     )
     print(f"{'memory':<10} {'runs':<8} success  decided  earliness    HM   time to correct")
     out: dict[str, float] = {}
