@@ -126,8 +126,12 @@ def _top_parser(prog: str) -> argparse.ArgumentParser:
     return parser
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM: the process was asked to stop (``docker stop``, systemd, a supervisor)."""
+
+
 def _terminate(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt
+    raise _Terminated
 
 
 def _section(data: dict[str, Any], name: str, cfg_cls: type) -> dict[str, Any]:
@@ -196,7 +200,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, _terminate)
     try:
         return int(entry(cfg) or 0)
-    except KeyboardInterrupt:
+    except _Terminated:  # asked to stop, and stopped cleanly: success
+        log.info("terminated; shut down cleanly")
+        return 0
+    except KeyboardInterrupt:  # Ctrl-C: the shell's convention
         log.info("interrupted; shut down cleanly")
         return 130
     except TelesdmError as exc:

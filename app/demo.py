@@ -132,6 +132,7 @@ class _EstimatePrinter:
 
 
 def _headless(cfg: DemoConfig, session: zenoh.Session, bus: BusConfig, scene: Scene) -> int:
+    from telesdm.client.assisted import accept_and_wait, drive_until_offer
     from telesdm.client.devices import make_device
     from telesdm.client.devices.scripted import ScriptedDevice
     from telesdm.client.teleop import TeleopConfig, TeleopLoop
@@ -161,42 +162,12 @@ def _headless(cfg: DemoConfig, session: zenoh.Session, bus: BusConfig, scene: Sc
         if isinstance(device, ScriptedDevice):
             device.mapping_factory = loop.mapping_factory
         loop.begin(timeout_s=10.0)
-        offered = ""
-        period = 1.0 / loop.config.rate_hz
-        try:
-            while time.monotonic() < deadline:
-                tick = time.monotonic()
-                st = loop.tick() or link.state()
-                est = intent.latest
-                if est is not None and est.offer and not est.unknown:
-                    offered = est.label
-                    break
-                if st is not None and scene.task_done(cfg.task, st.touched, st.side):
-                    print(f"the operator touched {st.touched} from {st.side} before any offer")
-                    return 1
-                if loop.device_stopped:
-                    break
-                time.sleep(max(0.0, period - (time.monotonic() - tick)))
-        finally:
-            loop.stop()  # gives the lease back: the service takes it to complete
+        offered, why = drive_until_offer(loop, intent, scene, cfg.task, deadline)
         if not offered:
-            print(f"no offer within {time.monotonic() - t0:.1f} s")
+            print(f"{why} ({time.monotonic() - t0:.1f} s)")
             return 1
-        status_seq = intent.status.seq if intent.status is not None else -1
         print(f"offer: complete {offered!r}; accepting", flush=True)
-        reply = intent.accept(offered)
-        if reply is None or reply.state in ("failed", "cancelled"):
-            print(f"the service refused: {reply.detail if reply else 'no reply'}")
-            return 1
-        final = intent.wait_status(
-            ("done", "failed", "cancelled"), max(1.0, deadline - time.monotonic()), status_seq
-        )
-        if final is None:
-            print("the completion did not finish in time")
-            return 1
-        st = link.state()
-        touched = f"touched {st.touched or 'nothing'} from {st.side or '-'}" if st else ""
-        print(f"completion {final.state}: task {final.task}, success {final.success}; {touched}")
-        ok = final.state == "done" and final.success and final.task == cfg.task
-        print("RESULT:", "recognised and completed" if ok else "FAILED", flush=True)
-        return 0 if ok else 1
+        outcome = accept_and_wait(intent, link, offered, cfg.task, deadline)
+        print(outcome.message)
+        print("RESULT:", "recognised and completed" if outcome.ok else "FAILED", flush=True)
+        return 0 if outcome.ok else 1

@@ -5,11 +5,15 @@ Usage::
     telesdm operator --task bottom_object --skill unskilled --connect tcp/127.0.0.1:7447
     telesdm operator --device replay --file run.npz --connect tcp/127.0.0.1:7447
     telesdm operator --task top_object --save-stylus run.npz   # also write the stylus motion
+    telesdm operator --task top_object --accept-offer          # let `telesdm intent` finish it
 
 The scripted operator runs in real time against a running ``telesdm server`` (or, with
 ``--lockstep``, steps a lockstep server). The command exits 0 once the task's object has been
 touched from its required side (``--task``; for a replay the task in the file's ``meta``), and
-1 if the device stops or ``--timeout-s`` passes first.
+1 if the device stops or ``--timeout-s`` passes first. With ``--accept-offer`` the operator
+accepts the intention service's offer as soon as it comes, gives the lease back, and exits 0
+once the service's completion touched the task's object from its required side
+(:mod:`telesdm.client.assisted`).
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 from telesdm.client.devices import make_device
 from telesdm.client.devices.scripted import ScriptedDevice
@@ -27,6 +31,9 @@ from telesdm.client.teleop import TeleopConfig, TeleopLoop
 from telesdm.errors import ConfigError
 from telesdm.server.bus import DEFAULT_ENDPOINT, BusConfig, new_client_id, open_session
 from telesdm.server.scene import Scene
+
+if TYPE_CHECKING:
+    from telesdm.server.link import RobotLink
 
 __all__ = ["OperatorConfig", "main"]
 
@@ -50,6 +57,10 @@ class OperatorConfig:
     lockstep: bool = field(default=False, metadata={"help": "the server runs in lockstep"})
     timeout_s: float = field(default=60.0, metadata={"help": "give up after this long"})
     save_stylus: Path | None = field(default=None, metadata={"help": "write the stylus motion"})
+    accept_offer: bool = field(
+        default=False,
+        metadata={"help": "accept the intention service's offer and let it complete the task"},
+    )
 
     def __post_init__(self) -> None:
         if self.device == "replay" and self.file is None:
@@ -110,6 +121,8 @@ def main(cfg: OperatorConfig) -> int:
         loop = TeleopLoop(link, device, config=tcfg)
         if isinstance(device, ScriptedDevice):
             device.mapping_factory = loop.mapping_factory
+        if cfg.accept_offer:
+            return _assisted(cfg, link, loop, scene, task)
         done = False
         st = None
         try:
@@ -140,3 +153,27 @@ def main(cfg: OperatorConfig) -> int:
             return 0
         print(f"task {task or '?'} not done; counters {loop.stats.counters}")
         return 1
+
+
+def _assisted(
+    cfg: OperatorConfig, link: RobotLink, loop: TeleopLoop, scene: Scene, task: str
+) -> int:
+    """Drive until the intention service offers, accept, wait for its completion."""
+    from telesdm.client.assisted import accept_and_wait, drive_until_offer
+    from telesdm.memory.intent_client import IntentClient
+
+    deadline = time.monotonic() + cfg.timeout_s
+    with IntentClient(link.session, robot=link.robot, client_id=link.client_id) as intent:
+        try:
+            loop.begin(timeout_s=10.0)
+        except BaseException:
+            loop.stop()
+            raise
+        offered, why = drive_until_offer(loop, intent, scene, task, deadline, cfg.lockstep)
+        if not offered:
+            print(f"no completion: {why}")
+            return 1
+        print(f"offer: complete {offered!r}; accepting", flush=True)
+        outcome = accept_and_wait(intent, link, offered, task, deadline)
+        print(outcome.message)
+        return 0 if outcome.ok else 1
