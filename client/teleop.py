@@ -212,6 +212,8 @@ class TeleopLoop:
         # last operator (``teleop`` controller) seen: who an assistance took over from.
         self._roles: dict[str, str] = {}
         self._last_operator: str | None = None
+        self._owner_check: tuple[str, bool] | None = None  # (assistance holder, accepted by us)
+        self._principals = {link.client_id}  # clients whose accepts are this operator's
         # (seq, perf_counter at send) of the commands in flight, oldest first: appended on the
         # loop thread, consumed on the link's state thread.
         self._sent: deque[tuple[int, float]] = deque(maxlen=200)
@@ -560,7 +562,7 @@ class TeleopLoop:
             return False
         w.free_pos = None
         holder = self._assistance_holder()
-        if not holder or self._last_operator not in (None, self.link.client_id):
+        if not holder or not self._assistance_is_mine(holder):
             w.reset()  # an operator drives, or the assistance is another operator's
             return False
         if holder != w.assist_holder:
@@ -605,6 +607,28 @@ class TeleopLoop:
         if st is None or not st.controller or st.controller == self.link.client_id:
             return ""
         return st.controller if self._roles.get(st.controller) == "assist" else ""
+
+    def _assistance_is_mine(self, holder: str) -> bool:
+        """Whether the assistance ``holder`` took over from this operator: this loop drove
+        last (it yielded to it), or -- when this loop has not driven since it started (it
+        joined while the assistance ran) -- the service says this client accepted it (asked
+        once per assistance; no answer counts as not mine)."""
+        if self._last_operator is not None:
+            return self._last_operator == self.link.client_id
+        if self._owner_check is None or self._owner_check[0] != holder:
+            try:
+                rep = self.intent.query_status(timeout_s=0.5)
+            except Exception:
+                log.exception("assist status query failed")
+                rep = None
+            mine = rep is not None and rep.state == "running" and rep.client in self._principals
+            self._owner_check = (holder, mine)
+        return self._owner_check[1]
+
+    def acts_for(self, client_id: str) -> None:
+        """Count ``client_id``'s accepts as this operator's (a viewer that accepts offers for
+        the loop it shows)."""
+        self._principals.add(client_id)
 
     def _asks_for_control(self, sample: StylusSample, w: _Watch) -> bool:
         """The take-over gesture of this device, since the assistance started."""

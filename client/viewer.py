@@ -208,6 +208,8 @@ class Viewer:
         self.intent = IntentClient(self.session, self.cfg.robot, client_id=self.client_id)
         self._teardown.append(("intention client", lambda: self.intent.close()))
         self.loop = loop
+        if loop is not None:
+            loop.acts_for(self.client_id)  # its Accept button accepts for that loop's operator
         self._gizmo_drives = loop is None and self.cfg.drive
         self.panel = Panel(self)
         self._add_gizmo()

@@ -183,3 +183,8 @@ class IntentClient:
     def cancel(self, timeout_s: float = 2.0) -> AssistReply | None:
         """Stop a running completion."""
         return self._request("cancel", "", timeout_s)
+
+    def query_status(self, timeout_s: float = 2.0) -> AssistReply | None:
+        """The completion's state now (``idle``, ``offered`` or ``running`` with the client that
+        accepted it); changes nothing. ``None`` if no service answered."""
+        return self._request("status", "", timeout_s)

@@ -97,6 +97,7 @@ class IntentService:
         self._traj: list[np.ndarray] = []
         self._left_home = False
         self._completed = False
+        self._accepted_by = ""  # the client whose accept started the current (or last) run
         self._q_home: np.ndarray | None = None
         self._threads: list[threading.Thread] = []
         self._declared: list[Any] = []
@@ -285,7 +286,12 @@ class IntentService:
     # ---------------------------------------------------------------------------- assisting
 
     def _reply(
-        self, state: str, task: str = "", success: bool = False, detail: str = ""
+        self,
+        state: str,
+        task: str = "",
+        success: bool = False,
+        detail: str = "",
+        client: str = "",
     ) -> AssistReply:
         """An answer to a request that changes nothing (not published)."""
         return AssistReply(
@@ -296,13 +302,15 @@ class IntentService:
             task=task,
             success=success,
             detail=detail,
+            client=client,
         )
 
     def _report(
         self, state: str, task: str = "", success: bool = False, detail: str = ""
     ) -> AssistReply:
-        """A change of the completion's state: published on ``Keys.assist_status``."""
-        rep = self._reply(state, task, success, detail)
+        """A change of the run's state: published on ``Keys.assist_status``, naming who
+        accepted it."""
+        rep = self._reply(state, task, success, detail, client=self._accepted_by)
         try:
             self._status_pub.put(encode(rep))
         except Exception:
@@ -330,6 +338,16 @@ class IntentService:
                 # Published as ``cancelled`` once the lease is given back (the run's end).
                 return self._reply("cancelled", run.task, detail=reason)
             return self._reply("idle", detail="nothing to cancel")
+        if req.action == "status":
+            if run.busy:
+                return self._reply("running", run.task, client=self._accepted_by)
+            with self._lock:
+                est = self._est
+                offered = est is not None and est.decided and not est.unknown
+                if offered and not self._completed:
+                    assert est is not None
+                    return self._reply("offered", est.label)
+            return self._reply("idle")
         if req.action != "accept":
             return self._reply("failed", detail=f"unknown action {req.action!r}")
         with self._lock:  # check and claim at once: two tabs may accept together
@@ -342,6 +360,7 @@ class IntentService:
                 return self._reply("failed", req.task, detail=f"the offer is {est.label!r}")
             if not run.claim(est.label):
                 return self._reply("running", run.task, detail="already running")
+            self._accepted_by = req.client
         run.start(self.clf)
         return self._report("running", est.label, detail="taking the lease")
 

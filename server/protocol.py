@@ -265,11 +265,11 @@ class IntentEstimate(Message):
 
 @dataclass(kw_only=True)
 class AssistRequest(Message):
-    """Accept or cancel the offered completion.
+    """Accept or cancel the offered completion, or ask for its state.
 
     Attributes:
         client: Who asks (the viewer or operator).
-        action: ``accept`` or ``cancel``.
+        action: ``accept``, ``cancel`` or ``status`` (changes nothing: the current state).
         task: The task being accepted (must match the current offer), or ``""`` for any.
     """
 
@@ -288,6 +288,9 @@ class AssistReply(Message):
         task: The task concerned.
         success: Whether the task's object was touched from its required side (``done``).
         detail: Human-readable detail (why it failed or was cancelled).
+        client: Who accepted the completion this state is about (``running``, ``done``,
+            ``cancelled``, ``failed`` of a run; ``""`` otherwise): an operator's loop takes
+            control back only from an assistance it accepted.
     """
 
     TYPE: ClassVar[str] = "assist_rep"
@@ -295,6 +298,7 @@ class AssistReply(Message):
     task: str = ""
     success: bool = False
     detail: str = ""
+    client: str = ""
 
 
 @dataclass(kw_only=True)

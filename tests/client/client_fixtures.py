@@ -76,8 +76,10 @@ class FakeAssist:
     lease, retrying for ``lease_wait_s`` like the service (:attr:`granted` is set once it has
     it; never cleared). While it holds the lease it streams the arm's own pose as commands at
     50 Hz, as a completion does (so the server reports mode ``assist``). ``cancel`` releases
-    the lease and is answered ``cancelled`` (unless ``obey_cancel`` is false). Every request is kept in :attr:`requests`. A
-    context manager.
+    the lease and is answered ``cancelled`` (unless ``obey_cancel`` is false). ``status`` is
+    answered ``running`` with :attr:`accepted_by` while it holds the lease. Every accept and
+    cancel is kept in :attr:`requests`, status queries in :attr:`status_requests`. A context
+    manager.
     """
 
     def __init__(
@@ -87,8 +89,11 @@ class FakeAssist:
         accept_state: str = "running",
         lease_wait_s: float = 3.0,
         obey_cancel: bool = True,
+        accepted_by: str = "",
     ) -> None:
         self.keys = Keys(robot)
+        self.accepted_by = accepted_by  # who accepted the running completion (status replies)
+        self.status_requests: list[AssistRequest] = []
         self.accept_state = accept_state
         self.obey_cancel = obey_cancel
         self.lease_wait_s = lease_wait_s
@@ -123,8 +128,21 @@ class FakeAssist:
 
     def _on_query(self, query: Any) -> None:
         req = decode(query.payload.to_bytes(), AssistRequest)
+        if req.action == "status":  # changes nothing: not one of the kept requests
+            self.status_requests.append(req)
+            running = self.holder.holds_lease
+            rep = AssistReply(
+                robot=req.robot,
+                seq=req.seq,
+                stamp_ns=now_ns(),
+                state="running" if running else "idle",
+                client=self.accepted_by if running else "",
+            )
+            query.reply(self.keys.assist, encode(rep))
+            return
         self.requests.append(req)
         if req.action == "accept":
+            self.accepted_by = req.client
             state = self.accept_state
             if state == "running":
                 self._spawn(self._acquire)

@@ -204,7 +204,7 @@ def test_nothing_is_sent_without_the_enable_button(buttons: int) -> None:
 def test_moving_the_stylus_cancels_the_assistance_and_takes_the_lease_back() -> None:
     with (
         robot(lockstep=False) as (session, _s),
-        FakeAssist(session) as assist,
+        FakeAssist(session, accepted_by="op-t") as assist,  # op-t accepted, then restarted
         RobotLink(session, client_id="op-t") as link,
     ):
         assert assist.take_lease()  # a completion runs
@@ -453,6 +453,37 @@ def test_a_watching_second_operator_never_cancels_the_first_ones_assistance() ->
         finally:
             op2.stop()
             op1.stop()
+
+
+def test_an_operator_who_joins_during_an_assistance_takes_back_only_its_own() -> None:
+    """A loop that starts while a completion runs has seen nobody drive: it asks the service
+    who accepted; another client's completion is left alone, its own client's is taken back."""
+    for accepted_by, expect_cancel in (("op-1", False), ("op-late", True)):
+        with (
+            robot(lockstep=False) as (session, _s),
+            FakeAssist(session, accepted_by=accepted_by) as assist,
+            RobotLink(session, client_id="op-late") as link,
+        ):
+            assert assist.take_lease()  # a completion runs, accepted by `accepted_by`
+            st = link.wait_state(timeout_s=5)
+            assert st is not None
+            tool, quat = np.asarray(st.tool_pos, float), np.asarray(st.tool_quat, float)
+            dev = BrowserStylus()
+            dev.set_pose(tool, quat)
+            loop = _browser_loop(link, dev)
+            loop.begin()  # refused: the assistance holds the lease
+            try:
+                for _ in range(30):  # wait until the holder is seen in mode assist
+                    loop.tick()
+                    time.sleep(0.01)
+                for k in range(60):  # then move the stylus 6 cm
+                    dev.set_pose(tool + np.array([0.001 * k, 0.0, 0.0]), quat)
+                    loop.tick()
+                    time.sleep(0.01)
+                assert bool(assist.cancels) is expect_cancel, (accepted_by, assist.requests)
+                assert len(assist.status_requests) == 1  # asked once for this assistance
+            finally:
+                loop.stop()
 
 
 def test_take_over_attempts_are_rate_limited() -> None:

@@ -146,19 +146,29 @@ def _drive_until_offered(rig: Rig, trigger: np.ndarray) -> float:
     raise AssertionError([(e.label, e.confidence) for e in rig.estimates[-3:]])
 
 
-def _accept(rig: Rig) -> AssistReply:
-    """Give the lease up and accept the offer, as the operator's client does."""
-    rig.link.release()
+def _ask(rig: Rig, action: str, seq: int, task: str = "") -> AssistReply:
     req = AssistRequest(
-        robot=rig.keys.robot, seq=1, stamp_ns=now_ns(), client=OPERATOR, action="accept", task=TASK
+        robot=rig.keys.robot, seq=seq, stamp_ns=now_ns(), client=OPERATOR, action=action, task=task
     )
     rep = [
         decode(r.ok.payload.to_bytes(), AssistReply)
         for r in rig.session.get(rig.keys.assist, payload=encode(req), timeout=3.0)
         if r.ok
     ]
-    assert rep and rep[0].state == "running", rep
+    assert len(rep) == 1, rep
     return rep[0]
+
+
+def _accept(rig: Rig) -> AssistReply:
+    """Give the lease up and accept the offer, as the operator's client does; the run's state
+    names who accepted it (what a late-joining operator's loop asks with ``status``)."""
+    assert _ask(rig, "status", seq=1).state == "offered"
+    rig.link.release()
+    rep = _ask(rig, "accept", seq=2, task=TASK)
+    assert rep.state == "running" and rep.client == OPERATOR, rep
+    status = _ask(rig, "status", seq=3)
+    assert (status.state, status.client) in (("running", OPERATOR), ("idle", "")), status
+    return rep
 
 
 def test_service_estimates_offer_and_completes(bus_pair, tmp_path, trained) -> None:
@@ -175,7 +185,7 @@ def test_service_estimates_offer_and_completes(bus_pair, tmp_path, trained) -> N
         _accept(rig)
         final = rig.final()
         assert final.state == "done", final
-        assert final.task == TASK
+        assert final.task == TASK and final.client == OPERATOR
         assert final.success, final.detail
         st = rig.link.state()
         assert st is not None
