@@ -8,6 +8,7 @@ Usage::
     telesdm client --device browser --connect tcp/127.0.0.1:7447
     telesdm operator --task bottom_object --skill unskilled --connect tcp/127.0.0.1:7447
     telesdm intent --connect tcp/127.0.0.1:7447
+    telesdm router --listen tcp/0.0.0.0:7447  # the hub of a deployment across machines
     telesdm record --out data/recordings
     telesdm eval memory | telesdm eval intention
     telesdm bench --name ik -- --n 1000     # flags after -- go to the benchmark script
@@ -18,8 +19,9 @@ the TOML file given by ``--config`` (plus a shared ``[bus]`` table), and from th
 subcommands that join a bus (``server``, ``client``, ``operator``, ``intent``, ``demo``) have a
 ``bus`` field and share the Zenoh flags ``--robot``, ``--connect``, ``--listen``,
 ``--zenoh-config``, ``--mode`` and ``--connect-timeout-s`` (:class:`telesdm.server.bus.BusConfig`);
-``record``, ``bench`` and ``eval`` have none. Mains are pure: ``main(cfg)`` takes the built
-configuration and returns an exit code; parsing happens only here.
+``router`` takes only endpoints and a Zenoh file; ``record``, ``bench`` and ``eval`` take none.
+Mains are pure: ``main(cfg)`` takes the built configuration and returns an exit code;
+parsing happens only here.
 """
 
 from __future__ import annotations
@@ -60,6 +62,9 @@ COMMANDS: dict[str, Command] = {
         "telesdm.client.operator",
         "drive the arm headless (scripted operator or replay)",
         "OperatorConfig",
+    ),
+    "router": Command(
+        "telesdm.server.router", "a Zenoh router for machines without zenohd", "RouterConfig"
     ),
     "intent": Command("telesdm.memory.service", "run the live intention service", "IntentConfig"),
     "record": Command("telesdm.client.record", "record the demonstration data set", "RecordConfig"),

@@ -16,16 +16,21 @@ from telesdm.server.bus import BusConfig, open_session, zenoh
 from telesdm.server.link import RobotLink
 
 
-def start_server(listen: str, *flags: str, log: Path | None = None) -> subprocess.Popen[bytes]:
-    """Start ``telesdm server --listen <listen> <flags>``; returns at once."""
-    cmd = [sys.executable, "-m", "telesdm.cli", "server", "--listen", listen, *flags]
+def start_cli(*argv: str, log: Path | None = None) -> subprocess.Popen[bytes]:
+    """Start ``telesdm <argv>`` in a subprocess; returns at once."""
+    cmd = [sys.executable, "-m", "telesdm.cli", *argv]
     out = open(log, "wb") if log is not None else subprocess.DEVNULL
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     return subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, env=env)
 
 
-def stop_server(proc: subprocess.Popen[bytes], sig: int = signal.SIGTERM) -> int:
-    """Signal the server and wait for it; returns its exit code."""
+def start_server(listen: str, *flags: str, log: Path | None = None) -> subprocess.Popen[bytes]:
+    """Start ``telesdm server --listen <listen> <flags>``; returns at once."""
+    return start_cli("server", "--listen", listen, *flags, log=log)
+
+
+def stop_process(proc: subprocess.Popen[bytes], sig: int = signal.SIGTERM) -> int:
+    """Signal a ``telesdm`` subprocess and wait for it; returns its exit code."""
     if proc.poll() is None:
         proc.send_signal(sig)
         try:
@@ -35,6 +40,9 @@ def stop_server(proc: subprocess.Popen[bytes], sig: int = signal.SIGTERM) -> int
             proc.wait()
             raise
     return int(proc.returncode)
+
+
+stop_server = stop_process
 
 
 def connect(bus: BusConfig, timeout_s: float = 20.0) -> zenoh.Session:
