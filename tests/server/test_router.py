@@ -108,6 +108,32 @@ def test_server_and_clients_meet_only_through_the_router(endpoint: str) -> None:
     assert rc_server == 0 and rc_router == 0
 
 
+def test_two_robots_on_one_router_are_separate_key_spaces(endpoint: str) -> None:
+    router = _start_router(endpoint)
+    as_client = ("--mode", "client", "--connect", endpoint, "--zenoh-config", str(CLIENT_JSON5))
+    servers = [start_cli("server", "--robot", robot, *as_client) for robot in ("left", "right")]
+    bus = BusConfig(connect=(endpoint,), mode="client", zenoh_config=CLIENT_JSON5)
+    try:
+        with (
+            connect(bus) as session,
+            RobotLink(session, robot="left", client_id="op-left") as left,
+            RobotLink(session, robot="right", client_id="op-right") as right,
+        ):
+            assert left.wait_for_server(20.0) and right.wait_for_server(20.0)
+            assert (left.info().robot, right.info().robot) == ("left", "right")
+            home = np.asarray(left.info().q_home, dtype=np.float64)
+            assert left.acquire().granted
+            assert right.acquire().granted  # a lease per robot
+            st = _drive_until(left, home + 0.2, lambda st: st.q[0] > home[0] + 0.15, 10.0)
+            assert st.robot == "left" and st.controller == "op-left"
+            still = right.wait_state(timeout_s=1.0)
+            assert still is not None and still.robot == "right"
+            np.testing.assert_allclose(still.q, home, atol=1e-3)  # left's commands never reach it
+    finally:
+        codes = [stop_process(p) for p in (*servers, router)]
+    assert codes == [0, 0, 0]
+
+
 @needs_openssl
 def test_the_secure_deployment_files_gate_the_arm_through_a_router(tmp_path: Path) -> None:
     """``router-secure.json5`` and ``client-secure.json5`` as docs/deployment.md tells: TLS on
