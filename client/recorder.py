@@ -212,12 +212,21 @@ def generate_dataset(
     trajs: list[Trajectory] = []
     t0 = time.perf_counter()
     try:
-        scfg = ServerConfig(lockstep=True, rate_hz=control_hz, watchdog_ms=1e6)
+        # In-process and in lockstep: the simulation waits for each command, so neither the
+        # watchdog nor a command's wall-clock age means anything here -- and a loaded machine
+        # must not change the recorded runs.
+        scfg = ServerConfig(
+            lockstep=True, rate_hz=control_hz, watchdog_ms=1e6, max_command_age_ms=0.0
+        )
         with RobotServer(scfg, session=sess) as server:
             server.start()
             with RobotLink(sess, client_id="recorder") as link:
                 device = ScriptedDevice(ScriptedConfig())
-                loop = TeleopLoop(link, device, config=TeleopConfig(rate_hz=control_hz))
+                # The longest lease the server grants: a lockstep run has no deadline, and a
+                # loaded machine may delay renewals by seconds (a killed recorder still loses
+                # it at once with its liveliness token).
+                tcfg = TeleopConfig(rate_hz=control_hz, lease_ms=scfg.lease_max_ms)
+                loop = TeleopLoop(link, device, config=tcfg)
                 loop.begin(timeout_s=10.0)
                 q_home = np.asarray(link.info().q_home, float)
                 bar = _progress(len(plan), progress)

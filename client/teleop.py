@@ -106,7 +106,9 @@ class TeleopConfig:
     reconnect_gap_s: float = field(
         default=0.5, metadata={"help": "no state this long: the server is gone"}
     )
-    step_timeout_s: float = field(default=1.0, metadata={"help": "lockstep: wait for the state"})
+    step_timeout_s: float = field(
+        default=5.0, metadata={"help": "lockstep: wait this long for a command's state"}
+    )
     acquire_on_start: bool = field(
         default=True,
         metadata={"help": "take the lease at start (else when the stylus first moves)"},

@@ -325,9 +325,7 @@ class RobotLink:
         """Give the lease back (and stop renewing)."""
         self._want_lease = False
         rep, _ = self._lease_request("release", 0, timeout_s)
-        self._holds = False
-        self._expires_mono_ns = 0
-        self._lease_token = ""
+        self._drop_lease()
         return rep
 
     @property
@@ -345,6 +343,9 @@ class RobotLink:
         self._expires_mono_ns = expires_mono_ns if rep.granted else 0
         self._lease_token = rep.token if rep.granted else ""
 
+    def _drop_lease(self) -> None:
+        self._holds, self._expires_mono_ns, self._lease_token = False, 0, ""
+
     def _ensure_renewer(self) -> None:
         if self._renewer is None or not self._renewer.is_alive():
             self._renewer = threading.Thread(
@@ -358,22 +359,42 @@ class RobotLink:
             if self._closed.wait(interval) or not self._want_lease:
                 return
             try:
-                action = "renew" if self._holds else "acquire"
-                rep, expires = self._lease_request(action, self._duration_ms, 0.5)
-                lost = rep.reason in ("not_holder", "bad_token")
-                if not rep.granted and action == "renew" and lost and self._want_lease:
-                    self._lease_token = ""  # a new lease (e.g. after a server restart)
-                    rep, expires = self._lease_request("acquire", self._duration_ms, 0.5)
-                if self._want_lease:
-                    if rep.granted and not self._holds:
-                        log.info("%s: lease (re)acquired", self.client_id)
-                    elif not rep.granted and self._holds:
-                        log.warning("%s: lease lost (%s)", self.client_id, rep.reason)
-                    self._update_lease(rep, expires)
+                self._renew_once(timeout_s=interval)
             except Exception:
                 log.exception("lease renewal failed")
 
+    def _renew_once(self, timeout_s: float) -> None:
+        """Renew the lease held (or take it anew). No reply is not a refusal: the lease, its
+        token and its expiry stand until a reply refuses it or it runs out (a loaded machine
+        can delay one renewal without losing the arm)."""
+        held = self._holds
+        if held and time.monotonic_ns() >= self._expires_mono_ns:
+            held = False  # it ran out here first, so it has at the server too
+            log.warning("%s: lease ran out unrenewed", self.client_id)
+            self._drop_lease()
+        rep, expires = self._lease_request(
+            "renew" if held else "acquire", self._duration_ms, timeout_s
+        )
+        if held and rep.reason in ("not_holder", "bad_token") and self._want_lease:
+            self._lease_token = ""  # a new lease (e.g. after a server restart)
+            rep, expires = self._lease_request("acquire", self._duration_ms, timeout_s)
+        if not self._want_lease or (rep.reason == "no_server" and self._holds):
+            return
+        if rep.granted and not self._holds:
+            log.info("%s: lease (re)acquired", self.client_id)
+        elif not rep.granted and self._holds:
+            log.warning("%s: lease lost (%s)", self.client_id, rep.reason)
+        self._update_lease(rep, expires)
+
     # -- commands ----------------------------------------------------------------------------
+
+    def _why(self) -> str:
+        """The server's rejection counts, to explain a command that went unanswered."""
+        try:
+            rejected = {k: v for k, v in self.health(0.5).counters.items() if "rejected/" in k}
+        except LinkError:
+            return "; the server does not answer"
+        return f"; server's rejections so far: {rejected}" if rejected else ""
 
     def send(self, q: np.ndarray | Any) -> int:
         """Publish a joint target, shape (6,), rad. Returns its sequence number."""
@@ -395,11 +416,26 @@ class RobotLink:
     def step(self, q: np.ndarray | Any, timeout_s: float = 1.0) -> ArmState:
         """Send ``q`` and wait for the first state that reflects it (``cmd_seq >= seq``).
 
+        If the lease is taken anew while waiting (it ran out, or the server restarted), the
+        command went out with a dead token and was refused: it is sent again with the new one.
+        In lockstep a refused command does not advance the simulation, so the re-send keeps
+        the run deterministic.
+
         Raises:
             LinkError: If no such state arrives in time (command rejected, no server).
         """
+        deadline = time.monotonic() + timeout_s
+        token = self._lease_token
         seq = self.send(q)
-        st = self.wait_state(timeout_s=timeout_s, cmd_seq=seq)
-        if st is None:
-            raise LinkError("step", timeout_s, f"(command seq {seq} not reflected)")
-        return st
+        while True:
+            left = deadline - time.monotonic()
+            st = self.wait_state(timeout_s=min(max(left, 0.0), 0.05), cmd_seq=seq)
+            if st is not None:
+                return st
+            if left <= 0:
+                raise LinkError(
+                    "step", timeout_s, f"(command seq {seq} not reflected{self._why()})"
+                )
+            if self._lease_token and self._lease_token != token:
+                token = self._lease_token
+                seq = self.send(q)
