@@ -71,55 +71,52 @@ def test_health_is_published_with_figures(bus_pair: tuple[BusConfig, BusConfig])
 
 
 @contextlib.contextmanager
-def _frozen(proc: subprocess.Popen[bytes], seconds: float) -> Iterator[None]:
-    """The server process stopped (SIGSTOP) for ``seconds``, then resumed: a stalled machine."""
+def _frozen(proc: subprocess.Popen[bytes]) -> Iterator[None]:
+    """The server process stopped (SIGSTOP) for the block, then resumed: a stalled machine."""
     os.kill(proc.pid, signal.SIGSTOP)
     try:
-        time.sleep(seconds)
         yield
     finally:
         os.kill(proc.pid, signal.SIGCONT)
 
 
-def test_a_renewal_without_reply_keeps_the_lease(endpoint: str) -> None:
-    """A renewal that gets no answer is not a refusal: the link keeps its lease and token."""
+@contextlib.contextmanager
+def _operator(endpoint: str, lease_ms: int) -> Iterator[tuple[subprocess.Popen[bytes], RobotLink]]:
+    """A lockstep server subprocess and a link holding its lease."""
     with (
         server_process(endpoint, "--lockstep") as proc,
-        connect(BusConfig(connect=(endpoint,))) as s,
+        connect(BusConfig(connect=(endpoint,))) as session,
+        RobotLink(session, client_id="op") as link,
     ):
-        with RobotLink(s, client_id="op") as link:
-            assert link.acquire(duration_ms=4000).granted
-            home = link.info().q_home
-            token = link.token
-            with _frozen(proc, 1.6):  # at least one renewal (every 1 s) times out
-                pass
-            assert link.holds_lease and link.token == token
-            assert link.step(home, timeout_s=5.0).controller == "op"
-            counters = link.health().counters
-            assert not any(k.startswith(("lease_rejected/", "rejected/")) for k in counters), (
-                counters
-            )
+        assert link.acquire(duration_ms=lease_ms).granted
+        yield proc, link
+
+
+def test_a_renewal_without_reply_keeps_the_lease(endpoint: str) -> None:
+    """A renewal that gets no answer is not a refusal: the link keeps its lease and token."""
+    with _operator(endpoint, lease_ms=4000) as (proc, link):
+        home, token = link.info().q_home, link.token
+        with _frozen(proc):
+            time.sleep(1.6)  # at least one renewal (every 1 s) goes unanswered
+        assert link.holds_lease and link.token == token
+        assert link.step(home, timeout_s=5.0).controller == "op"
+        counters = link.health().counters
+        assert not any(k.startswith(("lease_rejected/", "rejected/")) for k in counters), counters
 
 
 def test_a_step_is_sent_again_when_the_lease_is_taken_anew(endpoint: str) -> None:
     """The lease runs out while the server stalls: the step's command is refused, the link takes
     a new lease, and the step re-sends the command with it instead of failing."""
-    with (
-        server_process(endpoint, "--lockstep") as proc,
-        connect(BusConfig(connect=(endpoint,))) as s,
-    ):
-        with RobotLink(s, client_id="op") as link:
-            assert link.acquire(duration_ms=400).granted
-            home = link.info().q_home
-            first = link.token
-            with _frozen(proc, 1.0):
-                result: list[object] = []
-                stepper = threading.Thread(target=lambda: result.append(link.step(home, 10.0)))
-                stepper.start()
-                time.sleep(0.1)
-            stepper.join(15.0)
-            assert result and not isinstance(result[0], BaseException), result
-            assert link.token != first  # it took a new lease ...
-            counters = link.health().counters
-            assert counters.get("rejected/no_lease", 0) + counters.get("rejected/bad_token", 0) >= 1
-            assert counters.get("accepted") == 1  # ... and its one step was applied once
+    with _operator(endpoint, lease_ms=400) as (proc, link):
+        home, first = link.info().q_home, link.token
+        result: list[object] = []
+        stepper = threading.Thread(target=lambda: result.append(link.step(home, 10.0)))
+        with _frozen(proc):
+            stepper.start()
+            time.sleep(1.0)
+        stepper.join(15.0)
+        assert result, "the step did not return"
+        assert link.token != first  # it took a new lease ...
+        counters = link.health().counters
+        assert counters.get("rejected/no_lease", 0) + counters.get("rejected/bad_token", 0) >= 1
+        assert counters.get("accepted") == 1  # ... and its one step was applied once
