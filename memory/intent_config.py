@@ -35,10 +35,18 @@ class IntentConfig:
 
     bus: BusConfig = field(default_factory=BusConfig)
     memory: Path | None = field(
-        default=None, metadata={"help": "memory file (default: <cache>/intent/memory.tsdm)"}
+        default=None,
+        metadata={
+            "help": "memory file (default: <cache>/intent/memory.tsdm); a corrupt one is renamed"
+            " to <file>.corrupt and the last good copy is used"
+        },
     )
     data: Path | None = field(
-        default=None, metadata={"help": "data set to train from when there is no memory yet"}
+        default=None,
+        metadata={
+            "help": "data set to train from when there is no memory yet (default: the one in"
+            " the cache, recorded first if missing; a --data that is not a data set is an error)"
+        },
     )
     demos: Path | None = field(
         default=None, metadata={"help": "folder of taught demonstrations to learn (default: cache)"}
@@ -46,14 +54,23 @@ class IntentConfig:
     publish_hz: float = field(default=20.0, metadata={"help": "estimate publication rate"})
     history: int = field(default=600, metadata={"help": "estimates kept for history queries"})
     speed_scale: float = field(
-        default=0.3, metadata={"help": "completion speed as a share of the joint speed limits"}
+        default=0.3,
+        metadata={
+            "help": "completion speed as a share of the joint speed limits, in (0, 1]",
+            "metavar": "FRACTION",
+        },
     )
     accel_rad_s2: float = field(
         default=2.0,
         metadata={"help": "joint acceleration limit of the completion, rad/s^2 (every joint)"},
     )
     home_rad: float = field(
-        default=0.05, metadata={"help": "distance to home that starts a new trajectory"}
+        default=0.05,
+        metadata={
+            "help": "a new trajectory starts when the arm, after leaving home by more than"
+            " twice this, is back within it on every joint (largest per-joint deviation from"
+            " the home pose) and at rest; until then no new offer follows a completion"
+        },
     )
     lease_ms: int = field(
         default=2000,
@@ -68,7 +85,8 @@ class IntentConfig:
     record_if_missing: bool = field(
         default=True,
         metadata={
-            "help": "record the data set (telesdm record) if there is neither memory nor data"
+            "help": "record the data set into the cache (telesdm record, a few minutes) if"
+            " there is neither a memory nor a cached data set and no --data is given"
         },
     )
     modalities: tuple[str, ...] = field(

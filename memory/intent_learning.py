@@ -13,23 +13,28 @@ from __future__ import annotations
 import copy
 import logging
 import sys
+from pathlib import Path
 
 import numpy as np
 
+from telesdm.errors import ConfigError
 from telesdm.memory.classifier import MultiSDMClassifier
 from telesdm.memory.intent_config import IntentConfig
 from telesdm.memory.intent_store import MemoryStore
 
-__all__ = ["learnt_copy", "load_or_train"]
+__all__ = ["check_data_dir", "learnt_copy", "load_or_train"]
 
 log = logging.getLogger(__name__)
 
 
 def load_or_train(cfg: IntentConfig, store: MemoryStore) -> MultiSDMClassifier:
     """The stored memory (the last good copy if the file is refused), or one trained (and
-    saved) from ``cfg.data``, recorded first if missing and ``cfg.record_if_missing``.
+    saved) from ``cfg.data``. Without ``cfg.data`` that is the data set in the cache, recorded
+    first if missing and ``cfg.record_if_missing``; a ``cfg.data`` given but not a data set is
+    an error (never recorded into: it is more likely a typo than a new folder).
 
     Raises:
+        ConfigError: ``cfg.data`` is given and is not a data set.
         DatasetError: There is neither a memory nor a data set, and recording is off.
     """
     clf = store.load()
@@ -40,12 +45,21 @@ def load_or_train(cfg: IntentConfig, store: MemoryStore) -> MultiSDMClassifier:
     from telesdm.memory.intent_data import arm_classifier, load_demos
 
     try:
-        demos = load_demos(cfg.data, cfg.modalities)
-    except DatasetError:
+        demos = load_demos(check_data_dir(cfg.data), cfg.modalities)
+    except DatasetError as exc:
+        if cfg.data is not None:
+            why = exc.reason if exc.path == Path(cfg.data) else str(exc)
+            raise ConfigError("data", str(cfg.data), f"no data set there ({why})") from exc
         if not cfg.record_if_missing:
             raise
-        out = cfg.data or default_dataset_dir()
-        log.info("no data set in %s: recording it with the scripted operators", out)
+        out = default_dataset_dir()
+        log.info(
+            "no memory at %s and no data set in %s: recording the data set with the scripted"
+            " operators first (a few minutes; telesdm record), then training, before joining"
+            " the bus",
+            store.path,
+            out,
+        )
         generate_dataset(out, progress=sys.stderr.isatty())  # its own session and server
         demos = load_demos(out, cfg.modalities)
     clf = arm_classifier(cfg.modalities).fit(
@@ -54,6 +68,18 @@ def load_or_train(cfg: IntentConfig, store: MemoryStore) -> MultiSDMClassifier:
     store.save(clf)
     log.info("memory trained on %d demonstrations, saved to %s", len(demos), store.path)
     return clf
+
+
+def check_data_dir(data: Path | None) -> Path | None:
+    """``data`` (a ``--data`` flag) if it is ``None`` or a folder.
+
+    Raises:
+        ConfigError: ``data`` is given and is no folder (missing, or a file).
+    """
+    if data is not None and not Path(data).is_dir():
+        why = "is a file, not a data set folder" if Path(data).exists() else "no such folder"
+        raise ConfigError("data", str(data), f"no data set there ({why})")
+    return data
 
 
 def learnt_copy(clf: MultiSDMClassifier, X: list[np.ndarray], y: list[str]) -> MultiSDMClassifier:

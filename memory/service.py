@@ -41,7 +41,7 @@ from telesdm.memory.intent_demos import DemoWatcher
 from telesdm.memory.intent_learning import learnt_copy, load_or_train
 from telesdm.memory.intent_store import MemoryStore
 from telesdm.memory.tracker import Estimate
-from telesdm.server.bus import DEFAULT_ENDPOINT, open_session, zenoh
+from telesdm.server.bus import DEFAULT_ENDPOINT, BusConfig, open_session, zenoh
 from telesdm.server.protocol import (
     ArmState,
     AssistReply,
@@ -57,6 +57,15 @@ from telesdm.server.protocol import (
 __all__ = ["IntentConfig", "IntentService", "main"]  # IntentConfig: telesdm.memory.intent_config
 
 log = logging.getLogger(__name__)
+
+MAX_TRAJECTORY_SAMPLES = 60_000
+"""The longest trajectory kept (10 minutes of states at the server's default 100 Hz): an arm
+that never comes back home to rest would otherwise grow the trajectory and the tracker without
+bound. Past it the service starts a new trajectory from where the arm is (no completion runs
+then)."""
+
+WAIT_LOG_PERIOD_S = 10.0
+"""How often the service says that no state came from the robot server yet."""
 
 
 class IntentService:
@@ -101,6 +110,8 @@ class IntentService:
         self._q_home: np.ndarray | None = None
         self._threads: list[threading.Thread] = []
         self._declared: list[Any] = []
+        self._have_info = False  # the server answered ``info`` (scene, home pose)
+        self._where = ""  # the endpoints, for log lines
         self.link: Any = None
         self.completion: Completion | None = None
 
@@ -118,9 +129,21 @@ class IntentService:
         self.stop()
 
     def start(self) -> IntentService:
-        """Load (or train) the memory, join the bus and start publishing."""
+        """Load (or train) the memory, join the bus and start publishing.
+
+        If anything in it fails or is interrupted (Ctrl-C, SIGTERM), what it opened is closed
+        again (:meth:`stop`) before the exception propagates: an open Zenoh session's threads
+        would otherwise keep the process from exiting.
+        """
+        try:
+            self._start()
+        except BaseException:
+            self.stop()
+            raise
+        return self
+
+    def _start(self) -> None:
         from telesdm.server.link import RobotLink
-        from telesdm.server.scene import Scene
 
         if self.clf is None:
             self.clf = self.load_memory()
@@ -131,8 +154,11 @@ class IntentService:
                 self.cfg.modalities,
                 f"the memory expects {self.clf.n_features_in_} features, these give {width}",
             )
+        bus = self.cfg.bus
         if self._session is None:
-            self._session = open_session(self.cfg.bus.or_default(connect=(DEFAULT_ENDPOINT,)))
+            bus = bus.or_default(connect=(DEFAULT_ENDPOINT,))
+            self._session = open_session(bus)
+        self._where = _where(bus)
         s = self._session
         self.link = RobotLink(s, robot=self.cfg.bus.robot, client_id=None, role="assist")
         self.completion = Completion(
@@ -147,27 +173,69 @@ class IntentService:
             s.declare_queryable(self.keys.assist, self._on_assist),
             s.liveliness().declare_token(self.keys.alive("intent", self.link.client_id)),
         ]
+        log.info("waiting for robot server %r at %s", self.cfg.bus.robot, self._where)
+        self._have_info = False
         try:
-            info = self.link.info(timeout_s=5.0)
-            self.completion.scene = Scene.from_dict(info.scene)
-            self._q_home = np.asarray(info.q_home, dtype=float)
-        except Exception as exc:  # estimates still work; the scene is fetched again on accept
-            log.warning("no info from the server yet (%s); home = the first state seen", exc)
+            self._use_info(self.link.info(timeout_s=5.0))
+        except Exception as exc:  # estimates still work; retried in the background, and on accept
+            log.warning(
+                "no info from robot server %r yet (%s); home = the first state seen until it"
+                " answers",
+                self.cfg.bus.robot,
+                exc,
+            )
         self._reset_tracker()
         self.link.on_state(self._on_state)
         self._watcher = DemoWatcher(self.cfg.demos, self.store, self.cfg.modalities)
-        for target, name in ((self._publish_loop, "intent-pub"), (self._demo_loop, "intent-demos")):
+        for target, name in (
+            (self._publish_loop, "intent-pub"),
+            (self._demo_loop, "intent-demos"),
+            (self._server_loop, "intent-server"),
+        ):
             t = threading.Thread(target=target, name=name, daemon=True)
             t.start()
             self._threads.append(t)
         log.info("intention service up: tasks %s", list(self.clf.classes_))
-        return self
+
+    def _use_info(self, info: Any) -> None:
+        """Take the scene and the home pose from the server's ``info``."""
+        from telesdm.server.scene import Scene
+
+        if self.completion is not None and self.completion.scene is None and info.scene:
+            self.completion.scene = Scene.from_dict(info.scene)
+        with self._lock:
+            self._q_home = np.asarray(info.q_home, dtype=float)
+        self._have_info = True
+
+    def _server_loop(self) -> None:
+        """Until the server has answered ``info`` and sent a state: ask for ``info`` again, and
+        say every :data:`WAIT_LOG_PERIOD_S` that no state came yet (and where it is expected)."""
+        next_log = time.monotonic() + WAIT_LOG_PERIOD_S
+        while not self._stop.is_set():
+            got_state = self.link.state() is not None
+            if got_state and self._have_info:
+                return
+            if not self._have_info:
+                try:
+                    self._use_info(self.link.info(timeout_s=2.0))
+                    log.info("robot server %r answered", self.cfg.bus.robot)
+                except Exception:
+                    pass
+            if not got_state and time.monotonic() >= next_log:
+                log.warning(
+                    "still no state from robot %r at %s (is its server running?)",
+                    self.cfg.bus.robot,
+                    self._where,
+                )
+                next_log = time.monotonic() + WAIT_LOG_PERIOD_S
+            self._stop.wait(0.5)
 
     def stop(self) -> None:
         """Stop the threads, give the lease back, close what it opened."""
-        self._stop.set()
+        self._stop.set()  # safe on a half-started service: it closes what exists
         for t in self._threads:
             t.join(2.0)
+        self._threads.clear()
         if self.completion is not None:
             self.completion.join(3.0)
         for d in reversed(self._declared):
@@ -176,15 +244,17 @@ class IntentService:
             except Exception:  # already gone with the session
                 pass
         self._declared.clear()
-        if self.link is not None:
-            try:
-                if self.link.holds_lease:
-                    self.link.release()
-            finally:
-                self.link.close()
-        if self._own_session and self._session is not None:
-            self._session.close()
-            self._session = None
+        try:
+            if self.link is not None:
+                try:
+                    if self.link.holds_lease:
+                        self.link.release()
+                finally:
+                    self.link.close()
+        finally:
+            if self._own_session and self._session is not None:
+                session, self._session = self._session, None
+                session.close()
 
     def serve_forever(self) -> None:
         """Block until interrupted."""
@@ -217,15 +287,21 @@ class IntentService:
 
     def _on_state(self, st: ArmState) -> None:
         q = np.asarray(st.q, dtype=float)
-        if self._q_home is None:
-            self._q_home = q.copy()
         assisting = self._assisting
         if assisting and self.completion is not None:
             self.completion.observe(st)
         with self._lock:
+            if self._q_home is None:
+                self._q_home = q.copy()
             d_home = float(np.max(np.abs(q - self._q_home)))
             at_rest = float(np.max(np.abs(st.dq))) < 0.02
             if self._left_home and d_home < self.cfg.home_rad and at_rest and not assisting:
+                self._reset_tracker()
+            elif len(self._traj) >= MAX_TRAJECTORY_SAMPLES and not assisting:
+                log.info(
+                    "the arm has not come back home for %d states: starting a new trajectory",
+                    len(self._traj),
+                )
                 self._reset_tracker()
             if d_home > 2 * self.cfg.home_rad:
                 self._left_home = True
@@ -412,6 +488,14 @@ class IntentService:
                     log.info("learnt %d taught demonstration(s)", len(new))
             except Exception:
                 log.exception("learning demonstrations failed")
+
+
+def _where(bus: BusConfig) -> str:
+    """The endpoints (or the Zenoh file) a bus configuration joins, for log lines."""
+    parts = [*bus.connect, *(f"{ep} (listening)" for ep in bus.listen)]
+    if bus.zenoh_config is not None:
+        parts.append(f"the endpoints of {bus.zenoh_config}")
+    return ", ".join(parts) or "the bus (no endpoint given)"
 
 
 def _features(st: ArmState, modalities: tuple[str, ...]) -> np.ndarray:

@@ -7,15 +7,23 @@ holding the control lease or claiming a completion is still running: the operato
 
 from __future__ import annotations
 
+import os
+import signal
+import subprocess
+import sys
 import threading
 import time
+from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from conftest import free_port
 
 from telesdm.kinematics import DampedLeastSquaresIK, RobotModel
 from telesdm.memory.classifier import MultiSDMClassifier
 from telesdm.memory.intent_client import IntentClient
+from telesdm.memory.intent_store import MemoryStore
 from telesdm.memory.intent_synthetic import make_tasks
 from telesdm.memory.service import IntentConfig, IntentService
 from telesdm.server.app import RobotServer, ServerConfig
@@ -79,3 +87,93 @@ def test_a_failing_completion_gives_the_lease_back(endpoint: str, tmp_path, setu
             time.sleep(0.1)
         again = intent.accept()
         assert again is not None and "already running" not in again.detail
+
+
+# ------------------------------------------------------------------ stopping the CLI while it starts
+
+
+def _intent_cli(tmp_path: Path, clf: MultiSDMClassifier) -> tuple[subprocess.Popen[str], str]:
+    """``telesdm intent`` with a prepared memory (so it records nothing), connecting to a free
+    port that nothing listens on: it waits for the server's ``info``."""
+    memory = tmp_path / "memory.tsdm"
+    MemoryStore(memory).save(clf)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    env = {**os.environ, "TELESDM_CACHE": str(tmp_path / "cache")}
+    argv = [sys.executable, "-m", "telesdm", "intent", "--connect", endpoint]
+    argv += ["--memory", str(memory), "--demos", str(tmp_path / "demos")]
+    proc = subprocess.Popen(
+        argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env
+    )
+    return proc, endpoint
+
+
+def _read_until(proc: subprocess.Popen[str], text: str, timeout_s: float) -> list[str]:
+    """Lines of ``proc``'s stderr up to the first that holds ``text`` (fails after the timeout)."""
+    lines: list[str] = []
+    found = threading.Event()
+
+    def reader() -> None:
+        assert proc.stderr is not None
+        for line in proc.stderr:
+            lines.append(line)
+            if text in line:
+                found.set()
+                return
+
+    threading.Thread(target=reader, daemon=True).start()
+    if not found.wait(timeout_s):
+        proc.kill()
+        pytest.fail(f"no {text!r} within {timeout_s} s; stderr: {''.join(lines)[-2000:]}")
+    return lines
+
+
+@pytest.mark.parametrize(
+    ("sig", "rc"), [(signal.SIGTERM, 0), (signal.SIGINT, 130)], ids=["SIGTERM", "SIGINT"]
+)
+def test_intent_cli_stops_while_it_waits_for_the_server(
+    tmp_path: Path, synthetic_classifier: MultiSDMClassifier, sig: signal.Signals, rc: int
+) -> None:
+    proc, endpoint = _intent_cli(tmp_path, synthetic_classifier)
+    try:
+        lines = _read_until(proc, "waiting for robot server", 60.0)
+        assert endpoint in lines[-1] and "'pa10'" in lines[-1]
+        time.sleep(1.0)  # inside start(): the 5 s wait for the server's info
+        proc.send_signal(sig)
+        assert proc.wait(timeout=10.0) == rc  # it used to hang forever here
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+@pytest.mark.slow
+def test_intent_cli_says_it_still_waits_for_the_server(
+    tmp_path: Path, synthetic_classifier: MultiSDMClassifier
+) -> None:
+    proc, endpoint = _intent_cli(tmp_path, synthetic_classifier)
+    try:
+        _read_until(proc, "intention service up", 60.0)
+        lines = _read_until(proc, "still no state from robot 'pa10'", 30.0)
+        assert endpoint in lines[-1]
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=10.0) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+def test_a_trajectory_that_never_comes_home_is_bounded(
+    tmp_path: Path, synthetic_classifier: MultiSDMClassifier, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import telesdm.memory.service as service
+
+    monkeypatch.setattr(service, "MAX_TRAJECTORY_SAMPLES", 50)
+    cfg = IntentConfig(memory=tmp_path / "m.tsdm", demos=tmp_path / "demos")
+    svc = IntentService(cfg, classifier=synthetic_classifier)  # not started: no bus
+    svc._reset_tracker()
+    away = np.full(6, 1.0)  # far from home, moving: never a new trajectory by the home rule
+    for i in range(400):
+        svc._on_state(SimpleNamespace(q=away + 1e-3 * i, dq=np.full(6, 0.1)))  # type: ignore[arg-type]
+        assert len(svc._trajectory()) <= 50
+    assert svc._q_home is not None  # the first state, taken under the lock

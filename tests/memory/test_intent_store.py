@@ -127,3 +127,26 @@ def test_service_memory_survives_restarts(tmp_path) -> None:
     (tmp_path / "m.tsdm").write_bytes(b"garbage")  # a corrupt memory file is refused
     kept = IntentService(cfg).load_memory()
     np.testing.assert_array_equal(kept.predict_proba(X[:3]), first.predict_proba(X[:3]))
+
+
+@pytest.mark.parametrize("kind", ["missing", "file", "empty dir"])
+def test_an_explicit_data_that_is_no_data_set_is_an_error_not_recorded_into(
+    tmp_path, monkeypatch: pytest.MonkeyPatch, kind: str
+) -> None:
+    import telesdm.client.dataset as dataset
+    from telesdm.errors import ConfigError
+    from telesdm.memory.service import IntentConfig, IntentService
+
+    def no_recording(*args: object, **kwargs: object) -> None:
+        raise AssertionError("recorded a data set into the --data path")
+
+    monkeypatch.setattr(dataset, "generate_dataset", no_recording)
+    data = tmp_path / "typo"
+    if kind == "file":
+        data.write_text("x")
+    elif kind == "empty dir":
+        data.mkdir()
+    cfg = IntentConfig(memory=tmp_path / "m.tsdm", data=data)  # record_if_missing is on
+    with pytest.raises(ConfigError, match="data=.*typo.*no data set there"):
+        IntentService(cfg).load_memory()
+    assert kind != "missing" or not data.exists()
