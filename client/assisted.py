@@ -17,9 +17,29 @@ if TYPE_CHECKING:
     from telesdm.client.teleop import TeleopLoop
     from telesdm.memory.intent_client import IntentClient
     from telesdm.server.link import RobotLink
+    from telesdm.server.protocol import ArmState
     from telesdm.server.scene import Scene
 
-__all__ = ["AssistOutcome", "accept_and_wait", "drive_until_offer"]
+__all__ = ["AssistOutcome", "FreshTouch", "accept_and_wait", "drive_until_offer"]
+
+
+class FreshTouch:
+    """Whether a state shows ``task`` done by a touch that began during this run.
+
+    A touch that is already there when the run starts (the run before ended on the object)
+    does not count: the task's object must first be seen untouched. Call it with every state.
+    """
+
+    def __init__(self, scene: Scene, task: str) -> None:
+        self.scene, self.task = scene, task
+        self._seen_untouched = False
+
+    def __call__(self, st: ArmState | None) -> bool:
+        if st is None or not self.task:
+            return False
+        done = self.scene.task_done(self.task, st.touched, st.side)
+        self._seen_untouched = self._seen_untouched or not done
+        return done and self._seen_untouched
 
 
 @dataclass(frozen=True)
@@ -58,6 +78,7 @@ def drive_until_offer(
     """
     period = 1.0 / loop.config.rate_hz
     offered, why = "", ""
+    done_here = FreshTouch(scene, task)
     try:
         while time.monotonic() < deadline:
             tick = time.monotonic()
@@ -66,7 +87,7 @@ def drive_until_offer(
             if est is not None and est.offer and not est.unknown:
                 offered = est.label
                 break
-            if st is not None and task and scene.task_done(task, st.touched, st.side):
+            if done_here(st):
                 why = f"the operator touched {st.touched} from {st.side} before any offer"
                 break
             if loop.device_stopped:

@@ -13,7 +13,9 @@ touched from its required side (``--task``; for a replay the task in the file's 
 1 if the device stops or ``--timeout-s`` passes first. With ``--accept-offer`` the operator
 accepts the intention service's offer as soon as it comes, gives the lease back, and exits 0
 once the service's completion touched the task's object from its required side
-(:mod:`telesdm.client.assisted`).
+(:mod:`telesdm.client.assisted`). Unless ``--no-home``, the operator first brings the arm home
+and to rest (:func:`telesdm.client.homing.go_home`): the demonstrations start there, and so
+does every run the intention service recognises.
 """
 
 from __future__ import annotations
@@ -24,8 +26,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
+from telesdm.client.assisted import FreshTouch
 from telesdm.client.devices import make_device
 from telesdm.client.devices.scripted import ScriptedDevice
+from telesdm.client.homing import go_home
 from telesdm.client.stylus_file import load_stylus, save_stylus
 from telesdm.client.teleop import TeleopConfig, TeleopLoop
 from telesdm.errors import ConfigError
@@ -61,6 +65,13 @@ class OperatorConfig:
         default=False,
         metadata={"help": "accept the intention service's offer and let it complete the task"},
     )
+    home: bool = field(
+        default=True,
+        metadata={
+            "help": "first bring the arm home and to rest, where the demonstrations start "
+            "(skipped while another client holds the lease)"
+        },
+    )
 
     def __post_init__(self) -> None:
         if self.device == "replay" and self.file is None:
@@ -75,11 +86,7 @@ def main(cfg: OperatorConfig) -> int:
     """Run the operator until the task is done (0), or the device stops / time runs out (1)."""
     from telesdm.server.link import RobotLink
 
-    bus = (
-        cfg.bus
-        if (cfg.bus.connect or cfg.bus.listen)
-        else cfg.bus.with_endpoints(connect=(DEFAULT_ENDPOINT,))
-    )
+    bus = cfg.bus.or_default(connect=(DEFAULT_ENDPOINT,))
     tcfg = TeleopConfig(rate_hz=cfg.rate_hz)
     with (
         open_session(bus) as session,
@@ -121,10 +128,13 @@ def main(cfg: OperatorConfig) -> int:
         loop = TeleopLoop(link, device, config=tcfg)
         if isinstance(device, ScriptedDevice):
             device.mapping_factory = loop.mapping_factory
+        if cfg.home:
+            go_home(loop, info.q_home, lockstep=cfg.lockstep)
         if cfg.accept_offer:
             return _assisted(cfg, link, loop, scene, task)
         done = False
         st = None
+        done_here = FreshTouch(scene, task)
         try:
             loop.begin(timeout_s=10.0)  # connects the device: stopped in finally, whatever
             t_end = time.monotonic() + cfg.timeout_s
@@ -132,7 +142,7 @@ def main(cfg: OperatorConfig) -> int:
             while time.monotonic() < t_end:
                 t0 = time.monotonic()
                 st = loop.tick(lockstep=cfg.lockstep) or link.state()
-                if st is not None and task and scene.task_done(task, st.touched, st.side):
+                if done_here(st):
                     done = True
                     break
                 if loop.device_stopped:

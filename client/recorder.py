@@ -23,8 +23,8 @@ from telesdm.client.dataset import (
     default_dataset_dir,
     save_dataset,
 )
-from telesdm.client.devices.base import quat_to_matrix
 from telesdm.client.devices.scripted import ScriptedConfig, ScriptedDevice
+from telesdm.client.homing import move_to
 from telesdm.client.teleop import TeleopConfig, TeleopLoop
 from telesdm.errors import TelesdmError
 from telesdm.server.protocol import ArmState
@@ -33,43 +33,6 @@ from telesdm.server.scene import Scene
 __all__ = ["generate_dataset", "move_to", "record_run", "run_plan"]
 
 log = logging.getLogger(__name__)
-
-
-def move_to(
-    loop: TeleopLoop,
-    q_goal: np.ndarray,
-    tol_rad: float = 2e-3,
-    max_steps: int = 800,
-    retract_m: float = 0.12,
-) -> ArmState:
-    """Step a lockstep server's arm to ``q_goal`` (joint targets; the server limits velocity).
-
-    The tool first backs off ``retract_m`` along its own axis (out of the object it may be
-    touching), so the joint-space move home does not sweep through the object.
-    """
-    st = loop.last_state
-    if st is not None and retract_m > 0:
-        pos = np.asarray(st.tool_pos, float)
-        rot = quat_to_matrix(st.tool_quat)
-        res = loop.ik.solve(pos - retract_m * rot[:, 2], rot, q_init=np.asarray(st.q, float))
-        if res.pos_err_m < 0.01:
-            for _ in range(200):
-                st = loop.link.step(res.q, timeout_s=loop.cfg.step_timeout_s)
-                if float(np.max(np.abs(np.asarray(st.q) - res.q))) < 0.01:
-                    break
-    for _ in range(max_steps):
-        st = loop.link.step(q_goal, timeout_s=loop.cfg.step_timeout_s)
-        if (
-            float(np.max(np.abs(np.asarray(st.q) - q_goal))) < tol_rad
-            and float(np.max(np.abs(st.dq))) < 0.05
-        ):
-            break
-    else:
-        at = None if st is None else np.round(np.asarray(st.q), 3)
-        log.warning("arm did not reach %s (at %s)", np.round(q_goal, 3), at)
-    assert st is not None
-    loop._accept_state(st)
-    return st
 
 
 def record_run(

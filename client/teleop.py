@@ -34,8 +34,8 @@ Safety and bad input, by rule:
   button. A watching second operator never cancels another operator's assistance.
 - **Loop thread dies** (an exception from the device, the IK, ...): the error is kept in
   :attr:`TeleopLoop.error`, the lease is released and the force zeroed.
-- **Server restart**: a gap in the state stream (or a state counter going backwards) marks the
-  link disconnected; when states resume the loop re-anchors at the new arm pose and the link
+- **Server restart**: a gap in the state stream with states missed (or a state counter going
+  backwards) marks the link disconnected; when states resume the loop re-anchors at the new arm pose and the link
   re-acquires the lease (:class:`~telesdm.server.link.RobotLink` does that in the background).
 
 Latency (command sent -> first state of this client's commands that reflects it: ``controller``
@@ -222,6 +222,7 @@ class TeleopLoop:
         self._sent_lock = threading.Lock()
         self._last_state_t = 0.0
         self._last_rx = 0.0
+        self._last_rx_seq = 0
         self._server_gap = False
         self._last_state_seq = -1
         self._invalid_logged = 0.0
@@ -374,9 +375,12 @@ class TeleopLoop:
     # -- states ------------------------------------------------------------------------------
     def _on_state(self, st: ArmState) -> None:
         now = time.monotonic()
-        if self._last_rx and now - self._last_rx > self.cfg.reconnect_gap_s:
+        # A gap is an outage only if states were missed: a stalled client, or a lockstep server
+        # that waits for commands, has a pause in arrival but no hole in the state counter.
+        missed = st.seq > self._last_rx_seq + 1
+        if self._last_rx and now - self._last_rx > self.cfg.reconnect_gap_s and missed:
             self._server_gap = True
-        self._last_rx = now
+        self._last_rx, self._last_rx_seq = now, st.seq
         if st.controller != self.link.client_id:
             return  # cmd_seq counts another client's commands
         t_sent = None

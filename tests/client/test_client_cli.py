@@ -62,11 +62,13 @@ def test_operator_scripted_then_replay(tmp_path: Path) -> None:
         )
         assert out.returncode == 0, out.stdout + out.stderr
         assert "done: touched right_object from front" in out.stdout
-    assert stylus.exists()
-    with server(endpoint):  # a fresh arm at home: the replay repeats the motion
+        assert stylus.exists()
+        # The same server: the arm still touches the object. The replay first brings it home
+        # (where the recording starts), then repeats the motion under its own control.
         out = _run(["operator", "--device", "replay", "--file", str(stylus), "--connect", endpoint])
         assert out.returncode == 0, out.stdout + out.stderr
         assert "task middle_object_2 done" in out.stdout
+        assert "latency p50 nan" not in out.stdout  # its own commands did it
 
 
 def test_operator_without_a_task_is_a_usage_error() -> None:

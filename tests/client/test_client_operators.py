@@ -4,11 +4,13 @@ stylus paths that reproduce the plan through the real mapping (with clutching)."
 from __future__ import annotations
 
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 import telesdm.server
+from telesdm.client.assisted import FreshTouch
 from telesdm.client.devices.scripted import ScriptedConfig, ScriptedDevice
 from telesdm.client.operators import STRATEGIES, ScriptedOperator, minimum_jerk
 from telesdm.kinematics import MappingConfig, RobotModel, StylusMapping
@@ -192,3 +194,18 @@ def test_telesdm_operator_checks_the_task_before_it_connects(
         with pytest.raises(ConfigError, match="nosuch"):
             operator_cli.main(cfg)
     assert not made  # refused before any device was made (none left connected)
+
+
+def test_a_touch_left_over_from_the_run_before_does_not_count() -> None:
+    scene = Scene.load()
+    task = scene.task_names[0]
+    spec = scene.task(task)
+    at = SimpleNamespace(touched=spec.object, side=spec.side)
+    away = SimpleNamespace(touched="", side="")
+    done = FreshTouch(scene, task)
+    assert not done(at) and not done(at)  # the run starts on the object: not done by it
+    assert not done(away)
+    assert done(at)  # it left and touched again
+    fresh = FreshTouch(scene, task)
+    assert not fresh(None) and not fresh(away) and fresh(at)
+    assert not FreshTouch(scene, "")(at)  # no task: never done
