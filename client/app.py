@@ -83,11 +83,7 @@ def main(cfg: ClientConfig) -> int:
     """
     from telesdm.server.link import RobotLink
 
-    bus = (
-        cfg.bus
-        if (cfg.bus.connect or cfg.bus.listen)
-        else cfg.bus.with_endpoints(connect=(DEFAULT_ENDPOINT,))
-    )
+    bus = cfg.bus.or_default(connect=(DEFAULT_ENDPOINT,))
     browser = cfg.device == "browser"
     vcfg = ViewerConfig(
         robot=bus.robot,

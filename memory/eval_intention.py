@@ -19,6 +19,7 @@ training split, and the baselines' thresholds by leave-one-out on the training s
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import logging
 import time
@@ -27,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from telesdm.errors import ConfigError
 from telesdm.memory.intent_baselines import FRACTIONS, NearestDTW, NearestEuclid, commit_stats
 from telesdm.memory.intent_baselines import harmonic_mean as hm_of
 from telesdm.memory.intent_data import (
@@ -44,6 +46,7 @@ from telesdm.memory.intent_experiments import (
     score_trace,
     splits,
 )
+from telesdm.memory.intent_learning import check_data_dir
 from telesdm.memory.intent_studies import (
     basic_motions_table,
     learning_table,
@@ -64,7 +67,11 @@ class EvalIntentionConfig:
     """Settings of ``telesdm eval intention``."""
 
     data: Path | None = field(
-        default=None, metadata={"help": "data set directory (default: the telesdm record cache)"}
+        default=None,
+        metadata={
+            "help": "data set directory (default: the telesdm record cache, or the synthetic set"
+            " if nothing was recorded; a --data that is no data set is an error)"
+        },
     )
     synthetic: bool = field(default=False, metadata={"help": "use the synthetic data set"})
     seed: int = field(default=0, metadata={"help": "seed of the random splits and the noise"})
@@ -85,15 +92,53 @@ class EvalIntentionConfig:
         default=None, metadata={"help": "folder for Fig. 7.8 / 7.11 PNGs (needs matplotlib)"}
     )
 
+    def __post_init__(self) -> None:
+        known = ("joints", "tool_pose", "stylus", "force")
+        if not self.modalities or not set(self.modalities) <= set(known):
+            raise ConfigError("modalities", self.modalities, f"a non-empty subset of {known}")
+
 
 def _demos(cfg: EvalIntentionConfig) -> tuple[list[Demo], str]:
+    """The demonstrations to evaluate on: ``--synthetic``; ``--data`` (an error if it is no
+    data set); else the recorded set in the cache, or -- only when nothing was recorded there --
+    the synthetic one (with a warning)."""
+    from telesdm.client.dataset import DatasetError, default_dataset_dir
+
     if cfg.synthetic:
         return synthetic_demos(cfg.seed), "synthetic"
-    try:
-        return load_demos(cfg.data, cfg.modalities), str(cfg.data or "recorded data set")
-    except Exception as exc:  # no recordings: say so and fall back
-        log.warning("no recorded data set (%s); using the synthetic one", exc)
+    if cfg.data is not None:
+        try:
+            return load_demos(check_data_dir(cfg.data), cfg.modalities), str(cfg.data)
+        except DatasetError as exc:
+            why = exc.reason if exc.path == Path(cfg.data) else str(exc)
+            raise ConfigError("data", str(cfg.data), f"no data set there ({why})") from exc
+    cache = default_dataset_dir()
+    if not (cache / "index.json").exists():  # nothing recorded yet: say so and fall back
+        log.warning("no recorded data set in %s (telesdm record); using the synthetic one", cache)
         return synthetic_demos(cfg.seed), "synthetic (no recordings found)"
+    return load_demos(cache, cfg.modalities), f"recorded data set {cache}"
+
+
+def check_extras(cfg: EvalIntentionConfig) -> None:
+    """Fail at once, before any work, on an optional module the run will need.
+
+    Raises:
+        ConfigError: ``dtaidistance`` is missing for the baselines or BasicMotions, or
+            ``matplotlib`` for ``--plots`` (both in ``pip install 'telesdm[eval]'``).
+    """
+    needs = []
+    if cfg.baselines or cfg.basic_motions:
+        what = "baselines" if cfg.baselines else "basic_motions"
+        needs.append(("dtaidistance", what, "--no-baselines --no-basic-motions"))
+    if cfg.plots is not None:
+        needs.append(("matplotlib", "plots", "no --plots"))
+    for module, name, without in needs:
+        if importlib.util.find_spec(module) is None:
+            raise ConfigError(
+                name,
+                getattr(cfg, name),
+                f"needs {module}: pip install 'telesdm[eval]' (or run with {without})",
+            )
 
 
 def _run(
@@ -146,7 +191,13 @@ def _quart(v: list[float]) -> str:
 def main(cfg: EvalIntentionConfig) -> int:
     """Run the evaluation, print the tables and the JSON line; returns 0."""
     t0 = time.perf_counter()
+    check_extras(cfg)
     demos, source = _demos(cfg)
+    if cfg.basic_motions and importlib.util.find_spec("aeon") is None:
+        log.warning(
+            "aeon is not installed (pip install 'telesdm[eval]'): UEA BasicMotions will be"
+            " skipped (--no-basic-motions skips it without this warning)"
+        )
     sp = splits(demos, cfg.seed)
     width = sum(len(c) for c in blocks_for(cfg.modalities).values())
     mods = tuple(cfg.modalities) if demos[0].x.shape[1] == width else ("joints",)

@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from telesdm.errors import ConfigError
 from telesdm.server.bus import (
     DEFAULT_ENDPOINT,
     REALTIME_TUNING,
@@ -73,6 +74,9 @@ CATCH_UP_DELAY_PERIODS = 0.25
 """Otherwise the loop thread catches up this many control periods after the command's state
 was published (2.5 ms at 100 Hz; by then the state has reached the client, 0.5-1.5 ms on
 loopback with ten observers)."""
+
+OTHER_SERVER_TIMEOUT_S = 0.5
+"""How long :meth:`RobotServer.start` waits for another server's liveliness token."""
 
 HEALTH_LOG_PERIOD_S = 10.0
 """Health figures are published every ``health_period_s`` and logged at INFO this often."""
@@ -174,12 +178,53 @@ class RobotServer:
         if self.running:
             return self
         if self._session is None:
-            bus = self.cfg.bus
-            if not bus.listen and not bus.connect:
-                bus = bus.with_endpoints(listen=(DEFAULT_ENDPOINT,))
+            # No endpoint and no Zenoh file: listen on the default (a file's endpoints stay).
+            bus = self.cfg.bus.or_default(listen=(DEFAULT_ENDPOINT,))
             tuning = REALTIME_TUNING if bus.zenoh_config is None else None
             self._session = open_session(bus, tuning)
+        try:
+            self._check_no_other_server()
+            self._declare()
+        except BaseException:  # ConfigError, or Ctrl-C during start: leave nothing open
+            self._undeclare()
+            if self._own_session and self._session is not None:
+                self._session.close()
+                self._session = None
+            raise
+        if self.cfg.switch_interval_ms > 0:
+            self._saved_switch_interval_s = sys.getswitchinterval()
+            sys.setswitchinterval(self.cfg.switch_interval_ms * 1e-3)
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="robot-server", daemon=True)
+        self._thread.start()
+        log.info(
+            "robot server %s up: robot=%s rate=%g Hz physics=%g Hz %s",
+            self.server_id,
+            self.cfg.bus.robot,
+            self.cfg.rate_hz,
+            self.cfg.physics_hz,
+            "lockstep" if self.cfg.lockstep else "real-time",
+        )
+        return self
+
+    def _check_no_other_server(self) -> None:
+        """Raise :class:`ConfigError` if another server for this robot is on the bus: two would
+        interleave their states and grant leases independently (two arbiters of one arm)."""
+        assert self._session is not None
+        key = self.keys.alive("server", "*")
+        replies = self._session.liveliness().get(key, timeout=OTHER_SERVER_TIMEOUT_S)
+        others = [str(r.ok.key_expr).rsplit("/", 1)[-1] for r in replies if r.ok is not None]
+        if others:
+            raise ConfigError(
+                "robot",
+                self.keys.robot,
+                f"a robot server for this robot is already on this bus: {others[0]}; stop it, "
+                "or give this one another --robot id",
+            )
+
+    def _declare(self) -> None:
         s, k = self._session, self.keys
+        assert s is not None
         congestion = (
             zenoh.CongestionControl.BLOCK
             if self.cfg.state_congestion == "block" or self.cfg.lockstep
@@ -199,21 +244,6 @@ class RobotServer:
             s.declare_queryable(k.health, self._on_health_query),
             s.liveliness().declare_token(k.alive("server", self.server_id)),
         ]
-        if self.cfg.switch_interval_ms > 0:
-            self._saved_switch_interval_s = sys.getswitchinterval()
-            sys.setswitchinterval(self.cfg.switch_interval_ms * 1e-3)
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="robot-server", daemon=True)
-        self._thread.start()
-        log.info(
-            "robot server %s up: robot=%s rate=%g Hz physics=%g Hz %s",
-            self.server_id,
-            self.cfg.bus.robot,
-            self.cfg.rate_hz,
-            self.cfg.physics_hz,
-            "lockstep" if self.cfg.lockstep else "real-time",
-        )
-        return self
 
     def serve_forever(self) -> None:
         """Start (if needed) and block until :meth:`stop` is called or the loop dies."""
@@ -229,12 +259,7 @@ class RobotServer:
         if self._thread is not None:
             self._thread.join(timeout=5.0)
             self._thread = None
-        for ent in reversed(self._entities):
-            try:
-                ent.undeclare()
-            except Exception:  # already closed with its session
-                pass
-        self._entities = []
+        self._undeclare()
         if self._own_session and self._session is not None:
             self._session.close()
             self._session = None
@@ -244,6 +269,14 @@ class RobotServer:
             sys.setswitchinterval(self._saved_switch_interval_s)
             self._saved_switch_interval_s = None
         log.info("robot server %s stopped: %s", self.server_id, self.counters.snapshot())
+
+    def _undeclare(self) -> None:
+        for ent in reversed(self._entities):
+            try:
+                ent.undeclare()
+            except Exception:  # already closed with its session
+                pass
+        self._entities = []
 
     # -- Zenoh callbacks (Zenoh threads) -----------------------------------------------------
 
@@ -529,11 +562,35 @@ class RobotServer:
 
 
 def main(cfg: ServerConfig) -> int:
-    """Run the server until SIGINT or SIGTERM (exit code 0; 1 if the loop failed)."""
+    """Run the server until SIGINT (exit code 130, as every subcommand) or SIGTERM (0); 1 if
+    the loop failed.
+
+    The signal handlers only set the stop flag (no exception raised into a waiting thread), so
+    the shutdown is always the same clean :meth:`RobotServer.stop`.
+    """
     server = RobotServer(cfg)
+    signals: list[int] = []
+    saved: dict[int, Any] = {}
+
+    def _on_signal(signum: int, frame: object) -> None:
+        signals.append(signum)
+        server._stop.set()
+
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, lambda signum, frame: server._stop.set())
-    with server:
-        server.serve_forever()
-    return 1 if server.failed else 0
+            saved[sig] = signal.signal(sig, _on_signal)
+    try:
+        with server:
+            if not signals:  # a signal during start() has set nothing that start() cleared
+                server.serve_forever()
+    finally:
+        for sig, handler in saved.items():
+            signal.signal(sig, handler)
+    if server.failed:
+        return 1
+    if signals and signals[0] == signal.SIGINT:
+        log.info("interrupted; shut down cleanly")
+        return 130
+    if signals:
+        log.info("terminated; shut down cleanly")
+    return 0

@@ -2,8 +2,16 @@
 
 from __future__ import annotations
 
-import numpy as np
+import importlib.util
+from pathlib import Path
 
+import numpy as np
+import pytest
+
+from telesdm.client.dataset import DatasetError
+from telesdm.errors import ConfigError
+from telesdm.memory import eval_intention
+from telesdm.memory.eval_intention import EvalIntentionConfig
 from telesdm.memory.intent_baselines import NearestDTW, NearestEuclid, harmonic_mean
 from telesdm.memory.intent_data import synthetic_demos
 from telesdm.memory.intent_experiments import score_trace, splits
@@ -54,3 +62,58 @@ def test_baselines_classify_full_trajectories() -> None:
         acc = np.mean([b.predict_prefix(d.x, 1.0) == d.task for d in test])
         assert acc >= 0.8
         assert 0.0 <= b.tau_ <= 0.95
+
+
+@pytest.mark.parametrize("kind", ["missing", "file", "empty dir"])
+def test_eval_with_a_data_that_is_no_data_set_is_an_error(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, kind: str
+) -> None:
+    monkeypatch.setattr(eval_intention, "splits", _no_work)
+    data = tmp_path / "typo"
+    if kind == "file":
+        data.write_text("x")
+    elif kind == "empty dir":
+        data.mkdir()
+    cfg = EvalIntentionConfig(data=data, baselines=False, basic_motions=False)
+    with pytest.raises(ConfigError, match=r"data=.*typo.*no data set there"):
+        eval_intention.main(cfg)  # not the synthetic set instead
+
+
+def test_eval_falls_back_to_synthetic_only_when_nothing_was_recorded(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("TELESDM_CACHE", str(tmp_path))
+    demos, source = eval_intention._demos(EvalIntentionConfig())
+    assert source.startswith("synthetic") and len(demos) == 200
+    (tmp_path / "dataset").mkdir()
+    (tmp_path / "dataset" / "index.json").write_text("{not json")
+    with pytest.raises(DatasetError, match="invalid JSON"):  # a damaged recording is no fallback
+        eval_intention._demos(EvalIntentionConfig())
+
+
+def test_eval_rejects_unknown_modalities() -> None:
+    with pytest.raises(ConfigError, match="modalities"):
+        EvalIntentionConfig(modalities=("joints", "bogus"))
+
+
+def test_eval_checks_optional_modules_before_any_work(monkeypatch: pytest.MonkeyPatch) -> None:
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util,
+        "find_spec",
+        lambda name, *a: None if name == "dtaidistance" else real(name, *a),
+    )
+    monkeypatch.setattr(eval_intention, "_demos", _no_work)
+    with pytest.raises(ConfigError, match=r"dtaidistance: pip install 'telesdm\[eval\]'"):
+        eval_intention.main(EvalIntentionConfig(synthetic=True))
+    monkeypatch.setattr(eval_intention, "_demos", lambda cfg: (_ for _ in ()).throw(_Reached))
+    with pytest.raises(_Reached):  # without the baselines it does not need dtaidistance
+        eval_intention.main(EvalIntentionConfig(baselines=False, basic_motions=False))
+
+
+class _Reached(Exception):
+    pass
+
+
+def _no_work(*args: object, **kwargs: object) -> None:
+    raise AssertionError("the evaluation started")

@@ -147,6 +147,6 @@ def test_an_explicit_data_that_is_no_data_set_is_an_error_not_recorded_into(
     elif kind == "empty dir":
         data.mkdir()
     cfg = IntentConfig(memory=tmp_path / "m.tsdm", data=data)  # record_if_missing is on
-    with pytest.raises(ConfigError, match="data=.*typo.*no data set there"):
+    with pytest.raises(ConfigError, match=r"data=.*typo.*no data set there"):
         IntentService(cfg).load_memory()
     assert kind != "missing" or not data.exists()

@@ -128,7 +128,7 @@ def test_client_resumes_after_server_restart(endpoint: str) -> None:
             assert link.acquire(duration_ms=400).granted
             home = link.info().q_home
             assert link.step(home).cmd_seq == 1
-            assert stop_server(proc, signal.SIGINT) == 0  # Ctrl-C is a clean shutdown too
+            assert stop_server(proc, signal.SIGINT) == 130  # Ctrl-C: a clean shutdown, rc 130
             proc = start_server(endpoint, "--lockstep")
             wait_ready(endpoint)
             deadline = time.monotonic() + 5.0
