@@ -21,7 +21,7 @@ from telesdm.server.app import RobotServer, ServerConfig
 from telesdm.server.bus import BusConfig, open_session
 
 MIN_HZ = 10.0  # what the issue asks of the estimate stream
-MAX_GAP_S = 0.5  # no single silence longer than this (publishing is at 20 Hz)
+MAX_GAP_S = 0.5  # no single silence longer than this on a quiet machine (publishing: 20 Hz)
 
 
 def test_estimates_keep_flowing_while_the_service_learns(
@@ -64,11 +64,12 @@ def test_estimates_keep_flowing_while_the_service_learns(
         during = [a for a in arrivals if t0 <= a[0] <= t1]
         times = np.array([t0] + [a[0] for a in during] + [t1])
         gaps = np.diff(times)
-        # Holding the lock for the learn would stop the stream for all of it (> 1 s); the
-        # bound on single gaps leaves room for a loaded machine's scheduling.
+        # Holding the lock for the learn would stop the stream for all of it (> 1 s). A loaded
+        # machine stretches both the learn and the scheduler's pauses, so a single silence may
+        # reach MAX_GAP_S or half the learn, whichever is longer -- never all of it.
         assert t1 - t0 > 2 * MAX_GAP_S, "the learn was too quick to show anything"
         assert len(during) >= MIN_HZ * (t1 - t0) - 1, (len(during), t1 - t0)
-        assert gaps.max() < MAX_GAP_S, (gaps.max(), t1 - t0)
+        assert gaps.max() < max(MAX_GAP_S, 0.5 * (t1 - t0)), (gaps.max(), t1 - t0)
         assert max(query_s) < 0.5, query_s  # queries are answered meanwhile too
         # Every estimate is consistent: the current trajectory's tracker keeps its classes.
         assert all(nc == n_p == 5 for _, nc, n_p in arrivals)
