@@ -5,7 +5,7 @@ Usage::
     telesdm server                                   # listens on tcp/127.0.0.1:7447
     telesdm server --listen tcp/0.0.0.0:7447 --rate-hz 1000
     telesdm server --lockstep                        # one control period per command (tests)
-    telesdm server --zenoh-config deploy/server.json5  # routers, TLS, user/password
+    telesdm server --zenoh-config robot.json5        # a copy of docker/zenoh/client*.json5
 
 The server publishes :class:`~telesdm.server.protocol.ArmState` on ``telesdm/<robot>/state``,
 executes :class:`~telesdm.server.protocol.JointCommand` s of the control-lease holder from
