@@ -173,11 +173,14 @@ def test_every_flag_shows_its_default_once_and_a_readable_metavar(name: str) -> 
         assert text.lower().count("default") <= 1, (action.dest, text)
         assert "PosixPath" not in text and "(default: None)" not in text, (action.dest, text)
         if isinstance(action.metavar, str) and action.dest != "config":
-            # a unit made of the field name's last chunks (HZ, RAD/S2), a kind, or the name
+            # a unit made of the field name's last chunks (HZ, RAD/S2), a kind (FRACTION: a
+            # share in 0..1), or the name
             metavar = action.metavar.lower()
             chunks = re.split(r"[/*]", metavar)
             units = set(action.dest.split("_")) & _UNITS
-            assert metavar in {"path", "n", "value", action.dest} or set(chunks) <= units, (
+            assert (
+                metavar in {"path", "n", "value", "fraction", action.dest} or set(chunks) <= units
+            ), (
                 action.dest,
                 action.metavar,
             )
@@ -233,3 +236,31 @@ def _readme_commands() -> list[str]:
 def test_readme_commands_parse(command: str) -> None:
     name, _cfg, _entry, _args = parse(command.split()[1:])
     assert name in COMMANDS
+
+
+def test_bench_names_a_missing_optional_module(tmp_path: Path, monkeypatch) -> None:
+    from telesdm import bench
+
+    (tmp_path / "bench_x.py").write_text("import pink\n")
+    (tmp_path / "bench_y.py").write_text("import no_such_module_xyz\n")
+    real = bench.importlib.util.find_spec
+    monkeypatch.setitem(sys.modules, "pink", None)  # as if not installed: import fails
+    with pytest.raises(ConfigError, match=r"needs pink: pip install 'telesdm\[bench\]'"):
+        bench.main(bench.BenchConfig(name="x", dir=tmp_path))
+    with pytest.raises(ConfigError, match="needs no_such_module_xyz: it is not installed"):
+        bench.main(bench.BenchConfig(name="y", dir=tmp_path))
+    monkeypatch.setattr(
+        bench.importlib.util, "find_spec", lambda m, *a: None if m == "daqp" else real(m, *a)
+    )
+    (tmp_path / "bench_ik.py").write_text("raise AssertionError('ran')\n")
+    with pytest.raises(ConfigError, match=r"needs (pink, )?daqp: pip install 'telesdm\[bench\]'"):
+        bench.main(bench.BenchConfig(name="ik", dir=tmp_path))  # checked before it runs
+
+
+def test_bench_scripts_import_their_siblings(tmp_path: Path) -> None:
+    from telesdm import bench
+
+    (tmp_path / "bench_helper_mod.py").write_text("VALUE = 3\n")
+    (tmp_path / "bench_z.py").write_text("from bench_helper_mod import VALUE\nassert VALUE == 3\n")
+    assert bench.main(bench.BenchConfig(name="z", dir=tmp_path)) == 0
+    assert str(tmp_path.resolve()) not in sys.path
