@@ -10,7 +10,8 @@ Everything runs in one process on one embedded Zenoh session listening on loopba
 (``tcp/127.0.0.1:7447`` unless ``--listen`` says otherwise), so other processes -- a second
 viewer (``telesdm client --connect ...``), a logger -- can join. On the first run the intention
 memory is trained on the scripted operators' demonstrations, which are recorded first through the
-full pipeline (a few minutes); both are cached under ``~/.cache/telesdm`` (``$TELESDM_CACHE``).
+full pipeline (a few minutes, before the embedded robot server starts); both are cached under
+``~/.cache/telesdm`` (``$TELESDM_CACHE``).
 
 Headless, a scripted operator of the chosen skill performs the task through the same teleop loop
 a person uses; the demo prints the live estimates as they change; when the service offers to
@@ -52,7 +53,10 @@ class DemoConfig:
     list_tasks: bool = field(default=False, metadata={"help": "print the task names and exit"})
     host: str = field(default="127.0.0.1", metadata={"help": "viewer HTTP host"})
     port: int = field(default=8080, metadata={"help": "viewer HTTP port"})
-    memory: Path | None = field(default=None, metadata={"help": "intention memory file"})
+    memory: Path | None = field(
+        default=None,
+        metadata={"help": "intention memory file (default: <cache>/intent/memory.tsdm)"},
+    )
     scene: Path | None = field(default=None, metadata={"help": "scene TOML (default: thesis)"})
     timeout_s: float = field(default=90.0, metadata={"help": "headless: give up after this long"})
     duration_s: float = field(default=0.0, metadata={"help": "viewer: stop after (0: never)"})
@@ -81,7 +85,14 @@ def main(cfg: DemoConfig) -> int:
         server = RobotServer(ServerConfig(bus=bus, scene=cfg.scene), session)
         service = IntentService(IntentConfig(bus=bus, memory=cfg.memory), session)
         if not service.store.path.exists():
-            print(f"first run: recording demonstrations, training {service.store.path}", flush=True)
+            print(
+                f"first run: recording demonstrations (a few minutes), training"
+                f" {service.store.path}",
+                flush=True,
+            )
+        # Before the real-time server starts: the first run's recording (its own lockstep
+        # server) and training then have the cores to themselves.
+        service.clf = service.load_memory()
         server.start()
         try:
             with service:
@@ -103,14 +114,20 @@ def _interactive(cfg: DemoConfig, session: zenoh.Session, bus: BusConfig) -> int
 
 
 class _EstimatePrinter:
-    """Print an estimate when the label, the decision or the offer changes."""
+    """Print an estimate when the label, the decision or the offer changes.
+
+    The label is ``-`` while nothing is known yet: all tasks (about) equally likely.
+    """
 
     def __init__(self, t0: float) -> None:
         self.t0 = t0
         self.last: tuple[str, bool, bool, bool] | None = None
 
     def __call__(self, est: IntentEstimate) -> None:
-        key = (est.label, est.decided, est.offer, est.unknown)
+        n = len(est.classes)
+        known = n > 0 and est.confidence > 1.0 / n + 0.01
+        label = est.label if known else ""
+        key = (label, est.decided, est.offer, est.unknown)
         if key == self.last:
             return
         self.last = key
@@ -125,7 +142,7 @@ class _EstimatePrinter:
         )
         bars = "  ".join(f"{c}={p:.2f}" for c, p in zip(est.classes, est.proba, strict=True))
         print(
-            f"[{time.monotonic() - self.t0:6.2f} s] {est.label or '-':<18} "
+            f"[{time.monotonic() - self.t0:6.2f} s] {label or '-':<18} "
             f"conf {est.confidence:.2f} progress {est.progress:.0%} {flags:<15} | {bars}",
             flush=True,
         )

@@ -157,7 +157,7 @@ def generate_dataset(
         tasks: Task names (default: all of the scene's).
         seed: Base seed; run ``i`` of a subject uses ``seed * 1000 + i``.
         session: A Zenoh session to use (default: an in-process one without endpoints).
-        progress: Show a tqdm progress bar.
+        progress: Show a tqdm progress bar (else log every 10th run).
 
     Returns:
         The trajectories, also written to ``out_dir``.
@@ -201,6 +201,8 @@ def generate_dataset(
                         ok = sum(t.success for t in trajs)
                         bar.set_postfix_str(f"{task} {name} ok {ok}/{len(trajs)}")
                         bar.update(1)
+                    elif len(trajs) % 10 == 0:  # no bar (no tty): a line every 10 runs
+                        log.info("recording run %d/%d", len(trajs), len(plan))
                 if bar is not None:
                     bar.close()
                 loop.stop()
