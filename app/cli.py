@@ -38,7 +38,7 @@ from typing import Any
 
 from telesdm import __version__
 from telesdm.config import add_arguments, build, load_toml
-from telesdm.errors import TelesdmError
+from telesdm.errors import ConfigError, TelesdmError
 
 __all__ = ["COMMANDS", "main", "parse"]
 
@@ -139,6 +139,30 @@ def _terminate(signum: int, frame: object) -> None:
     raise _Terminated
 
 
+def _check_tables(data: dict[str, Any]) -> None:
+    """Refuse a top-level key of a ``--config`` file that no subcommand reads (a typo such as
+    ``[sever]`` would otherwise be ignored and the defaults used). One file may hold the tables
+    of several subcommands (``[server]``, ``[intent]``, ``[eval.memory]``) and ``[bus]``."""
+    known: dict[str, set[str]] = {"bus": set()}
+    for name in COMMANDS:
+        head, *rest = name.split()
+        known.setdefault(head, set()).update(rest)
+    for key, value in data.items():
+        if key not in known:
+            have = ", ".join(f"[{k}]" for k in sorted(known))
+            raise ConfigError("config", key, f"no subcommand reads this table; have {have}")
+        subs = known[key]
+        if subs:  # [eval.memory], [eval.intention]: nothing else under [eval]
+            if not isinstance(value, dict):
+                raise ConfigError("config", key, f"expected tables [{key}.<experiment>]")
+            for sub in value:
+                if sub not in subs:
+                    have = ", ".join(f"[{key}.{k}]" for k in sorted(subs))
+                    raise ConfigError(
+                        "config", f"{key}.{sub}", f"no subcommand reads this table; have {have}"
+                    )
+
+
 def _section(data: dict[str, Any], name: str, cfg_cls: type) -> dict[str, Any]:
     section: dict[str, Any] = data
     for part in name.split():
@@ -184,6 +208,7 @@ def parse(argv: Sequence[str]) -> tuple[str, Any, Any, argparse.Namespace]:
         args.args = [*getattr(args, "args", []), *passthrough]
     try:
         data = load_toml(args.config) if args.config else {}
+        _check_tables(data)
         cfg: Any = build(cfg_cls, args, _section(data, name, cfg_cls))
     except TelesdmError as exc:
         parser.error(str(exc))

@@ -44,6 +44,10 @@ def load_toml(path: str | Path) -> dict[str, Any]:
         raise ConfigError("config", str(path), "file not found") from exc
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError("config", str(path), f"invalid TOML: {exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError("config", str(path), f"not a UTF-8 text file: {exc.reason}") from exc
+    except OSError as exc:  # a directory, no permission, ...
+        raise ConfigError("config", str(path), (exc.strerror or str(exc)).lower()) from exc
 
 
 def _unwrap_optional(tp: Any) -> tuple[Any, bool]:

@@ -24,6 +24,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
+import re
 import secrets
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -196,12 +197,27 @@ def open_session(cfg: BusConfig, overrides: Mapping[str, str] | None = None) -> 
         session = zenoh.open(zcfg)
     except Exception as exc:
         raise ConfigError(
-            "zenoh", f"connect={list(cfg.connect)} listen={list(cfg.listen)}", str(exc)
+            "zenoh", f"connect={list(cfg.connect)} listen={list(cfg.listen)}", _zenoh_reason(exc)
         ) from exc
     log.debug(
         "zenoh session %s open (connect=%s listen=%s)", session.info.zid(), cfg.connect, cfg.listen
     )
     return session
+
+
+_RUST_LOCATION = re.compile(r"\s+at \S+\.rs:\d+\.?")
+
+
+def _zenoh_reason(exc: Exception) -> str:
+    """Zenoh's error message without its Rust source locations (`` at /root/.cargo/...rs:61.``),
+    with a hint for the commonest one, a port in use."""
+    reason = _RUST_LOCATION.sub("", str(exc)).strip()
+    if "Address already in use" in reason:
+        reason += (
+            "; another telesdm server or demo is running (or another program has the port): "
+            "stop it, or pass --listen tcp/127.0.0.1:<another port>"
+        )
+    return reason
 
 
 def query_payloads(

@@ -78,6 +78,11 @@ class ServerConfig:
             raise ConfigError("switch_interval_ms", self.switch_interval_ms, "must be in 0..100")
         if not self.health_period_s > 0:
             raise ConfigError("health_period_s", self.health_period_s, "must be > 0")
+        for name in ("scene", "urdf"):  # found at start-up, not as a traceback later
+            path = getattr(self, name)
+            if path is not None and not path.is_file():
+                reason = "not a file" if path.exists() else "no such file"
+                raise ConfigError(name, str(path), reason)
 
     @property
     def steps_per_period(self) -> int:

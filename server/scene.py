@@ -96,7 +96,14 @@ class Scene:
         if path is None:
             with importlib.resources.as_file(DEFAULT_SCENE) as p:
                 return cls.from_dict(load_toml(p))
-        return cls.from_dict(load_toml(path))
+        try:
+            return cls.from_dict(load_toml(path))
+        except ConfigError as exc:  # load_toml names the field "config": here it is the scene
+            if exc.field == "config":
+                raise ConfigError("scene", exc.value, exc.reason) from exc
+            if exc.field == "scene":  # from_dict: name the file, then what is wrong in it
+                raise ConfigError("scene", str(path), f"{exc.reason}: {exc.value!r}") from exc
+            raise
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Scene:

@@ -23,7 +23,12 @@ Example:
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import importlib.util
+import os
+import sys
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -52,6 +57,37 @@ def default_urdf_path() -> Path:
     if spec is None or not spec.submodule_search_locations:
         raise ConfigError("urdf", "telesdm.kinematics", "package not found")
     return Path(next(iter(spec.submodule_search_locations))) / "data" / "pa10_6c.urdf"
+
+
+@contextlib.contextmanager
+def _c_stdout_to(target: str | int) -> Iterator[None]:
+    """Point file descriptor 1 to ``target`` (a path, or a descriptor to duplicate) for the
+    block: pybullet's C code prints on it (``argv[0]=`` on connect, ``b3Error`` lines on a bad
+    URDF), which would land in the stdout of ``telesdm demo`` and the other commands."""
+    try:
+        sys.stdout.flush()
+        libc = ctypes.CDLL(None)
+        saved = os.dup(1)
+    except (OSError, AttributeError, ValueError):  # no fd 1 (or no sys.stdout): nothing to hide
+        yield
+        return
+    fd = os.open(target, os.O_WRONLY) if isinstance(target, str) else os.dup(target)
+    try:
+        os.dup2(fd, 1)
+        try:
+            yield
+        finally:
+            libc.fflush(None)  # C's stdout buffer, still pointing to the target
+            os.dup2(saved, 1)
+    finally:
+        os.close(fd)
+        os.close(saved)
+
+
+def _direct_client() -> BulletClient:
+    """A pybullet DIRECT client, without the ``argv[0]=`` line its connect prints."""
+    with _c_stdout_to(os.devnull):
+        return BulletClient(connection_mode=pybullet.DIRECT)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -115,17 +151,16 @@ class ArmSim:
         self.scene = scene
         self.dt = 1.0 / physics_hz
         self.urdf_path = Path(urdf_path) if urdf_path is not None else default_urdf_path()
-        self._p = BulletClient(connection_mode=pybullet.DIRECT)
+        if not self.urdf_path.is_file():
+            raise ConfigError("urdf", str(self.urdf_path), "no such file")
+        self._p = _direct_client()
+        try:
+            self._load_robot()
+            self.q_home = self._checked_home(DEFAULT_Q_HOME if q_home is None else q_home)
+        except BaseException:
+            self.close()
+            raise
         p = self._p
-        p.setGravity(0.0, 0.0, -9.81)
-        p.setTimeStep(self.dt)
-        self.robot = p.loadURDF(
-            str(self.urdf_path), basePosition=(0, 0, 0), useFixedBase=True, flags=0
-        )
-        self._joints, self._links, self.limits = self._read_joints()
-        self.joint_names = self.limits.names
-        self.n_joints = len(self._joints)
-        self.q_home = self.clip(np.asarray(DEFAULT_Q_HOME if q_home is None else q_home, float))
         self._tip = self._links["tool_tip"]
         self._tool_links = {self._links[n] for n in _TOOL_LINKS if n in self._links}
         self._kp = [position_gain] * self.n_joints
@@ -143,6 +178,37 @@ class ArmSim:
         self._reading: ArmReading | None = None  # read() of the current physics state
 
     # ---------------------------------------------------------------------------------------
+
+    def _load_robot(self) -> None:
+        p = self._p
+        p.setGravity(0.0, 0.0, -9.81)
+        p.setTimeStep(self.dt)
+        try:
+            with _c_stdout_to(2):  # its warnings and errors (bad XML: which line) to stderr
+                self.robot = p.loadURDF(
+                    str(self.urdf_path), basePosition=(0, 0, 0), useFixedBase=True, flags=0
+                )
+        except pybullet.error as exc:  # a missing mesh, bad XML, not a URDF
+            raise ConfigError("urdf", str(self.urdf_path), f"cannot load the URDF ({exc})") from exc
+        self._joints, self._links, self.limits = self._read_joints()
+        self.joint_names = self.limits.names
+        self.n_joints = len(self._joints)
+
+    def _checked_home(self, q_home: np.ndarray | tuple[float, ...]) -> np.ndarray:
+        """``q_home`` as an array; a home pose outside the joint limits is a configuration
+        error (it used to be clipped silently)."""
+        q = np.asarray(q_home, dtype=float)
+        if q.shape != (self.n_joints,):
+            raise ConfigError("q_home", tuple(q_home), f"expected {self.n_joints} joint angles")
+        lo, hi = self.limits.q_min, self.limits.q_max
+        for name, v, a, b in zip(self.joint_names, q, lo, hi, strict=True):
+            if not a - 1e-9 <= v <= b + 1e-9:
+                raise ConfigError(
+                    "q_home",
+                    tuple(float(x) for x in q),
+                    f"joint {name} = {v:g} rad outside its limits [{a:.4g}, {b:.4g}]",
+                )
+        return self.clip(q)
 
     def _read_joints(self) -> tuple[list[int], dict[str, int], _Limits]:
         p = self._p
