@@ -211,13 +211,15 @@ class IntentService:
         """Until the server has answered ``info`` and sent a state: ask for ``info`` again, and
         say every :data:`WAIT_LOG_PERIOD_S` that no state came yet (and where it is expected)."""
         next_log = time.monotonic() + WAIT_LOG_PERIOD_S
+        next_info = time.monotonic()
         while not self._stop.is_set():
             got_state = self.link.state() is not None
             if got_state and self._have_info:
                 return
-            if not self._have_info:
+            if not self._have_info and time.monotonic() >= next_info:
+                next_info = time.monotonic() + 2.0  # a query every 2 s, not a busy retry
                 try:
-                    self._use_info(self.link.info(timeout_s=2.0))
+                    self._use_info(self.link.info(timeout_s=0.5))
                     log.info("robot server %r answered", self.cfg.bus.robot)
                 except Exception:
                     pass

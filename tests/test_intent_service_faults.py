@@ -177,3 +177,18 @@ def test_a_trajectory_that_never_comes_home_is_bounded(
         svc._on_state(SimpleNamespace(q=away + 1e-3 * i, dq=np.full(6, 0.1)))  # type: ignore[arg-type]
         assert len(svc._trajectory()) <= 50
     assert svc._q_home is not None  # the first state, taken under the lock
+
+
+def test_a_server_that_comes_up_later_gives_its_info(
+    endpoint: str, tmp_path: Path, synthetic_classifier: MultiSDMClassifier
+) -> None:
+    server_bus, other = BusConfig(listen=(endpoint,)), BusConfig(connect=(endpoint,))
+    svc_cfg = IntentConfig(bus=other, memory=tmp_path / "m.tsdm", demos=tmp_path / "demos")
+    with IntentService(svc_cfg, classifier=synthetic_classifier) as svc:  # no server: 5 s wait
+        assert not svc._have_info and svc.completion is not None and svc.completion.scene is None
+        with RobotServer(ServerConfig(bus=server_bus)):
+            deadline = time.monotonic() + 20.0
+            while not (svc._have_info and svc.link.state() is not None):
+                assert time.monotonic() < deadline, "the service never got the server's info"
+                time.sleep(0.2)
+            assert svc.completion.scene is not None
