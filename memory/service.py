@@ -8,7 +8,8 @@ Usage::
 It subscribes to the robot's state, tracks the joint trajectory with the multi-SDM classifier
 and publishes an :class:`~telesdm.server.protocol.IntentEstimate` at ``publish_hz`` on
 ``Keys.intent``; ``Keys.intent_query`` answers the current estimate and, with ``?history=N``,
-the last N. A new trajectory starts whenever the arm comes back to rest near its home pose.
+the last N. A new trajectory starts whenever the arm comes back to rest near its home pose
+(within ``home_rad`` on every joint). Until a state arrives it says, every 10 s, where it waits.
 When the tracker is decided it offers to complete (``offer``); an ``accept``
 (:class:`~telesdm.server.protocol.AssistRequest` on ``Keys.assist``) is checked against the
 offer here and run by :class:`~telesdm.memory.intent_completion.Completion` (lease, plan,
@@ -17,7 +18,8 @@ stream, hand back, report on ``Keys.assist_status``). Taking over is the operato
 ``cancel`` and re-acquire); other peers' joint commands do not end a completion.
 
 The memory (:mod:`telesdm.memory.intent_learning`) is loaded from ``memory``, or trained on the
-recorded data set on the first run; taught demonstrations the viewer saves and completions that
+recorded data set on the first run (``--data``; without it the cache's, recorded first if
+missing); taught demonstrations the viewer saves and completions that
 succeeded are learnt into a copy that is saved and then swapped in (:meth:`IntentService.learn`).
 """
 
