@@ -113,7 +113,48 @@ def _parser_for(name: str, cmd: Command, prog: str) -> tuple[argparse.ArgumentPa
     )
     _common(parser)
     add_arguments(parser, cfg_cls)
+    _endpoint_help(parser, name)
     return parser, cfg_cls, entry
+
+
+_DEFAULT_SIDE = {
+    "server": "listen",
+    "demo": "listen",
+    "client": "connect",
+    "operator": "connect",
+    "intent": "connect",
+}
+"""The side on which a bus subcommand uses ``tcp/127.0.0.1:7447`` when given no endpoint and
+no Zenoh file (:meth:`telesdm.server.bus.BusConfig.or_default`)."""
+
+
+def _endpoint_help(parser: argparse.ArgumentParser, name: str) -> None:
+    """Say in ``--connect``/``--listen``'s help what the subcommand does without them (the
+    shared :class:`~telesdm.server.bus.BusConfig` cannot: ``server`` listens, ``client``
+    connects)."""
+    side = _DEFAULT_SIDE.get(name)
+    if side is None:
+        return
+    from telesdm.server.bus import DEFAULT_ENDPOINT
+
+    for action in parser._actions:
+        if action.dest not in ("connect", "listen"):
+            continue
+        verb = "connect to" if action.dest == "connect" else "listen on"
+        if action.dest == side:
+            other = "listen" if side == "connect" else "connect"
+            default = (
+                f"{verb} {DEFAULT_ENDPOINT} when neither --{other} nor --zenoh-config is given"
+            )
+        else:
+            default = "none"
+        what = f"Zenoh endpoints to {verb}"
+        if name == "demo" and action.dest == "connect":
+            what += (
+                ": join an existing bus (one without a robot server for --robot: the demo "
+                "embeds its own, and refuses to start next to another)"
+            )
+        action.help = f"{what} (default: {default})"
 
 
 def _top_parser(prog: str) -> argparse.ArgumentParser:

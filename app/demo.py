@@ -83,6 +83,7 @@ def main(cfg: DemoConfig) -> int:
     bus = cfg.bus.or_default(listen=(DEFAULT_ENDPOINT,))
     with open_session(bus) as session:
         server = RobotServer(ServerConfig(bus=bus, scene=cfg.scene), session)
+        server.check_bus()  # refuse a bus that has a server for this robot, before recording
         service = IntentService(IntentConfig(bus=bus, memory=cfg.memory), session)
         if not service.store.path.exists():
             print(

@@ -75,8 +75,12 @@ CATCH_UP_DELAY_PERIODS = 0.25
 was published (2.5 ms at 100 Hz; by then the state has reached the client, 0.5-1.5 ms on
 loopback with ten observers)."""
 
-OTHER_SERVER_TIMEOUT_S = 0.5
-"""How long :meth:`RobotServer.start` waits for another server's liveliness token."""
+OTHER_SERVER_TIMEOUT_S = 2.0
+"""How long one query for another server's liveliness token may take (it returns as soon as
+the bus has answered: at once, normally)."""
+
+OTHER_SERVER_WAIT_S = 1.0
+"""A server that joins a bus (connect endpoints, a Zenoh file) asks again for this long."""
 
 HEALTH_LOG_PERIOD_S = 10.0
 """Health figures are published every ``health_period_s`` and logged at INFO this often."""
@@ -183,7 +187,7 @@ class RobotServer:
             tuning = REALTIME_TUNING if bus.zenoh_config is None else None
             self._session = open_session(bus, tuning)
         try:
-            self._check_no_other_server()
+            self.check_bus()
             self._declare()
         except BaseException:  # ConfigError, or Ctrl-C during start: leave nothing open
             self._undeclare()
@@ -207,20 +211,35 @@ class RobotServer:
         )
         return self
 
-    def _check_no_other_server(self) -> None:
+    def check_bus(self) -> None:
         """Raise :class:`ConfigError` if another server for this robot is on the bus: two would
-        interleave their states and grant leases independently (two arbiters of one arm)."""
-        assert self._session is not None
+        interleave their states and grant leases independently (two arbiters of one arm).
+
+        :meth:`start` calls it; with a session given, it can be called earlier (the demo does,
+        before its first run records for minutes).
+        """
+        session = self._session
+        if session is None:
+            return  # start() opens the session and checks then
         key = self.keys.alive("server", "*")
-        replies = self._session.liveliness().get(key, timeout=OTHER_SERVER_TIMEOUT_S)
-        others = [str(r.ok.key_expr).rsplit("/", 1)[-1] for r in replies if r.ok is not None]
-        if others:
-            raise ConfigError(
-                "robot",
-                self.keys.robot,
-                f"a robot server for this robot is already on this bus: {others[0]}; stop it, "
-                "or give this one another --robot id",
-            )
+        # Joining a bus (connect endpoints or a Zenoh file): the other side's tokens may arrive
+        # a little after the session opened (seen on a loaded machine), so ask for a while.
+        bus = self.cfg.bus
+        joining = bool(bus.connect) or bus.zenoh_config is not None
+        deadline = time.monotonic() + (OTHER_SERVER_WAIT_S if joining else 0.0)
+        while True:
+            replies = session.liveliness().get(key, timeout=OTHER_SERVER_TIMEOUT_S)
+            others = [str(r.ok.key_expr).rsplit("/", 1)[-1] for r in replies if r.ok is not None]
+            if others:
+                raise ConfigError(
+                    "robot",
+                    self.keys.robot,
+                    f"a robot server for this robot is already on this bus: {others[0]}; "
+                    "stop it, or give this one another --robot id",
+                )
+            if time.monotonic() >= deadline:
+                return
+            time.sleep(0.1)
 
     def _declare(self) -> None:
         s, k = self._session, self.keys

@@ -80,10 +80,18 @@ class BusConfig:
 
     robot: str = field(default="pa10", metadata={"help": "robot id (key prefix telesdm/<robot>/)"})
     connect: tuple[str, ...] = field(
-        default=(), metadata={"help": "Zenoh endpoints to connect to, e.g. tcp/127.0.0.1:7447"}
+        default=(),
+        metadata={
+            "help": "Zenoh endpoints to connect to, e.g. tcp/127.0.0.1:7447",
+            "metavar": "ENDPOINT",
+        },
     )
     listen: tuple[str, ...] = field(
-        default=(), metadata={"help": "Zenoh endpoints to listen on, e.g. tcp/127.0.0.1:7447"}
+        default=(),
+        metadata={
+            "help": "Zenoh endpoints to listen on, e.g. tcp/127.0.0.1:7447",
+            "metavar": "ENDPOINT",
+        },
     )
     zenoh_config: Path | None = field(
         default=None, metadata={"help": "Zenoh JSON5 configuration file (routers, TLS, auth)"}

@@ -40,9 +40,15 @@ class RouterConfig:
     """
 
     listen: tuple[str, ...] = field(
-        default=(), metadata={"help": f"endpoints to route on (default: {DEFAULT_ENDPOINT})"}
+        default=(),
+        metadata={
+            "help": f"endpoints to route on (default: {DEFAULT_ENDPOINT}, or the Zenoh file's)",
+            "metavar": "ENDPOINT",
+        },
     )
-    connect: tuple[str, ...] = field(default=(), metadata={"help": "other routers to connect to"})
+    connect: tuple[str, ...] = field(
+        default=(), metadata={"help": "other routers to connect to", "metavar": "ENDPOINT"}
+    )
     zenoh_config: Path | None = field(
         default=None, metadata={"help": "Zenoh JSON5 configuration file (as for zenohd -c)"}
     )

@@ -179,7 +179,8 @@ def test_every_flag_shows_its_default_once_and_a_readable_metavar(name: str) -> 
             chunks = re.split(r"[/*]", metavar)
             units = set(action.dest.split("_")) & _UNITS
             assert (
-                metavar in {"path", "n", "value", "fraction", action.dest} or set(chunks) <= units
+                metavar in {"path", "n", "value", "fraction", "endpoint", action.dest}
+                or set(chunks) <= units
             ), (
                 action.dest,
                 action.metavar,

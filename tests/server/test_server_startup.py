@@ -126,3 +126,26 @@ def test_sigint_exits_130_and_sigterm_0(endpoint: str) -> None:
         text = log.read_text()
         log.unlink()
         assert f"{line}; shut down cleanly" in text and "stopped:" in text, text
+
+
+@pytest.mark.parametrize(
+    ("name", "side"),
+    [
+        ("server", "listen"),
+        ("demo", "listen"),
+        ("client", "connect"),
+        ("operator", "connect"),
+        ("intent", "connect"),
+    ],
+)
+def test_endpoint_help_says_what_the_subcommand_does_without_one(name: str, side: str) -> None:
+    from telesdm.cli import COMMANDS, _parser_for
+
+    parser, _cls, _entry = _parser_for(name, COMMANDS[name], "telesdm")
+    actions = {a.dest: a for a in parser._actions}
+    other = "connect" if side == "listen" else "listen"
+    assert actions[side].metavar == actions[other].metavar == "ENDPOINT"
+    assert "tcp/127.0.0.1:7447 when neither" in (actions[side].help or "")
+    assert (actions[other].help or "").endswith("(default: none)")
+    if name == "demo":
+        assert "robot server" in (actions["connect"].help or "")
