@@ -54,6 +54,9 @@ def test_the_memory_is_ready_before_the_real_time_server_starts(
         def __init__(self, *a: object) -> None:
             pass
 
+        def check_bus(self) -> None:  # no other server for the robot: nothing to refuse
+            pass
+
         def start(self) -> None:
             order.append("server")
 
