@@ -10,9 +10,11 @@
 - a **transform gizmo**, the browser stylus: the tab that drags it drives the arm through
   the normal teleop loop (:class:`~telesdm.client.teleop.TeleopLoop` with a
   :class:`~telesdm.client.devices.browser.BrowserStylus`). Any number of tabs may watch; the
-  first tab to drag becomes the driver until it closes or another tab presses *Take control*.
+  first tab to drag becomes the driver until it closes or another tab presses *Take control*;
+  when a watching tab lets go of the gizmo, it goes back to the driver's pose.
   While the loop does not hold the lease (e.g. assistance runs) the gizmo follows the tool;
-- a **panel**: connection, lease, mode, controller and latency; live **intention bars** per
+- a **panel**: connection, lease, mode, controller, driver and latency, and each tab's own
+  line (this tab drives, or watches and which tab drives); live **intention bars** per
   task (probability as the bar; belief and confidence in the label) from ``Keys.intent``; an
   **Accept assistance** button, enabled while the estimate's ``offer`` is true, that sends
   ``accept`` through :class:`~telesdm.memory.intent_client.IntentClient` and, once the service
@@ -301,10 +303,24 @@ class Viewer:
         if self._driver is None:
             self._driver = client_id
         if client_id is not None and client_id != self._driver:
-            return  # a watching tab: only the driver moves the arm
+            # A watching tab: only the driver moves the arm. viser moves the shared gizmo with
+            # the watcher's mouse in every tab; when the watcher lets go, put it back at the
+            # driver's pose, or the driver's next drag would start there and the arm would
+            # jump. (Not on each update: viser's re-broadcast of the update, which skips the
+            # watcher, can supersede that write in its send buffer.)
+            pose = self.stylus.pose
+            if getattr(event, "phase", "end") == "end" and pose is not None:
+                self.gizmo.position = pose[0]
+                self.gizmo.wxyz = pose[1]
+            return
         target = event.target
         self.stylus.set_enabled(True)
         self.stylus.set_pose(np.asarray(target.position, float), np.asarray(target.wxyz, float))
+
+    @property
+    def driver(self) -> int | None:
+        """The viser client id of the driving tab, or ``None`` while no tab drives."""
+        return self._driver
 
     def take_control(self, client_id: int | None) -> None:
         """Make ``client_id``'s tab the driver."""

@@ -26,10 +26,17 @@ class Panel:
         self.viewer = viewer
         gui = viewer.server.gui
         tasks = viewer.scene.task_names
-        with gui.add_folder("Robot"):
+        self.robot_folder = gui.add_folder("Robot")
+        with self.robot_folder:
             self.status = gui.add_markdown("**connection** waiting for the robot server")
             self.take = gui.add_button("Take control", hint="make this tab the driver")
         self.take.on_click(lambda ev: viewer.take_control(getattr(ev, "client_id", None)))
+        # Each tab's own line (a per-client element): whether it drives or watches. The status
+        # names the driver by id, which a tab cannot tell is its own.
+        self.tab_md: dict[int, Any] = {}
+        if viewer._gizmo_drives:
+            viewer.server.on_client_connect(self._on_connect)
+            viewer.server.on_client_disconnect(lambda c: self.tab_md.pop(c.client_id, None))
         with gui.add_folder("Intention"):
             self.intent_md = gui.add_markdown("**intention** no estimate yet")
             self.bar_md: dict[str, Any] = {}
@@ -50,6 +57,23 @@ class Panel:
         self.save.on_click(lambda ev: self._on_save())
 
     # -- callbacks ---------------------------------------------------------------------------
+    def _on_connect(self, client: Any) -> None:
+        with self.robot_folder:
+            md = client.gui.add_markdown(
+                self.tab_text(client.client_id), order=self.take.order - 0.5
+            )
+        self.tab_md[client.client_id] = md
+
+    def tab_text(self, client_id: int) -> str:
+        """The line the tab ``client_id`` shows about itself."""
+        driver = self.viewer.driver
+        me = f"**this tab** (tab {client_id})"
+        if driver == client_id:
+            return f"{me} drives"
+        if driver is None:
+            return f"{me} watches · no tab drives: drag the gizmo to drive"
+        return f"{me} watches · tab {driver} drives: press *Take control* to drive"
+
     def _on_accept(self) -> None:
         rep = self.viewer.accept_assistance()
         if rep is None:
@@ -102,7 +126,7 @@ class Panel:
         else:
             lease = "held" if (loop is not None and loop.link.holds_lease) else "not held"
             lat = loop.stats.latency_p50_ms() if loop is not None else float("nan")
-            driver = "none" if v._driver is None else f"tab {v._driver}"
+            driver = "none" if v.driver is None else f"tab {v.driver}"
             touched = f"{st.touched} ({st.side})" if st.touched else "-"
             self.status.content = (
                 f"**connection** up · **mode** {st.mode} · **controller** {st.controller or '-'}  \n"
@@ -129,3 +153,11 @@ class Panel:
             self.assist_md.content = f"**assistance** {a.state} {a.task} {a.detail}".strip()
         if v.recorder.recording:
             self.teach_md.content = f"recording... {v.recorder.n_samples} samples"
+        for client_id, md in list(self.tab_md.items()):
+            text = self.tab_text(client_id)
+            if md.content == text:
+                continue
+            try:
+                md.content = text
+            except RuntimeError:  # the tab closed: viser removed its elements already
+                self.tab_md.pop(client_id, None)
