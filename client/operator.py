@@ -74,6 +74,9 @@ class OperatorConfig:
     )
 
     def __post_init__(self) -> None:
+        for name in ("timeout_s", "rate_hz"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(name, getattr(self, name), "must be > 0")
         if self.device == "replay" and self.file is None:
             raise ConfigError("file", None, "--device replay needs --file F.npz")
         if self.device == "scripted" and not self.task:

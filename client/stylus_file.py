@@ -108,6 +108,9 @@ def load_stylus(path: str | Path) -> StylusRecording:
     """Read a stylus file, raising :class:`StylusFileError` on a missing key or bad shape."""
     path = Path(path)
     try:
+        with path.open("rb") as f:
+            if f.read(4) != b"PK\x03\x04":  # np.load would guess a pickle for anything else
+                raise StylusFileError(path, "not a stylus .npz file (not a zip archive)")
         with np.load(path, allow_pickle=False) as z:
             missing = {"t", "pos", "quat", "buttons"} - set(z.files)
             if missing:

@@ -32,6 +32,7 @@ Without a robot server within ``server_timeout_s`` the constructor raises
 from __future__ import annotations
 
 import logging
+import socket
 import tempfile
 import threading
 import time
@@ -83,6 +84,16 @@ class ViewerConfig:
             raise ConfigError("port", self.port, "must be in 0..65535 (0: any free port)")
         if not self.force_scale_m_per_n >= 0:
             raise ConfigError("force_scale_m_per_n", self.force_scale_m_per_n, "must be >= 0")
+
+
+def _check_host(host: str) -> None:
+    """Raise :class:`ConfigError` unless the viewer can listen on ``host`` (viser would hang)."""
+    try:
+        family = socket.AF_INET6 if ":" in host else socket.AF_INET
+        with socket.socket(family, socket.SOCK_STREAM) as probe:
+            probe.bind((host, 0))
+    except (OSError, UnicodeError) as exc:
+        raise ConfigError("host", host, f"cannot listen there: {exc}") from exc
 
 
 class ToolTrail:
@@ -186,6 +197,7 @@ class Viewer:
         from telesdm.kinematics import StylusMapping
         from telesdm.memory.intent_client import IntentClient
 
+        _check_host(self.cfg.host)  # before waiting for the server: a typo fails at once
         if not self.link.wait_for_server(self.cfg.server_timeout_s):
             raise ServerNotFoundError(self.cfg.robot, self.cfg.server_timeout_s)
         self.info = self.link.info(timeout_s=self.cfg.server_timeout_s)
@@ -193,6 +205,8 @@ class Viewer:
         self._urdf_file = self._write_urdf(self.info.urdf)
         self.server = viser.ViserServer(host=self.cfg.host, port=self.cfg.port, verbose=False)
         self._teardown.append(("viser server", lambda: self.server.stop()))
+        if self.cfg.port and self.server.get_port() != self.cfg.port:
+            log.warning("port %d is in use: serving on %d", self.cfg.port, self.server.get_port())
         self.url = f"http://{self.cfg.host}:{self.server.get_port()}"
         urdf = yourdfpy.URDF.load(str(self._urdf_file))
         ghost = yourdfpy.URDF.load(str(self._urdf_file))

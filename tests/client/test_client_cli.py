@@ -76,6 +76,11 @@ def test_operator_without_a_task_is_a_usage_error() -> None:
     assert out.returncode == 2 and "--task" in out.stderr
 
 
+def test_operator_refuses_a_non_positive_timeout() -> None:
+    out = _run(["operator", "--task", "top_object", "--timeout-s", "-1"], timeout=30)
+    assert out.returncode == 2 and "timeout_s=-1.0: must be > 0" in out.stderr
+
+
 def test_record_writes_a_loadable_data_set(tmp_path: Path) -> None:
     out = _run(
         [
@@ -142,6 +147,14 @@ def test_client_without_a_server_fails_in_one_line() -> None:
     assert out.returncode == 1, out.stdout + out.stderr
     assert "no robot server for 'pa10' within 1 s" in out.stderr
     assert "Traceback" not in out.stderr
+
+
+def test_client_with_a_host_it_cannot_listen_on_fails_at_once() -> None:
+    t0 = time.monotonic()
+    out = _run(["client", "--host", "999.1.1.1", "--listen", f"tcp/127.0.0.1:{free_port()}"])
+    assert out.returncode == 1, out.stdout + out.stderr
+    assert "host='999.1.1.1': cannot listen there" in out.stderr
+    assert "Traceback" not in out.stderr and time.monotonic() - t0 < 30
 
 
 @pytest.mark.parametrize(

@@ -128,3 +128,6 @@ def test_a_truncated_file_is_a_format_error(tmp_path: Path) -> None:
     stylus.write_bytes(stylus.read_bytes()[:-40])  # the zip directory is cut off
     with pytest.raises(StylusFileError, match="not a stylus"):
         load_stylus(stylus)
+    stylus.write_text("t,x,y,z\n0,0,0,0\n")  # not an .npz at all: said so, not "pickled data"
+    with pytest.raises(StylusFileError, match="not a zip archive"):
+        load_stylus(stylus)
