@@ -87,7 +87,7 @@ def drive_until_offer(
             if est is not None and est.offer and not est.unknown:
                 offered = est.label
                 break
-            if done_here(st):
+            if st is not None and done_here(st):
                 why = f"the operator touched {st.touched} from {st.side} before any offer"
                 break
             if loop.device_stopped:

@@ -603,8 +603,8 @@ def main(cfg: ServerConfig) -> int:
             if not signals:  # a signal during start() has set nothing that start() cleared
                 server.serve_forever()
     finally:
-        for sig, handler in saved.items():
-            signal.signal(sig, handler)
+        for signum, handler in saved.items():
+            signal.signal(signum, handler)
     if server.failed:
         return 1
     if signals and signals[0] == signal.SIGINT:
