@@ -64,17 +64,11 @@ def test_baselines_classify_full_trajectories() -> None:
         assert 0.0 <= b.tau_ <= 0.95
 
 
-@pytest.mark.parametrize("kind", ["missing", "file", "empty dir"])
 def test_eval_with_a_data_that_is_no_data_set_is_an_error(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, kind: str
+    monkeypatch: pytest.MonkeyPatch, not_a_data_set: Path
 ) -> None:
     monkeypatch.setattr(eval_intention, "splits", _no_work)
-    data = tmp_path / "typo"
-    if kind == "file":
-        data.write_text("x")
-    elif kind == "empty dir":
-        data.mkdir()
-    cfg = EvalIntentionConfig(data=data, baselines=False, basic_motions=False)
+    cfg = EvalIntentionConfig(data=not_a_data_set, baselines=False, basic_motions=False)
     with pytest.raises(ConfigError, match=r"data=.*typo.*no data set there"):
         eval_intention.main(cfg)  # not the synthetic set instead
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -129,9 +131,8 @@ def test_service_memory_survives_restarts(tmp_path) -> None:
     np.testing.assert_array_equal(kept.predict_proba(X[:3]), first.predict_proba(X[:3]))
 
 
-@pytest.mark.parametrize("kind", ["missing", "file", "empty dir"])
 def test_an_explicit_data_that_is_no_data_set_is_an_error_not_recorded_into(
-    tmp_path, monkeypatch: pytest.MonkeyPatch, kind: str
+    tmp_path, monkeypatch: pytest.MonkeyPatch, not_a_data_set: Path
 ) -> None:
     import telesdm.client.dataset as dataset
     from telesdm.errors import ConfigError
@@ -141,12 +142,8 @@ def test_an_explicit_data_that_is_no_data_set_is_an_error_not_recorded_into(
         raise AssertionError("recorded a data set into the --data path")
 
     monkeypatch.setattr(dataset, "generate_dataset", no_recording)
-    data = tmp_path / "typo"
-    if kind == "file":
-        data.write_text("x")
-    elif kind == "empty dir":
-        data.mkdir()
-    cfg = IntentConfig(memory=tmp_path / "m.tsdm", data=data)  # record_if_missing is on
+    existed = not_a_data_set.exists()
+    cfg = IntentConfig(memory=tmp_path / "m.tsdm", data=not_a_data_set)  # record_if_missing
     with pytest.raises(ConfigError, match=r"data=.*typo.*no data set there"):
         IntentService(cfg).load_memory()
-    assert kind != "missing" or not data.exists()
+    assert existed or not not_a_data_set.exists()
