@@ -280,6 +280,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     except TelesdmError as exc:
         log.error("%s", exc)
         return 1
+    except RuntimeError as exc:
+        # The stop's exception can land inside ``threading.Condition.wait`` between its lock
+        # release and its ``try`` (a CPython hazard of exceptions raised from signal handlers);
+        # the lock error that follows is still that stop, and the shutdown ran.
+        stop = exc.__context__
+        if not isinstance(stop, KeyboardInterrupt):
+            raise
+        log.info(
+            "%s; shut down cleanly",
+            "terminated" if isinstance(stop, _Terminated) else "interrupted",
+        )
+        return 0 if isinstance(stop, _Terminated) else 130
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -265,3 +265,28 @@ def test_bench_scripts_import_their_siblings(tmp_path: Path) -> None:
     (tmp_path / "bench_z.py").write_text("from bench_helper_mod import VALUE\nassert VALUE == 3\n")
     assert bench.main(bench.BenchConfig(name="z", dir=tmp_path)) == 0
     assert str(tmp_path.resolve()) not in sys.path
+
+
+@pytest.mark.parametrize(("stop", "code"), [("terminate", 0), ("interrupt", 130)])
+def test_a_stop_that_breaks_a_lock_on_its_way_out_still_exits_cleanly(
+    monkeypatch: pytest.MonkeyPatch, stop: str, code: int
+) -> None:
+    """A signal's exception landing inside ``Condition.wait`` surfaces as the lock's
+    RuntimeError, with the stop as its context: still the stop's exit code."""
+    import telesdm.cli as cli
+
+    def entry(cfg: object) -> int:
+        try:
+            raise cli._Terminated if stop == "terminate" else KeyboardInterrupt
+        except KeyboardInterrupt:
+            raise RuntimeError("cannot release un-acquired lock") from None
+
+    def broken(cfg: object) -> int:
+        raise RuntimeError("a bug, not a stop")
+
+    args = argparse.Namespace(log_level="INFO")
+    monkeypatch.setattr(cli, "parse", lambda argv: ("server", None, entry, args))
+    assert main(["server"]) == code
+    monkeypatch.setattr(cli, "parse", lambda argv: ("server", None, broken, args))
+    with pytest.raises(RuntimeError, match="a bug"):
+        main(["server"])
