@@ -7,6 +7,7 @@ scouting off (see ``telesdm.server.bus``), so tests never see each other's traff
 from __future__ import annotations
 
 import socket
+from pathlib import Path
 
 import pytest
 
@@ -41,3 +42,14 @@ def synthetic_classifier():  # type: ignore[no-untyped-def]
 
     X, y = make_tasks(6, 5, 6, seed=0)
     return MultiSDMClassifier(seed=0).fit(X, list(y))
+
+
+@pytest.fixture(params=["missing", "file", "empty dir"])
+def not_a_data_set(request: pytest.FixtureRequest, tmp_path: Path) -> Path:
+    """A ``--data`` path that holds no data set: none there, a file, or an empty folder."""
+    data = tmp_path / "typo"
+    if request.param == "file":
+        data.write_text("x")
+    elif request.param == "empty dir":
+        data.mkdir()
+    return data
