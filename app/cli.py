@@ -18,7 +18,7 @@ increasing precedence, from the dataclass defaults, from the table named after t
 the TOML file given by ``--config`` (plus a shared ``[bus]`` table), and from the flags. The
 subcommands that join a bus (``server``, ``client``, ``operator``, ``intent``, ``demo``) have a
 ``bus`` field and share the Zenoh flags ``--robot``, ``--connect``, ``--listen``,
-``--zenoh-config``, ``--mode`` and ``--connect-timeout-s`` (:class:`telesdm.server.bus.BusConfig`);
+``--zenoh-config``, ``--mode`` and ``--connect-timeout-s`` (:class:`telesdm.protocol.bus.BusConfig`);
 ``router`` takes only endpoints and a Zenoh file; ``record``, ``bench`` and ``eval`` take none.
 Mains are pure: ``main(cfg)`` takes the built configuration and returns an exit code;
 parsing happens only here.
@@ -39,6 +39,7 @@ from typing import Any
 from telesdm import __version__
 from telesdm.config import add_arguments, build, load_toml
 from telesdm.errors import ConfigError, TelesdmError
+from telesdm.protocol.bus import DEFAULT_ENDPOINT
 
 __all__ = ["COMMANDS", "main", "parse"]
 
@@ -54,32 +55,38 @@ class Command:
 
 
 COMMANDS: dict[str, Command] = {
-    "server": Command("telesdm.server.app", "run the simulated PA10 robot server", "ServerConfig"),
+    "server": Command(
+        "telesdm.commands.server", "run the simulated PA10 robot server", "ServerConfig"
+    ),
     "client": Command(
-        "telesdm.client.app", "serve the browser viewer and drive the arm", "ClientConfig"
+        "telesdm.commands.client", "serve the browser viewer and drive the arm", "ClientConfig"
     ),
     "operator": Command(
-        "telesdm.client.operator",
+        "telesdm.commands.operator",
         "drive the arm headless (scripted operator or replay)",
         "OperatorConfig",
     ),
     "router": Command(
         "telesdm.server.router", "a Zenoh router for machines without zenohd", "RouterConfig"
     ),
-    "intent": Command("telesdm.memory.service", "run the live intention service", "IntentConfig"),
-    "record": Command("telesdm.client.record", "record the demonstration data set", "RecordConfig"),
+    "intent": Command("telesdm.commands.intent", "run the live intention service", "IntentConfig"),
+    "record": Command(
+        "telesdm.commands.record", "record the demonstration data set", "RecordConfig"
+    ),
     "eval memory": Command(
-        "telesdm.memory.eval_memory",
+        "telesdm.experiments.eval_memory",
         "the thesis' SDM experiments (Tables 5.2, 5.3)",
         "EvalMemoryConfig",
     ),
     "eval intention": Command(
-        "telesdm.memory.eval_intention",
+        "telesdm.experiments.eval_intention",
         "Experiments A-E and baselines (Ch. 7)",
         "EvalIntentionConfig",
     ),
-    "bench": Command("telesdm.bench", "run a benchmark script from benchmarks/", "BenchConfig"),
-    "demo": Command("telesdm.demo", "the whole system in one command", "DemoConfig"),
+    "bench": Command(
+        "telesdm.commands.bench", "run a benchmark script from benchmarks/", "BenchConfig"
+    ),
+    "demo": Command("telesdm.commands.demo", "the whole system in one command", "DemoConfig"),
 }
 
 LOG_FORMAT = "%(asctime)s %(levelname)-7s %(name)s: %(message)s"
@@ -125,17 +132,16 @@ _DEFAULT_SIDE = {
     "intent": "connect",
 }
 """The side on which a bus subcommand uses ``tcp/127.0.0.1:7447`` when given no endpoint and
-no Zenoh file (:meth:`telesdm.server.bus.BusConfig.or_default`)."""
+no Zenoh file (:meth:`telesdm.protocol.bus.BusConfig.or_default`)."""
 
 
 def _endpoint_help(parser: argparse.ArgumentParser, name: str) -> None:
     """Say in ``--connect``/``--listen``'s help what the subcommand does without them (the
-    shared :class:`~telesdm.server.bus.BusConfig` cannot: ``server`` listens, ``client``
+    shared :class:`~telesdm.protocol.bus.BusConfig` cannot: ``server`` listens, ``client``
     connects)."""
     side = _DEFAULT_SIDE.get(name)
     if side is None:
         return
-    from telesdm.server.bus import DEFAULT_ENDPOINT
 
     for action in parser._actions:
         if action.dest not in ("connect", "listen"):

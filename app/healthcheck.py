@@ -20,8 +20,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from telesdm.errors import ConfigError, TelesdmError
-from telesdm.server.bus import BusConfig, open_session
-from telesdm.server.protocol import Keys
+from telesdm.protocol import Keys
+from telesdm.protocol.bus import BusConfig, open_session
 
 __all__ = ["DEFAULT_TIMEOUT_S", "is_alive", "main"]
 

@@ -32,8 +32,9 @@ import time
 import numpy as np
 from bench_loop import OBSERVERS, child, free_endpoint, pct, stop_observers, wait_line
 
-from telesdm.server.app import RobotServer, ServerConfig
-from telesdm.server.bus import BusConfig
+from telesdm.protocol.bus import BusConfig
+from telesdm.server.config import ServerConfig
+from telesdm.server.robot import RobotServer
 
 PROBE_SLEEP_S = 0.0005
 """The probe's nap; its lateness is the time from the nap's end to running Python again."""
@@ -58,8 +59,8 @@ CLIENT = textwrap.dedent(
     """
     import sys, time
     import numpy as np
-    from telesdm.server.bus import BusConfig, open_session
-    from telesdm.server.link import RobotLink
+    from telesdm.protocol.bus import BusConfig, open_session
+    from telesdm.protocol.robot_link import RobotLink
     with open_session(BusConfig(connect=(sys.argv[1],))) as s, RobotLink(s, client_id="c") as link:
         link.wait_for_server(30)
         home = link.info().q_home

@@ -22,9 +22,10 @@ import time
 
 import numpy as np
 
-from telesdm.memory.classifier import MultiSDMClassifier
-from telesdm.memory.intent_baselines import NearestDTW
-from telesdm.memory.intent_data import Demo, load_demos, periodic_for, synthetic_demos
+from telesdm.experiments.baselines import NearestDTW
+from telesdm.experiments.synthetic import synthetic_demos
+from telesdm.intent.arm import Demo, load_demos, periodic_for
+from telesdm.intent.classifier import MultiSDMClassifier
 
 
 def _demos(path: str | None) -> tuple[list[Demo], str]:

@@ -47,14 +47,14 @@ from typing import Any
 import numpy as np
 
 from telesdm.errors import ConfigError
-from telesdm.server.bus import BusConfig, open_session, zenoh
-from telesdm.server.link import RobotLink
-from telesdm.server.protocol import ArmState, decode, encode, now_ns
+from telesdm.protocol import ArmState, decode, encode, now_ns
+from telesdm.protocol.bus import BusConfig, open_session, zenoh
+from telesdm.protocol.robot_link import RobotLink
 
 ECHO = textwrap.dedent(
     """
     import sys, threading
-    from telesdm.server.bus import BusConfig, open_session, zenoh
+    from telesdm.protocol.bus import BusConfig, open_session, zenoh
     with open_session(BusConfig(listen=(sys.argv[1],))) as s:
         pub = s.declare_publisher("bench/pong", express=True,
                                   congestion_control=zenoh.CongestionControl.BLOCK)
@@ -68,8 +68,8 @@ ECHO = textwrap.dedent(
 OBSERVERS = textwrap.dedent(
     """
     import json, sys, threading
-    from telesdm.server.bus import BusConfig, open_session
-    from telesdm.server.link import RobotLink
+    from telesdm.protocol.bus import BusConfig, open_session
+    from telesdm.protocol.robot_link import RobotLink
     n, ep = int(sys.argv[1]), sys.argv[2]
     if len(sys.argv) > 3 and float(sys.argv[3]) > 0:
         sys.setswitchinterval(float(sys.argv[3]) * 1e-3)
@@ -332,7 +332,7 @@ def stamp_jitter(
             seqs.append(st.seq)
 
         def on_health(sample: zenoh.Sample) -> None:
-            from telesdm.server.protocol import Health
+            from telesdm.protocol import Health
 
             figures.update(decode(sample.payload.to_bytes(), Health).figures)
 

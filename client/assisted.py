@@ -15,10 +15,10 @@ from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from telesdm.client.teleop import TeleopLoop
-    from telesdm.memory.intent_client import IntentClient
-    from telesdm.server.link import RobotLink
-    from telesdm.server.protocol import ArmState
-    from telesdm.server.scene import Scene
+    from telesdm.protocol import ArmState
+    from telesdm.protocol.intent_link import IntentClient
+    from telesdm.protocol.robot_link import RobotLink
+    from telesdm.protocol.scene import Scene
 
 __all__ = ["AssistOutcome", "FreshTouch", "accept_and_wait", "drive_until_offer"]
 

@@ -16,7 +16,7 @@ import numpy as np
 
 from telesdm.client.devices.base import quat_to_matrix
 from telesdm.errors import TelesdmError
-from telesdm.server.protocol import ArmState
+from telesdm.protocol import ArmState
 
 if TYPE_CHECKING:
     from telesdm.client.teleop import TeleopLoop

@@ -2,9 +2,9 @@
 
 :class:`DemoRecorder` samples the arm state (and the driving stylus) at ``rate_hz`` while
 recording; :meth:`DemoRecorder.save` turns the samples into a
-:class:`~telesdm.client.dataset.Trajectory` labelled with a task -- one of the scene's, or the
+:class:`~telesdm.protocol.dataset.Trajectory` labelled with a task -- one of the scene's, or the
 name of a new task ("teach a new task") -- and appends it to the demonstrations data set
-(:func:`~telesdm.client.dataset.default_demo_dir`, ``<cache>/demonstrations``; same format as
+(:func:`~telesdm.protocol.dataset.default_demo_dir`, ``<cache>/demonstrations``; same format as
 ``telesdm record``'s). That directory is the hand-over to the intention service: it learns
 every trajectory listed in its ``index.json`` that it has not learnt yet (``operator`` is
 ``"viewer"``, ``meta.source`` is ``"viewer"``).
@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from telesdm.client.dataset import Trajectory, default_demo_dir, save_demonstration
-from telesdm.server.protocol import ArmState
+from telesdm.protocol import ArmState
+from telesdm.protocol.dataset import Trajectory, default_demo_dir, save_demonstration
 
 __all__ = ["DemoRecorder"]
 

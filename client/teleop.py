@@ -4,7 +4,7 @@ Every control tick (default 100 Hz) :class:`TeleopLoop` reads the device, maps t
 into the robot's tool frame (:class:`~telesdm.kinematics.StylusMapping`, with the clutch),
 solves the gradient-descent IK warm-started from the last solution
 (:meth:`~telesdm.kinematics.GradientDescentIK.track`), sends the joint target through a
-:class:`~telesdm.server.link.RobotLink`, and renders the force feedback of the thesis'
+:class:`~telesdm.protocol.robot_link.RobotLink`, and renders the force feedback of the thesis'
 position-position architecture (commanded minus actual tool position) on the stylus.
 
 Safety and bad input, by rule:
@@ -36,7 +36,7 @@ Safety and bad input, by rule:
   :attr:`TeleopLoop.error`, the lease is released and the force zeroed.
 - **Server restart**: a gap in the state stream with states missed (or a state counter going
   backwards) marks the link disconnected; when states resume the loop re-anchors at the new arm pose and the link
-  re-acquires the lease (:class:`~telesdm.server.link.RobotLink` does that in the background).
+  re-acquires the lease (:class:`~telesdm.protocol.robot_link.RobotLink` does that in the background).
 
 Latency (command sent -> first state of this client's commands that reflects it: ``controller``
 is this link's client id and ``cmd_seq`` the command's) is measured on every command:
@@ -57,12 +57,20 @@ import numpy as np
 
 from telesdm.client.devices.base import StylusDevice, StylusSample, quat_to_matrix
 from telesdm.errors import ConfigError, TelesdmError
-from telesdm.server.protocol import ArmState
+from telesdm.kinematics import (
+    GradientDescentIK,
+    MappingConfig,
+    RobotModel,
+    StylusMapping,
+    force_feedback,
+)
+from telesdm.protocol import ArmState
+from telesdm.protocol.intent_link import IntentClient
 
 if TYPE_CHECKING:
     from telesdm.kinematics import RobotModel
-    from telesdm.memory.intent_client import IntentClient
-    from telesdm.server.link import RobotLink
+    from telesdm.protocol.intent_link import IntentClient
+    from telesdm.protocol.robot_link import RobotLink
 
 __all__ = ["ServerNotFoundError", "TeleopConfig", "TeleopLoop", "TeleopStats"]
 
@@ -186,7 +194,6 @@ class TeleopLoop:
         ik: Any = None,
         mapping_factory: Callable[[], Any] | None = None,
     ) -> None:
-        from telesdm.kinematics import GradientDescentIK, MappingConfig, RobotModel, StylusMapping
 
         self.link = link
         self.device = device
@@ -317,7 +324,6 @@ class TeleopLoop:
         the assistance through it when the operator takes control back."""
         if self._intent is None:
             # Imported here: telesdm.memory is heavy and not needed to import the loop.
-            from telesdm.memory.intent_client import IntentClient
 
             self._intent = IntentClient(self.link.session, self.link.robot, self.link.client_id)
         return self._intent
@@ -528,7 +534,6 @@ class TeleopLoop:
                 self.device.send_feedback(self.force)
 
     def _feedback(self) -> None:
-        from telesdm.kinematics import force_feedback
 
         st = self.last_state
         if st is None or self.tool_cmd is None:

@@ -3,7 +3,7 @@
 ``Viewer(session, cfg)`` joins the robot's key space on an open Zenoh session and serves a page
 (default ``http://127.0.0.1:8080``) that shows
 
-- the **actual arm** from the server's :class:`~telesdm.server.protocol.ArmState` and the
+- the **actual arm** from the server's :class:`~telesdm.protocol.ArmState` and the
   **commanded arm** as a translucent ghost (``q_cmd``), the scene's fixtures and objects, the
   **tool trail** (where the tool tip was in the last ``trail_s`` seconds) and the contact
   **force vector**;
@@ -17,7 +17,7 @@
   line (this tab drives, or watches and which tab drives); live **intention bars** per
   task (probability as the bar; belief and confidence in the label) from ``Keys.intent``; an
   **Accept assistance** button, enabled while the estimate's ``offer`` is true, that sends
-  ``accept`` through :class:`~telesdm.memory.intent_client.IntentClient` and, once the service
+  ``accept`` through :class:`~telesdm.protocol.intent_link.IntentClient` and, once the service
   answers ``running``, yields the driving loop's lease (the gizmo's, or a haptic device's loop
   passed as ``loop=``);
   **record / label / teach**: record a demonstration, label it with a known task or a new
@@ -43,14 +43,21 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import viser
+import yourdfpy
+from viser.extras import ViserUrdf
 
 from telesdm.client.devices.browser import BrowserStylus, browser_mapping_config
 from telesdm.client.teach import DemoRecorder
 from telesdm.client.teleop import ServerNotFoundError, TeleopConfig, TeleopLoop
+from telesdm.client.viewer_panel import Panel
 from telesdm.errors import ConfigError
-from telesdm.server.bus import new_client_id, zenoh
-from telesdm.server.protocol import ArmState, AssistReply, IntentEstimate, Keys
-from telesdm.server.scene import Scene
+from telesdm.kinematics import RobotModel, StylusMapping
+from telesdm.protocol import ArmState, AssistReply, IntentEstimate, Keys
+from telesdm.protocol.bus import new_client_id, zenoh
+from telesdm.protocol.intent_link import IntentClient
+from telesdm.protocol.robot_link import RobotLink
+from telesdm.protocol.scene import Scene
 
 __all__ = ["ToolTrail", "Viewer", "ViewerConfig"]
 
@@ -169,7 +176,6 @@ class Viewer:
         teleop: TeleopConfig | None = None,
         loop: TeleopLoop | None = None,
     ) -> None:
-        from telesdm.server.link import RobotLink
 
         self.cfg = cfg or ViewerConfig()
         self.session = session
@@ -189,13 +195,6 @@ class Viewer:
         log.info("viewer at %s", self.url)
 
     def _build(self, teleop: TeleopConfig | None, loop: TeleopLoop | None) -> None:
-        import viser
-        import yourdfpy
-        from viser.extras import ViserUrdf
-
-        from telesdm.client.viewer_panel import Panel
-        from telesdm.kinematics import StylusMapping
-        from telesdm.memory.intent_client import IntentClient
 
         _check_host(self.cfg.host)  # before waiting for the server: a typo fails at once
         if not self.link.wait_for_server(self.cfg.server_timeout_s):
@@ -262,8 +261,6 @@ class Viewer:
     # -- setup -------------------------------------------------------------------------------
     def _write_urdf(self, text: str) -> Path:
         if not text:
-            from telesdm.kinematics import RobotModel
-
             return RobotModel.pa10().urdf_path
         self._tmpdir = tempfile.TemporaryDirectory(prefix="telesdm-viewer-")
         self._teardown.append(("URDF copy", self._tmpdir.cleanup))

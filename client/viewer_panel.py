@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from telesdm.server.protocol import ArmState
+from telesdm.protocol import ArmState
 
 if TYPE_CHECKING:
     from telesdm.client.viewer import Viewer

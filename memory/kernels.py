@@ -24,7 +24,7 @@ from contextlib import contextmanager
 from typing import Literal
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from telesdm.memory.errors import MemoryInputError
 
@@ -44,9 +44,11 @@ __all__ = [
     "euclidean_radius_batch",
     "hamming_distances",
     "knn_indices",
+    "pack_bits",
     "radius_indices",
     "scan_chunks",
     "sq_euclidean_distances",
+    "unpack_bits",
 ]
 
 Backend = Literal["auto", "numba", "numpy"]
@@ -205,6 +207,34 @@ if HAVE_NUMBA:
             best_d[j] = d
             best_i[j] = i
         return best_i[:m]
+
+
+def pack_bits(bits: ArrayLike) -> NDArray[np.uint64]:
+    """Pack 0/1 values into uint64 words, little-endian bit order.
+
+    Args:
+        bits: Array of shape (..., n_bits) of 0/1 values.
+
+    Returns:
+        Array of shape (..., ceil(n_bits / 64)), uint64.
+
+    >>> pack_bits([1, 0, 1]).tolist()
+    [5]
+    """
+    b = np.asarray(bits, dtype=np.uint8)
+    n_bits = b.shape[-1]
+    n_words = -(-n_bits // 64)
+    padded = np.zeros((*b.shape[:-1], n_words * 64), dtype=np.uint8)
+    padded[..., :n_bits] = b
+    as_bytes = np.packbits(padded, axis=-1, bitorder="little")  # (..., n_words * 8)
+    return np.ascontiguousarray(as_bytes).view("<u8").astype(np.uint64, copy=False)
+
+
+def unpack_bits(words: NDArray[np.uint64], n_bits: int) -> NDArray[np.uint8]:
+    """Inverse of :func:`pack_bits`: array of shape (..., n_bits), uint8 0/1."""
+    w = np.ascontiguousarray(words, dtype="<u8")
+    as_bytes = w.view(np.uint8)
+    return np.unpackbits(as_bytes, axis=-1, bitorder="little")[..., :n_bits]
 
 
 def _use_numba(backend: Backend) -> bool:
@@ -434,8 +464,6 @@ def bit_counts(
         out = np.zeros(words.shape[1] * 64, dtype=np.int64)
         _bit_counts(np.ascontiguousarray(words, dtype=np.uint64), idx, out)
         return out[:n_bits]
-    from telesdm.memory.spaces import unpack_bits  # (spaces imports this module)
-
     return unpack_bits(words[idx], n_bits).sum(axis=0, dtype=np.int64)
 
 

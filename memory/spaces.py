@@ -20,37 +20,15 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from telesdm.memory.errors import MemoryInputError
-from telesdm.memory.kernels import Backend, hamming_distances, sq_euclidean_distances
+from telesdm.memory.kernels import (
+    Backend,
+    hamming_distances,
+    pack_bits,
+    sq_euclidean_distances,
+    unpack_bits,
+)
 
 __all__ = ["BinarySpace", "RealSpace", "hamming", "pack_bits", "unpack_bits"]
-
-
-def pack_bits(bits: ArrayLike) -> NDArray[np.uint64]:
-    """Pack 0/1 values into uint64 words, little-endian bit order.
-
-    Args:
-        bits: Array of shape (..., n_bits) of 0/1 values.
-
-    Returns:
-        Array of shape (..., ceil(n_bits / 64)), uint64.
-
-    >>> pack_bits([1, 0, 1]).tolist()
-    [5]
-    """
-    b = np.asarray(bits, dtype=np.uint8)
-    n_bits = b.shape[-1]
-    n_words = -(-n_bits // 64)
-    padded = np.zeros((*b.shape[:-1], n_words * 64), dtype=np.uint8)
-    padded[..., :n_bits] = b
-    as_bytes = np.packbits(padded, axis=-1, bitorder="little")  # (..., n_words * 8)
-    return np.ascontiguousarray(as_bytes).view("<u8").astype(np.uint64, copy=False)
-
-
-def unpack_bits(words: NDArray[np.uint64], n_bits: int) -> NDArray[np.uint8]:
-    """Inverse of :func:`pack_bits`: array of shape (..., n_bits), uint8 0/1."""
-    w = np.ascontiguousarray(words, dtype="<u8")
-    as_bytes = w.view(np.uint8)
-    return np.unpackbits(as_bytes, axis=-1, bitorder="little")[..., :n_bits]
 
 
 def hamming(x: ArrayLike, y: ArrayLike) -> int:

@@ -1,6 +1,6 @@
 """Settings of the robot server (``telesdm server``): :class:`ServerConfig`.
 
-Re-exported by :mod:`telesdm.server.app`, where the CLI finds it.
+Re-exported by :mod:`telesdm.server.robot`, where the CLI finds it.
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Literal
 
 from telesdm.errors import ConfigError
-from telesdm.server.bus import BusConfig
+from telesdm.protocol.bus import BusConfig
 from telesdm.server.sim import DEFAULT_Q_HOME
 
 __all__ = ["ServerConfig"]

@@ -2,7 +2,7 @@
 
 :class:`Counters` counts events by name (commands accepted, rejected by reason, ...).
 :class:`LoopStats` keeps a bounded window of per-tick figures and turns them into the
-``figures`` of a :class:`~telesdm.server.protocol.Health` message.
+``figures`` of a :class:`~telesdm.protocol.Health` message.
 """
 
 from __future__ import annotations

@@ -33,9 +33,9 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from telesdm.protocol import LeaseReply, LeaseRequest, ProtocolError, decode, now_ns
 from telesdm.server.clock import DelayFloor
 from telesdm.server.health import Counters
-from telesdm.server.protocol import LeaseReply, LeaseRequest, ProtocolError, decode, now_ns
 
 __all__ = ["LEASE_ACTIONS", "LEASE_ROLES", "LeaseDecision", "LeaseManager", "answer_lease_request"]
 
@@ -45,7 +45,7 @@ LEASE_ROLES = ("teleop", "assist")
 
 @dataclass(frozen=True)
 class LeaseDecision:
-    """The outcome of one lease request (mirrors :class:`~telesdm.server.protocol.LeaseReply`)."""
+    """The outcome of one lease request (mirrors :class:`~telesdm.protocol.LeaseReply`)."""
 
     granted: bool
     holder: str

@@ -21,7 +21,7 @@ import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from telesdm.server.bus import DEFAULT_ENDPOINT, BusConfig, open_session
+from telesdm.protocol.bus import DEFAULT_ENDPOINT, BusConfig, open_session
 
 __all__ = ["RouterConfig", "main"]
 

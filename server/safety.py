@@ -2,7 +2,7 @@
 
 The checks, in order (the first that fails names the rejection reason):
 
-* the payload decodes as a :class:`~telesdm.server.protocol.JointCommand` (size, msgpack,
+* the payload decodes as a :class:`~telesdm.protocol.JointCommand` (size, msgpack,
   version, type, fields, shape (6,), finite values) -- reasons from :class:`ProtocolError`;
 * ``robot`` is this server's robot id (``wrong_robot``);
 * the sender holds the control lease (``no_lease``);
@@ -31,9 +31,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from telesdm.protocol import JointCommand, ProtocolError, decode
 from telesdm.server.health import Counters
 from telesdm.server.lease import LeaseManager
-from telesdm.server.protocol import JointCommand, ProtocolError, decode
 
 __all__ = ["CommandFilter", "Counters", "Verdict"]
 

@@ -2,7 +2,7 @@
 
 :class:`ArmSim` owns one private pybullet client. It loads the PA10-6C URDF shipped with
 :mod:`telesdm.kinematics`, the floor, the fixtures (the table) and the touchable objects of a
-:class:`~telesdm.server.scene.Scene` as static bodies, and steps the physics at a fixed step.
+:class:`~telesdm.protocol.scene.Scene` as static bodies, and steps the physics at a fixed step.
 
 Control is joint-position control under the velocity limits of the thesis' Table 4.1: the
 joint target the controller asks for (``goal``) is approached by a setpoint (``setpoint``) that
@@ -37,7 +37,7 @@ import pybullet
 from pybullet_utils.bullet_client import BulletClient
 
 from telesdm.errors import ConfigError
-from telesdm.server.scene import Scene
+from telesdm.protocol.scene import Scene
 
 __all__ = ["DEFAULT_Q_HOME", "ArmReading", "ArmSim", "default_urdf_path"]
 

@@ -1,24 +1,17 @@
 """Shared fixtures: free loopback ports and Zenoh bus configurations for tests.
 
 Every test that opens Zenoh sessions uses its own free port on 127.0.0.1 with multicast
-scouting off (see ``telesdm.server.bus``), so tests never see each other's traffic.
+scouting off (see ``telesdm.protocol.bus``), so tests never see each other's traffic.
 """
 
 from __future__ import annotations
 
-import socket
 from pathlib import Path
 
 import pytest
 
-from telesdm.server.bus import BusConfig
-
-
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that nothing listens on right now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+from telesdm.protocol.bus import BusConfig
+from tests.support import free_port
 
 
 @pytest.fixture
@@ -37,8 +30,8 @@ def bus_pair(endpoint: str) -> tuple[BusConfig, BusConfig]:
 def synthetic_classifier():  # type: ignore[no-untyped-def]
     """A memory of five synthetic six-joint tasks (six demonstrations each), shared by the tests
     that run an intention service (the service learns into a copy: it never changes it)."""
-    from telesdm.memory.classifier import MultiSDMClassifier
-    from telesdm.memory.intent_synthetic import make_tasks
+    from telesdm.experiments.synthetic import make_tasks
+    from telesdm.intent.classifier import MultiSDMClassifier
 
     X, y = make_tasks(6, 5, 6, seed=0)
     return MultiSDMClassifier(seed=0).fit(X, list(y))

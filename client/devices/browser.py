@@ -29,6 +29,7 @@ import numpy as np
 
 from telesdm.client.devices.base import BUTTON_ENABLE, DeviceConfig, StylusDevice, StylusSample
 from telesdm.errors import ConfigError
+from telesdm.kinematics import MappingConfig
 
 __all__ = ["BrowserConfig", "BrowserStylus", "browser_mapping_config"]
 
@@ -50,7 +51,6 @@ class BrowserConfig(DeviceConfig):
 
 def browser_mapping_config() -> Any:
     """The :class:`~telesdm.kinematics.MappingConfig` for a gizmo in the world frame."""
-    from telesdm.kinematics import MappingConfig
 
     eye = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
     return MappingConfig(scale=1.0, device_to_robot=eye, clamp_to_workspace=False)

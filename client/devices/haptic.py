@@ -248,9 +248,9 @@ class OpenHapticsBackend:
 
     def open(self) -> None:
         try:
-            import pyOpenHaptics.hd as hd
-            from pyOpenHaptics.hd_callback import hd_callback
-            from pyOpenHaptics.hd_device import HapticDevice as HDDevice
+            import pyOpenHaptics.hd as hd  # optional: the vendor wrapper, not a dependency
+            from pyOpenHaptics.hd_callback import hd_callback  # optional
+            from pyOpenHaptics.hd_device import HapticDevice as HDDevice  # optional
         except ImportError as exc:
             raise DeviceError(
                 "haptic", "pyOpenHaptics is not installed (pip install pyOpenHaptics)"

@@ -1,4 +1,4 @@
-"""Replay a stylus file (:mod:`telesdm.client.stylus_file`) as if an operator moved the stylus.
+"""Replay a stylus file (:mod:`telesdm.protocol.stylus_file`) as if an operator moved the stylus.
 
 Two clocks: ``realtime=True`` plays the file against the wall clock from the first
 :meth:`~ReplayDevice.read` on (a sample is the one whose time stamp was last passed; the time
@@ -19,8 +19,8 @@ from typing import ClassVar
 import numpy as np
 
 from telesdm.client.devices.base import DeviceConfig, StylusDevice, StylusSample
-from telesdm.client.stylus_file import StylusRecording, load_stylus
 from telesdm.errors import ConfigError
+from telesdm.protocol.stylus_file import StylusRecording, load_stylus
 
 __all__ = ["ReplayConfig", "ReplayDevice"]
 

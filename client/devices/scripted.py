@@ -3,7 +3,7 @@ samples in the device frame.
 
 On the first read after the teleop loop has shown it the arm's tool pose (:meth:`observe`), the
 device asks its operator for a tool path from that pose and turns it into stylus poses through
-the inverse of the teleop loop's mapping (:class:`~telesdm.client.inverse_mapping.MappingInverse`).
+the inverse of the teleop loop's mapping (:class:`~telesdm.client.devices.inverse_mapping.MappingInverse`).
 Where the stylus would leave the device's workspace it *clutches*, as PHANToM users do: it holds
 the clutch button, brings the stylus back towards the workspace centre without moving the arm,
 and re-engages (the mapping re-anchors without a jump). Then it plays the samples -- one per
@@ -29,12 +29,13 @@ from telesdm.client.devices.base import (
     matrix_to_quat,
     quat_to_matrix,
 )
-from telesdm.client.inverse_mapping import MappingInverse
-from telesdm.client.operators import ScriptedOperator, ToolPath, minimum_jerk
-from telesdm.client.stylus_file import StylusRecording
+from telesdm.client.devices.inverse_mapping import MappingInverse
+from telesdm.client.devices.operators import ScriptedOperator, ToolPath, minimum_jerk
+from telesdm.kinematics import MappingConfig, StylusMapping
+from telesdm.protocol.stylus_file import StylusRecording
 
 if TYPE_CHECKING:
-    from telesdm.server.scene import Scene
+    from telesdm.protocol.scene import Scene
 
 __all__ = ["ScriptedConfig", "ScriptedDevice", "default_mapping_factory"]
 
@@ -65,7 +66,6 @@ class ScriptedConfig(DeviceConfig):
 
 def default_mapping_factory() -> Any:
     """A fresh :class:`~telesdm.kinematics.StylusMapping` with its default configuration."""
-    from telesdm.kinematics import MappingConfig, StylusMapping
 
     return StylusMapping(MappingConfig())
 

@@ -26,10 +26,8 @@ from typing import Any
 
 import numpy as np
 import pytest
-from client_fixtures import robot
-from conftest import free_port
 
-from telesdm.server.protocol import (
+from telesdm.protocol import (
     AssistReply,
     AssistRequest,
     IntentEstimate,
@@ -38,6 +36,8 @@ from telesdm.server.protocol import (
     encode,
     now_ns,
 )
+from tests.support import free_port
+from tests.support.client import robot
 
 pytestmark = pytest.mark.browser
 

@@ -26,8 +26,8 @@ from telesdm.client.devices import (
 )
 from telesdm.client.devices.haptic import FakeHapticBackend, HapticDevice
 from telesdm.client.devices.replay import ReplayDevice
-from telesdm.client.stylus_file import StylusFileError, StylusRecording, load_stylus, save_stylus
 from telesdm.errors import ConfigError
+from telesdm.protocol.stylus_file import StylusFileError, StylusRecording, load_stylus, save_stylus
 
 
 def _recording(n: int = 50) -> StylusRecording:

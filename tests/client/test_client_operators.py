@@ -9,12 +9,11 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-import telesdm.server
 from telesdm.client.assisted import FreshTouch
+from telesdm.client.devices.operators import STRATEGIES, ScriptedOperator, minimum_jerk
 from telesdm.client.devices.scripted import ScriptedConfig, ScriptedDevice
-from telesdm.client.operators import STRATEGIES, ScriptedOperator, minimum_jerk
 from telesdm.kinematics import MappingConfig, RobotModel, StylusMapping
-from telesdm.server.scene import Scene
+from telesdm.protocol.scene import DEFAULT_SCENE, Scene
 
 SCENE = Scene.load()
 MODEL = RobotModel.pa10()
@@ -126,7 +125,7 @@ def test_stylus_path_reproduces_the_plan_through_the_mapping(
 
 def _moved_scene(tmp_path: Path) -> tuple[Path, Scene]:
     """The thesis scene with the top object 12 cm to the left."""
-    text = (Path(telesdm.server.__file__).parent / "data" / "scene.toml").read_text()
+    text = DEFAULT_SCENE.read_text()
     old = "center = [0.60, 0.0, 0.85]"
     assert text.count(old) == 1
     path = tmp_path / "moved.toml"
@@ -149,11 +148,10 @@ def test_the_scripted_device_plans_in_the_scene_it_is_given(tmp_path: Path) -> N
 
 def test_telesdm_operator_plans_in_the_servers_scene(tmp_path: Path) -> None:
     """``telesdm operator`` against ``telesdm server --scene moved.toml`` touches the task."""
-    from client_fixtures import robot
-    from conftest import free_port
-
-    from telesdm.client.operator import OperatorConfig, main
-    from telesdm.server.bus import BusConfig
+    from telesdm.commands.operator import OperatorConfig, main
+    from telesdm.protocol.bus import BusConfig
+    from tests.support import free_port
+    from tests.support.client import robot
 
     path, _ = _moved_scene(tmp_path)
     endpoint = f"tcp/127.0.0.1:{free_port()}"
@@ -168,13 +166,12 @@ def test_telesdm_operator_checks_the_task_before_it_connects(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """An unknown task in a replay file: a ConfigError, and the device never connected."""
-    from client_fixtures import robot, still_recording
-    from conftest import free_port
-
-    from telesdm.client import operator as operator_cli
-    from telesdm.client.stylus_file import save_stylus
+    from telesdm.commands import operator as operator_cli
     from telesdm.errors import ConfigError
-    from telesdm.server.bus import BusConfig
+    from telesdm.protocol.bus import BusConfig
+    from telesdm.protocol.stylus_file import save_stylus
+    from tests.support import free_port
+    from tests.support.client import robot, still_recording
 
     file = tmp_path / "run.npz"
     save_stylus(file, still_recording(5, task="nosuch"))

@@ -7,8 +7,6 @@ import time
 
 import numpy as np
 import pytest
-from client_fixtures import FakeAssist, ListDevice, robot, sample
-from conftest import free_port
 
 from telesdm.client.devices import (
     BUTTON_ENABLE,
@@ -19,13 +17,15 @@ from telesdm.client.devices import (
 )
 from telesdm.client.devices.browser import BrowserStylus, browser_mapping_config
 from telesdm.client.devices.scripted import ScriptedConfig, ScriptedDevice
-from telesdm.client.recorder import move_to, record_run
 from telesdm.client.teleop import TeleopConfig, TeleopLoop
 from telesdm.errors import ConfigError
 from telesdm.kinematics import StylusMapping
-from telesdm.server.bus import BusConfig, open_session
-from telesdm.server.link import RobotLink
-from telesdm.server.scene import Scene
+from telesdm.protocol.bus import BusConfig, open_session
+from telesdm.protocol.robot_link import RobotLink
+from telesdm.protocol.scene import Scene
+from telesdm.recording import move_to, record_run
+from tests.support import free_port
+from tests.support.client import FakeAssist, ListDevice, robot, sample
 
 
 def _browser_loop(link: RobotLink, dev: StylusDevice, **cfg: object) -> TeleopLoop:

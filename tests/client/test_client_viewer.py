@@ -11,17 +11,17 @@ from typing import Any
 
 import numpy as np
 import pytest
-from client_fixtures import FakeAssist, robot
-from conftest import free_port
 
 from telesdm.client import viewer_panel
-from telesdm.client.dataset import load_dataset
 from telesdm.client.devices import BUTTON_ENABLE, make_device
 from telesdm.client.teleop import TeleopLoop
 from telesdm.client.viewer import ToolTrail, Viewer, ViewerConfig
 from telesdm.errors import ConfigError, TelesdmError
-from telesdm.server.link import RobotLink
-from telesdm.server.protocol import Keys
+from telesdm.protocol import Keys
+from telesdm.protocol.dataset import load_dataset
+from telesdm.protocol.robot_link import RobotLink
+from tests.support import free_port
+from tests.support.client import FakeAssist, robot
 
 
 @dataclass
@@ -192,7 +192,7 @@ def test_close_closes_every_part_when_one_fails(monkeypatch: pytest.MonkeyPatch)
 
 def test_no_server_is_a_telesdm_error_naming_the_robot() -> None:
     from telesdm.client.teleop import ServerNotFoundError
-    from telesdm.server.bus import BusConfig, open_session
+    from telesdm.protocol.bus import BusConfig, open_session
 
     with open_session(BusConfig(listen=(f"tcp/127.0.0.1:{free_port()}",))) as session:
         t0 = time.monotonic()

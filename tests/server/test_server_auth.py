@@ -12,12 +12,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _server_proc import connect, start_server, stop_server
-from _tls import intrude, make_cert
-from conftest import free_port
 
-from telesdm.server.bus import BusConfig
-from telesdm.server.link import RobotLink
+from telesdm.protocol.bus import BusConfig
+from telesdm.protocol.robot_link import RobotLink
+from tests.support import free_port
+from tests.support.processes import connect, start_server, stop_server
+from tests.support.tls import intrude, make_cert
 
 pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="needs the openssl CLI")
 

@@ -10,12 +10,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import telesdm.server.link
-from telesdm.server.app import RobotServer, ServerConfig
-from telesdm.server.bus import BusConfig, open_session
+import telesdm.protocol.robot_link
+from telesdm.protocol import JointCommand, encode
+from telesdm.protocol.bus import BusConfig, open_session
+from telesdm.protocol.robot_link import RobotLink
 from telesdm.server.clock import MAX_DROP_NS, DelayFloor
-from telesdm.server.link import RobotLink
-from telesdm.server.protocol import JointCommand, encode
+from telesdm.server.config import ServerConfig
+from telesdm.server.robot import RobotServer
 
 MS = 1_000_000
 
@@ -91,7 +92,7 @@ def test_a_client_with_a_skewed_clock_commands_and_its_stale_command_is_refused(
     server_bus, client_bus = bus_pair
     offset = int(offset_s * 1e9)
     # The client machine's wall clock is offset_s off (the server's is not).
-    monkeypatch.setattr(telesdm.server.link, "now_ns", lambda: time.time_ns() + offset)
+    monkeypatch.setattr(telesdm.protocol.robot_link, "now_ns", lambda: time.time_ns() + offset)
     with (
         RobotServer(ServerConfig(bus=server_bus, lockstep=True)) as server,
         open_session(client_bus) as session,

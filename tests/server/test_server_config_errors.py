@@ -10,14 +10,14 @@ import sys
 from pathlib import Path
 
 import pytest
-from _server_proc import stop_server, wait_ready
 
 from telesdm.cli import main
 from telesdm.config import load_toml
 from telesdm.errors import ConfigError
-from telesdm.server.bus import BusConfig, open_session
-from telesdm.server.scene import Scene
+from telesdm.protocol.bus import BusConfig, open_session
+from telesdm.protocol.scene import Scene
 from telesdm.server.sim import ArmSim
+from tests.support.processes import stop_server, wait_ready
 
 
 def _error(capsys: pytest.CaptureFixture[str], argv: list[str], code: int = 2) -> str:

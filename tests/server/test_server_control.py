@@ -8,16 +8,16 @@ import sys
 import time
 
 import numpy as np
-from _server_proc import server_process, start_server, stop_server, wait_ready
 
-from telesdm.server.bus import BusConfig, open_session
-from telesdm.server.link import RobotLink
+from telesdm.protocol.bus import BusConfig, open_session
+from telesdm.protocol.robot_link import RobotLink
+from tests.support.processes import server_process, start_server, stop_server, wait_ready
 
 # A client in its own process: takes the lease, says so, then idles until killed.
 HOLDER = """
 import sys, time
-from telesdm.server.bus import BusConfig, open_session
-from telesdm.server.link import RobotLink
+from telesdm.protocol.bus import BusConfig, open_session
+from telesdm.protocol.robot_link import RobotLink
 with open_session(BusConfig(connect=(sys.argv[1],))) as s, RobotLink(s, client_id="doomed") as link:
     link.wait_for_server(10)
     rep = link.acquire(duration_ms=10000)

@@ -15,14 +15,10 @@ from typing import Any
 import msgpack
 import numpy as np
 import pytest
-from _server_proc import server_process
-from conftest import free_port
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from telesdm.server.bus import BusConfig, open_session, zenoh
-from telesdm.server.link import RobotLink
-from telesdm.server.protocol import (
+from telesdm.protocol import (
     JointCommand,
     Keys,
     LeaseReply,
@@ -31,6 +27,10 @@ from telesdm.server.protocol import (
     encode,
     now_ns,
 )
+from telesdm.protocol.bus import BusConfig, open_session, zenoh
+from telesdm.protocol.robot_link import RobotLink
+from tests.support import free_port
+from tests.support.processes import server_process
 
 FUZZ_SETTINGS = settings(
     max_examples=40,

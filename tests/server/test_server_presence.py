@@ -5,9 +5,10 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
-from telesdm.server.app import RobotServer, ServerConfig
-from telesdm.server.bus import BusConfig, open_session
-from telesdm.server.link import RobotLink
+from telesdm.protocol.bus import BusConfig, open_session
+from telesdm.protocol.robot_link import RobotLink
+from telesdm.server.config import ServerConfig
+from telesdm.server.robot import RobotServer
 
 
 def _wait(cond: Callable[[], bool], timeout_s: float = 2.0) -> float:

@@ -8,10 +8,11 @@ import time
 import numpy as np
 import pytest
 
-from telesdm.server.app import RobotServer, ServerConfig
-from telesdm.server.bus import BusConfig, open_session
-from telesdm.server.link import RobotLink
-from telesdm.server.protocol import ArmState
+from telesdm.protocol import ArmState
+from telesdm.protocol.bus import BusConfig, open_session
+from telesdm.protocol.robot_link import RobotLink
+from telesdm.server.config import ServerConfig
+from telesdm.server.robot import RobotServer
 
 
 @pytest.mark.parametrize("how", ["token_vanished", "released"])

@@ -7,9 +7,9 @@ import msgpack
 import numpy as np
 import pytest
 
+from telesdm.protocol import JointCommand, encode
 from telesdm.server.health import Counters
 from telesdm.server.lease import LeaseManager
-from telesdm.server.protocol import JointCommand, encode
 from telesdm.server.safety import CommandFilter
 
 Q_MIN = -np.ones(6)

@@ -6,14 +6,15 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import free_port
 
 from telesdm.errors import ConfigError
-from telesdm.server.app import RobotServer, ServerConfig
-from telesdm.server.bus import BusConfig, open_session
-from telesdm.server.link import RobotLink
-from telesdm.server.scene import Scene
+from telesdm.protocol.bus import BusConfig, open_session
+from telesdm.protocol.robot_link import RobotLink
+from telesdm.protocol.scene import Scene
+from telesdm.server.config import ServerConfig
+from telesdm.server.robot import RobotServer
 from telesdm.server.sim import DEFAULT_Q_HOME
+from tests.support import free_port
 
 
 @pytest.mark.parametrize("lockstep", [True, False])

@@ -10,9 +10,9 @@ import time
 from pathlib import Path
 
 import pytest
-from _server_proc import server_process, start_cli, stop_server, wait_ready
 
-from telesdm.server.bus import BusConfig
+from telesdm.protocol.bus import BusConfig
+from tests.support.processes import server_process, start_cli, stop_server, wait_ready
 
 
 def _zenoh_file(tmp_path: Path, name: str, mode: str, key: str, endpoint: str) -> Path:
@@ -39,7 +39,7 @@ class _Opened(Exception):
     pass
 
 
-@pytest.mark.parametrize("module", ["telesdm.client.operator", "telesdm.client.app"])
+@pytest.mark.parametrize("module", ["telesdm.commands.operator", "telesdm.commands.client"])
 def test_clients_with_only_a_zenoh_file_keep_its_endpoints(
     module: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

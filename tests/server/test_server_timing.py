@@ -6,10 +6,11 @@ import time
 
 import numpy as np
 
-from telesdm.server.app import RobotServer, ServerConfig
-from telesdm.server.bus import BusConfig, open_session
-from telesdm.server.link import RobotLink
-from telesdm.server.scene import Scene
+from telesdm.protocol.bus import BusConfig, open_session
+from telesdm.protocol.robot_link import RobotLink
+from telesdm.protocol.scene import Scene
+from telesdm.server.config import ServerConfig
+from telesdm.server.robot import RobotServer
 from telesdm.server.sim import ArmSim
 
 

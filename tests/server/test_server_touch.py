@@ -12,14 +12,14 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
-from _server_proc import server_process
-from conftest import free_port
 
 from telesdm.kinematics import DampedLeastSquaresIK, RobotModel
-from telesdm.server.bus import BusConfig, open_session
-from telesdm.server.link import RobotLink
-from telesdm.server.protocol import ArmState
-from telesdm.server.scene import Scene
+from telesdm.protocol import ArmState
+from telesdm.protocol.bus import BusConfig, open_session
+from telesdm.protocol.robot_link import RobotLink
+from telesdm.protocol.scene import Scene
+from tests.support import free_port
+from tests.support.processes import server_process
 
 SCENE = Scene.load()
 # A reachable side other than the required one, per object.

@@ -1,0 +1,1 @@
+"""One module per ``telesdm`` subcommand: its settings dataclass and its ``main(cfg) -> int``."""

@@ -1,0 +1,195 @@
+"""``telesdm demo``: the robot server, the intention service and the viewer in one command.
+
+Usage::
+
+    telesdm demo                                   # open the printed URL in a browser
+    telesdm demo --headless --task bottom_object   # a scripted operator; exit 0 on completion
+    telesdm demo --list-tasks
+
+Everything runs in one process on one embedded Zenoh session listening on loopback
+(``tcp/127.0.0.1:7447`` unless ``--listen`` says otherwise), so other processes -- a second
+viewer (``telesdm client --connect ...``), a logger -- can join. On the first run the intention
+memory is trained on the scripted operators' demonstrations, which are recorded first through the
+full pipeline (a few minutes, before the embedded robot server starts); both are cached under
+``~/.cache/telesdm`` (``$TELESDM_CACHE``).
+
+Headless, a scripted operator of the chosen skill performs the task through the same teleop loop
+a person uses; the demo prints the live estimates as they change; when the service offers to
+complete, the operator gives the lease up and accepts, and the service drives the arm to the end of
+the remembered motion. The exit code is 0 when the offered task was the operator's and the
+completion touched the task's object from its required side.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+from telesdm.client.assisted import accept_and_wait, drive_until_offer
+from telesdm.client.devices import make_device
+from telesdm.client.devices.scripted import ScriptedDevice
+from telesdm.client.teleop import TeleopConfig, TeleopLoop
+from telesdm.client.viewer import Viewer, ViewerConfig
+from telesdm.errors import ConfigError
+from telesdm.intent.config import IntentConfig
+from telesdm.intent.service import IntentService
+from telesdm.protocol import IntentEstimate
+from telesdm.protocol.bus import DEFAULT_ENDPOINT, BusConfig, new_client_id, open_session, zenoh
+from telesdm.protocol.intent_link import IntentClient
+from telesdm.protocol.robot_link import RobotLink
+from telesdm.protocol.scene import Scene
+from telesdm.recording import record_dataset
+from telesdm.server.config import ServerConfig
+from telesdm.server.robot import RobotServer
+
+__all__ = ["DemoConfig", "main"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, kw_only=True)
+class DemoConfig:
+    """Settings of ``telesdm demo``."""
+
+    bus: BusConfig = field(default_factory=BusConfig)
+    headless: bool = field(default=False, metadata={"help": "a scripted operator, no browser"})
+    task: str = field(default="", metadata={"help": "headless: the operator's task"})
+    skill: Literal["skilled", "unskilled"] = field(
+        default="skilled", metadata={"help": "headless: the operator's skill"}
+    )
+    seed: int = field(default=7, metadata={"help": "headless: the operator's seed"})
+    list_tasks: bool = field(default=False, metadata={"help": "print the task names and exit"})
+    host: str = field(default="127.0.0.1", metadata={"help": "viewer HTTP host"})
+    port: int = field(default=8080, metadata={"help": "viewer HTTP port"})
+    memory: Path | None = field(
+        default=None,
+        metadata={"help": "intention memory file (default: <cache>/intent/memory.tsdm)"},
+    )
+    scene: Path | None = field(default=None, metadata={"help": "scene TOML (default: thesis)"})
+    timeout_s: float = field(default=90.0, metadata={"help": "headless: give up after this long"})
+    duration_s: float = field(default=0.0, metadata={"help": "viewer: stop after (0: never)"})
+
+    def __post_init__(self) -> None:
+        if self.headless and not self.task:
+            raise ConfigError("task", "", "--headless needs --task (see --list-tasks)")
+        if not self.timeout_s > 0:
+            raise ConfigError("timeout_s", self.timeout_s, "must be > 0")
+        if self.task:
+            Scene.load(self.scene).task(self.task)  # names the known tasks
+
+
+def main(cfg: DemoConfig) -> int:
+    """Run the demo; see the module docstring."""
+    scene = Scene.load(cfg.scene)
+    if cfg.list_tasks:
+        print("\n".join(scene.task_names))
+        return 0
+
+    bus = cfg.bus.or_default(listen=(DEFAULT_ENDPOINT,))
+    with open_session(bus) as session:
+        server = RobotServer(ServerConfig(bus=bus, scene=cfg.scene), session)
+        server.check_bus()  # refuse a bus that has a server for this robot, before recording
+        service = IntentService(
+            IntentConfig(bus=bus, memory=cfg.memory), session, record=record_dataset
+        )
+        if not service.store.path.exists():
+            print(
+                f"first run: recording demonstrations (a few minutes), training"
+                f" {service.store.path}",
+                flush=True,
+            )
+        # Before the real-time server starts: the first run's recording (its own lockstep
+        # server) and training then have the cores to themselves.
+        service.clf = service.load_memory()
+        server.start()
+        try:
+            with service:
+                if cfg.headless:
+                    return _headless(cfg, session, bus, scene)
+                return _interactive(cfg, session, bus)
+        finally:
+            server.stop()
+
+
+def _interactive(cfg: DemoConfig, session: zenoh.Session, bus: BusConfig) -> int:
+
+    with Viewer(session, ViewerConfig(robot=bus.robot, host=cfg.host, port=cfg.port)) as viewer:
+        print(f"viewer: {viewer.url}", flush=True)
+        print("drag the gizmo at the tool tip; accept the offer when it lights up (Ctrl-C quits)")
+        threading.Event().wait(cfg.duration_s if cfg.duration_s > 0 else None)
+    return 0
+
+
+class _EstimatePrinter:
+    """Print an estimate when the label, the decision or the offer changes.
+
+    The label is ``-`` while nothing is known yet: all tasks (about) equally likely.
+    """
+
+    def __init__(self, t0: float) -> None:
+        self.t0 = t0
+        self.last: tuple[str, bool, bool, bool] | None = None
+
+    def __call__(self, est: IntentEstimate) -> None:
+        n = len(est.classes)
+        known = n > 0 and est.confidence > 1.0 / n + 0.01
+        label = est.label if known else ""
+        key = (label, est.decided, est.offer, est.unknown)
+        if key == self.last:
+            return
+        self.last = key
+        flags = " ".join(
+            name
+            for name, on in (
+                ("decided", est.decided),
+                ("offer", est.offer),
+                ("unknown", est.unknown),
+            )
+            if on
+        )
+        bars = "  ".join(f"{c}={p:.2f}" for c, p in zip(est.classes, est.proba, strict=True))
+        print(
+            f"[{time.monotonic() - self.t0:6.2f} s] {label or '-':<18} "
+            f"conf {est.confidence:.2f} progress {est.progress:.0%} {flags:<15} | {bars}",
+            flush=True,
+        )
+
+
+def _headless(cfg: DemoConfig, session: zenoh.Session, bus: BusConfig, scene: Scene) -> int:
+
+    t0 = time.monotonic()
+    deadline = t0 + cfg.timeout_s
+    with (
+        RobotLink(session, robot=bus.robot, client_id=new_client_id("operator")) as link,
+        IntentClient(session, robot=bus.robot) as intent,
+    ):
+        if not link.wait_for_server(10.0):
+            print("no robot server")
+            return 1
+        intent.on_estimate(_EstimatePrinter(t0))
+        device = make_device(
+            "scripted",
+            task=cfg.task,
+            skill=cfg.skill,
+            operator="demo",
+            seed=cfg.seed,
+            realtime=True,
+            scene=scene,  # plan in the server's scene (--scene), not the default one
+        )
+        loop = TeleopLoop(link, device, config=TeleopConfig())
+        if isinstance(device, ScriptedDevice):
+            device.mapping_factory = loop.mapping_factory
+        loop.begin(timeout_s=10.0)
+        offered, why = drive_until_offer(loop, intent, scene, cfg.task, deadline)
+        if not offered:
+            print(f"{why} ({time.monotonic() - t0:.1f} s)")
+            return 1
+        print(f"offer: complete {offered!r}; accepting", flush=True)
+        outcome = accept_and_wait(intent, link, offered, cfg.task, deadline)
+        print(outcome.message)
+        print("RESULT:", "recognised and completed" if outcome.ok else "FAILED", flush=True)
+        return 0 if outcome.ok else 1

@@ -1,0 +1,88 @@
+"""``telesdm record``: record the thesis' demonstration data set (Table 7.1) in lockstep.
+
+Usage::
+
+    telesdm record                          # 200 runs into ~/.cache/telesdm/dataset
+    telesdm record --out data/recordings --rate-hz 6
+    telesdm record --runs-skilled 2 --runs-unskilled 1 --tasks top_object bottom_object
+
+One skilled subject (A, 20 runs per task) and four unskilled subjects (B-E, 5 runs per task)
+perform the five touch tasks with scripted operators through the full pipeline: stylus ->
+mapping -> gradient-descent IK -> an embedded lockstep robot server -> recorded state, sampled
+at ``--rate-hz`` (the thesis recorded at 6-10 Hz). ``TELESDM_CACHE`` moves the default cache.
+The format is described in ``docs/client.md`` (and :mod:`telesdm.protocol.dataset`).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from telesdm.errors import ConfigError
+from telesdm.protocol.dataset import default_dataset_dir
+from telesdm.protocol.scene import Scene
+from telesdm.recording import generate_dataset
+
+__all__ = ["RecordConfig", "main"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, kw_only=True)
+class RecordConfig:
+    """Settings of ``telesdm record``."""
+
+    out: Path | None = field(
+        default=None, metadata={"help": "data set directory (default: $TELESDM_CACHE/dataset)"}
+    )
+    rate_hz: float = field(default=10.0, metadata={"help": "sampling rate of the recording"})
+    control_hz: float = field(default=100.0, metadata={"help": "teleop control rate"})
+    runs_skilled: int = field(default=20, metadata={"help": "runs per task of subject A"})
+    runs_unskilled: int = field(default=5, metadata={"help": "runs per task of subjects B-E"})
+    tasks: tuple[str, ...] = field(default=(), metadata={"help": "tasks (default: all five)"})
+    seed: int = field(default=0, metadata={"help": "base seed"})
+    progress: bool = field(default=True, metadata={"help": "show a progress bar"})
+
+    def __post_init__(self) -> None:
+        if not 0 < self.rate_hz <= self.control_hz:
+            raise ConfigError(
+                "rate_hz", self.rate_hz, f"must be in (0, control_hz={self.control_hz}]"
+            )
+        if self.runs_skilled < 0 or self.runs_unskilled < 0:
+            raise ConfigError("runs", (self.runs_skilled, self.runs_unskilled), "must be >= 0")
+        if self.runs_skilled + self.runs_unskilled == 0:
+            raise ConfigError(
+                "runs", (self.runs_skilled, self.runs_unskilled), "nothing to record: all zero"
+            )
+        known = Scene.load().task_names
+        unknown = [t for t in self.tasks if t not in known]
+        if unknown:
+            raise ConfigError("tasks", unknown[0], f"unknown task; choose from {known}")
+
+
+def main(cfg: RecordConfig) -> int:
+    """Record the data set; exit 0 if every run succeeded, 1 otherwise (it is saved anyway)."""
+
+    unskilled = tuple((name, "unskilled", cfg.runs_unskilled) for name in "BCDE")
+    table = (("A", "skilled", cfg.runs_skilled), *unskilled)
+    out = cfg.out or default_dataset_dir()
+    trajs = generate_dataset(
+        out,
+        rate_hz=cfg.rate_hz,
+        control_hz=cfg.control_hz,
+        table=table,
+        tasks=cfg.tasks or None,
+        seed=cfg.seed,
+        progress=cfg.progress,
+    )
+    runs: Counter[tuple[str, str]] = Counter()
+    ok: Counter[tuple[str, str]] = Counter()
+    for t in trajs:
+        runs[(t.task, t.skill)] += 1
+        ok[(t.task, t.skill)] += int(t.success)
+    for key in sorted(runs):
+        print(f"{key[0]:<18} {key[1]:<10} {ok[key]:>3}/{runs[key]:<3} successful")
+    print(f"{len(trajs)} trajectories written to {out}")
+    return 0 if all(t.success for t in trajs) else 1

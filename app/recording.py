@@ -1,0 +1,237 @@
+"""Recording runs of scripted operators through the full pipeline, in lockstep.
+
+:func:`record_run` drives one run -- :class:`~telesdm.client.devices.scripted.ScriptedDevice`
+-> :class:`~telesdm.client.teleop.TeleopLoop` (mapping, gradient-descent IK) ->
+:class:`~telesdm.protocol.robot_link.RobotLink` -> a lockstep :class:`~telesdm.server.robot.RobotServer`
+-- and samples the states it gets back at ``rate_hz``. :func:`generate_dataset` records the
+thesis' Table 7.1 (200 runs) with an embedded lockstep server on an in-process Zenoh session.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from telesdm.client.devices.scripted import ScriptedConfig, ScriptedDevice
+from telesdm.client.homing import move_to
+from telesdm.client.teleop import TeleopConfig, TeleopLoop
+from telesdm.errors import TelesdmError
+from telesdm.protocol import ArmState
+from telesdm.protocol.bus import BusConfig, open_session
+from telesdm.protocol.dataset import (
+    TABLE_7_1,
+    Trajectory,
+    default_dataset_dir,
+    save_dataset,
+)
+from telesdm.protocol.robot_link import RobotLink
+from telesdm.protocol.scene import Scene
+from telesdm.server.config import ServerConfig
+from telesdm.server.robot import RobotServer
+
+__all__ = ["generate_dataset", "move_to", "record_dataset", "record_run", "run_plan"]
+
+log = logging.getLogger(__name__)
+
+
+def record_run(
+    loop: TeleopLoop,
+    scene: Scene,
+    task: str,
+    skill: str,
+    operator: str,
+    seed: int,
+    rate_hz: float = 10.0,
+    settle_s: float = 0.3,
+    max_s: float = 40.0,
+) -> Trajectory:
+    """Record one run of a scripted operator on a lockstep server.
+
+    The run ends ``settle_s`` after the task's object is touched from its required side, when
+    the operator's plan is over, or after ``max_s`` of simulated time.
+
+    Returns:
+        The run sampled at ``rate_hz`` (``success`` tells whether the task was done).
+    """
+    dt = 1.0 / loop.cfg.rate_hz
+    device = ScriptedDevice(
+        ScriptedConfig(task=task, skill=skill, seed=seed, operator=operator, dt_s=dt),  # type: ignore[arg-type]
+        mapping_factory=loop.mapping_factory,
+        scene=scene,
+    )
+    loop.use_device(device)
+    every = max(1, round(loop.cfg.rate_hz / rate_hz))
+    rows: list[tuple[float, ArmState, Any]] = []
+    success_at: float | None = None
+    k = 0
+    while k * dt < max_s:
+        st = loop.tick(lockstep=True)
+        if st is None:
+            if device.finished:
+                break
+            if loop.last_state is None:
+                raise TelesdmError("lockstep server gave no state")
+            st = loop.last_state
+        t = k * dt
+        if success_at is None and scene.task_done(task, st.touched, st.side):
+            success_at = t
+        if k % every == 0:
+            rows.append((t, st, loop.last_sample))
+        k += 1
+        if success_at is not None and t - success_at >= settle_s:
+            break
+    if not rows:
+        raise TelesdmError(f"run {task}/{operator}/{seed} produced no state")
+    return _trajectory(rows, task, skill, operator, seed, rate_hz, success_at is not None, device)
+
+
+def _trajectory(
+    rows: list[tuple[float, ArmState, Any]],
+    task: str,
+    skill: str,
+    operator: str,
+    seed: int,
+    rate_hz: float,
+    success: bool,
+    device: ScriptedDevice,
+) -> Trajectory:
+    def col(fn: Callable[[ArmState, Any], Any]) -> np.ndarray:
+        return np.asarray([fn(st, s) for _, st, s in rows])
+
+    zeros3, unit = np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])
+    return Trajectory(
+        t=np.asarray([r[0] for r in rows]),
+        q=col(lambda st, s: st.q),
+        dq=col(lambda st, s: st.dq),
+        q_cmd=col(lambda st, s: st.q_cmd),
+        tool_pos=col(lambda st, s: st.tool_pos),
+        tool_quat=col(lambda st, s: st.tool_quat),
+        stylus_pos=col(lambda st, s: s.pos if s is not None else zeros3),
+        stylus_quat=col(lambda st, s: s.quat if s is not None else unit),
+        force=col(lambda st, s: st.force),
+        touched=col(lambda st, s: st.touched).astype(str),
+        side=col(lambda st, s: st.side).astype(str),
+        task=task,
+        operator=operator,
+        skill=skill,
+        success=success,
+        rate_hz=rate_hz,
+        run=seed,
+        strategy=device.path.strategy if device.path is not None else "",
+        meta={"clutches": device.n_clutches},
+    )
+
+
+def run_plan(
+    tasks: Sequence[str], table: Sequence[tuple[str, str, int]] = TABLE_7_1
+) -> list[tuple[str, str, str, int]]:
+    """The runs of a data set as ``(task, operator, skill, run)``, Table 7.1 order."""
+    return [
+        (task, name, skill, run)
+        for name, skill, n_runs in table
+        for task in tasks
+        for run in range(n_runs)
+    ]
+
+
+def generate_dataset(
+    out_dir: str | Path | None = None,
+    *,
+    rate_hz: float = 10.0,
+    control_hz: float = 100.0,
+    table: Sequence[tuple[str, str, int]] = TABLE_7_1,
+    tasks: Sequence[str] | None = None,
+    seed: int = 0,
+    session: Any = None,
+    progress: bool = True,
+) -> list[Trajectory]:
+    """Record the thesis' data set (Table 7.1: 200 runs) and save it to ``out_dir``.
+
+    Args:
+        out_dir: Data set directory (default :func:`default_dataset_dir`); ``None`` and
+            ``progress=False`` with an explicit directory are what tests use.
+        rate_hz: Sampling rate of the recording (thesis: 6-10 Hz).
+        control_hz: Control rate of the teleop loop and the lockstep server.
+        table: Subjects as ``(name, skill, runs per task)``.
+        tasks: Task names (default: all of the scene's).
+        seed: Base seed; run ``i`` of a subject uses ``seed * 1000 + i``.
+        session: A Zenoh session to use (default: an in-process one without endpoints).
+        progress: Show a tqdm progress bar (else log every 10th run).
+
+    Returns:
+        The trajectories, also written to ``out_dir``.
+    """
+
+    scene = Scene.load()
+    tasks = list(tasks) if tasks else scene.task_names
+    plan = run_plan(tasks, table)
+    out = Path(out_dir) if out_dir is not None else default_dataset_dir()
+    own = session is None
+    sess = open_session(BusConfig()) if own else session
+    trajs: list[Trajectory] = []
+    t0 = time.perf_counter()
+    try:
+        # In-process and in lockstep: the simulation waits for each command, so neither the
+        # watchdog nor a command's wall-clock age means anything here -- and a loaded machine
+        # must not change the recorded runs.
+        scfg = ServerConfig(
+            lockstep=True, rate_hz=control_hz, watchdog_ms=1e6, max_command_age_ms=0.0
+        )
+        with RobotServer(scfg, session=sess) as server:
+            server.start()
+            with RobotLink(sess, client_id="recorder") as link:
+                device = ScriptedDevice(ScriptedConfig())
+                # The longest lease the server grants: a lockstep run has no deadline, and a
+                # loaded machine may delay renewals by seconds (a killed recorder still loses
+                # it at once with its liveliness token).
+                tcfg = TeleopConfig(rate_hz=control_hz, lease_ms=scfg.lease_max_ms)
+                loop = TeleopLoop(link, device, config=tcfg)
+                loop.begin(timeout_s=10.0)
+                q_home = np.asarray(link.info().q_home, float)
+                bar = _progress(len(plan), progress)
+                for task, name, skill, run in plan:
+                    move_to(loop, q_home)
+                    traj = record_run(loop, scene, task, skill, name, seed * 1000 + run, rate_hz)
+                    trajs.append(traj)
+                    if bar is not None:
+                        ok = sum(t.success for t in trajs)
+                        bar.set_postfix_str(f"{task} {name} ok {ok}/{len(trajs)}")
+                        bar.update(1)
+                    elif len(trajs) % 10 == 0:  # no bar (no tty): a line every 10 runs
+                        log.info("recording run %d/%d", len(trajs), len(plan))
+                if bar is not None:
+                    bar.close()
+                loop.stop()
+    finally:
+        if own:
+            sess.close()
+    save_dataset(out, trajs)
+    log.info(
+        "recorded %d trajectories (%d successful) in %.1f s into %s",
+        len(trajs),
+        sum(t.success for t in trajs),
+        time.perf_counter() - t0,
+        out,
+    )
+    return trajs
+
+
+def _progress(total: int, enabled: bool) -> Any:
+    if not enabled:
+        return None
+
+    return tqdm(total=total, desc="recording", unit="run")
+
+
+def record_dataset(out: Path) -> None:
+    """Record Table 7.1's data set into ``out`` (its own session and lockstep server), with a
+    progress bar on a terminal: what the intention service does when it has nothing to learn
+    from (:func:`telesdm.intent.learning.load_or_train`'s ``record``)."""
+    generate_dataset(out, progress=sys.stderr.isatty())

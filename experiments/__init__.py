@@ -1,0 +1,5 @@
+"""telesdm.experiments: ``telesdm eval …``, the thesis' tables and the baselines they are judged by.
+
+``eval memory`` reproduces the SDM experiments of Ch. 5 (:mod:`.eval_memory`), ``eval intention``
+the intention experiments of Ch. 7 beside 1-NN DTW and Euclidean baselines (:mod:`.eval_intention`).
+"""

@@ -1,0 +1,154 @@
+"""Baselines of the intention evaluation: 1-NN DTW and 1-NN Euclidean on prefixes.
+
+Both see the same prefix the multi-SDM sees and nothing about the test trajectory's length:
+
+- :class:`NearestDTW`: multivariate DTW (``dtaidistance``, squared Euclidean inner distance)
+  between the test prefix and every training trajectory with an *open end* on the training side
+  (``psi`` relaxation), so a prefix matches the beginning of a training trajectory;
+- :class:`NearestEuclid`: the prefix resampled to ``n_points`` samples against every training
+  trajectory's prefixes at 5 %, 10 %, ..., 100 % resampled the same way.
+
+Features are standardised with the training mean and standard deviation. Their commit rule, for
+the harmonic mean, is the early-classification literature's confidence threshold: commit when
+``1 - d_best / d_other`` (nearest distance of the winning class over that of the nearest other
+class) reaches ``tau``, with ``tau`` chosen by leave-one-out on the training data to maximise HM.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from telesdm.errors import ConfigError
+
+__all__ = ["NearestDTW", "NearestEuclid", "harmonic_mean"]
+
+FRACTIONS = np.linspace(0.05, 1.0, 20)
+
+
+def harmonic_mean(accuracy: float, earliness: float) -> float:
+    """HM of accuracy and ``1 - earliness`` (0 when both are 0)."""
+    a, b = accuracy, 1.0 - earliness
+    return 0.0 if a + b <= 0 else 2 * a * b / (a + b)
+
+
+def _resample(x: np.ndarray, n: int) -> np.ndarray:
+    t = np.linspace(0.0, len(x) - 1.0, n)
+    i = np.arange(len(x))
+    return np.stack([np.interp(t, i, x[:, k]) for k in range(x.shape[1])], axis=1)
+
+
+def _prefix(x: np.ndarray, frac: float) -> np.ndarray:
+    return x[: max(2, round(frac * len(x)))]
+
+
+class _Nearest:
+    def __init__(self, stride: int | None = None) -> None:
+        self.stride = stride
+
+    def fit(self, X: Sequence[np.ndarray], y: Sequence[str]) -> _Nearest:
+        data = np.concatenate(X)
+        self.mean_ = data.mean(axis=0)
+        self.std_ = np.where(data.std(axis=0) > 1e-12, data.std(axis=0), 1.0)
+        med = float(np.median([len(x) for x in X]))
+        self.stride_ = self.stride or max(1, round(med / 40))
+        self.X_ = [self._prep(x) for x in X]
+        self.y_ = np.asarray(y)
+        self.classes_ = np.array(sorted(set(self.y_)))
+        self.tau_ = self._choose_tau(X)
+        return self
+
+    def _prep(self, x: np.ndarray) -> np.ndarray:
+        z = (np.asarray(x, dtype=float) - self.mean_) / self.std_
+        return np.ascontiguousarray(z[:: self.stride_] if len(z) > 2 * self.stride_ else z)
+
+    def _distances(self, prefix: np.ndarray, skip: int | None = None) -> np.ndarray:
+        raise NotImplementedError
+
+    def _decide(self, d: np.ndarray) -> tuple[str, float]:
+        best = int(np.argmin(d))
+        label = self.y_[best]
+        other = d[self.y_ != label]
+        conf = 1.0 - d[best] / other.min() if len(other) and other.min() > 0 else 1.0
+        return str(label), float(conf)
+
+    def curve(self, x: np.ndarray, skip: int | None = None) -> list[tuple[str, float]]:
+        """``(label, confidence)`` at every fraction of :data:`FRACTIONS`."""
+        return [self._decide(self._distances(_prefix(x, f), skip)) for f in FRACTIONS]
+
+    def predict_prefix(self, x: np.ndarray, frac: float) -> str:
+        """The 1-NN label of the prefix of ``x`` covering ``frac`` of it."""
+        return self._decide(self._distances(_prefix(x, frac)))[0]
+
+    def _choose_tau(self, X: Sequence[np.ndarray]) -> float:
+        curves = [self.curve(x, skip=i) for i, x in enumerate(X)]
+        best_tau, best_hm = 0.5, -1.0
+        for tau in np.linspace(0.0, 0.95, 20):
+            acc, earl = commit_stats(curves, list(self.y_), float(tau))
+            hm = harmonic_mean(acc, earl)
+            if hm > best_hm:
+                best_tau, best_hm = float(tau), hm
+        return best_tau
+
+
+def commit_stats(
+    curves: list[list[tuple[str, float]]], y: Sequence[str], tau: float
+) -> tuple[float, float]:
+    """Accuracy and earliness of the confidence-threshold rule over :data:`FRACTIONS`."""
+    right, earl = 0, []
+    for curve, label in zip(curves, y, strict=True):
+        j = next((i for i, (_, c) in enumerate(curve) if c >= tau), len(curve) - 1)
+        right += curve[j][0] == label
+        earl.append(FRACTIONS[j])
+    return right / len(y), float(np.mean(earl))
+
+
+class NearestDTW(_Nearest):
+    """1-NN multivariate DTW on the prefix, open end on the training side."""
+
+    def _distances(self, prefix: np.ndarray, skip: int | None = None) -> np.ndarray:
+        try:
+            from dtaidistance import dtw_ndim  # optional: telesdm[eval] or [bench]
+        except ImportError as exc:
+            raise ConfigError(
+                "baseline", "dtw", "1-NN DTW needs dtaidistance: pip install 'telesdm[eval]'"
+            ) from exc
+
+        q = self._prep(prefix) if prefix.shape[1] == self.mean_.shape[0] else prefix
+        out = np.empty(len(self.X_))
+        for i, s in enumerate(self.X_):
+            if i == skip:
+                out[i] = np.inf
+                continue
+            out[i] = dtw_ndim.distance_fast(q, s, psi=(0, 0, 0, len(s)))
+        return out
+
+
+class NearestEuclid(_Nearest):
+    """1-NN Euclidean distance on prefixes resampled to ``n_points``."""
+
+    def __init__(self, n_points: int = 20) -> None:
+        super().__init__(stride=1)
+        self.n_points = n_points
+
+    def fit(self, X: Sequence[np.ndarray], y: Sequence[str]) -> NearestEuclid:
+        super().fit(X, y)
+        return self
+
+    def _bank(self) -> np.ndarray:
+        if not hasattr(self, "bank_"):
+            self.bank_ = np.stack(
+                [
+                    np.stack([_resample(_prefix(s, f), self.n_points) for f in FRACTIONS])
+                    for s in self.X_
+                ]
+            )  # (n_train, n_fractions, n_points, n_features)
+        return self.bank_
+
+    def _distances(self, prefix: np.ndarray, skip: int | None = None) -> np.ndarray:
+        q = _resample(self._prep(prefix), self.n_points)
+        d = np.sqrt(np.sum((self._bank() - q) ** 2, axis=(2, 3))).min(axis=1)  # (n_train,)
+        if skip is not None:
+            d[skip] = np.inf
+        return d

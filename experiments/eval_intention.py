@@ -1,0 +1,345 @@
+"""``telesdm eval intention``: Experiments A-E of thesis Ch. 7 with baselines in the same run.
+
+Usage::
+
+    telesdm eval intention                      # the recorded data set (telesdm record)
+    telesdm eval intention --synthetic          # the synthetic stand-in (no recordings needed)
+    telesdm eval intention --no-basic-motions --noise-runs 3
+
+Prints Table 7.2 (success per teacher-user skill), Fig. 7.11 (time until correct
+classification: median and quartiles), Tables 7.3/7.4 (per task), Table 7.5 (white noise on the
+trigger), accuracy at 10/20/30/50/100 % of the trajectory, earliness and the harmonic mean of
+the ``decided`` commit rule against 1-NN DTW and 1-NN Euclidean on the same splits, the Brier
+score, unknown-task detection and the learning of confirmed trajectories (Sect. 7.6), and the
+accuracy-at-prefix table on UEA BasicMotions (shipped inside the ``aeon`` wheel) against
+1-NN DTW (:mod:`telesdm.experiments.studies`). The last line is one JSON object. No hyperparameter is tuned on test data:
+the classifier runs with its defaults, its calibration is fitted by cross-validation on each
+training split, and the baselines' thresholds by leave-one-out on the training split.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from telesdm.errors import ConfigError
+from telesdm.experiments.baselines import FRACTIONS, NearestDTW, NearestEuclid, commit_stats
+from telesdm.experiments.baselines import harmonic_mean as hm_of
+from telesdm.experiments.scoring import (
+    EXPERIMENTS,
+    PREFIXES,
+    SKILL_CELL,
+    Outcome,
+    score_trace,
+    splits,
+)
+from telesdm.experiments.studies import (
+    basic_motions_table,
+    learning_table,
+    noise_table,
+    pct,
+    plots,
+    unknown_table,
+)
+from telesdm.experiments.synthetic import synthetic_demos
+from telesdm.intent.arm import (
+    Demo,
+    arm_classifier,
+    blocks_for,
+    load_demos,
+)
+from telesdm.intent.learning import check_data_dir
+from telesdm.protocol.dataset import DatasetError, default_dataset_dir
+
+__all__ = ["EvalIntentionConfig", "main"]
+
+log = logging.getLogger(__name__)
+_FRAC_IDX = [int(np.argmin(np.abs(FRACTIONS - p))) for p in PREFIXES]
+
+
+@dataclass(frozen=True, kw_only=True)
+class EvalIntentionConfig:
+    """Settings of ``telesdm eval intention``."""
+
+    data: Path | None = field(
+        default=None,
+        metadata={
+            "help": "data set directory (default: the telesdm record cache, or the synthetic set"
+            " if nothing was recorded; a --data that is no data set is an error)"
+        },
+    )
+    synthetic: bool = field(default=False, metadata={"help": "use the synthetic data set"})
+    seed: int = field(default=0, metadata={"help": "seed of the random splits and the noise"})
+    noise_runs: int = field(default=10, metadata={"help": "noisy trials per level (Table 7.5)"})
+    baselines: bool = field(default=True, metadata={"help": "run 1-NN DTW and 1-NN Euclidean"})
+    basic_motions: bool = field(default=True, metadata={"help": "evaluate UEA BasicMotions too"})
+    modalities: tuple[str, ...] = field(
+        default=("joints", "tool_pose"),
+        metadata={"help": "feature blocks: joints, tool_pose, stylus, force (recorded data only)"},
+    )
+    select: bool = field(
+        default=True,
+        metadata={
+            "help": "choose between these and joints only by CV log loss on each training split"
+        },
+    )
+    plots: Path | None = field(
+        default=None, metadata={"help": "folder for Fig. 7.8 / 7.11 PNGs (needs matplotlib)"}
+    )
+
+    def __post_init__(self) -> None:
+        known = ("joints", "tool_pose", "stylus", "force")
+        if not self.modalities or not set(self.modalities) <= set(known):
+            raise ConfigError("modalities", self.modalities, f"a non-empty subset of {known}")
+
+
+def _demos(cfg: EvalIntentionConfig) -> tuple[list[Demo], str]:
+    """The demonstrations to evaluate on: ``--synthetic``; ``--data`` (an error if it is no
+    data set); else the recorded set in the cache, or -- only when nothing was recorded there --
+    the synthetic one (with a warning)."""
+
+    if cfg.synthetic:
+        return synthetic_demos(cfg.seed), "synthetic"
+    if cfg.data is not None:
+        try:
+            return load_demos(check_data_dir(cfg.data), cfg.modalities), str(cfg.data)
+        except DatasetError as exc:
+            why = exc.reason if exc.path == Path(cfg.data) else str(exc)
+            raise ConfigError("data", str(cfg.data), f"no data set there ({why})") from exc
+    cache = default_dataset_dir()
+    if not (cache / "index.json").exists():  # nothing recorded yet: say so and fall back
+        log.warning("no recorded data set in %s (telesdm record); using the synthetic one", cache)
+        return synthetic_demos(cfg.seed), "synthetic (no recordings found)"
+    return load_demos(cache, cfg.modalities), f"recorded data set {cache}"
+
+
+def check_extras(cfg: EvalIntentionConfig) -> None:
+    """Fail at once, before any work, on an optional module the run will need.
+
+    Raises:
+        ConfigError: ``dtaidistance`` is missing for the baselines or BasicMotions, or
+            ``matplotlib`` for ``--plots`` (both in ``pip install 'telesdm[eval]'``).
+    """
+    needs = []
+    if cfg.baselines or cfg.basic_motions:
+        what = "baselines" if cfg.baselines else "basic_motions"
+        needs.append(("dtaidistance", what, "--no-baselines --no-basic-motions"))
+    if cfg.plots is not None:
+        needs.append(("matplotlib", "plots", "no --plots"))
+    for module, name, without in needs:
+        if importlib.util.find_spec(module) is None:
+            raise ConfigError(
+                name,
+                getattr(cfg, name),
+                f"needs {module}: pip install 'telesdm[eval]' (or run with {without})",
+            )
+
+
+def _run(
+    train: list[Demo],
+    test: list[Demo],
+    seed: int,
+    baselines: bool,
+    mods: tuple[str, ...],
+    select: bool,
+) -> dict:
+    """Fit (choosing the feature set by cross-validated log loss on ``train``), test, baselines."""
+    candidates = [mods] + ([("joints",)] if select and mods != ("joints",) else [])
+    best = None
+    for cand in candidates:
+        cols = list(range(sum(len(c) for c in blocks_for(cand).values())))
+        clf = arm_classifier(cand, seed).fit(
+            [d.x[:, cols] for d in train],
+            [d.task for d in train],
+            groups=[d.operator for d in train],
+        )
+        if best is None or clf.calibration_.cv_log_loss < best[0].calibration_.cv_log_loss:
+            best = (clf, cols, cand)
+    assert best is not None
+    clf, cols, chosen = best
+    train = [Demo(d.x[:, cols], d.task, d.operator, d.skilled) for d in train]
+    test = [Demo(d.x[:, cols], d.task, d.operator, d.skilled) for d in test]
+    classes = list(clf.classes_)
+    outcomes = [score_trace(clf.trace(d.x), classes, d.task) for d in test]
+    res: dict = {"outcomes": outcomes, "clf": clf, "base": {}, "test": test, "features": chosen}
+    if baselines:
+        for name, cls in (("dtw", NearestDTW), ("euclid", NearestEuclid)):
+            b = cls().fit([d.x for d in train], [d.task for d in train])
+            curves = [b.curve(d.x) for d in test]
+            y = [d.task for d in test]
+            acc_at = [
+                np.mean([c[j][0] == t for c, t in zip(curves, y, strict=True)]) for j in _FRAC_IDX
+            ]
+            acc, earl = commit_stats(curves, y, b.tau_)
+            res["base"][name] = {"acc_at": acc_at, "acc": acc, "earl": earl, "n": len(y)}
+    return res
+
+
+def _quart(v: list[float]) -> str:
+    if not v:
+        return "   -"
+    q = np.percentile(v, [0, 25, 50, 75, 100])
+    return "  ".join(f"{100 * x:5.1f}" for x in q)
+
+
+def main(cfg: EvalIntentionConfig) -> int:
+    """Run the evaluation, print the tables and the JSON line; returns 0."""
+    t0 = time.perf_counter()
+    check_extras(cfg)
+    demos, source = _demos(cfg)
+    if cfg.basic_motions and importlib.util.find_spec("aeon") is None:
+        log.warning(
+            "aeon is not installed (pip install 'telesdm[eval]'): UEA BasicMotions will be"
+            " skipped (--no-basic-motions skips it without this warning)"
+        )
+    sp = splits(demos, cfg.seed)
+    width = sum(len(c) for c in blocks_for(cfg.modalities).values())
+    mods = tuple(cfg.modalities) if demos[0].x.shape[1] == width else ("joints",)
+    print(
+        f"# Intention evaluation on {len(demos)} trajectories ({source}); "
+        f"candidate features: {' + '.join(mods)}"
+        + (
+            " or joints only, chosen per training split by CV log loss"
+            if cfg.select and mods != ("joints",)
+            else ""
+        )
+    )
+    results: dict[str, list[dict]] = {}
+    for exp in EXPERIMENTS:
+        results[exp] = [
+            _run(
+                [demos[i] for i in tr],
+                [demos[i] for i in te],
+                cfg.seed,
+                cfg.baselines,
+                mods,
+                cfg.select,
+            )
+            for tr, te in sp[exp]
+        ]
+    chosen = {e: sorted({"+".join(r["features"]) for r in results[e]}) for e in EXPERIMENTS}
+    print("features chosen: " + ", ".join(f"{e}: {'/'.join(v)}" for e, v in chosen.items()))
+    out: dict[str, list[Outcome]] = {
+        e: [o for r in results[e] for o in r["outcomes"]] for e in EXPERIMENTS
+    }
+    success = {e: float(np.mean([o.correct for o in out[e]])) for e in EXPERIMENTS}
+
+    print("\n## Table 7.2: success rate of correct classification (teacher-user)")
+    print("teacher \\ user      skilled           unskilled")
+    print(f"skilled            {pct(success['B'])} (B)     {pct(success['A'])} (A)")
+    print(
+        f"unskilled          {pct(success['D'])} (D)     {pct(success['C'])} (C) / {pct(success['E'])} (E)"
+    )
+
+    print("\n## Fig. 7.11: time until correct classification, % of the trajectory")
+    print("cell              n    min    q1   median   q3    max")
+    ttc_all = {}
+    for e in EXPERIMENTS:
+        v = [o.time_to_correct for o in out[e] if o.correct]
+        ttc_all[e] = v
+        print(f"{e} {SKILL_CELL[e]:<15} {len(v):3d}  {_quart(v)}")
+
+    tasks = sorted({d.task for d in demos})
+    print("\n## Table 7.3: success rate per task and experiment")
+    print(f"{'task':<20}" + "".join(f"{e:>9}" for e in EXPERIMENTS))
+    for t in tasks:
+        cells = []
+        for e in EXPERIMENTS:
+            v = [o.correct for o in out[e] if o.task == t]
+            cells.append(pct(float(np.mean(v))) if v else "     -")
+        print(f"{t:<20}" + "".join(f"{c:>9}" for c in cells))
+    print("\n## Table 7.4: success rate per task, all experiments")
+    for t in tasks:
+        v = [o.correct for e in EXPERIMENTS for o in out[e] if o.task == t]
+        print(f"{t:<20} {pct(float(np.mean(v)))}")
+
+    pooled = [o for e in EXPERIMENTS for o in out[e]]
+    acc_at = [float(np.mean([o.acc_at[k] for o in pooled])) for k in range(len(PREFIXES))]
+    acc_c = float(np.mean([o.commit_correct for o in pooled]))
+    earl = float(np.mean([o.earliness for o in pooled]))
+    hm = hm_of(acc_c, earl)
+    brier = float(np.mean([o.brier for o in pooled]))
+    base: dict[str, dict[str, float | list[float]]] = {}
+    if cfg.baselines:
+        for name in ("dtw", "euclid"):
+            runs = [r["base"][name] for e in EXPERIMENTS for r in results[e]]
+            n = sum(r["n"] for r in runs)
+            b_acc_at = [
+                sum(r["acc_at"][k] * r["n"] for r in runs) / n for k in range(len(PREFIXES))
+            ]
+            b_acc = sum(r["acc"] * r["n"] for r in runs) / n
+            b_earl = sum(r["earl"] * r["n"] for r in runs) / n
+            base[name] = {
+                "acc_at": b_acc_at,
+                "acc": b_acc,
+                "earl": b_earl,
+                "hm": hm_of(b_acc, b_earl),
+            }
+    print("\n## Accuracy at a share of the trajectory (all test sets of A-E pooled)")
+    print(f"{'method':<22}" + "".join(f"{int(100 * p):>8}%" for p in PREFIXES))
+    print(f"{'multi-SDM':<22}" + "".join(f"{pct(a):>9}" for a in acc_at))
+    for name, label in (("dtw", "1-NN DTW (open end)"), ("euclid", "1-NN Euclid resampled")):
+        if name in base:
+            print(f"{label:<22}" + "".join(f"{pct(a):>9}" for a in base[name]["acc_at"]))  # type: ignore[union-attr]
+    print("\n## Early classification: commit rule accuracy, earliness, harmonic mean")
+    print(f"{'method':<22} accuracy  earliness    HM")
+    for e in EXPERIMENTS:
+        a = float(np.mean([o.commit_correct for o in out[e]]))
+        r = float(np.mean([o.earliness for o in out[e]]))
+        print(f"{'multi-SDM decided, ' + e:<22} {pct(a)}  {pct(r)}   {hm_of(a, r):.3f}")
+    print(f"{'multi-SDM decided':<22} {pct(acc_c)}  {pct(earl)}   {hm:.3f}")
+    for name, label in (("dtw", "1-NN DTW + threshold"), ("euclid", "1-NN Euclid + thresh.")):
+        if name in base:
+            b = base[name]
+            print(f"{label:<22} {pct(b['acc'])}  {pct(b['earl'])}   {b['hm']:.3f}")  # type: ignore[arg-type]
+    print(
+        f"\nBrier score (mean over samples, pooled): {brier:.4f}; "
+        f"cross-validated on training (A): {results['A'][0]['clf'].calibration_.cv_brier:.4f}"
+    )
+
+    noise_table(demos, sp["A"][0], results["A"][0]["features"], cfg.seed, cfg.noise_runs)
+    unknown_rate, false_unknown = unknown_table(
+        demos, sp["D"][0], results["D"][0]["features"], cfg.seed
+    )
+    learning = {  # one teacher (A) and four, with leave-one-operator-out calibration (D)
+        e: learning_table(demos, sp[e][0], results[e][0]["features"], cfg.seed, e) for e in "AD"
+    }
+    if cfg.plots is not None:
+        plots(cfg.plots, results, ttc_all)
+    bm = basic_motions_table(cfg.seed) if cfg.basic_motions else None
+
+    summary = {
+        **{e: round(success[e], 4) for e in EXPERIMENTS},
+        "median_time_to_correct": round(
+            float(np.median([v for e in EXPERIMENTS for v in ttc_all[e]])), 4
+        ),
+        "hm": round(hm, 4),
+        "hm_dtw": round(float(base["dtw"]["hm"]), 4) if "dtw" in base else None,  # type: ignore[arg-type]
+        "hm_euclid": round(float(base["euclid"]["hm"]), 4) if "euclid" in base else None,  # type: ignore[arg-type]
+        "acc_10": round(acc_at[0], 4),
+        "acc_30": round(acc_at[2], 4),
+        "acc_10_dtw": round(float(base["dtw"]["acc_at"][0]), 4) if "dtw" in base else None,  # type: ignore[index]
+        "acc_30_dtw": round(float(base["dtw"]["acc_at"][2]), 4) if "dtw" in base else None,  # type: ignore[index]
+        "brier": round(brier, 4),
+        "decided_acc": round(acc_c, 4),
+        **{
+            f"decided_{e}": round(float(np.mean([o.commit_correct for o in out[e]])), 4)
+            for e in EXPERIMENTS
+        },
+        "earliness": round(earl, 4),
+        "unknown_detected": round(unknown_rate, 4),
+        "unknown_false_alarm": round(false_unknown, 4),
+        **{f"learning_{e}_{k}": round(v, 4) for e in learning for k, v in learning[e].items()},
+        **{f"basic_motions_{k}": v for k, v in (bm or {}).items()},
+        "data": source,
+        "features": {e: "/".join(v) for e, v in chosen.items()},
+        "seconds": round(time.perf_counter() - t0, 1),
+    }
+    print(json.dumps(summary))
+    return 0

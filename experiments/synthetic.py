@@ -1,0 +1,124 @@
+"""Seeded synthetic demonstrations for tests, benchmarks and examples.
+
+Each task is a smooth joint-space motion from a common home pose to its own goal pose, through
+a via point. Every demonstration varies the via point, the timing (duration, a warp of the time
+axis, a pause at the start) and adds small smooth jitter, as different operators would. Two of
+the tasks have goals close to each other (like the thesis' *middle object 1a / 1b*), so that the
+classifier has something hard to separate.
+
+Example:
+    >>> X, y = make_tasks(n_per_task=2, n_tasks=3, seed=1)
+    >>> len(X), X[0].shape[1], sorted(set(y))
+    (6, 6, ['task_0', 'task_1', 'task_2'])
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from telesdm.intent.arm import Demo
+
+__all__ = ["make_tasks", "synthetic_demos", "task_goals"]
+
+HOME = np.array([0.0, 0.6, 1.4, 0.0, 0.9, 0.0])
+"""Home pose (rad) of the synthetic six-joint arm."""
+
+
+def task_goals(n_tasks: int, n_features: int = 6, seed: int = 0) -> np.ndarray:
+    """Goal poses of the synthetic tasks, array of shape (n_tasks, n_features), rad."""
+    rng = np.random.default_rng(10_000 + seed)
+    home = _home(n_features)
+    goals = np.empty((n_tasks, n_features))
+    for k in range(n_tasks):
+        d = rng.normal(size=n_features)
+        goals[k] = home + 1.0 * d / np.linalg.norm(d)
+    if n_tasks >= 3:  # a close pair: same reach, different wrist
+        goals[2] = goals[1].copy()
+        goals[2][-2:] += np.array([0.35, -0.35])[: min(2, n_features)]
+    return goals
+
+
+def _home(n_features: int) -> np.ndarray:
+    return np.resize(HOME, n_features).astype(float)
+
+
+def _min_jerk(s: np.ndarray) -> np.ndarray:
+    return 10 * s**3 - 15 * s**4 + 6 * s**5
+
+
+def make_tasks(
+    n_per_task: int = 10,
+    n_tasks: int = 5,
+    n_features: int = 6,
+    *,
+    seed: int = 0,
+    skill: float = 1.0,
+    goals: np.ndarray | None = None,
+    home: np.ndarray | None = None,
+) -> tuple[list[np.ndarray], np.ndarray]:
+    """Demonstrations of ``n_tasks`` synthetic reaching tasks.
+
+    Args:
+        n_per_task: Demonstrations per task.
+        n_tasks: Number of tasks.
+        n_features: Joints of the synthetic arm.
+        seed: Seed of the variations (the goals depend only on ``n_tasks``/``n_features``).
+        skill: 1 = skilled (small variation); larger = less skilled (more variation).
+        goals: Goal poses to use instead of :func:`task_goals`, shape (n_tasks, n_features).
+        home: Start pose of every demonstration, shape (n_features,) (default :data:`HOME`).
+
+    Returns:
+        ``(X, y)``: the trajectories, each of shape (n_steps_i, n_features) in rad at 50 Hz,
+        and their labels ``"task_<k>"``, array of shape (n_tasks * n_per_task,).
+    """
+    rng = np.random.default_rng(seed)
+    home = _home(n_features) if home is None else np.asarray(home, dtype=float)
+    goals = task_goals(n_tasks, n_features) if goals is None else np.asarray(goals, dtype=float)
+    X: list[np.ndarray] = []
+    y: list[str] = []
+    for k in range(len(goals)):
+        for _ in range(n_per_task):
+            X.append(_demo(rng, home, goals[k], skill))
+            y.append(f"task_{k}")
+    return X, np.array(y)
+
+
+def _demo(rng: np.random.Generator, home: np.ndarray, goal: np.ndarray, skill: float) -> np.ndarray:
+    n = int(rng.integers(120, 260) * (1.0 + 0.3 * (skill - 1.0)))
+    pause = int(rng.integers(0, 15))
+    s = np.linspace(0.0, 1.0, n)
+    warp = rng.uniform(0.7, 1.4)
+    s = s**warp  # time warp
+    d = goal - home
+    perp = rng.normal(size=home.shape)
+    perp -= perp.dot(d) / d.dot(d) * d
+    via = 0.5 * (home + goal) + 0.05 * skill * perp
+    m = _min_jerk(s)[:, None]
+    line = home + m * d
+    bump = np.sin(np.pi * s)[:, None] * (via - 0.5 * (home + goal))
+    jitter = np.cumsum(rng.normal(scale=0.002 * skill, size=(n, home.size)), axis=0)
+    jitter -= np.linspace(0, 1, n)[:, None] * jitter[-1]  # end exactly at the goal
+    traj = line + bump + jitter
+    traj[-1] = goal + rng.normal(scale=0.01 * skill, size=home.size)
+    return np.concatenate([np.repeat(home[None], pause, axis=0), traj], axis=0)
+
+
+def synthetic_demos(seed: int = 0, n_tasks: int = 5) -> list[Demo]:
+    """A synthetic set shaped like Table 7.1: operator A skilled (20 per task), B-E unskilled
+    (5 per task), each operator with its own small bias of the via points (a "strategy")."""
+    goals = task_goals(n_tasks)
+    out: list[Demo] = []
+    plan = [("A", True, 20)] + [(op, False, 5) for op in "BCDE"]
+    for i, (op, skilled, n) in enumerate(plan):
+        rng = np.random.default_rng(seed * 100 + i)
+        bias = rng.normal(scale=0.03, size=goals.shape)
+        X, y = make_tasks(
+            n,
+            n_tasks,
+            goals.shape[1],
+            seed=seed * 100 + i,
+            skill=1.0 if skilled else 1.6,
+            goals=goals + bias,
+        )
+        out += [Demo(x, str(lab), op, skilled) for x, lab in zip(X, y, strict=True)]
+    return out

@@ -1,0 +1,503 @@
+"""The multi-SDM classifier: one sparse distributed memory per task (thesis Sect. 7.4).
+
+The SDM manager keeps one :class:`~telesdm.intent.task_memory.TaskMemory` per task and
+modality block. Training stores each demonstration's keyframe sequence in its task's memory;
+classification triggers every memory with the unfolding trajectory, lets each predict the next
+``h`` keyframes and compares the predictions with what happens (Algorithms 2 and 3, Eq. 7.1;
+see :mod:`telesdm.intent.tracker`). The calibration of the probabilities, of the commit rule and
+of the unknown-task threshold is fitted by cross-validation on the training data
+(:mod:`telesdm.intent.calibration`); no hyperparameter is tuned on test data.
+
+It follows scikit-learn's conventions: ``__init__`` only stores hyperparameters, fitted state
+ends in ``_``, ``fit`` resets and calls the same path as ``partial_fit``, ``predict`` is
+``classes_[argmax(predict_proba)]``.
+
+Example:
+    >>> from telesdm.experiments.synthetic import make_tasks
+    >>> X, y = make_tasks(n_per_task=6, seed=0)
+    >>> clf = MultiSDMClassifier(seed=0).fit(X, y)
+    >>> list(clf.classes_)[:2]
+    ['task_0', 'task_1']
+    >>> (clf.predict(X[:5]) == y[:5]).all()
+    np.True_
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from telesdm.errors import NotFittedError
+from telesdm.intent.calibration import Calibration, KeyframeRecord, fit_calibration
+from telesdm.intent.errors import IntentInputError, UnknownTaskError
+from telesdm.intent.features import Blocks, Scaler, block_path_lengths, keyframes
+from telesdm.intent.task_memory import TaskMemory
+from telesdm.intent.tracker import Estimate, IntentTracker, Trace
+
+__all__ = ["MultiSDMClassifier"]
+
+
+class MultiSDMClassifier:
+    """Early classification of trajectories by one SDM per task.
+
+    Args:
+        horizon: ``h`` of Algorithms 2 and 3, in keyframes: every ``h`` keyframes each SDM
+            predicts the next ``h``.
+        n_keyframes: Typical number of keyframes per demonstration; sets the keyframe step
+            (median training path length / ``n_keyframes``).
+        smoothing: Length of the input low-pass filter as a share of the median training
+            trajectory length in samples (0 = none).
+        folds: Sequence folds k of every task memory (Sect. 5.2).
+        k_active: Hard locations activated per read.
+        blocks: Modality blocks, ``name -> columns`` (``None``: one block of every column);
+            :data:`~telesdm.intent.features.ARM_BLOCKS` is the arm's layout.
+        weights: Block weights, ``name -> weight`` (default 1 each; Sect. 8.2.3).
+        commit_precision: Precision the commit rule must reach on held-out training data.
+        commit_keyframes: Consecutive keyframes above the threshold before committing.
+        commit_min_keyframes: Keyframes that must have been seen before a commit may fire
+            (minimum evidence; ``2 * horizon`` is the evidence the unknown decision needs).
+            The default 0 commits as early as the calibrated threshold allows; larger values
+            trade earliness for reliability with users the memory has not seen.
+        commit_typicality: Quantile of the held-out training keyframes' own-task prediction
+            error and nearest-location distance that bounds a commit (the novelty gate): the
+            default 1.0 (their maximum) forbids committing while the motion is unlike every
+            held-out training motion; lower values (e.g. 0.99) trade earliness for reliability
+            with users the memory has not seen.
+        cv_folds: Cross-validation folds used for the calibration.
+        relevance: Weight features by their Fisher ratio between tasks (see
+            :meth:`~telesdm.intent.features.Scaler.fit`).
+        periodic: Columns that are angles in rad (revolute joints), compared on the circle:
+            ``q`` and ``q + 2 pi`` are the same pose (see
+            :class:`~telesdm.intent.features.Scaler`);
+            :data:`~telesdm.intent.features.ARM_PERIODIC` for the arm's layout.
+        max_locations: Capacity of every task memory.
+        seed: Seed of the memories and the cross-validation split.
+    """
+
+    def __init__(
+        self,
+        *,
+        horizon: int = 3,
+        n_keyframes: int = 40,
+        smoothing: float = 0.02,
+        folds: int = 1,
+        k_active: int | None = 4,
+        blocks: Mapping[str, Sequence[int]] | None = None,
+        weights: Mapping[str, float] | None = None,
+        commit_precision: float = 0.99,
+        commit_keyframes: int = 2,
+        commit_min_keyframes: int = 0,
+        commit_typicality: float = 1.0,
+        cv_folds: int = 4,
+        relevance: bool = True,
+        periodic: Sequence[int] = (),
+        max_locations: int = 20000,
+        seed: int = 0,
+    ) -> None:
+        self.horizon = horizon
+        self.n_keyframes = n_keyframes
+        self.smoothing = smoothing
+        self.folds = folds
+        self.k_active = k_active
+        self.blocks = blocks
+        self.weights = weights
+        self.commit_precision = commit_precision
+        self.commit_keyframes = commit_keyframes
+        self.commit_min_keyframes = commit_min_keyframes
+        self.commit_typicality = commit_typicality
+        self.cv_folds = cv_folds
+        self.relevance = relevance
+        self.periodic = periodic
+        self.max_locations = max_locations
+        self.seed = seed
+
+    # ------------------------------------------------------------------------------ fitting
+
+    def fit(
+        self, X: Sequence[np.ndarray], y: Sequence[Any], groups: Sequence[Any] | None = None
+    ) -> MultiSDMClassifier:
+        """Learn from demonstrations, forgetting anything learnt before.
+
+        Args:
+            X: Trajectories, each an array of shape (n_steps_i, n_features).
+            y: Task label of each trajectory, length ``len(X)``.
+            groups: Who demonstrated each trajectory (optional). With two or more groups the
+                calibration is cross-validated leaving one group out, so that it is fitted for
+                users the memory has not seen (as scikit-learn's ``LeaveOneGroupOut``).
+
+        Returns:
+            self
+        """
+        for name in [k for k in vars(self) if k.endswith("_") and not k.startswith("_")]:
+            delattr(self, name)
+        return self.partial_fit(X, y, groups)
+
+    def partial_fit(
+        self, X: Sequence[np.ndarray], y: Sequence[Any], groups: Sequence[Any] | None = None
+    ) -> MultiSDMClassifier:
+        """Learn more demonstrations, of known or new tasks, without retraining the rest.
+
+        The first call learns the feature scales, the keyframe step and the calibration (by
+        cross-validation on its data); later calls add to the task memories (a new label adds
+        a new memory) and keep those fixed, so that the other tasks' memories are untouched.
+
+        Args:
+            X: Trajectories, each an array of shape (n_steps_i, n_features).
+            y: Task label of each trajectory.
+            groups: Who demonstrated each trajectory (used by the first call's calibration).
+
+        Returns:
+            self
+        """
+        trajs, labels = self._validate(X, y, first=not self._fitted)
+        if not self._fitted:
+            self._init_from(trajs, labels)
+            self.classes_ = np.array([], dtype=object)
+            self.memories_: dict[str, list[TaskMemory]] = {}
+            self.path_length_: dict[str, float] = {}
+            self._lengths: dict[str, list[float]] = {}
+            self.calibration_ = Calibration()
+            self._learn(trajs, labels)
+            self.calibration_ = self._cross_validate(trajs, labels, groups)
+        else:
+            self._learn(trajs, labels)
+        return self
+
+    def learn(self, trajectory: np.ndarray, label: Any) -> MultiSDMClassifier:
+        """Learn one confirmed trajectory into its task's memory (Sect. 7.6)."""
+        return self.partial_fit([trajectory], [label])
+
+    @property
+    def _fitted(self) -> bool:
+        return hasattr(self, "classes_")
+
+    def _check_fitted(self) -> None:
+        if not self._fitted or len(self.classes_) == 0:
+            raise NotFittedError("MultiSDMClassifier is not fitted; call fit(X, y) first")
+
+    def _validate(
+        self, X: Sequence[np.ndarray], y: Sequence[Any], first: bool
+    ) -> tuple[list[np.ndarray], list[str]]:
+        if isinstance(X, np.ndarray) and X.ndim == 2:
+            raise IntentInputError("X", "expected a list of trajectories, got one 2-D array")
+        trajs = [np.asarray(x, dtype=float) for x in X]
+        labels = [str(v) for v in y]
+        if len(trajs) != len(labels):
+            raise IntentInputError("y", f"{len(labels)} labels for {len(trajs)} trajectories")
+        if not trajs:
+            raise IntentInputError("X", "no trajectories")
+        n = trajs[0].shape[1] if trajs[0].ndim == 2 else -1
+        if not first:
+            n = self.n_features_in_
+        for i, t in enumerate(trajs):
+            if t.ndim != 2 or t.shape[1] != n or t.shape[0] < 2:
+                raise IntentInputError(
+                    f"X[{i}]", f"expected shape (n_steps >= 2, {n}), got {t.shape}"
+                )
+            if not np.isfinite(t).all():
+                raise IntentInputError(f"X[{i}]", "holds NaN or inf")
+        return trajs, labels
+
+    def _init_from(self, trajs: list[np.ndarray], labels: list[str]) -> None:
+        self.n_features_in_ = trajs[0].shape[1]
+        self.blocks_ = Blocks.from_spec(self.blocks, self.weights, self.n_features_in_)
+        self.scaler_ = Scaler.fit(
+            trajs, self.blocks_, labels if self.relevance else None, periodic=self.periodic
+        )
+        median_len = float(np.median([len(t) for t in trajs]))
+        window = self.smoothing * median_len
+        self.alpha_ = float(2.0 / (window + 1.0)) if window > 1.0 else 1.0
+        w = self.blocks_.feature_weights()
+        cols = self.blocks_.columns
+        paths = np.array([block_path_lengths(self.scaler_.transform(t), w, cols) for t in trajs])
+        self.step_ = np.maximum(np.median(paths, axis=0) / self.n_keyframes, 1e-9)  # per block
+
+    def _keyframes(self, traj: np.ndarray) -> np.ndarray:
+        z = self.scaler_.transform(traj)
+        return keyframes(
+            z, self.step_, self.alpha_, self.blocks_.feature_weights(), self.blocks_.columns
+        )
+
+    def _new_memory(self, cols: tuple[int, ...], k: int) -> TaskMemory:
+        return TaskMemory(
+            len(cols),
+            folds=self.folds,
+            k_active=self.k_active,
+            max_locations=self.max_locations,
+            seed=self.seed + 7919 * k,
+        )
+
+    def _learn(
+        self, trajs: list[np.ndarray], labels: list[str], kfs: list[np.ndarray] | None = None
+    ) -> None:
+        w = self.blocks_.feature_weights()
+        for i, (traj, label) in enumerate(zip(trajs, labels, strict=True)):
+            kf = kfs[i] if kfs is not None else self._keyframes(traj)
+            if label not in self.memories_:
+                k = len(self.classes_)
+                self.memories_[label] = [self._new_memory(c, k) for c in self.blocks_.columns]
+                self.classes_ = np.array([*self.classes_, label], dtype=object)
+                self._lengths[label] = []
+            for mem, cols in zip(self.memories_[label], self.blocks_.columns, strict=True):
+                mem.learn(kf[:, list(cols)])
+            self._lengths[label].append(_path_length(kf, w))
+            self.path_length_[label] = float(np.median(self._lengths[label]))
+
+    def _spawn(self) -> MultiSDMClassifier:
+        """An empty classifier sharing this one's scales and keyframe step (for CV folds)."""
+        sub = MultiSDMClassifier(**self.get_params())
+        sub.n_features_in_ = self.n_features_in_
+        sub.blocks_ = self.blocks_
+        sub.scaler_ = self.scaler_
+        sub.alpha_ = self.alpha_
+        sub.step_ = self.step_
+        sub.classes_ = np.array([], dtype=object)
+        sub.memories_ = {}
+        sub.path_length_ = {}
+        sub._lengths = {}
+        sub.calibration_ = Calibration(commit_threshold=2.0)
+        return sub
+
+    def _cross_validate(
+        self, trajs: list[np.ndarray], labels: list[str], groups: Sequence[Any] | None
+    ) -> Calibration:
+        records = self._cv_records(trajs, labels, groups)
+        if records is None:
+            return Calibration()
+        n_groups = len({str(g) for g in groups}) if groups is not None else 1
+        return fit_calibration(
+            records,
+            commit_precision=self.commit_precision,
+            commit_keyframes=self.commit_keyframes,
+            min_keyframes=2 * self.horizon,
+            typicality=self.commit_typicality,
+            commit_min_keyframes=self.commit_min_keyframes,
+            fixed_temperatures=None if n_groups >= 2 else (1.0, 1.0, 1.0),
+        )
+
+    def _cv_records(
+        self, trajs: list[np.ndarray], labels: list[str], groups: Sequence[Any] | None
+    ) -> list[KeyframeRecord] | None:
+        """Per-keyframe records of every training trajectory tracked by a classifier that did
+        not learn it (its fold; leave one group out with two or more groups); ``None`` when
+        there are too few trajectories to cross-validate."""
+        counts = {c: labels.count(c) for c in sorted(set(labels))}  # set order varies by process
+        k = min(self.cv_folds, min(counts.values()))
+        names = sorted({str(g) for g in groups}) if groups is not None else []
+        if len(names) >= 2:  # leave one group out
+            fold = np.array([names.index(str(g)) for g in groups])  # type: ignore[union-attr]
+            k = len(names)
+        elif k < 2 or len(counts) < 2:
+            return None
+        else:
+            rng = np.random.default_rng(self.seed)
+            fold = np.empty(len(labels), dtype=int)
+            for c in counts:
+                idx = [i for i, lab in enumerate(labels) if lab == c]
+                rng.shuffle(idx)
+                fold[idx] = np.arange(len(idx)) % k
+        kfs = [self._keyframes(t) for t in trajs]
+        records: list[KeyframeRecord] = []
+        for f in range(k):
+            sub = self._spawn()
+            train = [i for i in range(len(trajs)) if fold[i] != f]
+            # Keep the class order of the full classifier.
+            order = sorted(train, key=lambda i: list(self.classes_).index(labels[i]))
+            sub._learn(
+                [trajs[i] for i in order], [labels[i] for i in order], [kfs[i] for i in order]
+            )
+            if list(sub.classes_) != list(self.classes_):
+                continue
+            for i in (i for i in range(len(trajs)) if fold[i] == f):
+                records.append(sub._record(trajs[i], list(self.classes_).index(labels[i])))
+        return records
+
+    def _record(self, traj: np.ndarray, label: int) -> KeyframeRecord:
+        tracker = self.tracker()
+        errors, motion, near, novelty = [], [], [], []
+        last = 0
+        for x in traj:
+            est = tracker.update(x)
+            if est.n_keyframes > last:
+                last = est.n_keyframes
+                errors.append(est.errors)
+                motion.append(est.motion_errors)
+                near.append(est.nearest)
+                novelty.append(est.novelty * self.calibration_.error_ref)
+        return KeyframeRecord(
+            np.asarray(errors), np.asarray(motion), np.asarray(near), np.asarray(novelty), label
+        )
+
+    # ---------------------------------------------------------------------------- predicting
+
+    def _predict_ahead(self, history: np.ndarray, h: int, block_w: np.ndarray) -> np.ndarray:
+        """Predictions of every task memory, array of shape (n_classes, h, n_features)."""
+        out = np.zeros((len(self.classes_), h, self.n_features_in_))
+        for c, label in enumerate(self.classes_):
+            for mem, cols, w in zip(
+                self.memories_[label], self.blocks_.columns, block_w, strict=True
+            ):
+                if w > 0:
+                    out[c][:, list(cols)] = mem.predict_ahead(history[:, list(cols)], h)
+        return out
+
+    def _nearest(self, key: np.ndarray, block_w: np.ndarray) -> np.ndarray:
+        """Squared weighted distance of ``key`` to each task's closest location, (n_classes,)."""
+        out = np.zeros(len(self.classes_))
+        for c, label in enumerate(self.classes_):
+            for mem, cols, w in zip(
+                self.memories_[label], self.blocks_.columns, block_w, strict=True
+            ):
+                if w > 0:
+                    out[c] += (w * mem.nearest_distance(key[list(cols)])) ** 2
+        return out
+
+    def tracker(self, mask: Sequence[str] | None = None) -> IntentTracker:
+        """An online tracker for one new trajectory (see :mod:`telesdm.intent.tracker`).
+
+        Args:
+            mask: Names of the modality blocks that take part (``None``: all).
+        """
+        return IntentTracker(self, mask=mask)
+
+    def trace(self, trajectory: np.ndarray, mask: Sequence[str] | None = None) -> Trace:
+        """Track a whole trajectory and record the estimate after every sample."""
+        tracker = self.tracker(mask)
+        ests = [tracker.update(x) for x in np.asarray(trajectory, dtype=float)]
+        return _trace(ests)
+
+    def final_estimates(self, X: Sequence[np.ndarray]) -> list[Estimate]:
+        """The estimate after the last sample of each (prefix of a) trajectory."""
+        self._check_fitted()
+        out = []
+        for x in X:
+            tracker = self.tracker()
+            est = tracker.estimate
+            for row in np.asarray(x, dtype=float):
+                est = tracker.update(row)
+            out.append(est)
+        return out
+
+    def predict_proba(self, X: Sequence[np.ndarray]) -> np.ndarray:
+        """Class probabilities of trajectories or prefixes of any length.
+
+        Args:
+            X: Trajectories (or prefixes), each an array of shape (n_steps_i, n_features).
+
+        Returns:
+            Array of shape (len(X), n_classes); columns follow ``classes_``; rows sum to 1.
+        """
+        return np.array([e.proba for e in self.final_estimates(X)])
+
+    def predict(self, X: Sequence[np.ndarray]) -> np.ndarray:
+        """``classes_[argmax(predict_proba(X))]``, array of shape (len(X),)."""
+        self._check_fitted()
+        return np.asarray(self.classes_[np.argmax(self.predict_proba(X), axis=1)])
+
+    def novelty(self, X: Sequence[np.ndarray]) -> np.ndarray:
+        """Eq. 7.2 novelty after the last sample of each trajectory, shape (len(X),)."""
+        return np.array([e.novelty for e in self.final_estimates(X)])
+
+    def is_unknown(self, X: Sequence[np.ndarray]) -> np.ndarray:
+        """Whether each trajectory is unlike every learnt task, bool array of shape (len(X),)."""
+        return np.array([e.unknown for e in self.final_estimates(X)])
+
+    def complete(
+        self, prefix: np.ndarray, label: Any = None, max_steps: int | None = None
+    ) -> np.ndarray:
+        """Generate the rest of a task from a prefix by iterating its memory (Algorithm 1).
+
+        Args:
+            prefix: The trajectory so far, array of shape (n_steps, n_features).
+            label: The task to complete (``None``: the predicted one).
+            max_steps: Most keyframes to generate (default: 3 x ``n_keyframes``).
+
+        Returns:
+            The remainder as keyframes in the caller's units, array of shape
+            (n_keyframes, n_features), ending at the learnt end of the task.
+        """
+        self._check_fitted()
+        prefix = np.asarray(prefix, dtype=float)
+        if label is None:
+            label = self.predict([prefix])[0]
+        label = str(label)
+        if label not in self.memories_:
+            raise UnknownTaskError(label, list(self.classes_))
+        steps = max_steps if max_steps is not None else 3 * self.n_keyframes
+        z = self.scaler_.transform(prefix)
+        kf = keyframes(
+            z,
+            self.step_,
+            self.alpha_,
+            self.blocks_.feature_weights(),
+            self.blocks_.columns,
+            close=False,
+        )
+        if np.any(kf[-1] != z[-1]):
+            kf = np.concatenate([kf, z[-1:]], axis=0)  # start from the current state itself
+        parts = [
+            mem.complete(kf[:, list(cols)], steps)
+            for mem, cols in zip(self.memories_[label], self.blocks_.columns, strict=True)
+        ]
+        n = max(len(p) for p in parts)
+        out = np.zeros((n, self.n_features_in_))
+        for p, cols in zip(parts, self.blocks_.columns, strict=True):
+            padded = np.concatenate([p, np.repeat(p[-1:], n - len(p), axis=0)]) if len(p) < n else p
+            out[:, list(cols)] = padded
+        return self.scaler_.inverse(out, like=prefix[-1])
+
+    # ------------------------------------------------------------------------- conventions
+
+    def get_params(self, deep: bool = True) -> dict[str, Any]:
+        """Hyperparameters, as scikit-learn's ``get_params``."""
+        return {
+            k: getattr(self, k)
+            for k in (
+                "horizon",
+                "n_keyframes",
+                "smoothing",
+                "folds",
+                "k_active",
+                "blocks",
+                "weights",
+                "commit_precision",
+                "commit_keyframes",
+                "commit_min_keyframes",
+                "commit_typicality",
+                "cv_folds",
+                "relevance",
+                "periodic",
+                "max_locations",
+                "seed",
+            )
+        }
+
+    def set_params(self, **params: Any) -> MultiSDMClassifier:
+        """Set hyperparameters, as scikit-learn's ``set_params``."""
+        valid = self.get_params()
+        for k, v in params.items():
+            if k not in valid:
+                raise IntentInputError(k, f"unknown hyperparameter; have {sorted(valid)}")
+            setattr(self, k, v)
+        return self
+
+    def __repr__(self) -> str:
+        fitted = f", classes={list(self.classes_)}" if self._fitted else ""
+        return f"MultiSDMClassifier(horizon={self.horizon}, n_keyframes={self.n_keyframes}{fitted})"
+
+
+def _path_length(z: np.ndarray, w: np.ndarray) -> float:
+    """Weighted arc length of a scaled trajectory (n_steps, n_features)."""
+    return float(np.sum(np.sqrt(np.sum((np.diff(z, axis=0) * w) ** 2, axis=1))))
+
+
+def _trace(ests: list[Estimate]) -> Trace:
+    return Trace(
+        proba=np.array([e.proba for e in ests]),
+        decided=np.array([e.decided for e in ests]),
+        unknown=np.array([e.unknown for e in ests]),
+        novelty=np.array([e.novelty for e in ests]),
+        errors=np.array([e.errors for e in ests]),
+    )

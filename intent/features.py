@@ -1,0 +1,364 @@
+"""Feature handling for the multi-SDM classifier: modality blocks, scaling and keyframes.
+
+A trajectory is an array of shape (n_steps, n_features) in its own units (joint angles in rad,
+tool position in m, forces in N, ...). Before it reaches the SDMs it is
+
+1. split into *modality blocks* (joints, tool pose, stylus, force; thesis Sect. 8.2.3), each with
+   a weight, so that a block of many columns does not drown a block of few and a subset of
+   blocks can be masked out at prediction time;
+2. standardised per feature with the centre and scale learnt from the training data, and divided
+   by the square root of its block's width (every block then weighs the same by default);
+3. low-pass filtered (an exponential moving average) and resampled by arc length into
+   *keyframes*: a new keyframe whenever the weighted distance to the last one reaches ``step``.
+   Keyframes make the memories indifferent to the operator's speed (a skilled operator is
+   faster than an unskilled one, Table 7.1) and to pauses; the horizon ``h`` of Algorithms 2
+   and 3 then counts keyframes.
+
+Example:
+    >>> import numpy as np
+    >>> blocks = Blocks.from_spec(None, None, n_features=2)
+    >>> scaler = Scaler.fit([np.array([[0.0, 0.0], [2.0, 4.0]])], blocks)
+    >>> scaler.transform(np.array([[1.0, 2.0]])).round(3).tolist()
+    [[0.0, 0.0]]
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from telesdm.intent.errors import IntentInputError
+
+__all__ = [
+    "ARM_BLOCKS",
+    "ARM_PERIODIC",
+    "Blocks",
+    "Keyframer",
+    "Scaler",
+    "block_path_lengths",
+    "keyframes",
+    "wrap_centers",
+]
+
+ARM_BLOCKS: dict[str, tuple[int, ...]] = {
+    "joints": tuple(range(0, 6)),
+    "tool_pose": tuple(range(6, 13)),
+    "stylus": tuple(range(13, 20)),
+    "force": tuple(range(20, 23)),
+}
+"""Column layout of :func:`telesdm.intent.arm.arm_features` with every modality:
+joints (6, rad), tool pose (position 3 m + quaternion 4), stylus pose (3 + 4), force (3, N)."""
+
+ARM_PERIODIC: tuple[int, ...] = ARM_BLOCKS["joints"]
+"""Columns of :data:`ARM_BLOCKS` that are angles (the revolute joints, rad)."""
+
+
+@dataclass(frozen=True)
+class Blocks:
+    """Modality blocks: names, their columns and weights.
+
+    Attributes:
+        names: Block names, e.g. ``("joints", "force")``.
+        columns: One tuple of column indices per block; together they cover every column once.
+        weights: One non-negative weight per block (Sect. 8.2.3's weighting factor).
+    """
+
+    names: tuple[str, ...]
+    columns: tuple[tuple[int, ...], ...]
+    weights: tuple[float, ...]
+
+    @classmethod
+    def from_spec(
+        cls,
+        blocks: Mapping[str, Sequence[int]] | None,
+        weights: Mapping[str, float] | None,
+        n_features: int,
+    ) -> Blocks:
+        """Build from a mapping ``name -> columns`` (``None``: one block ``"all"``)."""
+        if blocks is None:
+            blocks = {"all": tuple(range(n_features))}
+        names = tuple(blocks)
+        cols = tuple(tuple(int(c) for c in blocks[n]) for n in names)
+        flat = sorted(c for group in cols for c in group)
+        if flat != list(range(n_features)):
+            raise IntentInputError(
+                "blocks", f"columns {flat} must cover 0..{n_features - 1} exactly once"
+            )
+        weights = dict(weights or {})
+        unknown = set(weights) - set(names)
+        if unknown:
+            raise IntentInputError("weights", f"unknown blocks {sorted(unknown)}; have {names}")
+        w = tuple(float(weights.get(n, 1.0)) for n in names)
+        if any(not np.isfinite(x) or x < 0 for x in w) or not any(x > 0 for x in w):
+            raise IntentInputError("weights", f"{w}: must be finite, >= 0, not all 0")
+        return cls(names, cols, w)
+
+    def feature_weights(self, mask: Sequence[str] | None = None) -> np.ndarray:
+        """Per-column block weights, array of shape (n_features,), zero for blocks not in
+        ``mask`` (``None``: every block). Scaled features already carry 1/sqrt(block width)."""
+        if mask is not None:
+            unknown = set(mask) - set(self.names)
+            if unknown:
+                raise IntentInputError(
+                    "mask", f"unknown blocks {sorted(unknown)}; have {self.names}"
+                )
+        n = sum(len(c) for c in self.columns)
+        out = np.zeros(n)
+        for name, cols, w in zip(self.names, self.columns, self.weights, strict=True):
+            if mask is None or name in mask:
+                out[list(cols)] = w
+        return out
+
+
+@dataclass(frozen=True)
+class Scaler:
+    """Per-feature standardisation learnt from training trajectories.
+
+    Angles (``periodic`` columns, rad) are first wrapped onto one turn around ``wrap_center``:
+    a revolute joint at ``q`` and at ``q + 2 pi`` puts the arm in the same pose, and without the
+    wrap two demonstrations ending in the same pose on different windings of a joint look
+    unrelated. The cut of the turn lies in the widest arc that no training sample visits, so
+    training trajectories are never cut (see :func:`wrap_centers`).
+
+    Attributes:
+        center: Mean of every feature, array of shape (n_features,).
+        scale: Standard deviation (floored), array of shape (n_features,).
+        block_scale: ``1 / sqrt(block width)`` per column, array of shape (n_features,).
+        periodic: Columns that are angles in rad (period 2 pi).
+        wrap_center: Centre of the turn each periodic column is wrapped onto, array of shape
+            (len(periodic),).
+    """
+
+    center: np.ndarray
+    scale: np.ndarray
+    block_scale: np.ndarray
+    periodic: tuple[int, ...] = ()
+    wrap_center: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    @classmethod
+    def fit(
+        cls,
+        X: Sequence[np.ndarray],
+        blocks: Blocks,
+        y: Sequence[str] | None = None,
+        periodic: Sequence[int] = (),
+    ) -> Scaler:
+        """Learn centre and scale from trajectories of shape (n_steps_i, n_features).
+
+        With labels ``y`` the scale also carries each feature's relevance: the square root of
+        its Fisher ratio (between-task over within-task variance, averaged over 20 points of
+        the time-normalised trajectories), relative to the block's mean and clipped to
+        [0.2, 2]. A joint that every task uses alike (the tool roll when touching a sphere)
+        then counts less than one that tells the tasks apart.
+
+        Args:
+            X: Training trajectories.
+            blocks: The modality blocks.
+            y: Task labels (for the relevance weights), or ``None``.
+            periodic: Columns that are angles in rad, wrapped onto one turn first.
+        """
+        periodic = tuple(int(c) for c in periodic)
+        n = np.asarray(X[0]).shape[1]
+        if any(not 0 <= c < n for c in periodic) or len(set(periodic)) != len(periodic):
+            raise IntentInputError(
+                "periodic", f"{periodic}: columns must be distinct, in 0..{n - 1}"
+            )
+        data = np.concatenate([np.asarray(x, dtype=float) for x in X], axis=0)
+        centers = wrap_centers(data[:, list(periodic)])
+        X = [_wrap(np.asarray(x, dtype=float), periodic, centers) for x in X]
+        data = _wrap(data, periodic, centers)
+        center = data.mean(axis=0)
+        scale = data.std(axis=0)
+        floor = max(1e-9, 1e-6 * float(scale.max(initial=0.0)))
+        scale = np.where(scale > floor, scale, 1.0)  # constant columns: leave them unscaled
+        if y is not None and len(set(y)) >= 2:
+            scale = scale / _relevance(X, y, blocks)
+        block_scale = np.zeros(data.shape[1])
+        for cols in blocks.columns:
+            block_scale[list(cols)] = 1.0 / np.sqrt(len(cols))
+        return cls(center, scale, block_scale, periodic, centers)
+
+    def transform(self, x: np.ndarray) -> np.ndarray:
+        """Scaled features: ``(wrap(x) - center) / scale / sqrt(block width)``; same shape."""
+        x = _wrap(np.asarray(x, dtype=float), self.periodic, self.wrap_center)
+        return (x - self.center) / self.scale * self.block_scale
+
+    def inverse(self, z: np.ndarray, like: np.ndarray | None = None) -> np.ndarray:
+        """Back to the caller's units: the inverse of :meth:`transform`.
+
+        Args:
+            z: Scaled features, array of shape (n_steps, n_features).
+            like: A sample in the caller's units, shape (n_features,): periodic columns are
+                then unwrapped into a continuous path that starts on the winding of ``like``
+                (so a completion continues from where the joints actually are). ``None``:
+                periodic columns stay on the wrapped turn.
+        """
+        x = np.asarray(z, dtype=float) / self.block_scale * self.scale + self.center
+        if like is None or not self.periodic:
+            return x
+        cols = list(self.periodic)
+        ref = np.asarray(like, dtype=float)[cols]
+        path = np.concatenate([ref[None], x[:, cols]], axis=0)
+        x[:, cols] = np.unwrap(path, axis=0)[1:]
+        return x
+
+
+def wrap_centers(angles: np.ndarray) -> np.ndarray:
+    """Centre of the turn to wrap each column of angles onto, shape (n_columns,).
+
+    The turn's cut (centre + pi) is put in the middle of the widest arc that no sample visits,
+    and the centre moved by whole turns next to the samples' median, so that data already on
+    one turn is left as it is.
+
+    Args:
+        angles: Samples in rad, array of shape (n_samples, n_columns).
+    """
+    out = np.zeros(angles.shape[1])
+    for j in range(angles.shape[1]):
+        a = np.sort(np.mod(angles[:, j], 2 * np.pi))
+        if a.size == 0:
+            continue
+        gaps = np.diff(np.concatenate([a, a[:1] + 2 * np.pi]))
+        k = int(np.argmax(gaps))
+        cut = a[k] + gaps[k] / 2.0
+        center = cut - np.pi
+        med = float(np.median(angles[:, j]))
+        out[j] = center + 2 * np.pi * np.round((med - center) / (2 * np.pi))
+    return out
+
+
+def _wrap(x: np.ndarray, periodic: tuple[int, ...], centers: np.ndarray) -> np.ndarray:
+    """``x`` with its periodic columns wrapped onto ``center +- pi``."""
+    if not periodic:
+        return x
+    x = x.copy()
+    cols = list(periodic)
+    x[..., cols] = centers + np.mod(x[..., cols] - centers + np.pi, 2 * np.pi) - np.pi
+    return x
+
+
+def _relevance(X: Sequence[np.ndarray], y: Sequence[str], blocks: Blocks) -> np.ndarray:
+    """Per-feature relevance weights in [0.2, 2] (see :meth:`Scaler.fit`), shape (n_features,)."""
+    t = np.linspace(0.0, 1.0, 20)
+    R = np.stack(
+        [
+            np.stack(
+                [np.interp(t, np.linspace(0, 1, len(x)), x[:, j]) for j in range(x.shape[1])], 1
+            )
+            for x in X
+        ]
+    )  # (n_traj, 20, n_features)
+    labels = np.asarray(y)
+    classes = sorted(set(labels))
+    means = np.stack([R[labels == c].mean(axis=0) for c in classes])  # (n_classes, 20, n_f)
+    within = np.mean([R[labels == c].var(axis=0) for c in classes], axis=0)  # (20, n_f)
+    between = means.var(axis=0)  # (20, n_f)
+    ratio = np.mean(between / (within + 1e-3 * (between + within).mean() + 1e-12), axis=0)
+    w = np.ones(R.shape[2])
+    for cols in blocks.columns:
+        c = list(cols)
+        m = float(np.mean(ratio[c]))
+        if m > 0:
+            w[c] = np.clip(np.sqrt(ratio[c] / m), 0.2, 2.0)
+    return w
+
+
+class Keyframer:
+    """Streaming low-pass filter and arc-length resampler (one per trajectory).
+
+    Every modality block has its own keyframe step; a new keyframe is emitted as soon as any
+    taking part block has moved by its step since the last keyframe. Masking a block therefore
+    leaves the keyframes of the other blocks as they were during training.
+
+    Args:
+        step: Keyframe step per block, array of shape (n_blocks,) (scaled units).
+        alpha: EMA factor in (0, 1]; 1 = no filtering.
+        weights: Per-column block weights, array of shape (n_features,) (zero for masked
+            columns), as :meth:`Blocks.feature_weights`.
+        columns: The columns of every block.
+    """
+
+    def __init__(
+        self,
+        step: np.ndarray,
+        alpha: float,
+        weights: np.ndarray,
+        columns: Sequence[Sequence[int]],
+    ) -> None:
+        self.step = np.asarray(step, dtype=float)
+        self.alpha = float(alpha)
+        self.weights = np.asarray(weights, dtype=float)
+        n = len(self.weights)
+        self._block = np.zeros(n, dtype=np.int64)  # block index of every column
+        for b, cols in enumerate(columns):
+            self._block[list(cols)] = b
+        self._inv_step = np.where(self.step > 0, 1.0 / np.maximum(self.step, 1e-300), 0.0)
+        self._y: np.ndarray | None = None
+        self._last: np.ndarray | None = None
+        self.path_length = 0.0
+
+    def _ratio(self, delta: np.ndarray) -> tuple[float, float]:
+        sq = (self.weights * delta) ** 2  # (n_features,)
+        per_block = np.sqrt(np.bincount(self._block, sq, minlength=len(self.step)))
+        return float(np.max(per_block * self._inv_step)), float(np.sqrt(sq.sum()))
+
+    def push(self, z: np.ndarray) -> np.ndarray | None:
+        """Feed one scaled sample (n_features,); return a keyframe (n_features,) or ``None``."""
+        if self._y is None:
+            self._y = z.copy()
+            self._last = z.copy()
+            return self._y.copy()
+        self._y += self.alpha * (z - self._y)
+        assert self._last is not None
+        ratio, dist = self._ratio(self._y - self._last)
+        if ratio >= 1.0:
+            self.path_length += dist
+            self._last = self._y.copy()
+            return self._y.copy()
+        return None
+
+    @property
+    def current(self) -> np.ndarray | None:
+        """The filtered current sample (n_features,), or ``None`` before the first one."""
+        return None if self._y is None else self._y.copy()
+
+
+def keyframes(
+    z: np.ndarray,
+    step: np.ndarray,
+    alpha: float,
+    weights: np.ndarray,
+    columns: Sequence[Sequence[int]],
+    close: bool = True,
+) -> np.ndarray:
+    """Keyframes of a whole scaled trajectory, array of shape (n_keyframes, n_features).
+
+    Args:
+        z: Scaled trajectory, array of shape (n_steps, n_features).
+        step, alpha, weights, columns: As :class:`Keyframer`.
+        close: Let the filter settle on the last sample and end exactly there (the learnt end
+            of the task; training uses it, online tracking does not).
+    """
+    kf = Keyframer(step, alpha, weights, columns)
+    out = [k for k in (kf.push(row) for row in z) if k is not None]
+    if close:
+        for _ in range(int(np.ceil(np.log(1e-3) / np.log(max(1e-9, 1.0 - alpha)))) + 1):
+            k = kf.push(z[-1])
+            if k is not None:
+                out.append(k)
+        last = np.asarray(z[-1], dtype=float)
+        if kf._ratio(last - out[-1])[0] > 1e-3:
+            out.append(last.copy())
+        else:
+            out[-1] = last.copy()
+    return np.asarray(out)
+
+
+def block_path_lengths(
+    z: np.ndarray, weights: np.ndarray, columns: Sequence[Sequence[int]]
+) -> np.ndarray:
+    """Weighted arc length of each block of a scaled trajectory, shape (n_blocks,)."""
+    d = np.diff(z, axis=0) * weights
+    return np.array([float(np.sum(np.linalg.norm(d[:, list(c)], axis=1))) for c in columns])

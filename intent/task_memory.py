@@ -1,0 +1,114 @@
+"""One task's memory: a thin adapter from the multi-SDM classifier to the SDM library.
+
+The classifier keeps one :class:`TaskMemory` per task and modality block (the SDM manager of
+Sect. 7.4.1). It stores keyframe sequences (see :mod:`telesdm.intent.features`) as
+``z_t -> z_{t+1}`` transitions in an arithmetic-mode :class:`telesdm.memory.SequenceMemory`
+(Euclidean activation, Eq. 5.3), with the last keyframe stored as ``z_end -> z_end`` so that
+iterating the memory stops at the learnt end of the task (Algorithm 1).
+
+Only this module talks to the SDM library; everything above it speaks scaled keyframes.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from telesdm.memory.sequence import SequenceMemory
+
+__all__ = ["TaskMemory"]
+
+
+class TaskMemory:
+    """The SDM of one task (and one modality block).
+
+    Args:
+        n_features: Width of the keyframes it stores.
+        folds: Sequence folds k (Sect. 5.2): predictions use the last k keyframes, which
+            disambiguates crossing sequences.
+        k_active: Number of hard locations activated per read (``None``: the library default).
+        max_locations: Capacity of the memory.
+        seed: Seed of the memory's random choices.
+    """
+
+    def __init__(
+        self,
+        n_features: int,
+        *,
+        folds: int = 1,
+        k_active: int | None = 4,
+        max_locations: int = 20000,
+        seed: int = 0,
+        _memory: Any = None,
+    ) -> None:
+        self.n_features = int(n_features)
+        self.folds = int(folds)
+        self.k_active = k_active
+        self.max_locations = int(max_locations)
+        self.seed = int(seed)
+        self.n_learnt = 0
+        self._mem = (
+            _memory
+            if _memory is not None
+            else SequenceMemory(
+                self.n_features,
+                folds=self.folds,
+                mode="arithmetic",
+                k_active=k_active,
+                max_locations=self.max_locations,
+                seed=self.seed,
+            )
+        )
+
+    def learn(self, keyframes: np.ndarray) -> None:
+        """Store one keyframe sequence, array of shape (n_keyframes, n_features)."""
+        self._mem.learn(
+            np.asarray(keyframes, dtype=float)
+        )  # the last keyframe becomes a fixed point
+        self.n_learnt += 1
+
+    def predict_ahead(self, history: np.ndarray, h: int) -> np.ndarray:
+        """Iterate ``h`` predictions from the last rows of ``history`` (m, n_features);
+        returns an array of shape (h, n_features)."""
+        return np.asarray(self._mem.predict_many(history[-self.folds :], h), dtype=float)
+
+    def nearest_distance(self, z: np.ndarray) -> float:
+        """Distance from keyframe ``z`` (n_features,) to the closest hard location."""
+        return float(self._mem.nearest_distance(z))
+
+    def complete(self, history: np.ndarray, max_steps: int) -> np.ndarray:
+        """Keyframes from the state after ``history`` to the learnt end, (n, n_features)."""
+        completion = self._mem.complete(history[-self.folds :], max_steps)
+        return np.asarray(completion.states, dtype=float)
+
+    def state_dict(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Arrays and JSON-able metadata that :meth:`from_state_dict` restores."""
+        arrays, meta = self._mem.state_dict()
+        meta = dict(meta)
+        meta["task_memory"] = {
+            "n_features": self.n_features,
+            "folds": self.folds,
+            "k_active": self.k_active,
+            "max_locations": self.max_locations,
+            "seed": self.seed,
+            "n_learnt": self.n_learnt,
+        }
+        return dict(arrays), meta
+
+    @classmethod
+    def from_state_dict(cls, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> TaskMemory:
+        """Rebuild a memory saved with :meth:`state_dict`."""
+        info = dict(meta["task_memory"])
+        inner_meta = {k: v for k, v in meta.items() if k != "task_memory"}
+        mem = SequenceMemory.from_state_dict(arrays, inner_meta)
+        out = cls(
+            info["n_features"],
+            folds=info["folds"],
+            k_active=info["k_active"],
+            max_locations=info["max_locations"],
+            seed=info["seed"],
+            _memory=mem,
+        )
+        out.n_learnt = int(info["n_learnt"])
+        return out

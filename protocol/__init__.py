@@ -1,0 +1,65 @@
+"""telesdm.protocol: every contract between the processes.
+
+What travels on which key (:mod:`~telesdm.protocol.keys`, :mod:`~telesdm.protocol.messages`,
+the msgpack :mod:`~telesdm.protocol.codec`), how a process joins the bus
+(:mod:`~telesdm.protocol.bus`, the only module that opens a Zenoh session), the two client
+links (:class:`RobotLink`, :class:`IntentClient`), the scene, and the file formats that cross
+process boundaries (data set, stylus recordings). See ``docs/protocol.md``.
+"""
+
+from telesdm.protocol.bus import DEFAULT_ENDPOINT, BusConfig, open_session
+from telesdm.protocol.codec import (
+    DECODE_REASONS,
+    MAX_MESSAGE_BYTES,
+    PROTOCOL_VERSION,
+    Message,
+    ProtocolError,
+    decode,
+    encode,
+)
+from telesdm.protocol.intent_link import IntentClient
+from telesdm.protocol.keys import N_JOINTS, Keys, now_ns
+from telesdm.protocol.messages import (
+    MESSAGE_TYPES,
+    ArmState,
+    AssistReply,
+    AssistRequest,
+    Health,
+    IntentEstimate,
+    JointCommand,
+    LeaseReply,
+    LeaseRequest,
+    RobotInfo,
+)
+from telesdm.protocol.robot_link import LinkError, RobotLink
+from telesdm.protocol.scene import Scene
+
+__all__ = [
+    "DECODE_REASONS",
+    "DEFAULT_ENDPOINT",
+    "MAX_MESSAGE_BYTES",
+    "MESSAGE_TYPES",
+    "N_JOINTS",
+    "PROTOCOL_VERSION",
+    "ArmState",
+    "AssistReply",
+    "AssistRequest",
+    "BusConfig",
+    "Health",
+    "IntentClient",
+    "IntentEstimate",
+    "JointCommand",
+    "Keys",
+    "LeaseReply",
+    "LeaseRequest",
+    "LinkError",
+    "Message",
+    "ProtocolError",
+    "RobotInfo",
+    "RobotLink",
+    "Scene",
+    "decode",
+    "encode",
+    "now_ns",
+    "open_session",
+]

@@ -1,0 +1,277 @@
+"""MultiSDMClassifier: scikit-learn API laws, online tracking, unknown tasks, completion."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from telesdm.errors import NotFittedError
+from telesdm.experiments.synthetic import make_tasks, task_goals
+from telesdm.intent.calibration import commit_index
+from telesdm.intent.classifier import MultiSDMClassifier
+from telesdm.intent.errors import IntentInputError, UnknownTaskError
+
+
+@pytest.fixture(scope="module")
+def data() -> tuple[list[np.ndarray], np.ndarray, list[np.ndarray], np.ndarray]:
+    X, y = make_tasks(8, seed=0)
+    Xt, yt = make_tasks(4, seed=1, skill=1.3)
+    return X, y, Xt, yt
+
+
+@pytest.fixture(scope="module")
+def clf(data) -> MultiSDMClassifier:
+    X, y, _, _ = data
+    return MultiSDMClassifier(seed=0).fit(X, y)
+
+
+def test_fitted_attributes(clf, data) -> None:
+    X, y, _, _ = data
+    assert list(clf.classes_) == sorted(set(y))  # first-seen order, here sorted
+    assert clf.n_features_in_ == 6
+    assert set(clf.memories_) == set(clf.classes_)
+    assert clf.calibration_.n_trajectories == len(X)
+    assert 0.5 < clf.calibration_.commit_threshold < 1.0
+
+
+def test_not_fitted_and_bad_input() -> None:
+    with pytest.raises(NotFittedError):
+        MultiSDMClassifier().predict([np.zeros((5, 3))])
+    with pytest.raises(IntentInputError):
+        MultiSDMClassifier().fit([np.zeros((5, 3)), np.zeros((5, 4))], ["a", "b"])
+    with pytest.raises(IntentInputError):
+        MultiSDMClassifier().fit([np.zeros((5, 3))], ["a", "b"])
+    with pytest.raises(IntentInputError):
+        MultiSDMClassifier().fit([np.full((5, 3), np.nan)], ["a"])
+
+
+def test_full_trajectories_are_classified(clf, data) -> None:
+    _, _, Xt, yt = data
+    assert np.mean(clf.predict(Xt) == yt) >= 0.95
+
+
+def test_predict_is_argmax_of_proba(clf, data) -> None:
+    _, _, Xt, _ = data
+    prefixes = [x[: len(x) // 2] for x in Xt]
+    proba = clf.predict_proba(prefixes)
+    assert proba.shape == (len(Xt), len(clf.classes_))
+    np.testing.assert_allclose(proba.sum(axis=1), 1.0, atol=1e-9)
+    assert (clf.predict(prefixes) == clf.classes_[np.argmax(proba, axis=1)]).all()
+
+
+@settings(deadline=None, max_examples=15)
+@given(i=st.integers(0, 19), frac=st.floats(0.0, 1.0))
+def test_proba_on_any_prefix_sums_to_one(clf, data, i: int, frac: float) -> None:
+    _, _, Xt, _ = data
+    x = Xt[i]
+    n = max(1, int(frac * len(x)))
+    p = clf.predict_proba([x[:n]])[0]
+    assert np.all(p >= 0) and abs(p.sum() - 1.0) < 1e-9
+
+
+def test_tracker_matches_predict_proba(clf, data) -> None:
+    _, _, Xt, _ = data
+    tracker = clf.tracker()
+    for row in Xt[3]:
+        est = tracker.update(row)
+    np.testing.assert_allclose(est.proba, clf.predict_proba([Xt[3]])[0])
+    assert est.label == clf.predict([Xt[3]])[0]
+    assert abs(est.belief.sum() - 1.0) < 1e-9  # Eq. 8.5 sums to one
+    assert 0.0 <= est.progress <= 1.0 and est.n_samples == len(Xt[3])
+    with pytest.raises(IntentInputError):
+        tracker.update(np.zeros(5))
+
+
+def test_decided_commits_are_right(clf, data) -> None:
+    """Commits are right at the calibrated precision (>= 0.95 on held-out trajectories like the
+    training ones, >= 0.9 with more variation than the training data, skill 1.3)."""
+    _, _, Xt, yt = data
+    Xs, ys = make_tasks(6, seed=1, skill=1.0)
+    for X_, y_, need in ((Xs, ys, 0.95), (Xt, yt, 0.9)):
+        right = wrong = 0
+        for x, label in zip(X_, y_, strict=True):
+            trace = clf.trace(x)
+            idx = np.flatnonzero(trace.decided)
+            if len(idx):
+                ok = clf.classes_[trace.labels[idx[0]]] == label
+                right, wrong = right + ok, wrong + (not ok)
+        assert right + wrong >= len(X_) // 2
+        assert right / (right + wrong) >= need
+
+
+def test_fit_resets(data) -> None:
+    X, y, _, _ = data
+    clf = MultiSDMClassifier().fit(X, y)
+    keep = y != "task_4"
+    clf.fit([x for x, k in zip(X, keep, strict=True) if k], y[keep])
+    assert "task_4" not in clf.classes_
+
+
+def test_partial_fit_adds_a_task_without_touching_the_others(data) -> None:
+    X, y, Xt, _ = data
+    old = y != "task_4"
+    clf = MultiSDMClassifier(seed=0).fit([x for x, k in zip(X, old, strict=True) if k], y[old])
+    before = clf.tracker()
+    for row in Xt[0]:
+        e_before = before.update(row)
+    clf.partial_fit([x for x, k in zip(X, old, strict=True) if not k][:3], ["task_4"] * 3)
+    assert list(clf.classes_)[-1] == "task_4"
+    after = clf.tracker()
+    for row in Xt[0]:
+        e_after = after.update(row)
+    np.testing.assert_allclose(e_after.errors[:4], e_before.errors)  # the rest is untouched
+    new_task = [
+        x for x, lab in zip(Xt, make_tasks(4, seed=1, skill=1.3)[1], strict=True) if lab == "task_4"
+    ]
+    assert np.mean(clf.predict(new_task) == "task_4") >= 0.75
+
+
+@settings(deadline=None, max_examples=6)
+@given(n_features=st.integers(2, 9), seed=st.integers(0, 50))
+def test_any_number_of_features(n_features: int, seed: int) -> None:
+    X, y = make_tasks(4, n_tasks=3, n_features=n_features, seed=seed)
+    clf = MultiSDMClassifier(seed=seed).fit(X, y)
+    assert clf.n_features_in_ == n_features
+    assert np.mean(clf.predict(X) == y) >= 0.9
+
+
+def test_unknown_task_is_rejected(data) -> None:
+    X, y, Xt, yt = data
+    known = y != "task_0"
+    clf = MultiSDMClassifier(seed=0).fit([x for x, k in zip(X, known, strict=True) if k], y[known])
+    # A task to a goal unlike all the learnt ones.
+    far = task_goals(5)[0] + np.array([0.0, -0.6, 0.7, 0.5, -0.5, 0.4])
+    Xn, _ = make_tasks(4, n_tasks=1, goals=far[None], seed=3)
+    assert np.mean(clf.is_unknown(Xn)) >= 0.75
+    known_test = [x for x, lab in zip(Xt, yt, strict=True) if lab != "task_0"]
+    assert np.mean(clf.is_unknown(known_test)) <= 0.1
+
+
+def test_modality_mask(data) -> None:
+    X, y, Xt, yt = data
+
+    # A second, smooth modality (a "tool pose" of the joints); at test time it is broken.
+    def tool(x: np.ndarray) -> np.ndarray:
+        return np.stack([np.cos(x[:, 0]), np.sin(x[:, 1] + x[:, 2]), x[:, 3] * x[:, 4]], axis=1)
+
+    rng = np.random.default_rng(0)
+    both = [np.concatenate([x, tool(x)], axis=1) for x in X]
+    blocks = {"joints": range(6), "tool": range(6, 9)}
+    clf = MultiSDMClassifier(blocks=blocks, weights={"tool": 2.0}, seed=0).fit(both, y)
+    test = [np.concatenate([x, rng.normal(size=(len(x), 3))], axis=1) for x in Xt]
+    proba = []
+    for x in test:
+        tr = clf.tracker(mask=["joints"])
+        for row in x:
+            est = tr.update(row)
+        proba.append(est.label)
+    assert np.mean(np.array(proba) == yt) >= 0.9
+    with pytest.raises(IntentInputError):
+        clf.tracker(mask=["nope"])
+
+
+def test_complete_reaches_the_learnt_end(clf, data) -> None:
+    _, _, Xt, yt = data
+    goals = task_goals(5)
+    for x, label in list(zip(Xt, yt, strict=True))[::4]:
+        rest = clf.complete(x[: len(x) // 2], label)
+        k = int(str(label).split("_")[1])
+        assert rest.shape[1] == 6 and len(rest) >= 2
+        assert np.max(np.abs(rest[-1] - goals[k])) < 0.1
+    with pytest.raises(UnknownTaskError):
+        clf.complete(Xt[0][:10], "no_such_task")
+
+
+def test_commit_index_needs_evidence_and_typical_motion() -> None:
+    """The commit rule waits for the minimum evidence and skips keyframes the gate rejects."""
+    proba = np.array([[0.99, 0.01]] * 10)
+    assert commit_index(proba, 0.95, 2) == 1
+    assert commit_index(proba, 0.95, 2, min_keyframes=6) == 6  # the 6th and 7th keyframes
+    typical = np.ones(10, bool)
+    typical[5:8] = False  # the run restarts after the gap
+    assert commit_index(proba, 0.95, 2, typical, min_keyframes=6) == 9
+    assert commit_index(proba, 0.995, 2) is None
+
+
+def test_decided_needs_evidence_and_a_typical_motion(data) -> None:
+    """No commit before ``commit_min_keyframes`` (here two prediction intervals), nor while the
+    top task's motion is farther from its memory than every held-out training keyframe was
+    (the novelty gate)."""
+    X, y, Xt, _ = data
+    clf = MultiSDMClassifier(seed=0, commit_min_keyframes=6).fit(X, y)
+    cal = clf.calibration_
+    assert np.isfinite(cal.commit_nearest_max) and np.isfinite(cal.commit_error_max)
+    n_decided = 0
+    for x in Xt:
+        tracker = clf.tracker()
+        prev = tracker.estimate
+        for row in x:
+            est = tracker.update(row)
+            if est.decided and not prev.decided:  # the moment of the commit
+                n_decided += 1
+                k = list(clf.classes_).index(est.label)
+                assert est.n_keyframes >= 6
+                assert est.nearest[k] <= cal.commit_nearest_max
+                assert est.errors[k] <= cal.commit_error_max
+            prev = est
+    assert n_decided >= len(Xt) // 2
+
+
+def test_typicality_quantile_tightens_the_gate(data) -> None:
+    X, y, _, _ = data
+    loose = MultiSDMClassifier(seed=0).fit(X, y).calibration_
+    tight = MultiSDMClassifier(seed=0, commit_typicality=0.5).fit(X, y).calibration_
+    assert tight.commit_nearest_max < loose.commit_nearest_max
+    assert tight.commit_error_max < loose.commit_error_max
+
+
+def test_periodic_joints_are_compared_on_the_circle(data) -> None:
+    """A revolute joint a whole turn away puts the arm in the same pose: with the joint marked
+    periodic the classifier sees the same trajectory; without, it does not."""
+    X, y, Xt, yt = data
+    turned = [x + np.array([0.0, 0.0, 0.0, 2 * np.pi, 0.0, 0.0]) for x in Xt]
+    circ = MultiSDMClassifier(seed=0, periodic=range(6)).fit(X, y)
+    np.testing.assert_allclose(circ.predict_proba(turned), circ.predict_proba(Xt), atol=1e-9)
+    assert (circ.predict(turned) == yt).mean() >= 0.9
+    assert (clf_plain := MultiSDMClassifier(seed=0).fit(X, y)).scaler_.periodic == ()
+    assert (clf_plain.predict(turned) == yt).mean() < 0.5
+
+
+def test_completion_continues_on_the_joints_winding(data) -> None:
+    """``complete`` returns joint angles on the winding the prefix is on, continuously."""
+    X, y, Xt, yt = data
+    circ = MultiSDMClassifier(seed=0, periodic=range(6)).fit(X, y)
+    prefix = Xt[0][: len(Xt[0]) // 2]
+    turn = np.array([0.0, 0.0, 0.0, -2 * np.pi, 0.0, 0.0])
+    rest = circ.complete(prefix, yt[0])
+    np.testing.assert_allclose(circ.complete(prefix + turn, yt[0]), rest + turn, atol=1e-9)
+    assert np.max(np.abs(np.diff(np.concatenate([prefix[-1:], rest]), axis=0))) < 1.0
+
+
+def test_wrap_keeps_one_turn_data_and_cuts_in_the_widest_gap() -> None:
+    from telesdm.intent.features import Blocks, Scaler, wrap_centers
+
+    a = np.array([[-3.0], [-2.5], [2.9], [3.1]])  # straddles +-pi: the gap is around 0
+    c = wrap_centers(a)[0]
+    assert abs(np.mod(c, 2 * np.pi) - np.pi) < 0.3  # centred opposite the empty arc near 0
+    on_turn = np.linspace(-1.0, 2.0, 50)[:, None]  # no need to wrap: left as it is
+    s = Scaler.fit([on_turn], Blocks.from_spec(None, None, 1), periodic=(0,))
+    z = s.transform(on_turn)
+    np.testing.assert_allclose(s.inverse(z), on_turn, atol=1e-12)
+    np.testing.assert_allclose(s.transform(on_turn + 2 * np.pi), z, atol=1e-12)
+    with pytest.raises(IntentInputError):
+        Scaler.fit([on_turn], Blocks.from_spec(None, None, 1), periodic=(3,))
+
+
+def test_one_operator_keeps_the_temperatures_unfitted(data) -> None:
+    """Folds of one operator's runs cannot measure how far a new operator deviates: the
+    temperatures stay at 1 without groups, and are fitted leaving one operator out."""
+    X, y, _, _ = data
+    one = MultiSDMClassifier(seed=0).fit(X, y)
+    cal = one.calibration_
+    assert (cal.beta, cal.beta_motion, cal.beta_nearest) == (1.0, 1.0, 1.0)
+    groups = [i % 2 for i in range(len(X))]
+    two = MultiSDMClassifier(seed=0).fit(X, y, groups=groups).calibration_
+    assert (two.beta, two.beta_motion, two.beta_nearest) != (1.0, 1.0, 1.0)
