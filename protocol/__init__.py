@@ -17,6 +17,7 @@ from telesdm.protocol.codec import (
     decode,
     encode,
 )
+from telesdm.protocol.header import Header, Headers
 from telesdm.protocol.intent_link import IntentClient
 from telesdm.protocol.keys import N_JOINTS, Keys, now_ns
 from telesdm.protocol.messages import (
@@ -45,6 +46,8 @@ __all__ = [
     "AssistReply",
     "AssistRequest",
     "BusConfig",
+    "Header",
+    "Headers",
     "Health",
     "IntentClient",
     "IntentEstimate",

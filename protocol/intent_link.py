@@ -20,6 +20,7 @@ from collections.abc import Callable
 from typing import Any
 
 from telesdm.protocol.bus import new_client_id, query_payloads
+from telesdm.protocol.header import Headers
 from telesdm.protocol.messages import (
     AssistReply,
     AssistRequest,
@@ -28,7 +29,6 @@ from telesdm.protocol.messages import (
     ProtocolError,
     decode,
     encode,
-    now_ns,
 )
 
 __all__ = ["IntentClient"]
@@ -55,7 +55,7 @@ class IntentClient:
         self.client_id = client_id or new_client_id("intent-client")
         self.latest: IntentEstimate | None = None
         self.status: AssistReply | None = None
-        self._seq = 0
+        self._requests = Headers(robot)
         self._lock = threading.Lock()
         self._changed = threading.Condition(self._lock)
         self._estimate_callbacks: list[Callable[[IntentEstimate], None]] = []
@@ -154,16 +154,8 @@ class IntentClient:
         return replies[-1] if replies else None
 
     def _request(self, action: str, task: str, timeout_s: float) -> AssistReply | None:
-        with self._lock:
-            self._seq += 1
-            seq = self._seq
         req = AssistRequest(
-            robot=self.keys.robot,
-            seq=seq,
-            stamp_ns=now_ns(),
-            client=self.client_id,
-            action=action,
-            task=task,
+            **self._requests.next(), client=self.client_id, action=action, task=task
         )
         for raw in query_payloads(self.session, self.keys.assist, encode(req), timeout_s):
             try:

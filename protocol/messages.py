@@ -1,24 +1,13 @@
-"""The wire contract every telesdm process shares: key expressions, messages, msgpack codec.
+"""The messages every telesdm process exchanges; the module to import the contract from.
 
-No transport code lives here (that is :mod:`telesdm.protocol.bus`): this module only says *what*
-travels on *which* key. Every message is a msgpack map with a common header -- protocol version
-``v``, message type ``t``, robot id ``r``, sequence number ``s``, timestamp ``ns`` (Unix time in
-nanoseconds) -- and a body whose float arrays travel as little-endian float32 bytes, as the
-thesis' transmission protocol does (App. B.1: package type, manipulator id, counts, timestamp,
-4-byte floats, used to re-order and drop outdated packets).
-
-Decoding is strict: :func:`decode` refuses oversized payloads, unknown versions or types,
-missing or mistyped fields, arrays of the wrong length and non-finite values by raising
-:class:`ProtocolError`, whose ``reason`` is one of :data:`DECODE_REASONS`. The codec itself
-(header, field codecs, :func:`encode`, :func:`decode`) lives in :mod:`telesdm.protocol.codec`;
-its public names are re-exported here, so this module is the one to import.
+Each message is a dataclass: the common header (:mod:`~telesdm.protocol.header`) and a body.
+The msgpack codec (:mod:`~telesdm.protocol.codec`: float32 arrays, strict decoding) is
+re-exported here. Field by field: ``docs/protocol.md``.
 
 Example:
-    >>> msg = JointCommand(robot="pa10", seq=1, stamp_ns=0, client="op", q=np.zeros(6, np.float32))
+    >>> msg = JointCommand(**Headers("pa10").next(), client="op", q=np.zeros(6, np.float32))
     >>> decode(encode(msg), JointCommand).seq
     1
-
-See ``docs/protocol.md`` for the field-by-field description.
 """
 
 from __future__ import annotations
@@ -39,6 +28,7 @@ from telesdm.protocol.codec import (
     f32,
     register,
 )
+from telesdm.protocol.header import Header, Headers
 from telesdm.protocol.keys import N_JOINTS, Keys, now_ns
 
 __all__ = [
@@ -50,6 +40,8 @@ __all__ = [
     "ArmState",
     "AssistReply",
     "AssistRequest",
+    "Header",
+    "Headers",
     "Health",
     "IntentEstimate",
     "JointCommand",

@@ -37,6 +37,7 @@ import numpy as np
 
 from telesdm.errors import TelesdmError
 from telesdm.protocol.bus import new_client_id, zenoh
+from telesdm.protocol.header import Headers
 from telesdm.protocol.messages import (
     N_JOINTS,
     ArmState,
@@ -97,14 +98,14 @@ class RobotLink:
         self._state: ArmState | None = None
         self._n_received = 0
         self._callbacks: list[Callable[[ArmState], None]] = []
-        self._seq = 0
-        self._lease_seq = 0
+        self._wall0_ns, self._mono0_ns = now_ns(), time.monotonic_ns()
+        self._commands = Headers(robot, clock_ns=self.stamp_ns)
+        self._lease_requests = Headers(robot, clock_ns=self.stamp_ns)
         self._want_lease = False
         self._holds = False
         self._lease_token = ""
         self._expires_mono_ns = 0  # when the lease held runs out, on time.monotonic_ns
         self._duration_ms = 2000
-        self._wall0_ns, self._mono0_ns = now_ns(), time.monotonic_ns()
         self._closed = threading.Event()
         self._renewer: threading.Thread | None = None
         self.decode_errors = 0
@@ -276,12 +277,9 @@ class RobotLink:
         self, action: str, duration_ms: int, timeout_s: float
     ) -> tuple[LeaseReply, int]:
         """The reply, and when the lease it grants runs out on this link's monotonic clock."""
-        self._lease_seq += 1
         sent_mono_ns = time.monotonic_ns()
         req = LeaseRequest(
-            robot=self.robot,
-            seq=self._lease_seq,
-            stamp_ns=self.stamp_ns(),
+            **self._lease_requests.next(),
             client=self.client_id,
             action=action,
             duration_ms=duration_ms,
@@ -290,9 +288,7 @@ class RobotLink:
         )
         raw = self._query(self.keys.lease, encode(req), timeout_s)
         if raw is None:
-            no_server = LeaseReply(
-                robot=self.robot, seq=0, stamp_ns=now_ns(), granted=False, reason="no_server"
-            )
+            no_server = LeaseReply(**self._lease_requests.at(0), granted=False, reason="no_server")
             return no_server, 0
         rep = decode(raw, LeaseReply)
         # The server's time left counts from its decision; counted here from the request (a
@@ -401,17 +397,11 @@ class RobotLink:
         arr = np.asarray(q, dtype=np.float32).reshape(-1)
         if arr.shape != (N_JOINTS,):
             raise ValueError(f"expected {N_JOINTS} joint targets, got shape {arr.shape}")
-        self._seq += 1
         cmd = JointCommand(
-            robot=self.robot,
-            seq=self._seq,
-            stamp_ns=self.stamp_ns(),
-            client=self.client_id,
-            q=arr,
-            token=self._lease_token,
+            **self._commands.next(), client=self.client_id, q=arr, token=self._lease_token
         )
         self._pub.put(encode(cmd))
-        return self._seq
+        return cmd.seq
 
     def step(self, q: np.ndarray | Any, timeout_s: float = 1.0) -> ArmState:
         """Send ``q`` and wait for the first state that reflects it (``cmd_seq >= seq``).

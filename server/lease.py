@@ -33,7 +33,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from telesdm.protocol import LeaseReply, LeaseRequest, ProtocolError, decode, now_ns
+from telesdm.protocol import Headers, LeaseReply, LeaseRequest, ProtocolError, decode
 from telesdm.server.clock import DelayFloor
 from telesdm.server.health import Counters
 
@@ -232,24 +232,20 @@ class LeaseManager:
 
 
 def answer_lease_request(
-    payload: bytes, *, robot: str, leases: LeaseManager, counters: Counters
+    payload: bytes, *, replies: Headers, leases: LeaseManager, counters: Counters
 ) -> LeaseReply:
-    """Decode one ``lease`` query payload, apply it, and build the reply. Never raises for a
-    bad request: it is answered with ``granted=False`` and a ``reason`` (``protocol:<reason>``
-    for an undecodable payload), and counted as ``lease_rejected/<reason>``."""
+    """Decode one ``lease`` query payload, apply it, and build the reply (headed by
+    ``replies``, whose robot is this server's). Never raises for a bad request: it is answered
+    with ``granted=False`` and a ``reason`` (``protocol:<reason>`` for an undecodable payload),
+    and counted as ``lease_rejected/<reason>``."""
     try:
         req = decode(payload, LeaseRequest)
     except ProtocolError as exc:
         counters.add(f"lease_rejected/{exc.reason}")
         return LeaseReply(
-            robot=robot,
-            seq=0,
-            stamp_ns=now_ns(),
-            granted=False,
-            holder=leases.holder,
-            reason=f"protocol:{exc.reason}",
+            **replies.at(0), granted=False, holder=leases.holder, reason=f"protocol:{exc.reason}"
         )
-    if req.robot != robot:
+    if req.robot != replies.robot:
         d = LeaseDecision(False, leases.holder, 0, "wrong_robot")
     else:
         d = leases.handle(
@@ -257,14 +253,12 @@ def answer_lease_request(
         )
     if not d.granted and d.reason != "released":
         counters.add(f"lease_rejected/{d.reason}")
-    stamp = now_ns()
+    header = replies.at(req.seq)  # a reply echoes its request's seq
     return LeaseReply(
-        robot=robot,
-        seq=req.seq,
-        stamp_ns=stamp,
+        **header,
         granted=d.granted,
         holder=d.holder,
-        expires_ns=stamp + d.remaining_ns if d.expires_ns else 0,  # wall clock + time left
+        expires_ns=header["stamp_ns"] + d.remaining_ns if d.expires_ns else 0,  # + time left
         reason=d.reason,
         token=d.token,
     )

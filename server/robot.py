@@ -38,12 +38,12 @@ import numpy as np
 from telesdm.errors import ConfigError
 from telesdm.protocol import (
     ArmState,
+    Headers,
     Health,
     JointCommand,
     Keys,
     RobotInfo,
     encode,
-    now_ns,
 )
 from telesdm.protocol.bus import (
     DEFAULT_ENDPOINT,
@@ -135,18 +135,17 @@ class RobotServer:
         self._catch_up_at = float("inf")  # a physics catch-up the loop thread owes a command
         self._thread: threading.Thread | None = None
         self._saved_switch_interval_s: float | None = None
-        self._state_seq = 0
         self._cmd_seq = -1
         self._holder = ""
         self._held = False
         self._last_cmd_t = 0.0
         self._epoch = -1
         self._next_health_log = 0.0
+        self._states = Headers(cfg.bus.robot)
+        self._replies = Headers(cfg.bus.robot)
         self._info_payload = encode(
             RobotInfo(
-                robot=cfg.bus.robot,
-                seq=0,
-                stamp_ns=now_ns(),
+                **self._replies.at(0),
                 joint_names=list(self.sim.joint_names),
                 q_min=lim.q_min,
                 q_max=lim.q_max,
@@ -357,7 +356,7 @@ class RobotServer:
         try:
             payload = query.payload.to_bytes() if query.payload is not None else b""
             reply = answer_lease_request(
-                payload, robot=self.keys.robot, leases=self.leases, counters=self.counters
+                payload, replies=self._replies, leases=self.leases, counters=self.counters
             )
             query.reply(query.key_expr, encode(reply))
             self._wake.set()  # the loop notices a new or departed holder at once
@@ -508,11 +507,8 @@ class RobotServer:
 
     def _publish(self) -> None:
         r = self.sim.read()
-        self._state_seq += 1
         msg = ArmState(
-            robot=self.keys.robot,
-            seq=self._state_seq,
-            stamp_ns=now_ns(),
+            **self._states.next(),
             q=r.q,
             dq=r.dq,
             tau=r.tau,
@@ -533,9 +529,7 @@ class RobotServer:
 
     def _health(self, figures: dict[str, float]) -> Health:
         return Health(
-            robot=self.keys.robot,
-            seq=self._state_seq,
-            stamp_ns=now_ns(),
+            **self._states.at(self._states.seq),  # names the last state
             source="server",
             counters=self.counters.snapshot(),
             figures=figures,
