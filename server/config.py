@@ -1,6 +1,6 @@
 """Settings of the robot server (``telesdm server``): :class:`ServerConfig`.
 
-Re-exported by :mod:`telesdm.server.robot`, where the CLI finds it.
+Importing it loads neither pybullet nor the simulation, so the CLI can build ``--help`` from it.
 """
 
 from __future__ import annotations
@@ -11,9 +11,12 @@ from typing import Literal
 
 from telesdm.errors import ConfigError
 from telesdm.protocol.bus import BusConfig
-from telesdm.server.sim import DEFAULT_Q_HOME
 
-__all__ = ["ServerConfig"]
+__all__ = ["DEFAULT_Q_HOME", "ServerConfig"]
+
+DEFAULT_Q_HOME = (0.0, 0.5235987755982988, 1.5707963267948966, 0.0, 1.0471975511965976, 0.0)
+"""The neutral, non-singular start pose (rad): S2 30°, E1 90°, W1 60° -- the tool points straight
+down, its tip about 0.64 m in front of the base (the same pose as ``RobotModel.pa10().q_home``)."""
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -38,12 +38,9 @@ from pybullet_utils.bullet_client import BulletClient
 
 from telesdm.errors import ConfigError
 from telesdm.protocol.scene import Scene
+from telesdm.server.config import DEFAULT_Q_HOME
 
-__all__ = ["DEFAULT_Q_HOME", "ArmReading", "ArmSim", "default_urdf_path"]
-
-DEFAULT_Q_HOME = (0.0, 0.5235987755982988, 1.5707963267948966, 0.0, 1.0471975511965976, 0.0)
-"""The neutral, non-singular start pose (rad): S2 30°, E1 90°, W1 60° -- the tool points straight
-down, its tip about 0.64 m in front of the base (the same pose as ``RobotModel.pa10().q_home``)."""
+__all__ = ["ArmReading", "ArmSim", "default_urdf_path"]
 
 _TOOL_LINKS = ("tool", "tool_tip")
 
@@ -131,7 +128,7 @@ class ArmSim:
         scene: The task scene to build.
         physics_hz: Physics step rate; one :meth:`step` advances ``1 / physics_hz`` seconds.
         urdf_path: The robot's URDF (default: the PA10-6C of :mod:`telesdm.kinematics`).
-        q_home: Start configuration, shape (6,), rad (default :data:`DEFAULT_Q_HOME`).
+        q_home: Start configuration, shape (6,), rad (default: ``DEFAULT_Q_HOME``).
         position_gain: pybullet position-control gain ``Kp`` (0..1, per step).
         velocity_gain: pybullet position-control gain ``Kd``.
     """

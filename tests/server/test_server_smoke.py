@@ -11,9 +11,8 @@ from telesdm.errors import ConfigError
 from telesdm.protocol.bus import BusConfig, open_session
 from telesdm.protocol.robot_link import RobotLink
 from telesdm.protocol.scene import Scene
-from telesdm.server.config import ServerConfig
+from telesdm.server.config import DEFAULT_Q_HOME, ServerConfig
 from telesdm.server.robot import RobotServer
-from telesdm.server.sim import DEFAULT_Q_HOME
 from tests.support import free_port
 
 
