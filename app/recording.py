@@ -1,14 +1,14 @@
 """Recording runs of scripted operators through the full pipeline, in lockstep.
 
-:func:`record_run` drives one run -- :class:`~telesdm.client.devices.scripted.ScriptedDevice`
--> :class:`~telesdm.client.teleop.TeleopLoop` (mapping, gradient-descent IK) ->
-:class:`~telesdm.protocol.robot_link.RobotLink` -> a lockstep :class:`~telesdm.server.robot.RobotServer`
--- and samples the states it gets back at ``rate_hz``. :func:`generate_dataset` records the
-thesis' Table 7.1 (200 runs) with an embedded lockstep server on an in-process Zenoh session.
+:func:`record_run` drives one run -- scripted stylus -> :class:`~telesdm.client.teleop.TeleopLoop`
+(mapping, gradient-descent IK) -> :class:`~telesdm.protocol.robot_link.RobotLink` -> a lockstep
+:class:`~telesdm.server.robot.RobotServer` -- and samples the states at ``rate_hz``;
+:func:`generate_dataset` records Table 7.1 (200 runs) on an in-process Zenoh session.
 """
 
 from __future__ import annotations
 
+import json
 import logging
 import sys
 import time
@@ -25,12 +25,8 @@ from telesdm.client.teleop import TeleopConfig, TeleopLoop
 from telesdm.errors import TelesdmError
 from telesdm.protocol import ArmState
 from telesdm.protocol.bus import BusConfig, open_session
-from telesdm.protocol.dataset import (
-    TABLE_7_1,
-    Trajectory,
-    default_dataset_dir,
-    save_dataset,
-)
+from telesdm.protocol.dataset import TABLE_7_1, Trajectory, default_dataset_dir
+from telesdm.protocol.dataset_writer import DatasetWriter
 from telesdm.protocol.robot_link import RobotLink
 from telesdm.protocol.scene import Scene
 from telesdm.server.config import ServerConfig
@@ -151,12 +147,17 @@ def generate_dataset(
     seed: int = 0,
     session: Any = None,
     progress: bool = True,
+    replace: bool = False,
 ) -> list[Trajectory]:
-    """Record the thesis' data set (Table 7.1: 200 runs) and save it to ``out_dir``.
+    """Record the thesis' data set (Table 7.1: 200 runs) into ``out_dir``.
+
+    Each run is committed as it ends (:class:`~telesdm.protocol.dataset_writer.DatasetWriter`):
+    a killed recording loses at most the run under way and resumes where it stopped when called
+    again with the same arguments; a complete set already there stays in use until the new one
+    is complete.
 
     Args:
-        out_dir: Data set directory (default :func:`default_dataset_dir`); ``None`` and
-            ``progress=False`` with an explicit directory are what tests use.
+        out_dir: Data set directory (default :func:`default_dataset_dir`).
         rate_hz: Sampling rate of the recording (thesis: 6-10 Hz).
         control_hz: Control rate of the teleop loop and the lockstep server.
         table: Subjects as ``(name, skill, runs per task)``.
@@ -164,19 +165,58 @@ def generate_dataset(
         seed: Base seed; run ``i`` of a subject uses ``seed * 1000 + i``.
         session: A Zenoh session to use (default: an in-process one without endpoints).
         progress: Show a tqdm progress bar (else log every 10th run).
+        replace: Record over a complete data set in ``out_dir``.
 
     Returns:
-        The trajectories, also written to ``out_dir``.
-    """
+        The trajectories of the whole set (resumed runs read back from their files).
 
+    Raises:
+        DatasetExistsError: ``out_dir`` holds a complete set and ``replace`` is false.
+    """
     scene = Scene.load()
     tasks = list(tasks) if tasks else scene.task_names
     plan = run_plan(tasks, table)
     out = Path(out_dir) if out_dir is not None else default_dataset_dir()
+    what = {"seed": seed, "rate_hz": rate_hz, "control_hz": control_hz, "plan": plan}
+    t0 = time.perf_counter()
+    with DatasetWriter(out, json.loads(json.dumps(what)), replace=replace) as writer:
+        done = writer.done
+        todo = [p for p in plan if (p[0], p[1], p[2], seed * 1000 + p[3]) not in done]
+        if len(todo) < len(plan):
+            log.info(
+                "resuming the recording in %s: %d of %d runs done",
+                out,
+                len(plan) - len(todo),
+                len(plan),
+            )
+        if todo:
+            _record(writer, scene, todo, seed, rate_hz, control_hz, session, progress, len(plan))
+        trajs = writer.committed()
+        writer.finish()
+    log.info(
+        "recorded %d trajectories (%d successful) in %.1f s into %s",
+        len(trajs),
+        sum(t.success for t in trajs),
+        time.perf_counter() - t0,
+        out,
+    )
+    return trajs
+
+
+def _record(
+    writer: DatasetWriter,
+    scene: Scene,
+    todo: list[tuple[str, str, str, int]],
+    seed: int,
+    rate_hz: float,
+    control_hz: float,
+    session: Any,
+    progress: bool,
+    total: int,
+) -> None:
+    """Record the runs of ``todo`` through the full pipeline, committing each to ``writer``."""
     own = session is None
     sess = open_session(BusConfig()) if own else session
-    trajs: list[Trajectory] = []
-    t0 = time.perf_counter()
     try:
         # In-process and in lockstep: the simulation waits for each command, so neither the
         # watchdog nor a command's wall-clock age means anything here -- and a loaded machine
@@ -195,32 +235,25 @@ def generate_dataset(
                 loop = TeleopLoop(link, device, config=tcfg)
                 loop.begin(timeout_s=10.0)
                 q_home = np.asarray(link.info().q_home, float)
-                bar = _progress(len(plan), progress)
-                for task, name, skill, run in plan:
+                bar = _progress(len(todo), progress)
+                n_done, ok = total - len(todo), 0
+                for task, name, skill, run in todo:
                     move_to(loop, q_home)
                     traj = record_run(loop, scene, task, skill, name, seed * 1000 + run, rate_hz)
-                    trajs.append(traj)
+                    writer.add(traj)
+                    n_done += 1
+                    ok += int(traj.success)
                     if bar is not None:
-                        ok = sum(t.success for t in trajs)
-                        bar.set_postfix_str(f"{task} {name} ok {ok}/{len(trajs)}")
+                        bar.set_postfix_str(f"{task} {name} ok {ok}")
                         bar.update(1)
-                    elif len(trajs) % 10 == 0:  # no bar (no tty): a line every 10 runs
-                        log.info("recording run %d/%d", len(trajs), len(plan))
+                    elif n_done % 10 == 0:  # no bar (no tty): a line every 10 runs
+                        log.info("recording run %d/%d", n_done, total)
                 if bar is not None:
                     bar.close()
                 loop.stop()
     finally:
         if own:
             sess.close()
-    save_dataset(out, trajs)
-    log.info(
-        "recorded %d trajectories (%d successful) in %.1f s into %s",
-        len(trajs),
-        sum(t.success for t in trajs),
-        time.perf_counter() - t0,
-        out,
-    )
-    return trajs
 
 
 def _progress(total: int, enabled: bool) -> Any:
@@ -234,4 +267,4 @@ def record_dataset(out: Path) -> None:
     """Record Table 7.1's data set into ``out`` (its own session and lockstep server), with a
     progress bar on a terminal: what the intention service does when it has nothing to learn
     from (:func:`telesdm.intent.learning.load_or_train`'s ``record``)."""
-    generate_dataset(out, progress=sys.stderr.isatty())
+    generate_dataset(out, progress=sys.stderr.isatty())  # resumes a killed recording

@@ -22,7 +22,7 @@ from telesdm.intent.arm import arm_classifier, load_demos
 from telesdm.intent.classifier import MultiSDMClassifier
 from telesdm.intent.config import IntentConfig
 from telesdm.intent.store import MemoryStore
-from telesdm.protocol.dataset import DatasetError, default_dataset_dir
+from telesdm.protocol.dataset import DatasetError, MissingDatasetError, default_dataset_dir
 
 __all__ = ["Recorder", "check_data_dir", "learnt_copy", "load_or_train"]
 
@@ -42,7 +42,9 @@ def load_or_train(
 
     Raises:
         ConfigError: ``cfg.data`` is given and is not a data set.
-        DatasetError: There is neither a memory nor a data set, and recording is off.
+        MissingDatasetError: There is neither a memory nor a data set, and recording is off.
+        DatasetError: The data set is damaged (the error names the file); it is not recorded
+            over.
     """
     clf = store.load()
     if clf is not None:
@@ -54,6 +56,10 @@ def load_or_train(
         if cfg.data is not None:
             why = exc.reason if exc.path == Path(cfg.data) else str(exc)
             raise ConfigError("data", str(cfg.data), f"no data set there ({why})") from exc
+        if not isinstance(exc, MissingDatasetError):  # a damaged set is never recorded over
+            raise DatasetError(
+                exc.path, f"{exc.reason}; `telesdm record --replace` records the set anew"
+            ) from exc
         if not cfg.record_if_missing or record is None:
             raise
         out = default_dataset_dir()

@@ -21,14 +21,17 @@ Example:
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import shutil
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from telesdm.files import atomic_write_bytes, remove_stale_temporaries
 from telesdm.intent.calibration import Calibration
 from telesdm.intent.classifier import MultiSDMClassifier
 from telesdm.intent.features import Blocks, Scaler
@@ -44,8 +47,17 @@ KIND = "MultiSDMClassifier"
 VERSION = 1
 
 
-def save_classifier(clf: MultiSDMClassifier, path: str | os.PathLike[str]) -> None:
-    """Write a fitted classifier to ``path`` (atomically; the folder must exist)."""
+def save_classifier(
+    clf: MultiSDMClassifier, path: str | os.PathLike[str], learnt: Iterable[str] = ()
+) -> None:
+    """Write a fitted classifier to ``path`` (atomically; the folder must exist).
+
+    Args:
+        clf: A fitted classifier.
+        path: The archive file.
+        learnt: Ids of the demonstrations the memory holds, stored in the same archive (so the
+            list can never disagree with the memory it describes).
+    """
     clf._check_fitted()
     arrays: dict[str, np.ndarray] = {
         "scaler_center": clf.scaler_.center,
@@ -83,6 +95,7 @@ def save_classifier(clf: MultiSDMClassifier, path: str | os.PathLike[str]) -> No
         "alpha": clf.alpha_,
         "calibration": clf.calibration_.to_meta(),
         "memories": memories,
+        "learnt": sorted(set(learnt)),
     }
     save_archive(path, arrays, meta)
 
@@ -93,6 +106,11 @@ def load_classifier(path: str | os.PathLike[str]) -> MultiSDMClassifier:
     Raises:
         CorruptMemoryFile: The file is unreadable, corrupted, or not a classifier archive.
     """
+    return _read(path)[0]
+
+
+def _read(path: str | os.PathLike[str]) -> tuple[MultiSDMClassifier, dict[str, Any]]:
+    """The classifier of an archive and the archive's metadata."""
     arrays, meta = load_archive(path)
     if meta.get("kind") != KIND or meta.get("version") != VERSION:
         raise CorruptMemoryFile(str(path), f"not a {KIND} v{VERSION} archive: {meta.get('kind')!r}")
@@ -132,7 +150,7 @@ def load_classifier(path: str | os.PathLike[str]) -> MultiSDMClassifier:
             clf.path_length_[label] = float(np.median(clf._lengths[label]))
     except (KeyError, TypeError, ValueError, IndexError) as exc:
         raise CorruptMemoryFile(str(path), f"malformed classifier archive: {exc!r}") from exc
-    return clf
+    return clf, meta
 
 
 class MemoryStore:
@@ -140,41 +158,93 @@ class MemoryStore:
 
     Args:
         path: The memory file, e.g. ``~/.cache/telesdm/intent/memory.tsdm``.
+
+    Attributes:
+        learnt: Ids of the taught demonstrations the loaded (or last saved) memory holds.
     """
 
     def __init__(self, path: str | os.PathLike[str]) -> None:
         self.path = Path(path).expanduser()
         self.good = self.path.with_name(self.path.name + ".good")
         self.corrupt = self.path.with_name(self.path.name + ".corrupt")
+        self.legacy_learnt = self.path.with_name(self.path.name + ".demos.json")
+        self.learnt: frozenset[str] = frozenset()
 
     def exists(self) -> bool:
         """Whether a memory file or a last good copy exists."""
         return self.path.exists() or self.good.exists()
 
     def load(self) -> MultiSDMClassifier | None:
-        """The stored classifier, the last good one if the file is refused, or ``None``."""
+        """The stored classifier, the last good one if the file is refused, or ``None`` if
+        there is neither.
+
+        Temporaries that killed saves left behind are deleted first.
+
+        Raises:
+            CorruptMemoryFile: The file and its last good copy are both refused (both are kept,
+                and named in the error), or the legacy list of learnt demonstrations is
+                unreadable.
+        """
+        if self.path.parent.is_dir():
+            for tmp in remove_stale_temporaries(self.path.parent, self.path.name + "*"):
+                log.info("removed %s, left by a save that did not finish", tmp)
+        refused: CorruptMemoryFile | None = None
         if self.path.exists():
             try:
-                return load_classifier(self.path)
+                clf, meta = _read(self.path)
             except CorruptMemoryFile as exc:
-                log.error("refusing memory file %s: %s", self.path, exc.problem)
-                shutil.move(self.path, self.corrupt)
-        if self.good.exists():
-            try:
-                clf = load_classifier(self.good)
-            except CorruptMemoryFile as exc:
-                log.error("the last good copy is refused too: %s", exc.problem)
-                return None
-            log.warning("using the last good memory %s", self.good)
-            shutil.copyfile(self.good, self.path)
-            return clf
-        return None
+                refused = exc
+            else:
+                return self._use(clf, meta)
+        if not self.good.exists():
+            if refused is not None:
+                raise CorruptMemoryFile(
+                    str(self.path), f"{refused.problem}; there is no last good copy {self.good}"
+                ) from refused
+            return None
+        try:
+            clf, meta = _read(self.good)
+        except CorruptMemoryFile as exc:
+            first = f"{refused.problem}; " if refused is not None else ""
+            raise CorruptMemoryFile(
+                str(self.path),
+                f"{first}its last good copy {self.good} is refused too: {exc.problem}"
+                " (both kept; move them away to train a new memory)",
+            ) from exc
+        if refused is not None:
+            log.error("refusing memory file %s: %s", self.path, refused.problem)
+            shutil.move(self.path, self.corrupt)
+        log.warning("using the last good memory %s", self.good)
+        atomic_write_bytes(self.path, self.good.read_bytes())
+        return self._use(clf, meta)
 
-    def save(self, clf: MultiSDMClassifier) -> None:
-        """Save atomically, verify by reading back, then refresh the last good copy."""
+    def _use(self, clf: MultiSDMClassifier, meta: dict[str, Any]) -> MultiSDMClassifier:
+        if "learnt" in meta:
+            self.learnt = frozenset(str(i) for i in meta["learnt"])
+        else:  # written before the list moved into the archive
+            self.learnt = self._legacy_learnt()
+        return clf
+
+    def _legacy_learnt(self) -> frozenset[str]:
+        if not self.legacy_learnt.exists():
+            return frozenset()
+        try:
+            ids = json.loads(self.legacy_learnt.read_text())
+            if not isinstance(ids, list):
+                raise ValueError(f"a {type(ids).__name__}, not a list")
+        except (OSError, ValueError) as exc:
+            raise CorruptMemoryFile(
+                str(self.legacy_learnt),
+                f"unreadable list of learnt demonstrations ({exc}); delete it to learn them again",
+            ) from exc
+        return frozenset(str(i) for i in ids)
+
+    def save(self, clf: MultiSDMClassifier, learnt: Iterable[str] = ()) -> None:
+        """Save atomically (with the learnt demonstrations: :attr:`learnt` and ``learnt``),
+        verify by reading back, then refresh the last good copy."""
+        ids = self.learnt | frozenset(learnt)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        save_classifier(clf, self.path)
-        load_classifier(self.path)  # raises if what was written cannot be read back
-        tmp = self.good.with_name(self.good.name + ".tmp")
-        shutil.copyfile(self.path, tmp)
-        os.replace(tmp, self.good)
+        save_classifier(clf, self.path, ids)
+        _read(self.path)  # raises if what was written cannot be read back
+        atomic_write_bytes(self.good, self.path.read_bytes())
+        self.learnt = ids

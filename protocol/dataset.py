@@ -24,6 +24,8 @@ Example:
 
 from __future__ import annotations
 
+import hashlib
+import io
 import json
 import os
 import re
@@ -43,22 +45,32 @@ except ImportError:  # pragma: no cover - not POSIX: no lock between processes
 import numpy as np
 
 from telesdm.errors import TelesdmError
+from telesdm.files import atomic_write_bytes, atomic_write_text, remove_stale_temporaries
 
 __all__ = [
     "ARRAY_FIELDS",
     "FORMAT_VERSION",
     "TABLE_7_1",
     "DatasetError",
+    "MissingDatasetError",
     "Trajectory",
     "default_cache_dir",
     "default_dataset_dir",
     "default_demo_dir",
     "load_dataset",
+    "load_trajectory",
+    "locked",
+    "read_index",
+    "remove_unlisted",
     "save_dataset",
     "save_demonstration",
+    "write_index",
+    "write_trajectory",
 ]
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+"""v2 lists each file's SHA-256 in the index; v1 sets still load."""
+READABLE_VERSIONS = (1, 2)
 
 TABLE_7_1: tuple[tuple[str, str, int], ...] = (
     ("A", "skilled", 20),
@@ -97,6 +109,11 @@ class DatasetError(TelesdmError, ValueError):
         super().__init__(f"{path}: {reason}")
         self.path = Path(path)
         self.reason = reason
+
+
+class MissingDatasetError(DatasetError):
+    """There is no complete data set in the directory (no ``index.json``): one may be recorded
+    there. Any other :class:`DatasetError` means a data set is there but damaged."""
 
 
 @dataclass(kw_only=True)
@@ -200,15 +217,24 @@ NPZ_ERRORS: tuple[type[Exception], ...] = (
 """What reading a truncated or corrupted ``.npz`` can raise (``np.load`` and the member reads)."""
 
 _TRAJ_FILE = re.compile(r"traj_(\d+)\.npz")
+_CHECKED_SCALARS = ("task", "operator", "skill", "run")
+"""Scalars an index entry and its file must agree on (a v1 index has no digest to compare)."""
 
 
 @contextmanager
-def _locked(d: Path) -> Iterator[None]:
+def locked(directory: Path, wait: bool = True) -> Iterator[None]:
     """Hold the data set directory's advisory lock (``.lock``, ``flock``) while writing, so
-    two writers (two viewers teaching into ``<cache>/demonstrations``) do not interleave."""
-    with open(d / ".lock", "a") as f:
+    two writers (two viewers teaching, or two recorders) do not interleave.
+
+    Raises:
+        DatasetError: ``wait`` is false and another process holds the lock.
+    """
+    with open(directory / ".lock", "a") as f:
         if fcntl is not None:
-            fcntl.flock(f, fcntl.LOCK_EX)
+            try:
+                fcntl.flock(f, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
+            except BlockingIOError as exc:
+                raise DatasetError(directory, "another process is writing this data set") from exc
         try:
             yield
         finally:
@@ -216,50 +242,110 @@ def _locked(d: Path) -> Iterator[None]:
                 fcntl.flock(f, fcntl.LOCK_UN)
 
 
-def _save_traj(path: Path, traj: Trajectory) -> None:
+def write_trajectory(path: Path, traj: Trajectory) -> dict[str, Any]:
+    """Write one trajectory file atomically; returns its index entry (file, digest, scalars)."""
     traj.validate(path)
     arrays: dict[str, np.ndarray] = {}
     for name in ARRAY_FIELDS:
         a = np.asarray(getattr(traj, name))
         arrays[name] = a.astype(str) if name in ("touched", "side") else a.astype(np.float64)
-    tmp = path.with_suffix(".tmp.npz")
-    with tmp.open("wb") as f:
-        arrays["scalars"] = np.array(json.dumps(traj.scalars()))
-        np.savez_compressed(f, **arrays)  # type: ignore[arg-type]
-    tmp.replace(path)
+    arrays["scalars"] = np.array(json.dumps(traj.scalars()))
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)  # type: ignore[arg-type]
+    data = buf.getvalue()
+    atomic_write_bytes(path, data)
+    return {"file": path.name, "sha256": hashlib.sha256(data).hexdigest(), **traj.scalars()}
 
 
-def _load_traj(path: Path) -> Trajectory:
+def load_trajectory(directory: str | Path, entry: dict[str, Any]) -> Trajectory:
+    """Read the trajectory an index entry names, checking that the file is the one indexed.
+
+    Raises:
+        DatasetError: The file is missing, unreadable, malformed, or not the one the entry
+            lists (another digest, or another task, operator, skill or run).
+    """
+    path = Path(directory) / str(entry.get("file", ""))
     try:
-        with np.load(path, allow_pickle=False) as z:
+        data = path.read_bytes()
+    except FileNotFoundError as exc:
+        raise DatasetError(path, "listed in index.json but missing") from exc
+    except OSError as exc:
+        raise DatasetError(path, f"unreadable: {exc.strerror or exc}") from exc
+    digest = entry.get("sha256")
+    if digest is not None and hashlib.sha256(data).hexdigest() != digest:
+        raise DatasetError(path, "does not match its index entry (another sha256): corrupt")
+    try:
+        with np.load(io.BytesIO(data), allow_pickle=False) as z:
             missing = set(ARRAY_FIELDS) - set(z.files)
             if missing:
                 raise DatasetError(path, f"missing arrays {sorted(missing)}")
             arrays = {name: z[name] for name in ARRAY_FIELDS}
             scalars = json.loads(str(z["scalars"])) if "scalars" in z.files else {}
-    except FileNotFoundError as exc:
-        raise DatasetError(path, "file not found") from exc
     except NPZ_ERRORS as exc:
         if isinstance(exc, DatasetError):
             raise
         raise DatasetError(path, f"not a trajectory file: {exc}") from exc
+    for key in _CHECKED_SCALARS:
+        if key in entry and key in scalars and entry[key] != scalars[key]:
+            raise DatasetError(
+                path, f"{key} is {scalars[key]!r} but index.json lists {entry[key]!r}"
+            )
     scalars.pop("n_samples", None)
     traj = Trajectory(**arrays, **scalars)
     traj.validate(path)
     return traj
 
 
+def write_index(path: Path, entries: list[dict[str, Any]], **extra: Any) -> None:
+    """Write an index file (``index.json`` or a recording's partial one) atomically."""
+    index = {"format": "telesdm-dataset", "version": FORMAT_VERSION, **extra}
+    atomic_write_text(path, json.dumps({**index, "trajectories": entries}, indent=1))
+
+
+def read_index(directory: str | Path, name: str = "index.json") -> dict[str, Any]:
+    """The parsed index of a data set directory.
+
+    Raises:
+        MissingDatasetError: There is no index: no (complete) data set there.
+        DatasetError: The index is unreadable or of an unknown format.
+    """
+    d = Path(directory)
+    path = d / name
+    try:
+        index = json.loads(path.read_text())
+    except FileNotFoundError as exc:
+        raise MissingDatasetError(d, f"no {name}: not a (complete) data set") from exc
+    except NotADirectoryError as exc:
+        raise MissingDatasetError(d, "a file, not a data set folder") from exc
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise DatasetError(path, f"invalid JSON: {exc}") from exc
+    except OSError as exc:
+        raise DatasetError(path, f"unreadable: {exc.strerror or exc}") from exc
+    if (
+        not isinstance(index, dict)
+        or index.get("format") != "telesdm-dataset"
+        or index.get("version") not in READABLE_VERSIONS
+        or not isinstance(index.get("trajectories"), list)
+    ):
+        what = index.get("format") if isinstance(index, dict) else type(index).__name__
+        version = index.get("version") if isinstance(index, dict) else None
+        raise DatasetError(path, f"unknown format {what!r} v{version}")
+    return index
+
+
 def save_dataset(directory: str | Path, trajs: list[Trajectory], append: bool = False) -> Path:
-    """Write ``trajs`` as a data set in ``directory`` (``index.json`` last, atomically).
+    """Write ``trajs`` as a data set in ``directory``; a kill at any instant leaves the
+    directory's previous set (or nothing) intact, never a mix.
 
     Args:
         directory: Target directory (created).
         trajs: The trajectories.
-        append: Keep the trajectories already listed in the directory's index; the new files
-            are numbered after the highest listed one, so none that is listed is overwritten.
+        append: Keep the trajectories already listed in the directory's index; else the new
+            set replaces the old one once it is complete.
 
-    The read-modify-write of the index runs under the directory's lock (``.lock``), so
-    concurrent appends (two viewers, a viewer and ``telesdm record``) each keep their entries.
+    Every file is written atomically under a new name, ``index.json`` last (atomically), and
+    only then are files no longer listed deleted. The read-modify-write of the index runs under
+    the directory's lock (``.lock``), so concurrent appends each keep their entries.
 
     Returns:
         The path of ``index.json``.
@@ -267,51 +353,49 @@ def save_dataset(directory: str | Path, trajs: list[Trajectory], append: bool = 
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
     index_path = d / "index.json"
-    with _locked(d):
+    with locked(d):
+        remove_stale_temporaries(d)
         entries: list[dict[str, Any]] = []
         if append and index_path.exists():
-            entries = _read_index(d)["trajectories"]
-        numbers = [int(m[1]) for e in entries if (m := _TRAJ_FILE.fullmatch(str(e["file"])))]
-        for i, traj in enumerate(trajs, start=max(numbers, default=-1) + 1):
-            name = f"traj_{i:04d}.npz"
-            _save_traj(d / name, traj)
-            entries.append({"file": name, **traj.scalars()})
-        index = {"format": "telesdm-dataset", "version": FORMAT_VERSION, "trajectories": entries}
-        tmp = d / "index.json.tmp"
-        tmp.write_text(json.dumps(index, indent=1))
-        tmp.replace(index_path)
+            entries = read_index(d)["trajectories"]
+        on_disk = [int(m[1]) for f in d.iterdir() if (m := _TRAJ_FILE.fullmatch(f.name))]
+        for i, traj in enumerate(trajs, start=max(on_disk, default=-1) + 1):
+            entries.append(write_trajectory(d / f"traj_{i:04d}.npz", traj))
+        write_index(index_path, entries)
+        remove_unlisted(d, entries)
     return index_path
 
 
-def _read_index(d: Path) -> dict[str, Any]:
-    path = d / "index.json"
-    try:
-        index = json.loads(path.read_text())
-    except FileNotFoundError as exc:
-        raise DatasetError(d, "no index.json: not a (complete) data set") from exc
-    except json.JSONDecodeError as exc:
-        raise DatasetError(path, f"invalid JSON: {exc}") from exc
-    if index.get("format") != "telesdm-dataset" or index.get("version") != FORMAT_VERSION:
-        raise DatasetError(path, f"unknown format {index.get('format')!r} v{index.get('version')}")
-    return index
+def remove_unlisted(
+    directory: Path, entries: list[dict[str, Any]], keep: frozenset = frozenset()
+) -> None:
+    """Delete the trajectory files of ``directory`` that ``entries`` (and ``keep``) do not list."""
+    listed = {str(e.get("file")) for e in entries} | set(keep)
+    for f in directory.iterdir():
+        if _TRAJ_FILE.fullmatch(f.name) and f.name not in listed:
+            f.unlink(missing_ok=True)
 
 
 def load_dataset(directory: str | Path, **where: Any) -> list[Trajectory]:
     """Load the trajectories of a data set, optionally only those whose scalars match.
+
+    Every entry of the index is checked against its file (:func:`load_trajectory`).
 
     Args:
         directory: A data set directory (with ``index.json``).
         **where: Filters on scalar fields, e.g. ``skill="skilled"``, ``task="top_object"``.
 
     Raises:
-        DatasetError: No index, an unknown format version, or a malformed trajectory file.
+        MissingDatasetError: No data set there.
+        DatasetError: An unknown format, or a trajectory file missing, malformed or not the
+            one its entry lists; the error names the file.
     """
     d = Path(directory)
-    out = []
-    for entry in _read_index(d)["trajectories"]:
-        if all(entry.get(k) == v for k, v in where.items()):
-            out.append(_load_traj(d / entry["file"]))
-    return out
+    return [
+        load_trajectory(d, entry)
+        for entry in read_index(d)["trajectories"]
+        if all(entry.get(k) == v for k, v in where.items())
+    ]
 
 
 def save_demonstration(traj: Trajectory, directory: str | Path | None = None) -> Path:

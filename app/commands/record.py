@@ -3,14 +3,10 @@
 Usage::
 
     telesdm record                          # 200 runs into ~/.cache/telesdm/dataset
-    telesdm record --out data/recordings --rate-hz 6
     telesdm record --runs-skilled 2 --runs-unskilled 1 --tasks top_object bottom_object
 
-One skilled subject (A, 20 runs per task) and four unskilled subjects (B-E, 5 runs per task)
-perform the five touch tasks with scripted operators through the full pipeline: stylus ->
-mapping -> gradient-descent IK -> an embedded lockstep robot server -> recorded state, sampled
-at ``--rate-hz`` (the thesis recorded at 6-10 Hz). ``TELESDM_CACHE`` moves the default cache.
-The format is described in ``docs/client.md`` (and :mod:`telesdm.protocol.dataset`).
+Scripted operators (A skilled, B-E unskilled) perform the five tasks through the full pipeline
+against an embedded lockstep server; the format is :mod:`telesdm.protocol.dataset`.
 """
 
 from __future__ import annotations
@@ -22,6 +18,7 @@ from pathlib import Path
 
 from telesdm.errors import ConfigError
 from telesdm.protocol.dataset import default_dataset_dir
+from telesdm.protocol.dataset_writer import DatasetExistsError
 from telesdm.protocol.scene import Scene
 from telesdm.recording import generate_dataset
 
@@ -44,6 +41,14 @@ class RecordConfig:
     tasks: tuple[str, ...] = field(default=(), metadata={"help": "tasks (default: all five)"})
     seed: int = field(default=0, metadata={"help": "base seed"})
     progress: bool = field(default=True, metadata={"help": "show a progress bar"})
+    replace: bool = field(
+        default=False,
+        metadata={
+            "help": "record a new set over a complete one in --out (the old one stays in use"
+            " until the new one is complete); a partial recording of the same runs is resumed"
+            " without it"
+        },
+    )
 
     def __post_init__(self) -> None:
         if not 0 < self.rate_hz <= self.control_hz:
@@ -68,15 +73,21 @@ def main(cfg: RecordConfig) -> int:
     unskilled = tuple((name, "unskilled", cfg.runs_unskilled) for name in "BCDE")
     table = (("A", "skilled", cfg.runs_skilled), *unskilled)
     out = cfg.out or default_dataset_dir()
-    trajs = generate_dataset(
-        out,
-        rate_hz=cfg.rate_hz,
-        control_hz=cfg.control_hz,
-        table=table,
-        tasks=cfg.tasks or None,
-        seed=cfg.seed,
-        progress=cfg.progress,
-    )
+    try:
+        trajs = generate_dataset(
+            out,
+            rate_hz=cfg.rate_hz,
+            control_hz=cfg.control_hz,
+            table=table,
+            tasks=cfg.tasks or None,
+            seed=cfg.seed,
+            progress=cfg.progress,
+            replace=cfg.replace,
+        )
+    except DatasetExistsError as exc:
+        raise ConfigError(
+            "out", str(out), "holds a complete data set; --replace records anew"
+        ) from exc
     runs: Counter[tuple[str, str]] = Counter()
     ok: Counter[tuple[str, str]] = Counter()
     for t in trajs:

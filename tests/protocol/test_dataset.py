@@ -11,7 +11,6 @@ import pytest
 
 from telesdm.protocol.dataset import (
     DatasetError,
-    Trajectory,
     default_dataset_dir,
     load_dataset,
     save_dataset,
@@ -19,31 +18,7 @@ from telesdm.protocol.dataset import (
 )
 from telesdm.protocol.stylus_file import StylusFileError, load_stylus, save_stylus
 from tests.support.client import still_recording
-
-
-def _traj(n: int, task: str, skill: str, seed: int) -> Trajectory:
-    rng = np.random.default_rng(seed)
-    touched = np.array([""] * (n - 1) + ["top_object"])
-    return Trajectory(
-        t=np.arange(n) / 10.0,
-        q=rng.normal(size=(n, 6)),
-        dq=rng.normal(size=(n, 6)),
-        q_cmd=rng.normal(size=(n, 6)),
-        tool_pos=rng.normal(size=(n, 3)),
-        tool_quat=np.tile([1.0, 0, 0, 0], (n, 1)),
-        stylus_pos=rng.normal(size=(n, 3)),
-        stylus_quat=np.tile([1.0, 0, 0, 0], (n, 1)),
-        force=rng.normal(size=(n, 3)),
-        touched=touched,
-        side=np.where(touched != "", "front", ""),
-        task=task,
-        operator="A",
-        skill=skill,
-        success=True,
-        rate_hz=10.0,
-        run=seed,
-        strategy="direct",
-    )
+from tests.support.data import trajectory as _traj
 
 
 def test_round_trip_and_filters(tmp_path: Path) -> None:
@@ -121,7 +96,13 @@ def test_a_truncated_file_is_a_format_error(tmp_path: Path) -> None:
     save_dataset(tmp_path, [_traj(30, "top_object", "skilled", 0)])
     f = tmp_path / "traj_0000.npz"
     f.write_bytes(f.read_bytes()[: f.stat().st_size // 2])
-    with pytest.raises(DatasetError, match="not a trajectory file"):
+    with pytest.raises(DatasetError, match=r"traj_0000\.npz: does not match its index entry"):
+        load_dataset(tmp_path)
+    index = json.loads((tmp_path / "index.json").read_text())
+    index["version"] = 1  # a v1 set lists no digest: the file itself is refused
+    del index["trajectories"][0]["sha256"]
+    (tmp_path / "index.json").write_text(json.dumps(index))
+    with pytest.raises(DatasetError, match=r"traj_0000\.npz: not a trajectory file"):
         load_dataset(tmp_path)
     stylus = tmp_path / "s.npz"
     save_stylus(stylus, still_recording(50))
