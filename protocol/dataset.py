@@ -1,25 +1,11 @@
-"""The demonstration data set: recorded trajectories, their on-disk format and the loader.
+"""The demonstration data set: one :class:`Trajectory` per run, on disk as a folder.
 
-One :class:`Trajectory` per run, sampled at ``rate_hz`` (the thesis recorded at 6-10 Hz;
-default 10 Hz). A data set is a directory::
-
-    index.json               {"format": "telesdm-dataset", "version": 1, "trajectories": [...]}
-    traj_0000.npz ...        one file per trajectory, arrays named as the fields below
-
-``index.json`` lists, per trajectory, its file and the scalar fields (task, operator, skill,
-success, run, strategy, n_samples), so a data set can be filtered without opening the arrays.
-It is written last and atomically: a directory without it is not a (complete) data set.
-
-:func:`generate_dataset` records the thesis' set (Table 7.1) through the full pipeline --
-scripted operator -> stylus -> mapping -> gradient-descent IK -> lockstep robot server ->
-recorded state -- and is what ``telesdm record`` runs. The default location is
-:func:`default_dataset_dir`: ``$TELESDM_CACHE/dataset`` with ``TELESDM_CACHE`` defaulting to
-``~/.cache/telesdm``.
-
-Example:
-    >>> trajs = load_dataset(default_dataset_dir())  # doctest: +SKIP
-    >>> [t.task for t in trajs if t.skill == "skilled"][:1]  # doctest: +SKIP
-    ['top_object']
+``index.json`` (written last, atomically) lists each run's ``traj_NNNN.npz`` with its SHA-256
+and scalars (task, operator, skill, run, ...), so a set can be filtered without opening files;
+every entry is checked against its file when loaded, and a folder without an index holds no
+(complete) set. ``telesdm record`` (:func:`telesdm.recording.generate_dataset`) records one run
+by run through :mod:`telesdm.protocol.dataset_writer`; the default folder is
+:func:`default_dataset_dir`, ``$TELESDM_CACHE/dataset`` (``~/.cache/telesdm`` by default).
 """
 
 from __future__ import annotations
