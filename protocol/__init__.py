@@ -1,10 +1,10 @@
 """telesdm.protocol: every contract between the processes.
 
-What travels on which key (:mod:`~telesdm.protocol.keys`, :mod:`~telesdm.protocol.messages`,
-the msgpack :mod:`~telesdm.protocol.codec`), how a process joins the bus
-(:mod:`~telesdm.protocol.bus`, the only module that opens a Zenoh session), the two client
-links (:class:`RobotLink`, :class:`IntentClient`), the scene, and the file formats that cross
-process boundaries (data set, stylus recordings). See ``docs/protocol.md``.
+What travels on which key (:mod:`~telesdm.protocol.keys`, :mod:`~telesdm.protocol.messages`
+with their :mod:`~telesdm.protocol.header`, the msgpack :mod:`~telesdm.protocol.codec`), how a
+process joins the bus (:mod:`~telesdm.protocol.bus`, the only module that opens a Zenoh
+session), the two client links (:class:`RobotLink`, :class:`IntentClient`), the scene, and
+the file formats that cross process boundaries. See ``docs/protocol.md``.
 """
 
 from telesdm.protocol.bus import DEFAULT_ENDPOINT, BusConfig, open_session

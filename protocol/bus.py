@@ -1,22 +1,10 @@
 """The Zenoh bus: the one module in telesdm that opens Zenoh sessions.
 
-Every process (server, client, intention service, viewer) opens its session through
-:func:`open_session` with a :class:`BusConfig`. The defaults suit a machine without a network:
-peers with multicast scouting off and only explicit ``tcp/127.0.0.1`` endpoints. Peers do not
-route for peers, so a process that only connects to a peer on this machine also listens on a
-free loopback port and gossips over its connection: the processes of one machine mesh. A process
-that only connects to another machine is a Zenoh client of it (a peer or router routes for its
-clients) and waits ``connect_timeout_s`` for it. Anything a
-deployment needs beyond that -- a ``zenohd`` router, TLS, user/password authentication, access
-control -- is plain Zenoh configuration in a JSON5 file passed as ``--zenoh-config``; the
-explicit flags are applied on top of it.
-
-Example::
-
-    from telesdm.protocol.bus import BusConfig, open_session
-
-    with open_session(BusConfig(listen=("tcp/127.0.0.1:7447",))) as session:
-        session.declare_publisher("telesdm/pa10/state").put(b"...")
+Every process opens its session with :func:`open_session` and a :class:`BusConfig`. The
+defaults suit a machine without a network (peers, multicast scouting off, explicit
+``tcp/127.0.0.1`` endpoints); a router, TLS, authentication or access control is plain Zenoh
+configuration passed as ``--zenoh-config``. How the mode and endpoints are chosen:
+"Transport" in ``docs/protocol.md``.
 """
 
 from __future__ import annotations
@@ -199,6 +187,11 @@ def open_session(cfg: BusConfig, overrides: Mapping[str, str] | None = None) -> 
     callback subscribers left open keeps the interpreter from exiting.
 
     ``overrides``: extra Zenoh settings, as in :func:`make_zenoh_config`.
+
+    Example::
+
+        with open_session(BusConfig(listen=("tcp/127.0.0.1:7447",))) as session:
+            session.declare_publisher("telesdm/pa10/state").put(b"...")
     """
     zcfg = make_zenoh_config(cfg, overrides)
     try:

@@ -1,15 +1,9 @@
 """The msgpack codec of the wire contract: message header, field codecs, strict decoding.
 
-:mod:`telesdm.protocol` defines the messages and re-exports everything public here;
-use that module (``from telesdm.protocol import decode``). Every message is a msgpack
-map with a common header -- protocol version ``v``, message type ``t``, robot id ``r``,
-sequence number ``s``, timestamp ``ns`` (Unix time in nanoseconds) -- and a body whose float
-arrays travel as little-endian float32 bytes (:func:`f32` marks such a field). The message
-classes register themselves with :func:`register`.
-
-Decoding is strict: :func:`decode` refuses oversized payloads, unknown versions or types,
-missing or mistyped fields, arrays of the wrong length and non-finite values by raising
-:class:`ProtocolError`, whose ``reason`` is one of :data:`DECODE_REASONS`.
+Import its names from :mod:`telesdm.protocol`. A message is a msgpack map: the header
+(``v t r s ns``), then its fields; float arrays travel as little-endian float32 bytes
+(:func:`f32`). :func:`decode` refuses anything malformed with a :class:`ProtocolError` whose
+``reason`` is one of :data:`DECODE_REASONS`. Message classes join with :func:`register`.
 """
 
 from __future__ import annotations

@@ -1,15 +1,8 @@
 """Client side of the intention service: live estimates, queries, accept and cancel.
 
-What a viewer, a logger or a script uses to follow what the intention service believes and to
-answer its offer. It speaks only the wire protocol (:mod:`telesdm.protocol`) over a Zenoh
-session opened by :mod:`telesdm.protocol.bus`::
-
-    with open_session(BusConfig(connect=("tcp/127.0.0.1:7447",))) as session:
-        with IntentClient(session, robot="pa10") as intent:
-            est = intent.current()                 # ask the service (intent/query)
-            last = intent.history(50)              # the 50 latest estimates
-            if intent.latest is not None and intent.latest.offer:
-                intent.accept(intent.latest.label) # the service takes the lease and completes
+:class:`IntentClient` is what a viewer, a logger or a script uses to follow what the intention
+service believes and to answer its offer. It speaks only the wire protocol
+(``docs/protocol.md``) over a session opened by :mod:`telesdm.protocol.bus`.
 """
 
 from __future__ import annotations
@@ -47,6 +40,15 @@ class IntentClient:
     Attributes:
         latest: The newest estimate received by subscription, or ``None``.
         status: The newest completion status (``assist/status``), or ``None``.
+
+    Example::
+
+        with open_session(BusConfig(connect=("tcp/127.0.0.1:7447",))) as session:
+            with IntentClient(session, robot="pa10") as intent:
+                est = intent.current()                 # ask the service (intent/query)
+                last = intent.history(50)              # the 50 latest estimates
+                if intent.latest is not None and intent.latest.offer:
+                    intent.accept(intent.latest.label) # the service takes the lease, completes
     """
 
     def __init__(self, session: Any, robot: str = "pa10", client_id: str | None = None) -> None:

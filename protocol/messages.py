@@ -1,8 +1,7 @@
 """The messages every telesdm process exchanges; the module to import the contract from.
 
-Each message is a dataclass: the common header (:mod:`~telesdm.protocol.header`) and a body.
-The msgpack codec (:mod:`~telesdm.protocol.codec`: float32 arrays, strict decoding) is
-re-exported here. Field by field: ``docs/protocol.md``.
+Each message is a dataclass: the common header (:mod:`~telesdm.protocol.header`) and a body;
+the msgpack codec (:mod:`~telesdm.protocol.codec`) is re-exported here. See ``docs/protocol.md``.
 
 Example:
     >>> msg = JointCommand(**Headers("pa10").next(), client="op", q=np.zeros(6, np.float32))

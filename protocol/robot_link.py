@@ -1,27 +1,10 @@
 """RobotLink: the client side of the robot server, used by every controller and observer.
 
-A link declares the liveliness token ``telesdm/<robot>/alive/client/<id>``, keeps the latest
-:class:`~telesdm.protocol.ArmState`, queries ``info`` and ``health``, and -- for a
-controller -- acquires the control lease, renews it in the background while it is held, and
-sends joint commands with increasing sequence numbers and fresh stamps.
-
-Clocks. Stamps are Unix nanoseconds from the wall clock read once, when the link is made, and
-advanced by the monotonic clock after that: a step of this machine's clock during the link's
-life (an NTP correction) does not make its commands look stale to the server, which judges
-them only relative to this link's own earlier messages (``docs/protocol.md``). The lease's
-expiry is kept on the monotonic clock too, from the time left that the server replies.
-
-If the server restarts, the session reconnects by itself (Zenoh retries its ``connect``
-endpoints); a link that wanted the lease re-acquires it as soon as the new server answers and
-resumes: :meth:`send` keeps numbering upwards.
-
-Example::
-
-    with open_session(BusConfig(connect=("tcp/127.0.0.1:7447",))) as session:
-        with RobotLink(session, robot="pa10", client_id="op-1") as link:
-            link.wait_for_server(5.0)
-            link.acquire()
-            state = link.step(link.info().q_home, timeout_s=1.0)   # lockstep server
+A link declares its liveliness token, keeps the latest :class:`~telesdm.protocol.ArmState`,
+queries ``info`` and ``health`` and, for a controller, holds the control lease (renewed in the
+background) and sends joint commands. Its stamps never step (the wall clock read once, then
+advanced by the monotonic clock); after a server restart it takes the lease again and
+resumes. API and clocks: ``docs/protocol.md``.
 """
 
 from __future__ import annotations
@@ -76,6 +59,14 @@ class RobotLink:
         robot: Robot id (key prefix ``telesdm/<robot>/``).
         client_id: This client's id on the bus (default: ``<role>-<random>``).
         role: ``teleop`` or ``assist``: the server's mode while this link holds the lease.
+
+    Example::
+
+        with open_session(BusConfig(connect=("tcp/127.0.0.1:7447",))) as session:
+            with RobotLink(session, robot="pa10", client_id="op-1") as link:
+                link.wait_for_server(5.0)
+                link.acquire()
+                state = link.step(link.info().q_home, timeout_s=1.0)   # lockstep server
     """
 
     def __init__(

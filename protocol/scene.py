@@ -1,15 +1,11 @@
 """The task scene: fixtures, touchable objects, the five touch tasks and their approach sides.
 
-The scene is data (``protocol/data/scene.toml``; any other file with the same layout can be
-passed as ``--scene``). The server builds it in pybullet and serves it through the ``info``
-queryable as :meth:`Scene.to_dict`; clients rebuild it with :meth:`Scene.from_dict`. Frames:
-world = robot base frame, x forward, y left, z up, metres.
+The scene is data (``protocol/data/scene.toml``, or any file of that layout as ``--scene``),
+served in the ``info`` reply as :meth:`Scene.to_dict`. World = robot base frame: x forward,
+y left, z up, metres.
 
 Example:
-    >>> scene = Scene.load()
-    >>> [t.name for t in scene.tasks][:2]
-    ['top_object', 'middle_object_1a']
-    >>> scene.task("bottom_object").side
+    >>> Scene.load().task("bottom_object").side
     'top'
 """
 

@@ -1,24 +1,10 @@
 """How late a message from another machine arrives, without trusting that machine's clock.
 
-Every message carries its sender's wall-clock stamp (``stamp_ns``, Unix ns). Two machines'
-clocks differ by an unknown offset, so ``receive - stamp`` is that offset plus the one-way
-latency, not an age. What *can* be judged is how much later one message arrives than the
-fastest one of the same sender: :class:`DelayFloor` keeps the lowest ``receive - stamp`` seen
-(the offset plus the latency floor) and reports each message's *lateness* above it. A constant
-offset cancels out; a message held up in a queue or a stalled link shows up as lateness.
-
-The receive times are the server's monotonic clock (``time.monotonic_ns``), so steps of the
-server's wall clock change nothing either. Two safeguards keep the floor honest over a long
-lease: it rises by at most :data:`DRIFT_PPM` of the elapsed time (two clocks that drift apart
-would otherwise make every message look later and later), and one message lowers it by at most
-:data:`MAX_DROP_NS` (a wild stamp cannot push it so low that every later message looks stale).
-
-Example:
-    >>> floor = DelayFloor(drift_ppm=0.0)
-    >>> floor.lateness_ns(recv_ns=5_000_000_000, stamp_ns=15_000_000_000)  # 10 s ahead
-    0
-    >>> floor.lateness_ns(recv_ns=5_020_000_000, stamp_ns=15_010_000_000)  # 10 ms later
-    10000000
+Two clocks differ by an unknown offset, so ``receive - stamp`` is that offset plus the
+latency, not an age. :class:`DelayFloor` keeps the lowest ``receive - stamp`` of one sender
+(its offset plus the latency floor) and reports each message's lateness above it: a constant
+offset cancels out. Receive times are the server's monotonic clock. See "Clocks across
+machines" in ``docs/server.md``.
 """
 
 from __future__ import annotations
@@ -40,6 +26,13 @@ class DelayFloor:
     Args:
         drift_ppm: How fast the floor may rise, parts per million of elapsed receive time.
         max_drop_ns: How far one message may lower the floor, ns.
+
+    Example:
+        >>> floor = DelayFloor(drift_ppm=0.0)
+        >>> floor.lateness_ns(recv_ns=5_000_000_000, stamp_ns=15_000_000_000)  # 10 s ahead
+        0
+        >>> floor.lateness_ns(recv_ns=5_020_000_000, stamp_ns=15_010_000_000)  # 10 ms later
+        10000000
     """
 
     def __init__(self, *, drift_ppm: float = DRIFT_PPM, max_drop_ns: int = MAX_DROP_NS) -> None:

@@ -1,28 +1,10 @@
-"""The control lease: one controller at a time, any number of observers.
+"""The control lease: one controller at a time, any number of observers. Pure logic.
 
-A client acquires the lease through the ``lease`` queryable, renews it before it expires and
-releases it when done. The lease also ends when it expires unrenewed, or at once when the last
-liveliness token of the holder vanishes (its process died or lost the network). Presence is
-kept per token, ``alive/<role>/<id>``: a process that declares tokens under several roles with
-one id (the intention service is both ``client`` and ``intent``) keeps its lease until all of
-them are gone. Only the holder's commands are executed. Pure logic with an injectable clock,
-so it is tested without a bus.
-
-Clocks. Expiry uses only the server's monotonic clock; a reply's ``expires_ns`` is put on the
-wire as the server's wall clock plus the time left, so a client reads the time left as
-``expires_ns - stamp_ns`` of the reply and never compares two machines' clocks. The manager
-also keeps the holder's :class:`~telesdm.server.clock.DelayFloor` (its clock offset plus the
-latency floor, from the stamps of its lease requests and commands), which the command filter
-asks for each command's lateness.
-
-Example:
-    >>> leases = LeaseManager(clock_ns=lambda: 0)
-    >>> leases.client_alive("op-1", "client")
-    >>> leases.client_alive("op-2", "client")
-    >>> leases.handle("op-1", "acquire", 2000, "teleop").granted
-    True
-    >>> leases.handle("op-2", "acquire", 2000, "teleop").reason
-    'held_by_other'
+:class:`LeaseManager` grants, renews and expires the lease on the server's monotonic clock,
+and revokes it at once when the holder's last liveliness token ``alive/<role>/<id>`` vanishes;
+it keeps the holder's :class:`~telesdm.server.clock.DelayFloor` for the command filter.
+:func:`answer_lease_request` turns one ``lease`` query into its reply. Rules and clocks:
+"Lease and watchdog" in ``docs/server.md``.
 """
 
 from __future__ import annotations
@@ -67,6 +49,15 @@ class LeaseManager:
             the receive times of stamps use it, never a clock of another machine).
         require_alive: Grant only to clients whose liveliness token the server has seen.
         token_factory: Makes the secret of each new lease (default: 128 random bits).
+
+    Example:
+        >>> leases = LeaseManager(clock_ns=lambda: 0)
+        >>> leases.client_alive("op-1", "client")
+        >>> leases.client_alive("op-2", "client")
+        >>> leases.handle("op-1", "acquire", 2000, "teleop").granted
+        True
+        >>> leases.handle("op-2", "acquire", 2000, "teleop").reason
+        'held_by_other'
     """
 
     def __init__(

@@ -3,15 +3,10 @@
 Usage::
 
     telesdm router                                          # routes on tcp/127.0.0.1:7447
-    telesdm router --listen tcp/0.0.0.0:7447
     telesdm router --zenoh-config docker/zenoh/router-secure.json5   # TLS + user/password
 
-Across machines the telesdm processes are Zenoh *clients* of a router (``--mode client
---connect tcp/<router>:7447``; see ``docs/deployment.md``). ``zenohd`` is the usual router;
-this subcommand runs the router that ships inside ``eclipse-zenoh`` -- the same Zenoh core,
-without ``zenohd``'s plugins (REST, storages) -- so a machine with only ``pip install telesdm``
-can be the hub. It takes the same JSON5 files as ``zenohd -c`` (the ones in ``docker/zenoh/``),
-routes every key (it knows nothing of robots) and runs until SIGINT or SIGTERM.
+The router inside ``eclipse-zenoh`` (no ``zenohd`` plugins): the same JSON5 files as
+``zenohd -c``; it routes every key until SIGINT or SIGTERM. See ``docs/server.md``.
 """
 
 from __future__ import annotations

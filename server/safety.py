@@ -1,27 +1,11 @@
 """Command intake: every joint command is validated before it may move the arm.
 
-The checks, in order (the first that fails names the rejection reason):
-
-* the payload decodes as a :class:`~telesdm.protocol.JointCommand` (size, msgpack,
-  version, type, fields, shape (6,), finite values) -- reasons from :class:`ProtocolError`;
-* ``robot`` is this server's robot id (``wrong_robot``);
-* the sender holds the control lease (``no_lease``);
-* its sequence number is larger than the last accepted one of this lease (``seq_not_increasing``);
-* it arrives no more than ``max_age_ms`` later than the holder's fastest message of this
-  lease (``stale``): the lateness of :meth:`LeaseManager.lateness_ns
-  <telesdm.server.lease.LeaseManager.lateness_ns>`, which cancels the offset between the
-  holder's clock and the server's (see :mod:`telesdm.server.clock`). The first command of a
-  lease is judged against the stamp of the lease request that granted it; a lease granted
-  without a stamp (tests) starts its floor with its first command, which then counts as on time.
-
-An accepted target is clamped into the joint limits (counted as ``clamped``, not a rejection);
-the simulation then approaches it under the joint velocity limits. Rejected commands never
-reach the arm. :class:`Counters` counts accepted commands and rejections by reason.
-
-Checking and applying are one step: :meth:`CommandFilter.decode` runs without locks, and the
-caller holds :attr:`LeaseManager.lock <telesdm.server.lease.LeaseManager.lock>` around
-:meth:`CommandFilter.admit` and the application of the admitted command, so a lease that is
-revoked, released or expires cannot end between the check and the arm's motion.
+:class:`CommandFilter` checks, in order, that a payload decodes as a
+:class:`~telesdm.protocol.JointCommand`, names this robot, comes from the lease holder with
+its token, has a larger ``seq`` than the last accepted one and is not ``stale``; the first
+check that fails names the rejection, counted. An accepted target is clamped into the joint
+limits. The caller holds the lease's lock around :meth:`CommandFilter.admit` and applying the
+command. Details: "Command intake" in ``docs/server.md``.
 """
 
 from __future__ import annotations

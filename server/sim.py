@@ -1,24 +1,10 @@
 """The simulated PA10-6C and its task scene in pybullet (DIRECT mode, headless).
 
-:class:`ArmSim` owns one private pybullet client. It loads the PA10-6C URDF shipped with
-:mod:`telesdm.kinematics`, the floor, the fixtures (the table) and the touchable objects of a
-:class:`~telesdm.protocol.scene.Scene` as static bodies, and steps the physics at a fixed step.
-
-Control is joint-position control under the velocity limits of the thesis' Table 4.1: the
-joint target the controller asks for (``goal``) is approached by a setpoint (``setpoint``) that
-moves at most ``v_max * dt`` per physics step, and pybullet's position controller tracks that
-setpoint with the URDF's effort limits. Gravity is on, so the measured joint torques are real
-motor torques. Contacts of the tool (links ``tool`` and ``tool_tip``) with the scene give the
-tool contact force and the touched object with the side it is touched from
-(:meth:`Scene.classify_side` of the contact point on the object).
-
-Example:
-    >>> sim = ArmSim(Scene.load())
-    >>> sim.set_goal(sim.q_home)
-    >>> sim.step(10)
-    >>> sim.read().q.shape
-    (6,)
-    >>> sim.close()
+:class:`ArmSim` owns one private pybullet client: the PA10-6C URDF of
+:mod:`telesdm.kinematics`, the floor, and the scene's fixtures and objects as static bodies.
+Joint-position control under the velocity limits (a setpoint moving at most ``v_max * dt`` per
+step, tracked by pybullet's position controller); the tool's contacts give the contact force
+and the touched object and side. Details: "Simulation" in ``docs/server.md``.
 """
 
 from __future__ import annotations
@@ -131,6 +117,14 @@ class ArmSim:
         q_home: Start configuration, shape (6,), rad (default: ``DEFAULT_Q_HOME``).
         position_gain: pybullet position-control gain ``Kp`` (0..1, per step).
         velocity_gain: pybullet position-control gain ``Kd``.
+
+    Example:
+        >>> sim = ArmSim(Scene.load())
+        >>> sim.set_goal(sim.q_home)
+        >>> sim.step(10)
+        >>> sim.read().q.shape
+        (6,)
+        >>> sim.close()
     """
 
     def __init__(

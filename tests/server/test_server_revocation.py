@@ -46,7 +46,7 @@ def test_no_command_acts_after_the_revocation_returned(
         sender.start()
         try:
             time.sleep(0.05)  # the stream runs: commands are applied
-            with server._sim_lock:  # a long physics step; commands queue up behind it
+            with server.pacer.lock:  # a long physics step; commands queue up behind it
                 time.sleep(0.05)
                 if how == "token_vanished":
                     assert server.leases.client_gone("op", "client")

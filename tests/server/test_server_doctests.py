@@ -1,0 +1,16 @@
+"""The examples in the server's docstrings run and show what they say."""
+
+from __future__ import annotations
+
+import doctest
+import importlib
+
+import pytest
+
+
+@pytest.mark.parametrize(
+    "name", ["telesdm.server.clock", "telesdm.server.lease", "telesdm.server.sim"]
+)
+def test_docstring_examples_run(name: str) -> None:
+    failures, tests = doctest.testmod(importlib.import_module(name))
+    assert tests > 0 and failures == 0
