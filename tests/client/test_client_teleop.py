@@ -291,7 +291,7 @@ def test_latency_counts_only_states_of_this_clients_commands() -> None:
         assert st is not None
         q = np.asarray(st.q, float)
         loop._send(q, lockstep=False)  # one command in flight, seq = link's last
-        seq = loop._sent[-1][0]
+        seq = loop._latency.last_sent
         other = dataclasses.replace(st, controller="someone-else", cmd_seq=seq)
         loop._on_state(other)  # the same cmd_seq from another client's commands
         assert not loop.stats.latency_ms

@@ -140,7 +140,7 @@ def test_accept_yields_the_lease_of_a_haptic_devices_loop() -> None:
             if viewer is not None:
                 viewer.close()
             loop.stop()
-        assert loop._thread is None  # the caller's loop is stopped by the caller, once
+        assert loop._clock._thread is None  # the caller's loop is stopped by the caller, once
 
 
 def _port_free(port: int) -> bool:
@@ -187,7 +187,7 @@ def test_close_closes_every_part_when_one_fails(monkeypatch: pytest.MonkeyPatch)
         viewer.close()
         assert _wait(lambda: _port_free(port)), "the viser server was left running"
         assert _wait(lambda: not _viewer_tokens(session)), "the viewer's link was left open"
-        assert viewer.loop is not None and viewer.loop._thread is None
+        assert viewer.loop is not None and viewer.loop._clock._thread is None
 
 
 def test_no_server_is_a_telesdm_error_naming_the_robot() -> None:
