@@ -1,14 +1,12 @@
 """telesdm.kinematics: the PA10-6C model, gradient-descent IK, stylus mapping, force feedback.
 
-A plain library (no Zenoh, no msgpack)::
+A plain library (no Zenoh, no msgpack); see ``docs/kinematics.md``::
 
     from telesdm.kinematics import RobotModel, GradientDescentIK
     model = RobotModel.pa10()
     ik = GradientDescentIK(model, seed=0)
     res = ik.solve(target_pos, target_rot)      # cold start with restarts
     res = ik.track(next_pos, next_rot, res.q)   # one control tick, warm start
-
-See docs/kinematics.md.
 """
 
 from telesdm.kinematics.dls import DampedLeastSquaresIK, DLSConfig

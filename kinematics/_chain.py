@@ -1,18 +1,8 @@
-"""Compiled forward kinematics and Jacobian of a serial chain of revolute joints.
+"""Compiled forward kinematics and Jacobian of a serial chain of revolute joints (:class:`Chain`).
 
-The public :class:`telesdm.kinematics.RobotModel` builds the chain from Pinocchio's model
-(joint placements, axes, tip-frame placement) and uses Pinocchio as the reference; these
-kernels exist because the IK loop evaluates FK and the Jacobian many times per solve, and a
-Python round trip into Pinocchio per iteration (~5 µs) dominates that loop. The tests check
-them against Pinocchio to 1e-12.
-
-Chain layout (all float64, C-contiguous):
-    rots: array of shape (n, 3, 3), rotation of joint i's frame in its parent joint's frame
-        at q_i = 0 (the base frame for joint 0).
-    trans: array of shape (n, 3), origin of joint i's frame in its parent's frame, m.
-    axes: array of shape (n, 3), unit rotation axis of joint i in its own frame.
-    tip_rot: array of shape (3, 3), tip frame in the last joint's frame.
-    tip_trans: array of shape (3,), m.
+The IK loops evaluate FK and the Jacobian many times per solve, and a Python round trip into
+Pinocchio (~5 µs) would dominate them; :class:`telesdm.kinematics.RobotModel` extracts the chain
+from Pinocchio's model into these numba kernels, which the tests hold to Pinocchio to 1e-12.
 """
 
 from __future__ import annotations
@@ -24,7 +14,16 @@ from numba import njit
 
 
 class Chain(NamedTuple):
-    """A serial revolute chain (see the module docstring for the shapes)."""
+    """A serial chain of revolute joints, as the kernels take it (all float64, C-contiguous).
+
+    Attributes:
+        rots: Array of shape (n, 3, 3), rotation of joint i's frame in its parent joint's frame
+            at q_i = 0 (the base frame for joint 0).
+        trans: Array of shape (n, 3), origin of joint i's frame in its parent's frame, m.
+        axes: Array of shape (n, 3), unit rotation axis of joint i in its own frame.
+        tip_rot: Array of shape (3, 3), the tip frame in the last joint's frame.
+        tip_trans: Array of shape (3,), the tip frame's origin in the last joint's frame, m.
+    """
 
     rots: np.ndarray
     trans: np.ndarray
@@ -76,7 +75,7 @@ def fk_jac_into(
 
     Args:
         q: Joint angles, array of shape (n,), rad.
-        rots, trans, axes, tip_rot, tip_trans: The chain (see the module docstring).
+        rots, trans, axes, tip_rot, tip_trans: The chain (see :class:`Chain`).
         pos: Output tip position, array of shape (3,), m.
         rot: Output tip rotation, array of shape (3, 3).
         jac: Output Jacobian, array of shape (6, n): rows [linear (m/rad); angular (1)].

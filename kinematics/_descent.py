@@ -1,7 +1,6 @@
 """Compiled iteration loops of the IK solvers (private; see :mod:`telesdm.kinematics.ik`).
 
-Both loops share one result layout, returned as a tuple:
-``(q_best (n,), pos_err_m, rot_err_rad, iterations, n_perturbations)``.
+Both loops return one tuple: ``(q_best (n,), pos_err_m, rot_err_rad, iterations, n_perturbations)``.
 """
 
 from __future__ import annotations

@@ -1,13 +1,10 @@
-"""Damped-least-squares IK (Wampler 1986; Nakamura & Hanafusa 1986), for comparison.
+"""Damped-least-squares IK (Wampler 1986; Nakamura & Hanafusa 1986), the comparison solver.
 
-Each iteration takes the step ``dq = J^T (J J^T + lambda^2 I)^-1 W^1/2 err`` with a fixed
-damping lambda, scales it to at most ``max_step_rad`` and clips it into the joint limits. Same
-interface as :class:`telesdm.kinematics.GradientDescentIK` (:class:`IKSolver`).
+Each iteration steps ``dq = J^T W^1/2 (W^1/2 J J^T W^1/2 + lambda^2 I)^-1 W^1/2 err`` (fixed
+lambda, at most ``max_step_rad``, clipped into the limits); the :class:`IKSolver` interface.
 
->>> from telesdm.kinematics import RobotModel
 >>> model = RobotModel.pa10()
->>> target, _ = model.fk(model.q_home + 0.1)
->>> DampedLeastSquaresIK(model).solve(target).converged
+>>> DampedLeastSquaresIK(model).solve(model.fk(model.q_home + 0.1)[0]).converged
 True
 """
 

@@ -1,7 +1,7 @@
-"""Errors raised by :mod:`telesdm.kinematics`.
+"""Errors raised by :mod:`telesdm.kinematics`: :class:`KinematicsError` and its subclasses.
 
-All derive from :class:`KinematicsError`, itself a :class:`telesdm.errors.TelesdmError`, and carry
-the offending values so that a boundary (the client loop, the CLI) can report them.
+Each is a :class:`telesdm.errors.TelesdmError` carrying the offending values, so that a boundary
+(the client loop, the CLI) can report them.
 """
 
 from __future__ import annotations

@@ -1,37 +1,12 @@
 """Gradient-descent inverse kinematics after Jockel (2009), App. B.2, Eq. B.1 and B.2.
 
-The cost of a configuration q is the weighted pose error
+Each iteration steps against the gradient of the weighted pose error, plus a perturbation when
+the search stalls: ``q_{t+1} = clip(q_t - c_t grad e(q_t) + r_t)``, c_t a Levenberg-Marquardt
+matrix (``"gauss-newton"``) or a scalar line search (``"none"``). See ``docs/kinematics.md``.
 
-    e(q) = 1/2 |p* - p(q)|^2 + 1/2 w^2 |log(R* R(q)^T)|^2          (m^2)
-
-and each iteration moves the joints against its gradient, plus a perturbation (Eq. B.2):
-
-    q_{t+1} = clip(q_t - c_t grad e(q_t) + r_t),   grad e = -J^T W err,   r_t in [-eps, eps]^n
-
-The thesis lets the step c depend on the iteration t and on the gradient; here c_t is either
-
-* ``"gauss-newton"`` (default): the matrix c_t = (J^T W J + mu_t I)^-1 — the gradient seen in
-  the local metric of the arm (a Levenberg-Marquardt step). mu_t adapts: x0.3 after a step that
-  lowered the cost, x4 after one that did not (which is then rejected); for large mu_t the step
-  is plain steepest descent with length 1/mu_t, for small mu_t a Gauss-Newton step; or
-* ``"none"``: a scalar c_t = alpha_t |g|^2 / |W^1/2 J g|^2 (exact line search on the
-  linearised cost, times an adaptive factor alpha_t) — textbook steepest descent, slow on the
-  ill-conditioned arm but faithful to Eq. B.1.
-
-r_t is drawn only when the search stalls (the cost stopped falling: a vanishing gradient at a
-singularity or a local minimum), and never in the last ``settle_iters`` iterations
-(epsilon = 0), which restart from the best point and settle on a stable solution. Joints at a
-limit whose gradient points outwards are held (projected gradient), so every output lies
-within the limits. The best configuration seen is returned, with its errors, also when the
-target is unreachable.
-
->>> from telesdm.kinematics import RobotModel
 >>> model = RobotModel.pa10()
->>> ik = GradientDescentIK(model, seed=0)
->>> target, _ = model.fk(model.q_home + 0.2)
->>> res = ik.solve(target)
->>> res.converged, res.pos_err_m < 1e-4, model.within_limits(res.q)
-(True, True, True)
+>>> GradientDescentIK(model, seed=0).solve(model.fk(model.q_home + 0.2)[0]).converged
+True
 """
 
 from __future__ import annotations

@@ -1,22 +1,11 @@
-"""Stylus-to-robot mapping with a clutch (indexing), after the thesis' PHANToM Desktop setup.
+"""Stylus-to-robot mapping (thesis' PHANToM setup): the scaled stylus motion moves the tool.
 
-The stylus tip moves in a small box (:class:`StylusWorkspace`, ~160 x 120 x 120 mm); the
-mapping scales its displacement from an anchor into the robot's tool workspace and applies the
-stylus' rotation since the anchor to the tool:
+Releasing the clutch holds the tool; engaging it again re-anchors, so the command never jumps:
 
-    p_tool = p_tool0 + scale * M (p_stylus - p_stylus0)
-    R_tool = (M R_stylus R_stylus0^T M^T) R_tool0
-
-where M is the rotation from the device frame to the robot base frame. Releasing the clutch
-freezes the commanded tool pose while the stylus moves freely; engaging it again re-anchors
-at the current stylus pose and the frozen tool pose, so the command does not jump (indexing,
-as with a mouse lifted off the table).
-
->>> mapping = StylusMapping(MappingConfig())
->>> p0, _ = mapping.map(np.zeros(3), np.eye(3), clutch_engaged=True)
->>> _ = mapping.map(np.array([0.05, 0.0, 0.0]), np.eye(3), clutch_engaged=False)
->>> p1, _ = mapping.map(np.array([0.05, 0.0, 0.0]), np.eye(3), clutch_engaged=True)
->>> bool(np.allclose(p0, p1))
+>>> m, x = StylusMapping(), np.array([0.05, 0.0, 0.0])
+>>> p0, _ = m.map(np.zeros(3), np.eye(3), clutch_engaged=True)
+>>> _ = m.map(x, np.eye(3), clutch_engaged=False)  # the stylus moves, the tool holds
+>>> bool(np.allclose(p0, m.map(x, np.eye(3), clutch_engaged=True)[0]))
 True
 """
 
@@ -134,6 +123,12 @@ class MappingConfig:
 
 class StylusMapping:
     """Maps stylus poses (device frame) to tool poses (robot base frame), with a clutch.
+
+    From the anchor (``p_stylus0, R_stylus0``) <-> (``p_tool0, R_tool0``), with M the rotation
+    from the device frame to the robot base frame::
+
+        p_tool = p_tool0 + scale * M (p_stylus - p_stylus0)
+        R_tool = (M R_stylus R_stylus0^T M^T) R_tool0
 
     Args:
         config: Parameters; default :class:`MappingConfig()`.

@@ -1,17 +1,9 @@
 """The interface shared by the IK solvers: :class:`IKResult` and :class:`IKSolver`.
 
-A solver answers two questions:
-
-* :meth:`IKSolver.solve` — a cold start: from ``q_init`` (default: the model's neutral
-  ``q_home``), then from random configurations within the limits until one converges or the
-  restarts run out; the best configuration over all attempts is returned.
-* :meth:`IKSolver.track` — one control tick: warm-started from ``q_init`` (default: the last
-  solution, extrapolated by the last joint step), a small iteration budget, no restarts, so
-  that the arm follows the target smoothly and redundancy is resolved towards the current
-  configuration.
-
-Both return an :class:`IKResult` whose ``q`` always lies within the joint limits, also when the
-target is unreachable (then ``converged`` is False and ``q`` is the closest pose found).
+:meth:`IKSolver.solve` is a cold start (``q_init``, then random restarts, best of all attempts);
+:meth:`IKSolver.track` is one control tick (warm start from the last solution extrapolated by
+its last step, a small budget, no restarts). Every result's ``q`` lies within the joint limits,
+also for an unreachable target (then ``converged`` is False and ``q`` is the closest pose found).
 """
 
 from __future__ import annotations

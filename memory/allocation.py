@@ -1,26 +1,9 @@
 """Where hard locations come from: fixed at random (Kanerva) or allocated on demand.
 
-:class:`DynamicAllocation` is the randomised reallocation of Ratitch and Precup (2004) used by
-the thesis (Sect. 3.5.3, 5.1.1). The memory starts empty. When an input address ``x`` activates
-fewer than ``F = min_active`` locations within the allocation radius ``r``, up to ``F - F'``
-locations are added: first one centred at ``x``, then random points of the ball of radius
-``r`` around ``x``, each only if it respects the similarity condition (Eq. 3.11) with every
-existing location. With the similarity ``mu(a, b) = max(0, 1 - d(a, b) / r)`` the condition
-``mu <= 1 - 1/(F-1)`` (F >= 3) or ``mu <= 0.5`` (F = 2) reads ``d(a, b) >= r / (F - 1)``
-(``r / 2`` for F = 2); for F = 1 a location is only added where none lies within ``r`` (and
-never on top of an existing one).
-
-At the size cap ``max_locations`` room is made first for every location to be added (the thesis:
-"the corresponding number of new locations is added"), with one of two policies:
-
-- ``"remove"``: a random *inactive* location (outside the ball of ``x``) is dropped with its
-  contents (Ratitch and Precup's random removal);
-- ``"merge"``: a random location and its nearest neighbour are replaced by their midpoint,
-  whose content combines theirs (:meth:`~telesdm.memory.storage.Storage.merge`). This applies
-  the thesis' merge rule -- which merges a location with its nearest *active* neighbour when
-  the similarity condition fails inside the active set -- to the size cap, over all locations.
-
-Both forget gradually: knowledge spread over many locations degrades, it is not cut off.
+:class:`DynamicAllocation` is Ratitch and Precup's randomised reallocation (2004), the thesis'
+default (Sect. 3.5.3, 5.1.1): an input that activates fewer than F locations gets new ones near
+it, kept apart by the similarity condition (Eq. 3.11), and a size cap forgets by removing or
+merging locations. See ``docs/memory.md``.
 """
 
 from __future__ import annotations
@@ -42,7 +25,12 @@ CapacityPolicy = Literal["remove", "merge"]
 
 
 def min_separation(min_active: int, radius: float) -> float:
-    """Smallest distance two hard locations may have under Eq. 3.11 (see module docstring)."""
+    """Smallest distance two hard locations may have under Eq. 3.11.
+
+    With the similarity ``mu(a, b) = max(0, 1 - d(a, b) / r)``, the condition
+    ``mu <= 1 - 1/(F-1)`` (F >= 3) or ``mu <= 0.5`` (F = 2) reads ``d(a, b) >= r / (F - 1)``
+    (``r / 2`` for F = 2); for F = 1 it is 0 (never on top of an existing location).
+    """
     if min_active >= 3:
         return radius / (min_active - 1)
     if min_active == 2:
@@ -52,7 +40,15 @@ def min_separation(min_active: int, radius: float) -> float:
 
 @dataclass
 class DynamicAllocation:
-    """Ratitch and Precup's randomised reallocation (see the module docstring).
+    """Ratitch and Precup's randomised reallocation (Sect. 3.5.3, 5.1.1).
+
+    The memory starts empty. When an input ``x`` activates ``F' < F = min_active`` locations
+    within ``radius`` r, up to ``F - F'`` are added: one centred at ``x``, then random points of
+    the ball of radius r around ``x``, each only if it keeps :func:`min_separation` from every
+    location. At ``max_locations`` room is first made for each one: ``"remove"`` drops a random
+    location outside the ball of ``x`` with its contents; ``"merge"`` replaces a random location
+    and its nearest neighbour by their midpoint, contents combined
+    (:meth:`~telesdm.memory.storage.Storage.merge`). Both forget gradually.
 
     Attributes:
         min_active: F, the least number of locations each input should activate (>= 1).

@@ -1,19 +1,8 @@
 """Encoders from named, ranged fields to SDM vectors (Eq. 5.1, 5.2, 5.4; Table 5.1).
 
-A state such as ``x_i = <j1..j6, x, y, z, chi, psi, omega, seq_id, i>`` (Eq. 5.2) is a list of
-:class:`Field` s, each with a declared range ``[low, high]`` and a number of quantisation
-``levels``. A value ``v`` becomes the integer ``u = round((v - low) / (high - low) * (levels-1))``
-in ``[a, b] = [0, levels - 1]``, which is written as
-
-- ``"binary"``: natural binary code, ``ceil(log2(levels))`` bits, most significant first
-  (Sect. 5.2.1.1: the Hamming distance is not proportional to ``|u - u'|``);
-- ``"gray"``: reflected Gray code ``u ^ (u >> 1)``, same width (successive values differ in
-  one bit);
-- ``"sum"``: sum (thermometer) code, ``b - a = levels - 1`` bits of which ``sc(u) = u - a`` are
-  ones, right-aligned as in Table 5.1 (Eq. 5.4): the Hamming distance equals ``|u - u'|``.
-
-The field codes are concatenated in field order. :class:`RealEncoder` maps the same fields to
-a real vector for the arithmetic mode (each field scaled to ``[0, scale]``).
+A state (Eq. 5.2) is a list of :class:`Field` s, each quantised into levels and coded in natural
+binary, Gray or sum code (:class:`Encoder`), or scaled into a real vector for the arithmetic mode
+(:class:`RealEncoder`). Out-of-range values are errors naming the field.
 
 >>> enc = Encoder([Field("u", 0, 8, levels=9)], code="sum")
 >>> "".join(map(str, enc.encode([3])))
@@ -95,7 +84,14 @@ def _check_values(
 
 
 class Encoder:
-    """Fields to bits in natural binary, Gray or sum code (see the module docstring).
+    """Fields to bits in natural binary, Gray or sum code, concatenated in field order.
+
+    A value ``v`` of a field becomes the level ``u = round((v - low) / (high - low) * (levels-1))``
+    in ``[a, b] = [0, levels - 1]``, written as ``"binary"`` (``ceil(log2(levels))`` bits, most
+    significant first; the Hamming distance is not proportional to ``|u - u'|``), ``"gray"``
+    (``u ^ (u >> 1)``, same width; successive values differ in one bit) or ``"sum"`` (the
+    thermometer code of Eq. 5.4: ``b - a`` bits of which ``u - a`` are ones, right-aligned as in
+    Table 5.1; the Hamming distance equals ``|u - u'|``).
 
     Args:
         fields: The fields, in vector order; names must be unique.

@@ -1,17 +1,9 @@
 """Distance scans over hard locations: compiled (numba) kernels and a pure-numpy fallback.
 
-The scan is the cost of every SDM access (Sect. 5.1.5: a read or write is O(|N'|)); storage
-updates are a few percent of it. Two metrics:
+The scan is the cost of every SDM access (Sect. 5.1.5). Each public function checks dtype and
+shape, then calls a branch-free kernel: ``backend="numba"`` (parallel for large memories),
+``"numpy"`` (chunked, cross-checked bit for bit in the tests) or ``"auto"``.
 
-- Hamming distance between bit-packed binary addresses, ``(n_locations, n_words)`` uint64
-  rows, optionally restricted by bit masks and weighted per mask (partial cues, Eq. 8.4).
-- Weighted squared Euclidean distance between real addresses (arithmetic mode).
-
-Each public function checks dtype and shape, then calls a branch-free kernel. ``backend``
-chooses ``"numba"`` (compiled, parallel over locations for large memories), ``"numpy"``
-(the fallback, cross-checked bit for bit in the tests) or ``"auto"`` (numba when importable).
-
->>> import numpy as np
 >>> a = np.array([[0b1011], [0b0000]], dtype=np.uint64)
 >>> hamming_distances(a, np.array([0b0001], dtype=np.uint64)).tolist()
 [2, 1]

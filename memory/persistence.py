@@ -1,19 +1,9 @@
-"""A versioned, checksummed, atomically written archive of named arrays plus metadata.
+"""A versioned, checksummed, atomically written archive of named arrays plus metadata (``.tsdm``).
 
-Layout of a ``.tsdm`` file (all integers little-endian)::
-
-    magic      8 bytes   b"TELESDM\\x00"
-    version    uint32    FORMAT_VERSION
-    header_len uint64    length of the JSON header
-    header     JSON      {"meta": ..., "arrays": [{"name", "dtype", "shape", "offset", "nbytes"}]}
-    payload    bytes     the arrays' raw C-order bytes, at the offsets named in the header
-    digest     32 bytes  SHA-256 of everything before it
-
-:func:`save_archive` writes to a temporary file in the same folder, flushes and fsyncs it,
-then renames it over the target (``os.replace`` is atomic on POSIX and Windows), so a crash
-or a full disk leaves the previous file intact. :func:`load_archive` refuses a truncated,
-corrupted or unknown-version file with :class:`CorruptMemoryFile` naming the problem.
-Only numeric and boolean dtypes are stored; nothing is unpickled.
+``magic | version | header length | JSON header | raw arrays | SHA-256``: :func:`save_archive`
+writes a temporary file in the same folder, fsyncs it and renames it over the target, so a
+failed write leaves the previous file intact; :func:`load_archive` refuses a truncated, corrupt,
+foreign or other-version file with :class:`CorruptMemoryFile`. Nothing is unpickled.
 """
 
 from __future__ import annotations
@@ -51,6 +41,15 @@ def save_archive(
     path: str | os.PathLike[str], arrays: dict[str, NDArray[Any]], meta: dict[str, Any]
 ) -> None:
     """Write ``arrays`` and JSON-able ``meta`` to ``path`` atomically.
+
+    The file (integers little-endian)::
+
+        magic      8 bytes   b"TELESDM\\x00"
+        version    uint32    FORMAT_VERSION
+        header_len uint64    length of the JSON header
+        header     JSON      {"meta": ..., "arrays": [{"name", "dtype", "shape", "offset", "nbytes"}]}
+        payload    bytes     the arrays' raw C-order bytes, at the offsets named in the header
+        digest     32 bytes  SHA-256 of everything before it
 
     Args:
         path: Target file; its folder must exist.

@@ -1,22 +1,8 @@
 """Kanerva's sparse distributed memory, in every variant of the thesis (Ch. 3, 5).
 
-An :class:`SDM` is an address space (binary/Hamming or real/Euclidean, :mod:`.spaces`), a set
-of hard locations ``N'`` (fixed random or dynamically allocated, :mod:`.allocation`) and one or
-more content stores (counters, single bits or real vectors, :mod:`.storage`) that share the
-addresses (the k-folded memory of Sect. 5.2.3 uses ``n_stores = k``).
+An address space (:mod:`.spaces`), hard locations (:mod:`.allocation`) and content stores
+(:mod:`.storage`); a read averages the contents of the locations near the address (Algorithm 1).
 
-Activation (Sect. 5.1.3): with ``radius`` r, the set ``X'_A = {x' in N' : d(x', x) <= r}``;
-with ``k_active`` k, the k nearest locations (among those within r when both are given); with
-neither, the ``min_active`` nearest. When a radius activates nothing, a read falls back to the
-nearest location (``fallback="nearest"``: the SDM with r = 0 of Sect. 5.2.2 "uses the closest
-location") or returns None (``fallback="none"``: an exact-match RAM, Sect. 3.3.1).
-
-Read (Algorithm 1): the average of the contents of the active locations, thresholded for
-binary data. Write: every active location is updated; with dynamic allocation new locations
-are first added near the address when fewer than F are active.
-
->>> import numpy as np
->>> from telesdm.memory.spaces import BinarySpace
 >>> ram = SDM(BinarySpace(3), storage="bit", radius=0, fallback="none", seed=0)
 >>> ram.write([1, 0, 1], [0, 1, 1])
 >>> ram.read([1, 0, 1]).tolist(), ram.read([0, 0, 0])
@@ -59,7 +45,15 @@ class IterativeRead:
 
 
 class SDM:
-    """A sparse distributed memory (see the module docstring).
+    """A sparse distributed memory: an address space, hard locations and content stores.
+
+    Activation (Sect. 5.1.3): with ``radius`` r, ``X'_A = {x' in N' : d(x', x) <= r}``; with
+    ``k_active`` k, the k nearest locations (among those within r when both are given); with
+    neither, the ``min_active`` nearest. When a radius activates nothing, a read falls back to
+    the nearest location (``fallback="nearest"``, the SDM with r = 0 of Sect. 5.2.2) or returns
+    None (``fallback="none"``, an exact-match RAM, Sect. 3.3.1). A read (Algorithm 1) averages
+    the contents of the active locations, thresholded for binary data; a write updates every
+    active location, after dynamic allocation has added locations near the address.
 
     Args:
         space: The address space.

@@ -1,21 +1,9 @@
 """Sequence memories: hetero-associative ``x_t -> x_{t+1}`` and k-folded (Sect. 5.2.3).
 
-A :class:`SequenceMemory` is one SDM with ``k = folds`` content stores on one address set
-(Kanerva's k-folded memory, Fig. 5.6). Learning a trajectory ``x_0 .. x_{T-1}`` presents each
-state ``x_t`` once as an address and writes ``x_{t+1+j}`` into fold ``j``: fold ``j`` stores
-the pointer ``x_{t-j} -> x_{t+1}``. The last state points to itself in every fold, so a learnt
-trajectory ends in a fixed point. A prediction from a history ``(.., x_{t-1}, x_t)`` reads fold
-``j`` at ``x_{t-j}`` and combines the folds as Kanerva does, by adding their sums:
-``x_{t+1} = sum_j w_j sum_{i in A_j} c_j[i] / sum_j w_j |A_j|`` (Algorithm 1 over all folds),
-thresholded in the binary modes.
-
-Modes: ``"arithmetic"`` (real vectors, Euclidean distance, Eq. 5.3 updates) or ``"binary"``
-(an :class:`~telesdm.memory.encoders.Encoder` turns each state into bits: natural binary,
-Gray or sum code; Hamming distance; Furber bits or Kanerva counters).
-
-:meth:`SequenceMemory.complete` iterates predictions and reports prediction errors as the thesis
-defines them (Sect. 5.2.2): "a prediction of a previous or identical state with respect to the
-state the robot currently resides in".
+A :class:`SequenceMemory` learns trajectories of states as pointers from each state to the next
+(fold ``j`` from the state ``j`` steps back), predicts the next state from a history and
+:meth:`~SequenceMemory.complete` s a trajectory, reporting prediction errors as the thesis
+defines them (Sect. 5.2.2). Arithmetic (real, Euclidean) or binary (encoded, Hamming) mode.
 """
 
 from __future__ import annotations
@@ -78,7 +66,14 @@ class Completion:
 
 
 class SequenceMemory:
-    """A k-folded hetero-associative SDM of state trajectories (see the module docstring).
+    """A k-folded hetero-associative SDM of state trajectories (Kanerva's Fig. 5.6).
+
+    One address set, ``folds`` content stores. Learning ``x_0 .. x_{T-1}`` presents each
+    ``x_t`` once as an address and writes ``x_{t+1+j}`` into fold ``j`` (fold ``j`` stores
+    ``x_{t-j} -> x_{t+1}``); the last state points to itself, so a learnt trajectory ends in a
+    fixed point. A prediction from ``(.., x_{t-1}, x_t)`` reads fold ``j`` at ``x_{t-j}`` and
+    adds the folds' sums: ``x_{t+1} = sum_j w_j sum_{i in A_j} c_j[i] / sum_j w_j |A_j|``,
+    thresholded in the binary modes.
 
     Args:
         n_features: Width of a state vector.

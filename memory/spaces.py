@@ -1,14 +1,9 @@
 """Address spaces: binary with Hamming distance (bit-packed) and real with Euclidean distance.
 
-A space turns user vectors into stored rows, measures distances from a query row to many
-stored rows, and draws random rows (Kanerva's fixed random hard locations) or rows near a
-given one (dynamic allocation). Per-dimension ``weights`` (0 masks a dimension) implement
-partial cues and the field / modality weighting of Sect. 8.2.3 (Eq. 8.4).
-
-- :class:`BinarySpace`: ``{0,1}^n``, rows are ``ceil(n / 64)`` uint64 words (bit ``i`` is bit
-  ``i % 64`` of word ``i // 64``); ``d(x, y) = sum_i w_i [x_i != y_i]``.
-- :class:`RealSpace`: ``R^n`` (the arithmetic mode, Sect. 5.2.1.2);
-  ``d(x, y) = sqrt(sum_i w_i (x_i - y_i)^2)``.
+A space turns user vectors into stored rows, measures distances from a query to many rows and
+draws random rows or rows near a given one. Per-dimension ``weights`` (0 masks a dimension) are
+the partial cues and the modality weighting of Sect. 8.2.3 (Eq. 8.4). :class:`BinarySpace` packs
+``{0,1}^n`` into ``ceil(n / 64)`` uint64 words; :class:`RealSpace` is the arithmetic mode's ``R^n``.
 """
 
 from __future__ import annotations

@@ -1,19 +1,8 @@
-"""Content stores of the hard locations: counters, single bits, or real vectors.
+"""Content stores of the hard locations: Kanerva counters, Furber bits, or real vectors.
 
 One store holds one content row per hard location, in a capacity-doubling buffer whose first
 ``n`` rows are live. A read averages the rows of the active locations (Algorithm 1); binary
-stores then threshold the average.
-
-- :class:`CounterStorage` (Kanerva, Sect. 3.2.1): one signed counter per bit, +1 for a 1 and -1
-  for a 0, saturating at ``+-(2**(counter_bits-1) - 1)`` (never wrapping). Read bit ``i`` is 1
-  iff the sum of the active counters is > 0 (Eq. 3.10; a tie reads 0).
-- :class:`BitStorage` (Furber et al., Sect. 5.2.1.1): one bit per bit, a write overwrites the
-  row; a read averages the active rows and thresholds at 0.5 (a mean > 0.5 reads 1).
-- :class:`RealStorage` (arithmetic mode, Sect. 5.2.1.2): a real vector per location updated by
-  Eq. 5.3, ``x' <- x' + alpha (x - x')``; ``alpha=None`` uses ``1 / n_writes`` (the running
-  mean of everything written there). An empty location takes the first value as written.
-
-Locations that never received a write in a store do not vote in reads of that store.
+stores threshold the average. Locations never written in a store do not vote in its reads.
 """
 
 from __future__ import annotations
@@ -126,7 +115,11 @@ class Storage:
 
 
 class RealStorage(Storage):
-    """Real vectors updated by Eq. 5.3 (see the module docstring)."""
+    """Real vectors updated by Eq. 5.3, ``x' <- x' + alpha (x - x')``; a read is the mean.
+
+    ``alpha=None`` uses ``1 / n_writes`` (the running mean of everything written to a location);
+    an empty location takes the first value as written.
+    """
 
     kind = "real"
 
@@ -159,7 +152,11 @@ class RealStorage(Storage):
 
 
 class CounterStorage(Storage):
-    """Kanerva's saturating bit counters (see the module docstring)."""
+    """Kanerva's counters (Sect. 3.2.1): +1 for a 1, -1 for a 0, saturating, never wrapping.
+
+    Counters saturate at ``+-(2**(counter_bits-1) - 1)``. A read's bit ``i`` is 1 iff the sum of
+    the active locations' counters is > 0 (Eq. 3.10; a tie reads 0).
+    """
 
     kind = "counter"
 
@@ -192,7 +189,10 @@ class CounterStorage(Storage):
 
 
 class BitStorage(Storage):
-    """Furber's single-bit storage, bit-packed (see the module docstring)."""
+    """Furber's single-bit storage, bit-packed (Sect. 5.2.1.1): a write overwrites the row.
+
+    A read averages the active rows and thresholds at 0.5 (a mean > 0.5 reads 1).
+    """
 
     kind = "bit"
 
