@@ -1,15 +1,10 @@
-"""telesdm.client: the operator side -- input devices, the teleop loop, the viewer, recordings.
+"""telesdm.client: the operator side -- input devices, the teleop loop, take-over, the viewer.
 
-Modules (import what you need; nothing heavy is imported here):
-
-- :mod:`telesdm.client.devices`: the :class:`StylusDevice` plugins and their registry
-  (``make_device("browser" | "scripted" | "replay" | "haptic" | "fake-haptic")``).
-- :mod:`telesdm.client.devices.operators`: scripted operators with skilled / unskilled profiles.
-- :mod:`telesdm.client.teleop`: :class:`TeleopLoop`, stylus -> mapping -> GD IK -> server.
-- :mod:`telesdm.client.viewer`: the viser :class:`Viewer` with its operator panel.
-- :mod:`telesdm.protocol.dataset`: the recorded data set (:class:`Trajectory`, loader).
-- :mod:`telesdm.protocol.stylus_file`: the stylus ``.npz`` format.
-- ``telesdm client`` / ``operator`` / ``record``: :mod:`.app`, :mod:`.operator`, :mod:`.record`.
-
-See ``docs/client.md``.
+- :mod:`.devices`: the :class:`StylusDevice` plugins, their registry, the scripted operators.
+- :mod:`.teleop`: :class:`TeleopLoop`, stylus -> mapping -> GD IK -> server; its parts are
+  :mod:`.takeover` (the lease policy), :mod:`.ik_fallback`, :mod:`.feedback`, :mod:`.stats`,
+  :mod:`.reconnect`, :mod:`.rate_loop` and :mod:`.teleop_config`.
+- :mod:`.viewer`: the viser :class:`Viewer` and its parts :mod:`.viewer_scene`,
+  :mod:`.viewer_panel` and :mod:`.teach`; :mod:`.homing` brings the arm home; :mod:`.assisted`
+  drives until the intention service offers, and accepts. See ``docs/client.md``.
 """

@@ -1,32 +1,11 @@
-"""The browser viewer (viser): the arm, its commanded ghost, the scene, and the operator's panel.
+"""The browser viewer (viser): the arm and its scene, the operator's panel, the browser stylus.
 
 ``Viewer(session, cfg)`` joins the robot's key space on an open Zenoh session and serves a page
-(default ``http://127.0.0.1:8080``) that shows
-
-- the **actual arm** from the server's :class:`~telesdm.protocol.ArmState` and the
-  **commanded arm** as a translucent ghost (``q_cmd``), the scene's fixtures and objects, the
-  **tool trail** (where the tool tip was in the last ``trail_s`` seconds) and the contact
-  **force vector**;
-- a **transform gizmo**, the browser stylus: the tab that drags it drives the arm through
-  the normal teleop loop (:class:`~telesdm.client.teleop.TeleopLoop` with a
-  :class:`~telesdm.client.devices.browser.BrowserStylus`). Any number of tabs may watch; the
-  first tab to drag becomes the driver until it closes or another tab presses *Take control*;
-  when a watching tab lets go of the gizmo, it goes back to the driver's pose.
-  While the loop does not hold the lease (e.g. assistance runs) the gizmo follows the tool;
-- a **panel**: connection, lease, mode, controller, driver and latency, and each tab's own
-  line (this tab drives, or watches and which tab drives); live **intention bars** per
-  task (probability as the bar; belief and confidence in the label) from ``Keys.intent``; an
-  **Accept assistance** button, enabled while the estimate's ``offer`` is true, that sends
-  ``accept`` through :class:`~telesdm.protocol.intent_link.IntentClient` and, once the service
-  answers ``running``, yields the driving loop's lease (the gizmo's, or a haptic device's loop
-  passed as ``loop=``);
-  **record / label / teach**: record a demonstration, label it with a known task or a new
-  task's name, and save it (see :mod:`telesdm.client.teach`). The stylus channel of a
-  demonstration is the driving device's: the gizmo's pose, or the last sample of the loop
-  passed as ``loop=``.
-
-Without a robot server within ``server_timeout_s`` the constructor raises
-:class:`~telesdm.client.teleop.ServerNotFoundError` (a :class:`~telesdm.errors.TelesdmError`).
+(default ``http://127.0.0.1:8080``) with the scene (:mod:`.viewer_scene`), the panel
+(:mod:`.viewer_panel`: status, intention bars, *Accept assistance*, teach) and a transform gizmo,
+the browser stylus, that drives the arm through a :class:`~telesdm.client.teleop.TeleopLoop`.
+The first tab to drag drives until it closes or another presses *Take control*; the others
+watch. Without a server within ``server_timeout_s``: :class:`~.teleop.ServerNotFoundError`.
 """
 
 from __future__ import annotations
@@ -35,8 +14,6 @@ import logging
 import socket
 import tempfile
 import threading
-import time
-from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -44,13 +21,12 @@ from typing import Any
 
 import numpy as np
 import viser
-import yourdfpy
-from viser.extras import ViserUrdf
 
 from telesdm.client.devices.browser import BrowserStylus, browser_mapping_config
 from telesdm.client.teach import DemoRecorder
 from telesdm.client.teleop import ServerNotFoundError, TeleopConfig, TeleopLoop
 from telesdm.client.viewer_panel import Panel
+from telesdm.client.viewer_scene import SceneView
 from telesdm.errors import ConfigError
 from telesdm.kinematics import RobotModel, StylusMapping
 from telesdm.protocol import ArmState, AssistReply, IntentEstimate, Keys
@@ -59,7 +35,7 @@ from telesdm.protocol.intent_link import IntentClient
 from telesdm.protocol.robot_link import RobotLink
 from telesdm.protocol.scene import Scene
 
-__all__ = ["ToolTrail", "Viewer", "ViewerConfig"]
+__all__ = ["Viewer", "ViewerConfig"]
 
 log = logging.getLogger(__name__)
 
@@ -101,52 +77,6 @@ def _check_host(host: str) -> None:
             probe.bind((host, 0))
     except (OSError, UnicodeError) as exc:
         raise ConfigError("host", host, f"cannot listen there: {exc}") from exc
-
-
-class ToolTrail:
-    """The tool tip's recent path: points at least ``min_step_m`` apart, none older than
-    ``span_s`` (the newest point is always kept).
-
-    Args:
-        span_s: How far back the trail reaches, seconds.
-        min_step_m: Smallest distance between two points, metres.
-        max_points: Bound on the points kept (memory), whatever the motion.
-
-    Example:
-        >>> trail = ToolTrail(span_s=1.0)
-        >>> trail.add(0.0, np.zeros(3)), trail.add(0.5, np.array([0.01, 0.0, 0.0]))
-        (True, True)
-        >>> trail.add(2.0, np.array([0.01, 0.0, 0.0])), len(trail)  # the first is too old
-        (True, 1)
-    """
-
-    def __init__(self, span_s: float, min_step_m: float = 0.002, max_points: int = 10_000):
-        self.span_s = span_s
-        self.min_step_m = min_step_m
-        self._pts: deque[tuple[float, np.ndarray]] = deque(maxlen=max_points)
-
-    def __len__(self) -> int:
-        return len(self._pts)
-
-    def add(self, t: float, pos: np.ndarray) -> bool:
-        """Offer the tool position ``pos`` (3,), metres, at time ``t``, seconds.
-
-        Returns:
-            Whether the trail changed (a point added or one dropped).
-        """
-        changed = False
-        if not self._pts or np.linalg.norm(self._pts[-1][1] - pos) > self.min_step_m:
-            self._pts.append((t, np.asarray(pos, float).copy()))
-            changed = True
-        while len(self._pts) > 1 and self._pts[0][0] < t - self.span_s:
-            self._pts.popleft()
-            changed = True
-        return changed
-
-    @property
-    def points(self) -> np.ndarray:
-        """The points, oldest first, array of shape (n_points, 3), metres."""
-        return np.asarray([p for _, p in self._pts]).reshape(-1, 3)
 
 
 class Viewer:
@@ -207,15 +137,10 @@ class Viewer:
         if self.cfg.port and self.server.get_port() != self.cfg.port:
             log.warning("port %d is in use: serving on %d", self.cfg.port, self.server.get_port())
         self.url = f"http://{self.cfg.host}:{self.server.get_port()}"
-        urdf = yourdfpy.URDF.load(str(self._urdf_file))
-        ghost = yourdfpy.URDF.load(str(self._urdf_file))
-        self.arm = ViserUrdf(self.server, urdf, root_node_name="/arm")
-        self.ghost = ViserUrdf(
-            self.server, ghost, root_node_name="/ghost", mesh_color_override=(0.3, 0.6, 1.0, 0.3)
+        self.view = SceneView(
+            self.server, self._urdf_file, self.scene, self.cfg.trail_s, self.cfg.force_scale_m_per_n
         )
-        self._add_scene()
         self.assist_replies: list[AssistReply] = []
-        self._trail = ToolTrail(self.cfg.trail_s)
         self._driver: int | None = None
         self.stylus = BrowserStylus()
         self.stylus.set_enabled(False)  # no tab drives yet: the first drag holds enable
@@ -267,27 +192,6 @@ class Viewer:
         path = Path(self._tmpdir.name) / "robot.urdf"
         path.write_text(text)
         return path
-
-    def _add_scene(self) -> None:
-        sc = self.server.scene
-        sc.add_grid("/floor", width=3.0, height=3.0, position=(0.5, 0.0, self.scene.floor_z))
-        for fx in self.scene.fixtures:
-            sc.add_box(
-                f"/scene/{fx.name}",
-                color=_rgb(fx.rgba),
-                dimensions=fx.size,
-                position=fx.center,
-            )
-        for obj in self.scene.objects:
-            sc.add_icosphere(
-                f"/scene/{obj.name}",
-                radius=obj.radius,
-                color=_rgb(obj.rgba),
-                position=obj.center,
-            )
-            sc.add_label(
-                f"/scene/{obj.name}/label", obj.name, position=(0.0, 0.0, obj.radius + 0.03)
-            )
 
     def _add_gizmo(self) -> None:
         st = self.link.state()
@@ -387,29 +291,8 @@ class Viewer:
         return None if sample is None else (sample.pos.copy(), sample.quat.copy())
 
     def _show_state(self, st: ArmState) -> None:
-        sc = self.server.scene
-        tool = np.asarray(st.tool_pos, float)
         with self.server.atomic():
-            self.arm.update_cfg(np.asarray(st.q, float))
-            self.ghost.update_cfg(np.asarray(st.q_cmd, float))
-            if self._trail.add(time.monotonic(), tool):
-                pts = self._trail.points
-                if len(pts) >= 2:
-                    seg = np.stack([pts[:-1], pts[1:]], axis=1)  # (n - 1, 2, 3)
-                    sc.add_line_segments("/trail", seg, colors=(255, 140, 0), thickness=0.004)
-                else:  # the arm stood still for trail_s: nothing to draw
-                    sc.add_line_segments(
-                        "/trail", np.zeros((1, 2, 3)), colors=(255, 140, 0), visible=False
-                    )
-            force = np.asarray(st.force, float)
-            tip = tool + self.cfg.force_scale_m_per_n * force
-            sc.add_line_segments(
-                "/force",
-                np.array([[tool, tip]]),
-                colors=(220, 30, 30),
-                thickness=0.008,
-                visible=bool(np.linalg.norm(force) > 1e-3),
-            )
+            self.view.show(st)
             driving = (
                 self._gizmo_drives
                 and self.loop is not None
@@ -418,7 +301,7 @@ class Viewer:
             )
             if not driving:
                 # The gizmo follows the tool (server-side writes do not fire on_update).
-                self.gizmo.position = tool
+                self.gizmo.position = np.asarray(st.tool_pos, float)
                 self.gizmo.wxyz = np.asarray(st.tool_quat, float)
 
     # -- lifecycle ---------------------------------------------------------------------------
@@ -444,7 +327,3 @@ class Viewer:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-def _rgb(rgba: tuple[float, ...]) -> tuple[int, int, int]:
-    return (int(255 * rgba[0]), int(255 * rgba[1]), int(255 * rgba[2]))

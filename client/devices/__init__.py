@@ -1,26 +1,10 @@
-"""Input-device plugins: a registry of :class:`StylusDevice` classes, imported lazily.
+"""Input-device plugins: a registry of :class:`StylusDevice` classes by name, imported lazily.
 
-Built-in devices, by registered name:
-
-===========  ==================================================  ==============================
-name         class                                               what it is
-===========  ==================================================  ==============================
-browser      :class:`~.browser.BrowserStylus`                     the viewer's transform gizmo
-scripted     :class:`~.scripted.ScriptedDevice`                   a scripted operator (headless)
-replay       :class:`~.replay.ReplayDevice`                       a stylus ``.npz`` file
-haptic       :class:`~.haptic.HapticDevice`                       PHANToM / Touch via OpenHaptics
-fake-haptic  :class:`~.haptic.HapticDevice` + fake backend        a simulated haptic stylus
-===========  ==================================================  ==============================
-
-Third-party packages add devices through the entry-point group ``telesdm.devices``
-(``name = "package.module:DeviceClass"``), or at run time with :func:`register_device`.
-
-Example:
-    >>> from telesdm.client.devices import available_devices, device_config_class
-    >>> "replay" in available_devices()
-    True
-    >>> device_config_class("replay").__name__
-    'ReplayConfig'
+Built in: ``browser`` (the viewer's gizmo), ``scripted`` (a scripted operator), ``replay`` (a
+stylus ``.npz`` file), ``haptic`` (PHANToM / Touch via OpenHaptics) and ``fake-haptic`` (a
+simulated haptic stylus). Third-party packages add devices through the entry-point group
+``telesdm.devices`` (``name = "package.module:DeviceClass"``), or at run time with
+:func:`register_device`.
 """
 
 from __future__ import annotations
@@ -110,7 +94,12 @@ def device_class(name: str) -> type[StylusDevice]:
 
 
 def device_config_class(name: str) -> type[DeviceConfig]:
-    """The config dataclass of device ``name``."""
+    """The config dataclass of device ``name``.
+
+    Example:
+        >>> "replay" in available_devices(), device_config_class("replay").__name__
+        (True, 'ReplayConfig')
+    """
     return device_class(name).config_class
 
 

@@ -1,19 +1,10 @@
-"""The stylus device interface every input device implements.
+"""The stylus device interface every input device implements (shaped like LeRobot's teleoperators).
 
-A device yields :class:`StylusSample` s -- the pose of the stylus tip in the *device frame*
-(metres; x towards the operator's right, y up... whatever the device uses, as long as the
-:class:`~telesdm.kinematics.StylusMapping` is configured for it) plus its buttons -- and takes a
-force to render on the stylus. Shaped like LeRobot's teleoperators: ``connect``, ``read``,
-``send_feedback``, ``disconnect``, usable as a context manager, one config dataclass per device.
-
-Buttons are a bit mask (:data:`BUTTON_ENABLE`, :data:`BUTTON_CLUTCH`): the arm follows the stylus
-only while the *enable* (deadman) button is held and the *clutch* button is not, which is how a
-PHANToM operator re-indexes the stylus inside its small workspace.
-
-Example:
-    >>> from telesdm.client.devices import make_device
-    >>> with make_device("replay", file="run.npz") as dev:  # doctest: +SKIP
-    ...     sample = dev.read()
+A device yields :class:`StylusSample` s -- the stylus tip's pose in the *device frame* and its
+buttons -- and renders a force: ``connect``, ``read``, ``send_feedback``, ``disconnect``, a
+context manager, one config dataclass per device. The arm follows the stylus only while the
+*enable* (deadman) button is held and the *clutch* is not (:data:`BUTTON_ENABLE`,
+:data:`BUTTON_CLUTCH`): how a PHANToM operator re-indexes inside its small workspace.
 """
 
 from __future__ import annotations
@@ -148,7 +139,7 @@ class StylusDevice(abc.ABC):
     config_class: ClassVar[type[DeviceConfig]] = DeviceConfig
     takeover_gesture: ClassVar[Literal["motion", "press"]] = "motion"
     """How the operator takes control back from the assistance (see
-    :mod:`telesdm.client.teleop`): ``"motion"``, moving the stylus by more than
+    :mod:`telesdm.client.takeover`): ``"motion"``, moving the stylus by more than
     ``TeleopConfig.takeover_m`` with enable held (a pointer, a file, a script), or
     ``"press"``, a fresh press of the enable button (a hand-held stylus, which always
     drifts)."""

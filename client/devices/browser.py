@@ -1,21 +1,11 @@
-"""The browser stylus: the transform gizmo of the viewer, as a :class:`StylusDevice`.
+"""The browser stylus: the viewer's transform gizmo as a :class:`StylusDevice`.
 
-The viewer (:class:`telesdm.client.viewer.Viewer`) puts a transform gizmo at the robot's tool;
-dragging it in any browser tab calls :meth:`BrowserStylus.set_pose` (the gizmo's ``on_update``
-handler), and the teleop loop reads the newest pose at its own rate. The gizmo lives in the
-robot's world frame, so this device's frame *is* the world frame: use
-:func:`browser_mapping_config` (scale 1, identity axes, no workspace clamp) for its mapping.
-
-Buttons: *enable* is held while a tab drives (:meth:`set_enabled`); the browser has no
-clutch. When the driving tab goes away the viewer calls ``set_enabled(False)``, so commands
-stop and the server's watchdog holds the arm.
-
-Staleness: the gizmo sends updates only while it is dragged. A pose older than ``stale_s``
-(default 1 s) is not read any more (:meth:`read` returns ``None``): the teleop loop stops
-sending, so the server's watchdog holds the arm where it is, and the lease stays held (the link
-renews it). A frozen page or a tab that stopped dragging therefore never re-sends an old
-target forever; the next drag resumes from the gizmo's pose (the mapping stays anchored, so
-the arm does not jump).
+Dragging the gizmo in the driving tab calls :meth:`BrowserStylus.set_pose`; the teleop loop
+reads the newest pose at its own rate. The gizmo lives in the world frame: use
+:func:`browser_mapping_config` (scale 1, identity axes, no clamp). *Enable* is held while a tab
+drives; there is no clutch. A pose older than ``stale_s`` is not read (``read`` -> ``None``), so
+the loop stops sending and the watchdog holds the arm; the lease stays, and the next drag
+resumes from the gizmo's pose without a jump.
 """
 
 from __future__ import annotations

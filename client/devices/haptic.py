@@ -1,23 +1,10 @@
 """A physical haptic stylus (PHANToM Desktop / Touch class) and its simulated stand-in.
 
-:class:`HapticDevice` is the adapter: it turns a *backend* -- something that reports the stylus
-tip pose and buttons and takes a force -- into a :class:`StylusDevice`. Two backends:
-
-- ``openhaptics``: 3D Systems' OpenHaptics HD API through the ``pyOpenHaptics`` package
-  (``pip install pyOpenHaptics``; needs the vendor driver and a device). The HD servo loop
-  (1 kHz) copies the pose into a buffer and renders the latest force; positions arrive in
-  millimetres and are converted to metres; button 1 is the enable (deadman) button, button 2 the
-  clutch. Tests marked ``hardware`` run it when ``TELESDM_HAPTIC`` is set.
-- ``fake``: :class:`FakeHapticBackend`, a simulated stylus -- a 0.1 kg tip on a spring-damper to
-  a moving "hand" -- that feels the force feedback the way a hand-held stylus does (pushed off
-  the hand's path by it). The tests exercise the adapter and the force loop through it.
-
-Example:
-    >>> dev = FakeHapticDevice()
-    >>> with dev:
-    ...     s = dev.read(); dev.send_feedback([0.0, 0.0, 1.0])
-    >>> s.pos.shape
-    (3,)
+:class:`HapticDevice` adapts a *backend* (stylus pose and buttons in, a force out) to a
+:class:`StylusDevice`. Backends: ``openhaptics`` (:class:`OpenHapticsBackend`: 3D Systems' HD
+API through ``pyOpenHaptics``, the vendor driver and a device; tests marked ``hardware`` use it
+when ``TELESDM_HAPTIC`` is set) and ``fake`` (:class:`FakeHapticBackend`: a tip on a
+spring-damper to a moving hand, pushed off the hand's path by the feedback force).
 """
 
 from __future__ import annotations
@@ -136,7 +123,14 @@ class FakeHapticConfig(HapticConfig):
 
 
 class FakeHapticDevice(HapticDevice):
-    """:class:`HapticDevice` on :class:`FakeHapticBackend` (registered as ``fake-haptic``)."""
+    """:class:`HapticDevice` on :class:`FakeHapticBackend` (registered as ``fake-haptic``).
+
+    Example:
+        >>> with FakeHapticDevice() as dev:
+        ...     s = dev.read(); dev.send_feedback([0.0, 0.0, 1.0])
+        >>> s.pos.shape
+        (3,)
+    """
 
     name: ClassVar[str] = "fake-haptic"
     config_class: ClassVar[type[DeviceConfig]] = FakeHapticConfig

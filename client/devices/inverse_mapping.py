@@ -1,13 +1,9 @@
 """The inverse of the stylus mapping: which stylus pose makes the arm's tool reach a given pose.
 
-Scripted operators plan in the robot's world frame (they "look at the screen"), but a device
-must deliver stylus poses in its own frame. :class:`MappingInverse` measures the mapping instead
-of assuming its formulas: it probes a private :class:`~telesdm.kinematics.StylusMapping` built
-from the same configuration, anchored at the same poses, and fits
-
-* position: ``tool = tool_anchor + S (stylus - stylus_anchor)`` (S, 3 x 3: scale and axes),
-* orientation: ``R_tool = A R_stylus B`` (any fixed frame alignment before and after),
-
+Scripted operators plan in the world frame, a device delivers stylus poses in its own.
+:class:`MappingInverse` measures the mapping rather than assuming its formulas: it probes a
+private :class:`~telesdm.kinematics.StylusMapping` of the same configuration and anchors and fits
+``tool = tool_anchor + S (stylus - stylus_anchor)`` (S, 3 x 3) and ``R_tool = A R_stylus B``,
 which covers every affine mapping with a clutch. :meth:`MappingInverse.check` runs a stylus path
 back through a fresh mapping and reports the largest deviation from the planned tool path.
 """

@@ -1,30 +1,12 @@
 """Scripted operators: synthetic people who perform the touch tasks through the stylus.
 
-A :class:`ScriptedOperator` plans, for one task, the tool motion a person would produce, as
-*tool-tip poses in the world frame* (a :class:`ToolPath`); the scripted device
-(:mod:`telesdm.client.devices.scripted`) turns it into stylus poses in the device frame through
-the inverse of the stylus mapping, clutching when the stylus would leave the device's
-workspace, and the normal teleop pipeline (mapping, gradient-descent IK, server) executes it.
-
-Skill profiles follow the thesis' subjects (Sect. 7.5): the **skilled** operator (subject A)
-moves directly, smoothly and consistently -- minimum-jerk sub-movements (Flash and Hogan) from
-the start through one natural via point to a stand-off point in front of the required side, then
-straight in along the side's normal until the tip touches. **Unskilled** operators (B-E)
-hesitate (pauses), make corrective sub-movements (aim off, then correct), overshoot the stand-off
-point, tremble (8-11 Hz tremor plus slow drift), move at uneven speed, and vary their strategy
-from run to run: ``direct``, ``elbow_up`` (a via point high above the path: the IK keeps the
-elbow up), ``elbow_down`` (a low via point close to the base: elbow down), ``wide`` (a via point
-far to the side) and ``other_side`` (hover in front of another side of the object first, then go
-round to the required side). Each unskilled subject has a personal style (a seed from the
-subject's name) on top of the per-run randomness. Everything is drawn from a
-``numpy.random.Generator`` seeded by ``(operator, task, seed)``: the same arguments give the
-same path.
-
-Example:
-    >>> op = ScriptedOperator("bottom_object", skill="unskilled", seed=3, operator="B")
-    >>> path = op.plan(np.array([0.5, 0.0, 0.6]), np.eye(3))
-    >>> path.pos.shape[1], path.strategy in STRATEGIES
-    (3, True)
+A :class:`ScriptedOperator` plans the tool motion a person would produce for one task, as
+tool-tip poses in the world frame (a :class:`ToolPath`); :mod:`.scripted` turns it into stylus
+poses. Skill profiles follow the thesis' subjects (Sect. 7.5): the **skilled** operator (A)
+moves directly and smoothly in minimum-jerk sub-movements; the **unskilled** ones (B-E)
+hesitate, correct, overshoot, tremble and vary their strategy (:data:`STRATEGIES`). All
+randomness comes from a generator seeded by ``(operator, task, seed)``: same arguments, same
+path. ``docs/client.md`` has the profiles' figures.
 """
 
 from __future__ import annotations
@@ -194,6 +176,12 @@ class ScriptedOperator:
         seed: Run number / random seed; with ``operator`` and ``task`` it fixes the path.
         scene: The task scene (default: :meth:`Scene.load`).
         operator: The subject's name (``"A"`` .. ``"E"``); fixes the personal style.
+
+    Example:
+        >>> op = ScriptedOperator("bottom_object", skill="unskilled", seed=3, operator="B")
+        >>> path = op.plan(np.array([0.5, 0.0, 0.6]), np.eye(3))
+        >>> path.pos.shape[1], path.strategy in STRATEGIES
+        (3, True)
     """
 
     def __init__(

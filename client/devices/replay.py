@@ -1,11 +1,10 @@
 """Replay a stylus file (:mod:`telesdm.protocol.stylus_file`) as if an operator moved the stylus.
 
-Two clocks: ``realtime=True`` plays the file against the wall clock from the first
-:meth:`~ReplayDevice.read` on (a sample is the one whose time stamp was last passed; the time
-spent connecting, waiting for the server and the lease is not skipped); ``realtime=False`` advances the file by ``step_s`` per
-:meth:`~ReplayDevice.read` (what the lockstep recording and the tests use). After the last
-sample the device returns ``None`` -- it has stopped, so the teleop loop stops commanding and
-the server's watchdog holds the arm -- unless ``loop=True``.
+``realtime=True`` plays the file against the wall clock from the first
+:meth:`~ReplayDevice.read` on (the time spent connecting, waiting for the server and the lease
+is not skipped); ``realtime=False`` advances ``step_s`` per read (the lockstep recording, the
+tests). After the last sample the device returns ``None`` -- it has stopped, so the loop stops
+commanding and the watchdog holds the arm -- unless ``loop=True``.
 """
 
 from __future__ import annotations

@@ -1,14 +1,10 @@
-"""The scripted operator as a device: a :class:`ScriptedOperator`'s plan, delivered as stylus
-samples in the device frame.
+"""The scripted operator as a device: a :class:`ScriptedOperator`'s plan as stylus samples.
 
-On the first read after the teleop loop has shown it the arm's tool pose (:meth:`observe`), the
-device asks its operator for a tool path from that pose and turns it into stylus poses through
-the inverse of the teleop loop's mapping (:class:`~telesdm.client.devices.inverse_mapping.MappingInverse`).
-Where the stylus would leave the device's workspace it *clutches*, as PHANToM users do: it holds
-the clutch button, brings the stylus back towards the workspace centre without moving the arm,
-and re-engages (the mapping re-anchors without a jump). Then it plays the samples -- one per
-read (lockstep, ``realtime=False``) or against the wall clock -- and stops (``read`` returns
-``None``) at the end unless ``hold_end``.
+On the first read after the loop has shown it the arm's tool pose (:meth:`observe`), the device
+plans from that pose and turns the tool path into stylus poses through the inverse of the loop's
+mapping (:class:`~.inverse_mapping.MappingInverse`). Where the stylus would leave the device's
+workspace it clutches, brings the stylus back towards the centre and re-engages. It plays one
+sample per read (lockstep) or against the wall clock, and stops at the end unless ``hold_end``.
 """
 
 from __future__ import annotations

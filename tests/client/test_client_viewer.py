@@ -15,7 +15,8 @@ import pytest
 from telesdm.client import viewer_panel
 from telesdm.client.devices import BUTTON_ENABLE, make_device
 from telesdm.client.teleop import TeleopLoop
-from telesdm.client.viewer import ToolTrail, Viewer, ViewerConfig
+from telesdm.client.viewer import Viewer, ViewerConfig
+from telesdm.client.viewer_scene import ToolTrail
 from telesdm.errors import ConfigError, TelesdmError
 from telesdm.protocol import Keys
 from telesdm.protocol.dataset import load_dataset

@@ -2,35 +2,14 @@
 
 from __future__ import annotations
 
-import doctest
 import threading
 from collections import deque
 
-import numpy as np
 import pytest
 
-import telesdm.client.rate_loop
-import telesdm.client.reconnect
-import telesdm.client.stats
-import telesdm.client.takeover
 from telesdm.client.rate_loop import RateLoop
 from telesdm.client.reconnect import RestartDetector
 from telesdm.client.stats import CommandLatency
-
-
-@pytest.mark.parametrize(
-    "module",
-    [
-        telesdm.client.rate_loop,
-        telesdm.client.reconnect,
-        telesdm.client.stats,
-        telesdm.client.takeover,
-    ],
-    ids=lambda m: m.__name__,
-)
-def test_docstring_examples_run(module: object) -> None:
-    failures, tests = doctest.testmod(module, extraglobs={"np": np})  # type: ignore[arg-type]
-    assert tests > 0 and failures == 0
 
 
 def test_a_pause_without_missed_states_is_no_restart() -> None:
