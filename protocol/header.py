@@ -57,7 +57,7 @@ class Headers:
         with self._lock:
             self._seq += 1
             seq = self._seq
-        return Header(robot=self.robot, seq=seq, stamp_ns=self._clock())
+        return {"robot": self.robot, "seq": seq, "stamp_ns": self._clock()}  # a literal: fast
 
     def at(self, seq: int) -> Header:
         """A header with the given ``seq``, stamped now; the stream's numbering does not move.
@@ -65,4 +65,4 @@ class Headers:
         For a reply that echoes its request's ``seq``, a one-off message (``seq`` 0), or a
         message about another stream's message (the server's health names its last state).
         """
-        return Header(robot=self.robot, seq=seq, stamp_ns=self._clock())
+        return {"robot": self.robot, "seq": seq, "stamp_ns": self._clock()}
