@@ -1,14 +1,11 @@
 """telesdm: teleoperation of a PA10-6C arm with intention detection by sparse distributed memories.
 
-The package is split by component, each a sub-package mapped from a top-level folder:
-
-- :mod:`telesdm.kinematics` -- robot models, FK, gradient-descent IK, stylus mapping (plain library).
-- :mod:`telesdm.server` -- the robot side: pybullet simulation, wire protocol, Zenoh bus.
-- :mod:`telesdm.client` -- the operator side: input devices, teleop loop, viewer, recording.
-- :mod:`telesdm.memory` -- sparse distributed memories, the multi-SDM classifier, intention service.
-
-The root package holds only what every component shares: the version, the exception root
-(:mod:`telesdm.errors`), typed configuration helpers (:mod:`telesdm.config`) and the CLI.
+This root package (folder ``app/``) holds the CLI, one module per subcommand
+(:mod:`telesdm.commands`), the typed configuration (:mod:`telesdm.config`), the exception root
+(:mod:`telesdm.errors`), the health check and the data-set recorder. The parts are subpackages:
+:mod:`telesdm.protocol` (the contract), :mod:`telesdm.server`, :mod:`telesdm.client`,
+:mod:`telesdm.intent` (the three processes), :mod:`telesdm.kinematics`, :mod:`telesdm.memory`
+(plain libraries) and :mod:`telesdm.experiments`. See ``docs/architecture.md``.
 """
 
 from telesdm.errors import TelesdmError

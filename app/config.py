@@ -1,20 +1,10 @@
 """Typed configuration: frozen dataclasses, loaded from TOML, overridden from the command line.
 
-Every component describes its settings as a ``@dataclass(frozen=True, kw_only=True)`` whose
-fields carry unit suffixes (``rate_hz``, ``timeout_ms``) and a ``help`` string in their metadata::
-
-    @dataclass(frozen=True, kw_only=True)
-    class ServerConfig:
-        rate_hz: float = field(default=100.0, metadata={"help": "state publish rate"})
-
-The CLI turns such a class into flags (:func:`add_arguments`) and back into an instance
-(:func:`build`), with the precedence *dataclass default < TOML file < command line*. A field
-whose type is itself a dataclass is flattened (``--bus-connect``) unless the dataclass declares
-``__cli_flat__ = True``, in which case its flags keep their own names (the shared Zenoh flags).
-
-``--help`` shows each flag's unit as its meta-variable (``--rate-hz HZ``, ``--accel-rad-s2
-RAD/S2``; else ``PATH``, ``N`` for integers, or the name; ``metadata={"metavar": ...}``
-overrides it) and appends the default, unless the help text already names it.
+Settings are ``@dataclass(frozen=True, kw_only=True)`` classes whose fields carry unit suffixes
+(``rate_hz``, ``timeout_ms``) and a ``help`` in their metadata. :func:`add_arguments` turns one
+into flags, :func:`build` back into an instance: *default < TOML table < flag*. A nested
+dataclass is flattened (``--bus-connect``) unless it sets ``__cli_flat__ = True`` (the shared
+Zenoh flags keep their names); ``--help`` shows a flag's unit as its meta-variable.
 """
 
 from __future__ import annotations

@@ -1,5 +1,6 @@
-"""telesdm.experiments: ``telesdm eval …``, the thesis' tables and the baselines they are judged by.
+"""telesdm.experiments: ``telesdm eval …``, the thesis' tables and the baselines that judge them.
 
-``eval memory`` reproduces the SDM experiments of Ch. 5 (:mod:`.eval_memory`), ``eval intention``
-the intention experiments of Ch. 7 beside 1-NN DTW and Euclidean baselines (:mod:`.eval_intention`).
+``eval memory`` reproduces the SDM experiments of Ch. 5 (:mod:`.eval_memory`), ``eval
+intention`` the intention experiments of Ch. 7 beside 1-NN DTW and Euclidean baselines
+(:mod:`.eval_intention`).
 """

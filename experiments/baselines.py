@@ -1,17 +1,9 @@
 """Baselines of the intention evaluation: 1-NN DTW and 1-NN Euclidean on prefixes.
 
-Both see the same prefix the multi-SDM sees and nothing about the test trajectory's length:
-
-- :class:`NearestDTW`: multivariate DTW (``dtaidistance``, squared Euclidean inner distance)
-  between the test prefix and every training trajectory with an *open end* on the training side
-  (``psi`` relaxation), so a prefix matches the beginning of a training trajectory;
-- :class:`NearestEuclid`: the prefix resampled to ``n_points`` samples against every training
-  trajectory's prefixes at 5 %, 10 %, ..., 100 % resampled the same way.
-
-Features are standardised with the training mean and standard deviation. Their commit rule, for
-the harmonic mean, is the early-classification literature's confidence threshold: commit when
-``1 - d_best / d_other`` (nearest distance of the winning class over that of the nearest other
-class) reaches ``tau``, with ``tau`` chosen by leave-one-out on the training data to maximise HM.
+Both see the prefix the multi-SDM sees and nothing of the test trajectory's length; features are
+standardised on the training set. Their commit rule is the early-classification literature's
+confidence threshold, ``1 - d_best / d_other >= tau``, with ``tau`` chosen by leave-one-out on
+the training data to maximise the harmonic mean of accuracy and 1 - earliness.
 """
 
 from __future__ import annotations
@@ -105,7 +97,11 @@ def commit_stats(
 
 
 class NearestDTW(_Nearest):
-    """1-NN multivariate DTW on the prefix, open end on the training side."""
+    """1-NN multivariate DTW on the prefix, open end on the training side.
+
+    ``dtaidistance``'s ``dtw_ndim`` (squared Euclidean inner distance) with the ``psi``
+    relaxation on the training side, so a prefix matches the beginning of a training trajectory.
+    """
 
     def _distances(self, prefix: np.ndarray, skip: int | None = None) -> np.ndarray:
         try:
@@ -126,7 +122,11 @@ class NearestDTW(_Nearest):
 
 
 class NearestEuclid(_Nearest):
-    """1-NN Euclidean distance on prefixes resampled to ``n_points``."""
+    """1-NN Euclidean distance on prefixes resampled to ``n_points``.
+
+    The test prefix is compared with every training trajectory's prefixes at 5 %, 10 %, ...,
+    100 %, all resampled to ``n_points`` samples.
+    """
 
     def __init__(self, n_points: int = 20) -> None:
         super().__init__(stride=1)

@@ -6,15 +6,7 @@ Usage::
     telesdm eval intention --synthetic          # the synthetic stand-in (no recordings needed)
     telesdm eval intention --no-basic-motions --noise-runs 3
 
-Prints Table 7.2 (success per teacher-user skill), Fig. 7.11 (time until correct
-classification: median and quartiles), Tables 7.3/7.4 (per task), Table 7.5 (white noise on the
-trigger), accuracy at 10/20/30/50/100 % of the trajectory, earliness and the harmonic mean of
-the ``decided`` commit rule against 1-NN DTW and 1-NN Euclidean on the same splits, the Brier
-score, unknown-task detection and the learning of confirmed trajectories (Sect. 7.6), and the
-accuracy-at-prefix table on UEA BasicMotions (shipped inside the ``aeon`` wheel) against
-1-NN DTW (:mod:`telesdm.experiments.studies`). The last line is one JSON object. No hyperparameter is tuned on test data:
-the classifier runs with its defaults, its calibration is fitted by cross-validation on each
-training split, and the baselines' thresholds by leave-one-out on the training split.
+Prints Tables 7.2-7.5, Fig. 7.11, baselines, BasicMotions, then a JSON line (docs/intention.md).
 """
 
 from __future__ import annotations

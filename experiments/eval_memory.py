@@ -1,4 +1,4 @@
-"""The thesis' SDM experiments (Ch. 5) on PA10 arm trajectories, written as a markdown report.
+"""``telesdm eval memory``: the thesis' SDM experiments (Ch. 5) on PA10 arm trajectories.
 
 Usage::
 
@@ -6,22 +6,7 @@ Usage::
     telesdm eval memory --data-dir ~/.cache/telesdm/dataset --out-dir /tmp/report
     telesdm eval memory --quick                  # small sizes, a few seconds
 
-Three experiments:
-
-1. Table 5.2 / Fig. 5.5 analogue: share of a learnt trajectory reproduced until the first
-   prediction error after erasing 0-99 % of the hard locations, for an SDM with r = 0, an
-   SDM with r = 2 and an exact-match RAM (mean over ``runs`` damage seeds).
-2. Table 5.3 / Fig. 5.8 analogue: arithmetic vs bitwise (natural binary) vs sum-code mode at
-   two activation radii: hard locations, distance to the closest and second-closest location,
-   average distance to all (Eq. 5.5), prediction errors and time per prediction.
-3. Sect. 5.2.3: cross-sequences (a figure eight and a beckoning wave) with 1-, 3- and 5-fold
-   memories.
-
-States are the Eq. 5.2 vector ``<J, P, O, seq_id, i>``; addresses compare J, P and O (a
-partial cue: ``seq_id`` and ``i`` are stored, weight 0). Distances are in quantisation steps
-(0.5 deg, 2 mm, 1 deg), so bits of the sum code and Euclidean units of the arithmetic mode
-measure the same thing. Plots need matplotlib (``pip install telesdm[eval]``); without it the
-report has the tables only.
+Writes a report of Tables 5.2, 5.3 and the cross-sequences (docs/memory.md); plots: telesdm[eval].
 """
 
 from __future__ import annotations

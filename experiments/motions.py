@@ -1,11 +1,9 @@
-"""Synthetic PA10-6C motions for the SDM experiments (until recordings exist).
+"""Synthetic PA10-6C motions for the SDM experiments of ``telesdm eval memory``.
 
-Joint-space trajectories shaped like the thesis' test sequences (Sect. 5.2): smooth
-minimum-jerk motions between waypoints inside the joint limits, sampled like the 6-10 Hz
-recordings, plus the two cross-sequence motions of Sect. 5.2.3 (a figure eight that crosses
-itself and a beckoning wave that retraces itself). :func:`state_vectors` turns joint
-trajectories into the thesis' state vector ``x_i = <J, P, O, E>`` (Eq. 5.1, 5.2) with the
-forward kinematics of :mod:`telesdm.kinematics`.
+Minimum-jerk joint-space motions between waypoints inside the limits, sampled like the thesis'
+6-10 Hz recordings, plus the two cross-sequences of Sect. 5.2.3 (a figure eight that crosses
+itself, a beckoning wave that retraces itself); :func:`state_vectors` makes the state vector
+``<J, P, O, E>`` of Eq. 5.1, 5.2 with the forward kinematics of :mod:`telesdm.kinematics`.
 """
 
 from __future__ import annotations

@@ -1,18 +1,9 @@
 """The thesis' intention experiments A-E (Sect. 7.5.1-7.5.5) and what each test run yields.
 
-Splits, on the data set of Table 7.1 (operator ``A`` skilled, ``B``..``E`` unskilled):
-
-- **A** (S-U): train on all of A, test on all of B-E;
-- **B** (S-S): train on a random 75 % of A's runs per task, test on the other 25 %;
-- **C** (U-U): train on 3 random runs per task of each of B-E, test on the other 2;
-- **D** (U-S): train on all of B-E, test on all of A;
-- **E** (U-U, exclusive): four runs; in each one unskilled operator teaches alone (its 5 runs
-  per task) and 2 runs per task of each other unskilled operator are the test set.
-
-:func:`score_trace` turns the per-sample trace of one test trajectory into the measures of
-Sect. 7.5.6: correct classification (the winner at the end is the true task), the time until
-correct classification (the share of the trajectory after which the winner stays the true task),
-accuracy at given shares of the trajectory, and the first commit of the ``decided`` rule.
+On the data set of Table 7.1 (operator ``A`` skilled, ``B``..``E`` unskilled), :func:`splits`
+gives each experiment's train/test runs: A (S-U), B (S-S, 75/25 of A's runs), C (U-U, 3 runs per
+task of each unskilled operator against the other 2), D (U-S) and E (one unskilled teacher at a
+time); :func:`score_trace` turns one test trajectory's trace into the measures of Sect. 7.5.6.
 """
 
 from __future__ import annotations
@@ -102,7 +93,12 @@ def splits(demos: Sequence[Demo], seed: int = 0) -> dict[str, list[tuple[list[in
 
 
 def score_trace(trace: Trace, classes: Sequence[str], task: str) -> Outcome:
-    """The measures of Sect. 7.5.6 for one traced test trajectory (see the module docstring)."""
+    """The measures of Sect. 7.5.6 for one traced test trajectory.
+
+    Correct classification (the winner at the end is the true task), the time until correct
+    classification (the share of the trajectory after which the winner stays the true task),
+    accuracy at the shares of :data:`PREFIXES`, and the first commit of the ``decided`` rule.
+    """
     n = len(trace.labels)
     truth = list(classes).index(task) if task in classes else -1
     right = trace.labels == truth

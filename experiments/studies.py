@@ -1,15 +1,10 @@
 """The further studies of ``telesdm eval intention``: noise, unknown tasks, learning, BasicMotions.
 
 Each function fits its own classifiers on the given split (no hyperparameter sees test data),
-prints its table and returns its figures for the JSON line:
-
-- :func:`noise_table`: Table 7.5, white noise on one trigger;
-- :func:`unknown_table`: Sect. 7.6, one task left out of the training set;
-- :func:`learning_table`: Sect. 7.6, the memory learns every confirmed trajectory (the service's
-  autobiographical memory) against the same memory that does not;
-- :func:`basic_motions_table`: accuracy at a share of the series on UEA BasicMotions against
-  1-NN DTW;
-- :func:`plots`: Fig. 7.8 and Fig. 7.11.
+prints its table and returns its figures for the JSON line: Table 7.5 (:func:`noise_table`),
+a task left out (:func:`unknown_table`), learning confirmed trajectories (:func:`learning_table`,
+Sect. 7.6), UEA BasicMotions against 1-NN DTW (:func:`basic_motions_table`) and the figures
+7.8 and 7.11 (:func:`plots`).
 """
 
 from __future__ import annotations

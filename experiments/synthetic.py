@@ -1,15 +1,12 @@
 """Seeded synthetic demonstrations for tests, benchmarks and examples.
 
-Each task is a smooth joint-space motion from a common home pose to its own goal pose, through
-a via point. Every demonstration varies the via point, the timing (duration, a warp of the time
-axis, a pause at the start) and adds small smooth jitter, as different operators would. Two of
-the tasks have goals close to each other (like the thesis' *middle object 1a / 1b*), so that the
-classifier has something hard to separate.
+Each task is a smooth joint-space motion from a common home pose to its own goal through a via
+point; each demonstration varies the via point, the timing and a small smooth jitter, as
+operators would. Two goals lie close together (like the thesis' *middle object 1a / 1b*).
 
-Example:
-    >>> X, y = make_tasks(n_per_task=2, n_tasks=3, seed=1)
-    >>> len(X), X[0].shape[1], sorted(set(y))
-    (6, 6, ['task_0', 'task_1', 'task_2'])
+>>> X, y = make_tasks(n_per_task=2, n_tasks=3, seed=1)
+>>> len(X), X[0].shape[1], sorted(set(map(str, y)))
+(6, 6, ['task_0', 'task_1', 'task_2'])
 """
 
 from __future__ import annotations

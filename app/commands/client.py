@@ -3,16 +3,10 @@
 Usage::
 
     telesdm client --device browser --connect tcp/127.0.0.1:7447     # drag the gizmo
-    telesdm client --device fake-haptic --connect tcp/127.0.0.1:7447  # simulated PHANToM
-    telesdm client --device haptic --connect tcp/127.0.0.1:7447       # a real PHANToM / Touch
+    telesdm client --device haptic --connect tcp/127.0.0.1:7447       # a PHANToM / Touch
     telesdm client --no-drive --port 8081                             # watch only
 
-It prints the viewer's URL (default http://127.0.0.1:8080) and runs until Ctrl-C. With
-``--device browser`` the gizmo in the page is the stylus; with a haptic device the device
-drives through its own teleop loop, the page watches, and its *Accept assistance* button
-yields that loop's lease. The headless devices (``scripted``, ``replay``) need options this
-command does not take: run them with ``telesdm operator``. ``--no-drive`` only watches, so it
-takes no ``--device``.
+Prints the viewer's URL; ``scripted`` and ``replay`` run in ``telesdm operator`` (docs/client.md).
 """
 
 from __future__ import annotations

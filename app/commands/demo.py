@@ -6,18 +6,7 @@ Usage::
     telesdm demo --headless --task bottom_object   # a scripted operator; exit 0 on completion
     telesdm demo --list-tasks
 
-Everything runs in one process on one embedded Zenoh session listening on loopback
-(``tcp/127.0.0.1:7447`` unless ``--listen`` says otherwise), so other processes -- a second
-viewer (``telesdm client --connect ...``), a logger -- can join. On the first run the intention
-memory is trained on the scripted operators' demonstrations, which are recorded first through the
-full pipeline (a few minutes, before the embedded robot server starts); both are cached under
-``~/.cache/telesdm`` (``$TELESDM_CACHE``).
-
-Headless, a scripted operator of the chosen skill performs the task through the same teleop loop
-a person uses; the demo prints the live estimates as they change; when the service offers to
-complete, the operator gives the lease up and accepts, and the service drives the arm to the end of
-the remembered motion. The exit code is 0 when the offered task was the operator's and the
-completion touched the task's object from its required side.
+One process on loopback; the first run records and trains the memory (cached: $TELESDM_CACHE).
 """
 
 from __future__ import annotations
@@ -83,7 +72,16 @@ class DemoConfig:
 
 
 def main(cfg: DemoConfig) -> int:
-    """Run the demo; see the module docstring."""
+    """Run the demo until interrupted, or headless until the offered task is completed.
+
+    The memory is loaded (on a first run: the demonstrations recorded and the memory trained)
+    before the embedded real-time server starts. Headless, a scripted operator drives, the live
+    estimates are printed as they change, and the operator accepts the service's offer.
+
+    Returns:
+        0 when the offered task was the operator's and the completion touched the task's object
+        from its required side; 1 otherwise; 0 after ``--list-tasks``.
+    """
     scene = Scene.load(cfg.scene)
     if cfg.list_tasks:
         print("\n".join(scene.task_names))

@@ -4,18 +4,9 @@ Usage::
 
     telesdm operator --task bottom_object --skill unskilled --connect tcp/127.0.0.1:7447
     telesdm operator --device replay --file run.npz --connect tcp/127.0.0.1:7447
-    telesdm operator --task top_object --save-stylus run.npz   # also write the stylus motion
     telesdm operator --task top_object --accept-offer          # let `telesdm intent` finish it
 
-The scripted operator runs in real time against a running ``telesdm server`` (or, with
-``--lockstep``, steps a lockstep server). The command exits 0 once the task's object has been
-touched from its required side (``--task``; for a replay the task in the file's ``meta``), and
-1 if the device stops or ``--timeout-s`` passes first. With ``--accept-offer`` the operator
-accepts the intention service's offer as soon as it comes, gives the lease back, and exits 0
-once the service's completion touched the task's object from its required side
-(:mod:`telesdm.client.assisted`). Unless ``--no-home``, the operator first brings the arm home
-and to rest (:func:`telesdm.client.homing.go_home`): the demonstrations start there, and so
-does every run the intention service recognises.
+Exit 0 once the task's object is touched from its required side, else 1 (docs/client.md).
 """
 
 from __future__ import annotations
