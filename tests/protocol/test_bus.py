@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import ast
 import contextlib
 import json
 import threading
 import time
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -80,3 +82,35 @@ def test_a_client_waits_for_its_peer_and_names_it_when_absent(endpoint: str) -> 
             assert s.info.zid() is not None
     finally:
         done.set()
+
+
+def test_only_the_bus_module_imports_zenoh_and_opens_sessions() -> None:
+    """``telesdm.protocol.bus`` is the one module that imports ``zenoh`` (the others take the
+    name from it) and the one that calls ``zenoh.open``, in every package of the project."""
+    root = Path(__file__).resolve().parents[2]
+    folders = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"][
+        "package-dir"
+    ].values()
+    offenders: list[str] = []
+    for folder in folders:
+        for path in sorted((root / folder).rglob("*.py")):
+            rel = path.relative_to(root).as_posix()
+            tree = ast.parse(path.read_text(), rel)
+            for node in ast.walk(tree):
+                imports = isinstance(node, ast.Import) and any(
+                    a.name.split(".")[0] == "zenoh" for a in node.names
+                )
+                imports |= (
+                    isinstance(node, ast.ImportFrom)
+                    and node.level == 0
+                    and ((node.module or "").split(".")[0] == "zenoh")
+                )
+                opens = (
+                    isinstance(node, ast.Attribute)
+                    and node.attr == "open"
+                    and isinstance(node.value, ast.Name)
+                    and node.value.id == "zenoh"
+                )
+                if (imports or opens) and rel != "protocol/bus.py":
+                    offenders.append(f"{rel}:{node.lineno}")
+    assert folders and not offenders, offenders
