@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import threading
 
 import msgpack
 import numpy as np
@@ -18,6 +19,7 @@ from telesdm.protocol import (
     ArmState,
     AssistReply,
     AssistRequest,
+    Headers,
     Health,
     IntentEstimate,
     JointCommand,
@@ -208,3 +210,24 @@ def test_the_codec_module_is_re_exported_and_registers_every_type() -> None:
     assert set(protocol.MESSAGE_TYPES.values()) == set(codec._TYPES.values())
     with pytest.raises(ValueError, match="taken"):
         codec.register(type("Fake", (protocol.JointCommand,), {}))
+
+
+def test_headers_number_one_stream_without_gaps_or_repeats_across_threads() -> None:
+    """Four threads sending on one stream (the intention service's estimates and replies)."""
+    headers = Headers("pa10", clock_ns=lambda: 42)
+    seqs: list[list[int]] = [[] for _ in range(4)]
+
+    def send(out: list[int]) -> None:
+        for _ in range(5000):
+            out.append(headers.next()["seq"])
+
+    threads = [threading.Thread(target=send, args=(out,)) for out in seqs]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    every = sorted(s for out in seqs for s in out)
+    assert every == list(range(1, 20_001)) and headers.seq == 20_000
+    assert headers.at(7) == {"robot": "pa10", "seq": 7, "stamp_ns": 42}
+    msg = JointCommand(**headers.next(), client="op", q=np.zeros(6, np.float32))
+    assert decode(encode(msg), JointCommand).seq == 20_001
