@@ -7,8 +7,8 @@ completion of an accepted task (:mod:`~telesdm.intent.assist`) and the Zenoh ser
 them (:mod:`~telesdm.intent.service`). See ``docs/intention.md``.
 """
 
+from telesdm.intent.arm import ARM_BLOCKS
 from telesdm.intent.classifier import MultiSDMClassifier
-from telesdm.intent.features import ARM_BLOCKS
 from telesdm.intent.store import MemoryStore, load_classifier, save_classifier
 from telesdm.intent.tracker import Estimate, IntentTracker
 

@@ -1,11 +1,9 @@
-"""Demonstrations for the intention experiments: the recorded data set or a synthetic stand-in.
+"""The arm's feature layout, defined once: which state fields make the classifier's columns.
 
-:func:`load_demos` reads the 200-trajectory set of Table 7.1 recorded by ``telesdm record``
-(:mod:`telesdm.protocol.dataset`) and turns each trajectory into the classifier's input, the joint
-angles (the thesis' SDM works in the joint space of the commands), optionally with more
-modalities (:func:`arm_features`). :func:`synthetic_demos` makes a set with the same structure
-(operator ``A`` skilled with 20 runs per task, ``B``..``E`` unskilled with 5) from
-:mod:`telesdm.experiments.synthetic`, for tests and for machines without the recordings.
+Every modality is a block of fields of :class:`~telesdm.protocol.ArmState` and of a recorded
+:class:`~telesdm.protocol.dataset.Trajectory` (:data:`LAYOUT`: joints 6, tool pose 3 + 4, stylus
+pose 3 + 4, force 3), its columns in the order the modalities are given. The live service, the
+taught demonstrations, the data set loader and the experiments all build their inputs here.
 """
 
 from __future__ import annotations
@@ -17,19 +15,37 @@ from typing import Any
 
 import numpy as np
 
+from telesdm.errors import ConfigError
 from telesdm.intent.classifier import MultiSDMClassifier
+from telesdm.protocol import N_JOINTS
 from telesdm.protocol.dataset import default_dataset_dir, load_dataset
 
 __all__ = [
+    "ARM_BLOCKS",
+    "ARM_PERIODIC",
+    "LAYOUT",
+    "MODALITIES",
     "Demo",
     "arm_classifier",
     "arm_features",
     "blocks_for",
+    "check_memory",
+    "features_of_state",
     "load_demos",
+    "n_features",
     "periodic_for",
 ]
 
-MODALITIES = ("joints", "tool_pose", "stylus", "force")
+LAYOUT: dict[str, tuple[tuple[str, int], ...]] = {
+    "joints": (("q", N_JOINTS),),  # rad
+    "tool_pose": (("tool_pos", 3), ("tool_quat", 4)),  # m, quaternion (w, x, y, z)
+    "stylus": (("stylus_pos", 3), ("stylus_quat", 4)),  # device frame; recordings only
+    "force": (("force", 3),),  # N
+}
+"""Each modality's ``(field, width)`` pairs, in column order."""
+
+MODALITIES = tuple(LAYOUT)
+"""Every modality, in the order of :data:`ARM_BLOCKS`."""
 
 
 @dataclass(frozen=True)
@@ -49,35 +65,44 @@ class Demo:
     skilled: bool
 
 
+def _columns(source: Any, modalities: Sequence[str]) -> np.ndarray:
+    """The fields of ``modalities`` of ``source``, concatenated along the last axis."""
+    parts = [np.asarray(getattr(source, f), dtype=float) for m in modalities for f, _ in LAYOUT[m]]
+    return np.concatenate(parts, axis=-1)
+
+
 def arm_features(traj: Any, modalities: Sequence[str] = ("joints",)) -> np.ndarray:
     """Feature array of a :class:`telesdm.protocol.dataset.Trajectory` (or an object with the
-    same fields), columns in the order of :data:`~telesdm.intent.features.ARM_BLOCKS`.
+    same fields), columns as :func:`blocks_for` says.
 
     Args:
         traj: The trajectory.
-        modalities: Subset of ``joints`` (q, 6), ``tool_pose`` (tool_pos 3 + tool_quat 4),
-            ``stylus`` (stylus_pos 3 + stylus_quat 4), ``force`` (3).
+        modalities: Subset of :data:`MODALITIES`, joints first.
 
     Returns:
-        Array of shape (n_steps, n_features).
+        Array of shape (n_steps, n_features(modalities)).
     """
-    parts = {
-        "joints": lambda: [traj.q],
-        "tool_pose": lambda: [traj.tool_pos, traj.tool_quat],
-        "stylus": lambda: [traj.stylus_pos, traj.stylus_quat],
-        "force": lambda: [traj.force],
-    }
-    cols = [np.asarray(a, dtype=float) for m in modalities for a in parts[m]()]
-    return np.concatenate(cols, axis=1)
+    return _columns(traj, modalities)
+
+
+def features_of_state(state: Any, modalities: Sequence[str] = ("joints",)) -> np.ndarray:
+    """The classifier's input from one :class:`~telesdm.protocol.ArmState`, the columns of
+    :func:`arm_features`; array of shape (n_features(modalities),)."""
+    return _columns(state, modalities)
+
+
+def n_features(modalities: Sequence[str]) -> int:
+    """Number of columns of :func:`arm_features` with these modalities."""
+    return sum(w for m in modalities for _, w in LAYOUT[m])
 
 
 def blocks_for(modalities: Sequence[str]) -> dict[str, tuple[int, ...]]:
     """Modality blocks (name -> columns) of :func:`arm_features` with these modalities."""
-    widths = {"joints": 6, "tool_pose": 7, "stylus": 7, "force": 3}
     out, start = {}, 0
     for m in modalities:
-        out[m] = tuple(range(start, start + widths[m]))
-        start += widths[m]
+        width = n_features((m,))
+        out[m] = tuple(range(start, start + width))
+        start += width
     return out
 
 
@@ -85,6 +110,28 @@ def periodic_for(modalities: Sequence[str]) -> tuple[int, ...]:
     """Columns of :func:`arm_features` with these modalities that are angles (the joints, rad),
     for :class:`~telesdm.intent.classifier.MultiSDMClassifier`'s ``periodic``."""
     return tuple(blocks_for(modalities).get("joints", ()))
+
+
+ARM_BLOCKS: dict[str, tuple[int, ...]] = blocks_for(MODALITIES)
+"""Column layout with every modality: joints 0-5, tool pose 6-12, stylus 13-19, force 20-22."""
+
+ARM_PERIODIC: tuple[int, ...] = periodic_for(MODALITIES)
+"""Columns of :data:`ARM_BLOCKS` that are angles (the revolute joints, rad)."""
+
+
+def check_memory(clf: MultiSDMClassifier, modalities: Sequence[str]) -> None:
+    """Refuse a fitted memory whose width is not that of these modalities.
+
+    Raises:
+        ConfigError: ``clf.n_features_in_ != n_features(modalities)``.
+    """
+    width = n_features(modalities)
+    if clf.n_features_in_ != width:
+        raise ConfigError(
+            "modalities",
+            tuple(modalities),
+            f"the memory expects {clf.n_features_in_} features, these give {width}",
+        )
 
 
 def arm_classifier(modalities: Sequence[str], seed: int = 0) -> MultiSDMClassifier:
@@ -97,7 +144,8 @@ def arm_classifier(modalities: Sequence[str], seed: int = 0) -> MultiSDMClassifi
 def load_demos(
     directory: str | Path | None = None, modalities: Sequence[str] = ("joints",)
 ) -> list[Demo]:
-    """Load the recorded data set (default: :func:`telesdm.protocol.dataset.default_dataset_dir`).
+    """Load the recorded data set (default: :func:`telesdm.protocol.dataset.default_dataset_dir`)
+    as demonstrations of :func:`arm_features` columns.
 
     Args:
         directory: The data set folder.

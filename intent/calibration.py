@@ -1,30 +1,10 @@
 """Calibration of the tracker's probabilities, commit rule and unknown-task threshold.
 
-Everything here is fitted on the *training* data only, by cross-validation: the classifier learns
-its memories on k-1 folds of the training trajectories, tracks the held-out fold, and records
-per keyframe the weighted mean prediction errors ``E_c`` of every task (Eq. 7.1 over the
-weighted sample count) and the raw Eq. 7.2 quantity. From these records:
-
-- ``error_ref``: the median error of the true task (the scale of "a known motion");
-- ``beta``: the temperature of ``softmax(-beta * log E)``, by minimum log loss -- calibrated
-  probabilities whose Brier score the evaluation reports. Only when the folds held out whole
-  operators: folds of one operator's runs measure how well that operator repeats itself, not
-  how far a new operator deviates, and the temperatures they fit (up to 30: a 10 % smaller error
-  then reads as 17:1 odds) made the commit rule fire wrongly early for new users. With one
-  operator the temperatures stay at 1 (odds in proportion to the inverse errors and distances);
-  see ``docs/intention.md`` for the measured effect;
-- ``commit_error_max``, ``commit_nearest_max`` (the novelty gate of the commit rule): the
-  ``typicality`` quantile (default 1.0, the maximum) of the true task's error and of its
-  nearest-location distance over the held-out keyframes -- no commit while the motion is
-  less like the label's memory than every held-out training motion was like its own;
-- ``commit_threshold``: the smallest probability threshold, from ``commit_floor`` (0.9) up,
-  whose commits on the held-out trajectories (with the gate and the minimum evidence of
-  ``commit_min_keyframes`` keyframes) are right with at least ``commit_precision``; then
-  the remaining error mass is halved (``1 - (1 - t) / 2``) as a safety margin for users the
-  training data never saw;
-- ``novelty_threshold`` (``xi`` of Eq. 7.2): 3 times the 95th percentile of the novelty over
-  all keyframes of the held-out known trajectories (the tracker flags ``unknown`` only when it
-  is exceeded on two keyframes in a row).
+:func:`fit_calibration` fits the constants of :class:`Calibration` from per-keyframe records
+of held-out training trajectories (:class:`KeyframeRecord`, made by
+:mod:`telesdm.intent.cross_validation`): the error scales, the softmax temperatures, the
+novelty gate and threshold of the commit rule, and the unknown-task threshold. Everything is
+fitted on the training data only; ``docs/intention.md`` has the measured effect of each rule.
 """
 
 from __future__ import annotations
@@ -40,7 +20,29 @@ __all__ = ["Calibration", "KeyframeRecord", "fit_calibration"]
 
 @dataclass(frozen=True)
 class Calibration:
-    """Fitted constants of the tracker (see the module docstring)."""
+    """Fitted constants of the tracker.
+
+    Attributes:
+        beta, beta_motion, beta_nearest: Temperatures of ``softmax(-beta log E - beta_motion
+            log E_motion - beta_nearest log D)`` (:meth:`logits`), by minimum log loss -- only
+            when the folds held out whole operators: folds of one operator's runs measure how
+            well that operator repeats itself, not how far a new one deviates, so with one
+            operator they stay at 1 (odds in proportion to the inverse errors and distances).
+        eps, eps_motion, eps_nearest: Floors inside the logarithms.
+        error_ref, motion_ref: The median error of the true task (the scale of "a known
+            motion"), and the same for the motion error.
+        commit_threshold: The smallest probability threshold from ``commit_floor`` (0.9) up
+            whose commits on the held-out trajectories (with the novelty gate and the minimum
+            evidence) are right with at least ``commit_precision``, with the remaining error
+            mass then halved (``1 - (1 - t) / 2``) as a margin for users never seen.
+        commit_error_max, commit_nearest_max: The novelty gate: the ``typicality`` quantile
+            (default the maximum) of the true task's error and nearest-location distance over
+            the held-out keyframes; no commit while the motion is less like the label's memory.
+        novelty_threshold: ``xi`` of Eq. 7.2: 3 x the 95th percentile of the novelty over all
+            held-out keyframes of known tasks.
+        cv_brier, cv_log_loss, cv_commit_precision: How well it did on the held-out data.
+        n_trajectories: Held-out trajectories it was fitted on.
+    """
 
     beta: float = 2.0
     beta_motion: float = 2.0
@@ -172,7 +174,7 @@ def fit_calibration(
     commit_min_keyframes: int = 0,
     fixed_temperatures: tuple[float, float, float] | None = None,
 ) -> Calibration:
-    """Fit the :class:`Calibration` from cross-validation records (see the module docstring).
+    """Fit the :class:`Calibration` from cross-validation records (see its attributes).
 
     ``fixed_temperatures`` (``beta``, ``beta_motion``, ``beta_nearest``) skips the temperature
     fit: the records then serve only the reference scales, the commit threshold and ``xi``.

@@ -1,25 +1,12 @@
 """The multi-SDM classifier: one sparse distributed memory per task (thesis Sect. 7.4).
 
-The SDM manager keeps one :class:`~telesdm.intent.task_memory.TaskMemory` per task and
-modality block. Training stores each demonstration's keyframe sequence in its task's memory;
-classification triggers every memory with the unfolding trajectory, lets each predict the next
-``h`` keyframes and compares the predictions with what happens (Algorithms 2 and 3, Eq. 7.1;
-see :mod:`telesdm.intent.tracker`). The calibration of the probabilities, of the commit rule and
-of the unknown-task threshold is fitted by cross-validation on the training data
-(:mod:`telesdm.intent.calibration`); no hyperparameter is tuned on test data.
-
-It follows scikit-learn's conventions: ``__init__`` only stores hyperparameters, fitted state
-ends in ``_``, ``fit`` resets and calls the same path as ``partial_fit``, ``predict`` is
-``classes_[argmax(predict_proba)]``.
-
-Example:
-    >>> from telesdm.experiments.synthetic import make_tasks
-    >>> X, y = make_tasks(n_per_task=6, seed=0)
-    >>> clf = MultiSDMClassifier(seed=0).fit(X, y)
-    >>> list(clf.classes_)[:2]
-    ['task_0', 'task_1']
-    >>> (clf.predict(X[:5]) == y[:5]).all()
-    np.True_
+One :class:`~telesdm.intent.task_memory.TaskMemory` per task and modality block stores each
+demonstration's keyframe sequence; classifying lets every memory predict the next ``h``
+keyframes of the unfolding trajectory and compares them with what happens (Algorithms 2 and 3,
+:mod:`telesdm.intent.tracker`). The calibration is cross-validated on the training data
+(:mod:`telesdm.intent.cross_validation`). It follows scikit-learn's conventions: ``__init__``
+only stores hyperparameters, fitted state ends in ``_``, ``fit`` resets and calls
+``partial_fit``, ``predict`` is ``classes_[argmax(predict_proba)]``.
 """
 
 from __future__ import annotations
@@ -30,7 +17,8 @@ from typing import Any
 import numpy as np
 
 from telesdm.errors import NotFittedError
-from telesdm.intent.calibration import Calibration, KeyframeRecord, fit_calibration
+from telesdm.intent.calibration import Calibration
+from telesdm.intent.cross_validation import cross_validated_calibration
 from telesdm.intent.errors import IntentInputError, UnknownTaskError
 from telesdm.intent.features import Blocks, Scaler, block_path_lengths, keyframes
 from telesdm.intent.task_memory import TaskMemory
@@ -52,7 +40,7 @@ class MultiSDMClassifier:
         folds: Sequence folds k of every task memory (Sect. 5.2).
         k_active: Hard locations activated per read.
         blocks: Modality blocks, ``name -> columns`` (``None``: one block of every column);
-            :data:`~telesdm.intent.features.ARM_BLOCKS` is the arm's layout.
+            :data:`~telesdm.intent.arm.ARM_BLOCKS` is the arm's layout.
         weights: Block weights, ``name -> weight`` (default 1 each; Sect. 8.2.3).
         commit_precision: Precision the commit rule must reach on held-out training data.
         commit_keyframes: Consecutive keyframes above the threshold before committing.
@@ -71,9 +59,18 @@ class MultiSDMClassifier:
         periodic: Columns that are angles in rad (revolute joints), compared on the circle:
             ``q`` and ``q + 2 pi`` are the same pose (see
             :class:`~telesdm.intent.features.Scaler`);
-            :data:`~telesdm.intent.features.ARM_PERIODIC` for the arm's layout.
+            :data:`~telesdm.intent.arm.ARM_PERIODIC` for the arm's layout.
         max_locations: Capacity of every task memory.
         seed: Seed of the memories and the cross-validation split.
+
+    Example:
+        >>> from telesdm.experiments.synthetic import make_tasks
+        >>> X, y = make_tasks(n_per_task=6, seed=0)
+        >>> clf = MultiSDMClassifier(seed=0).fit(X, y)
+        >>> list(clf.classes_)[:2]
+        ['task_0', 'task_1']
+        >>> bool((clf.predict(X[:5]) == y[:5]).all())
+        True
     """
 
     def __init__(
@@ -160,7 +157,7 @@ class MultiSDMClassifier:
             self._lengths: dict[str, list[float]] = {}
             self.calibration_ = Calibration()
             self._learn(trajs, labels)
-            self.calibration_ = self._cross_validate(trajs, labels, groups)
+            self.calibration_ = cross_validated_calibration(self, trajs, labels, groups)
         else:
             self._learn(trajs, labels)
         return self
@@ -259,76 +256,6 @@ class MultiSDMClassifier:
         sub._lengths = {}
         sub.calibration_ = Calibration(commit_threshold=2.0)
         return sub
-
-    def _cross_validate(
-        self, trajs: list[np.ndarray], labels: list[str], groups: Sequence[Any] | None
-    ) -> Calibration:
-        records = self._cv_records(trajs, labels, groups)
-        if records is None:
-            return Calibration()
-        n_groups = len({str(g) for g in groups}) if groups is not None else 1
-        return fit_calibration(
-            records,
-            commit_precision=self.commit_precision,
-            commit_keyframes=self.commit_keyframes,
-            min_keyframes=2 * self.horizon,
-            typicality=self.commit_typicality,
-            commit_min_keyframes=self.commit_min_keyframes,
-            fixed_temperatures=None if n_groups >= 2 else (1.0, 1.0, 1.0),
-        )
-
-    def _cv_records(
-        self, trajs: list[np.ndarray], labels: list[str], groups: Sequence[Any] | None
-    ) -> list[KeyframeRecord] | None:
-        """Per-keyframe records of every training trajectory tracked by a classifier that did
-        not learn it (its fold; leave one group out with two or more groups); ``None`` when
-        there are too few trajectories to cross-validate."""
-        counts = {c: labels.count(c) for c in sorted(set(labels))}  # set order varies by process
-        k = min(self.cv_folds, min(counts.values()))
-        names = sorted({str(g) for g in groups}) if groups is not None else []
-        if len(names) >= 2:  # leave one group out
-            fold = np.array([names.index(str(g)) for g in groups])  # type: ignore[union-attr]
-            k = len(names)
-        elif k < 2 or len(counts) < 2:
-            return None
-        else:
-            rng = np.random.default_rng(self.seed)
-            fold = np.empty(len(labels), dtype=int)
-            for c in counts:
-                idx = [i for i, lab in enumerate(labels) if lab == c]
-                rng.shuffle(idx)
-                fold[idx] = np.arange(len(idx)) % k
-        kfs = [self._keyframes(t) for t in trajs]
-        records: list[KeyframeRecord] = []
-        for f in range(k):
-            sub = self._spawn()
-            train = [i for i in range(len(trajs)) if fold[i] != f]
-            # Keep the class order of the full classifier.
-            order = sorted(train, key=lambda i: list(self.classes_).index(labels[i]))
-            sub._learn(
-                [trajs[i] for i in order], [labels[i] for i in order], [kfs[i] for i in order]
-            )
-            if list(sub.classes_) != list(self.classes_):
-                continue
-            for i in (i for i in range(len(trajs)) if fold[i] == f):
-                records.append(sub._record(trajs[i], list(self.classes_).index(labels[i])))
-        return records
-
-    def _record(self, traj: np.ndarray, label: int) -> KeyframeRecord:
-        tracker = self.tracker()
-        errors, motion, near, novelty = [], [], [], []
-        last = 0
-        for x in traj:
-            est = tracker.update(x)
-            if est.n_keyframes > last:
-                last = est.n_keyframes
-                errors.append(est.errors)
-                motion.append(est.motion_errors)
-                near.append(est.nearest)
-                novelty.append(est.novelty * self.calibration_.error_ref)
-        return KeyframeRecord(
-            np.asarray(errors), np.asarray(motion), np.asarray(near), np.asarray(novelty), label
-        )
 
     # ---------------------------------------------------------------------------- predicting
 

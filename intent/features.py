@@ -1,25 +1,11 @@
 """Feature handling for the multi-SDM classifier: modality blocks, scaling and keyframes.
 
-A trajectory is an array of shape (n_steps, n_features) in its own units (joint angles in rad,
-tool position in m, forces in N, ...). Before it reaches the SDMs it is
-
-1. split into *modality blocks* (joints, tool pose, stylus, force; thesis Sect. 8.2.3), each with
-   a weight, so that a block of many columns does not drown a block of few and a subset of
-   blocks can be masked out at prediction time;
-2. standardised per feature with the centre and scale learnt from the training data, and divided
-   by the square root of its block's width (every block then weighs the same by default);
-3. low-pass filtered (an exponential moving average) and resampled by arc length into
-   *keyframes*: a new keyframe whenever the weighted distance to the last one reaches ``step``.
-   Keyframes make the memories indifferent to the operator's speed (a skilled operator is
-   faster than an unskilled one, Table 7.1) and to pauses; the horizon ``h`` of Algorithms 2
-   and 3 then counts keyframes.
-
-Example:
-    >>> import numpy as np
-    >>> blocks = Blocks.from_spec(None, None, n_features=2)
-    >>> scaler = Scaler.fit([np.array([[0.0, 0.0], [2.0, 4.0]])], blocks)
-    >>> scaler.transform(np.array([[1.0, 2.0]])).round(3).tolist()
-    [[0.0, 0.0]]
+A trajectory, an array of shape (n_steps, n_features) in its own units (rad, m, N, ...), is
+split into weighted modality blocks (:class:`Blocks`, Sect. 8.2.3), standardised per feature
+with scales learnt from the training data (:class:`Scaler`; angles wrapped onto one turn), and
+low-pass filtered and resampled by arc length into keyframes (:class:`Keyframer`): keyframes make
+the memories indifferent to the operator's speed and pauses, and the horizon ``h`` of
+Algorithms 2 and 3 counts them. ``docs/intention.md`` explains each step.
 """
 
 from __future__ import annotations
@@ -32,8 +18,6 @@ import numpy as np
 from telesdm.intent.errors import IntentInputError
 
 __all__ = [
-    "ARM_BLOCKS",
-    "ARM_PERIODIC",
     "Blocks",
     "Keyframer",
     "Scaler",
@@ -41,18 +25,6 @@ __all__ = [
     "keyframes",
     "wrap_centers",
 ]
-
-ARM_BLOCKS: dict[str, tuple[int, ...]] = {
-    "joints": tuple(range(0, 6)),
-    "tool_pose": tuple(range(6, 13)),
-    "stylus": tuple(range(13, 20)),
-    "force": tuple(range(20, 23)),
-}
-"""Column layout of :func:`telesdm.intent.arm.arm_features` with every modality:
-joints (6, rad), tool pose (position 3 m + quaternion 4), stylus pose (3 + 4), force (3, N)."""
-
-ARM_PERIODIC: tuple[int, ...] = ARM_BLOCKS["joints"]
-"""Columns of :data:`ARM_BLOCKS` that are angles (the revolute joints, rad)."""
 
 
 @dataclass(frozen=True)
@@ -129,6 +101,13 @@ class Scaler:
         periodic: Columns that are angles in rad (period 2 pi).
         wrap_center: Centre of the turn each periodic column is wrapped onto, array of shape
             (len(periodic),).
+
+    Example:
+        >>> import numpy as np
+        >>> blocks = Blocks.from_spec(None, None, n_features=2)
+        >>> scaler = Scaler.fit([np.array([[0.0, 0.0], [2.0, 4.0]])], blocks)
+        >>> scaler.transform(np.array([[1.0, 2.0]])).round(3).tolist()
+        [[0.0, 0.0]]
     """
 
     center: np.ndarray

@@ -1,26 +1,10 @@
-"""``telesdm intent``: the live intention service (thesis Sect. 7.4.4, Algorithm 3, Fig. 7.6).
+"""The intention service on the bus: a thin Zenoh adapter around :mod:`telesdm.intent.live`.
 
-Usage::
-
-    telesdm intent --connect tcp/127.0.0.1:7447
-    telesdm intent --memory ~/.cache/telesdm/intent/memory.tsdm --publish-hz 20
-
-It subscribes to the robot's state, tracks the joint trajectory with the multi-SDM classifier
-and publishes an :class:`~telesdm.protocol.IntentEstimate` at ``publish_hz`` on
-``Keys.intent``; ``Keys.intent_query`` answers the current estimate and, with ``?history=N``,
-the last N. A new trajectory starts whenever the arm comes back to rest near its home pose
-(within ``home_rad`` on every joint). Until a state arrives it says, every 10 s, where it waits.
-When the tracker is decided it offers to complete (``offer``); an ``accept``
-(:class:`~telesdm.protocol.AssistRequest` on ``Keys.assist``) is checked against the
-offer here and run by :class:`~telesdm.intent.assist.completion.CompletionRunner` (lease, plan,
-stream, hand back, report on ``Keys.assist_status``). Taking over is the operator's
-:class:`~telesdm.client.teleop.TeleopLoop`'s rule (stylus moved more than ``takeover_m``:
-``cancel`` and re-acquire); other peers' joint commands do not end a completion.
-
-The memory (:mod:`telesdm.intent.learning`) is loaded from ``memory``, or trained on the
-recorded data set on the first run (``--data``; without it the cache's, recorded first if
-missing); taught demonstrations the viewer saves and completions that
-succeeded are learnt into a copy that is saved and then swapped in (:meth:`IntentService.learn`).
+It declares the entities (estimate publisher, history queryable, assist queryable and status
+publisher, liveliness token), feeds the robot's states and the assist requests to a
+:class:`~telesdm.intent.live.LiveIntent`, publishes what it returns, and runs three threads:
+estimates at ``publish_hz``, the server's ``info`` until it answers, and the taught
+demonstrations to learn. What it does for a user: ``docs/intention.md``.
 """
 
 from __future__ import annotations
@@ -34,15 +18,15 @@ from typing import Any
 
 import numpy as np
 
-from telesdm.errors import ConfigError
+from telesdm.intent.arm import check_memory
 from telesdm.intent.assist.completion import CompletionRunner
 from telesdm.intent.assist.plan import CompletionPlan
 from telesdm.intent.classifier import MultiSDMClassifier
 from telesdm.intent.config import IntentConfig, default_memory_path
 from telesdm.intent.demos import DemoWatcher
 from telesdm.intent.learning import Recorder, learnt_copy, load_or_train
+from telesdm.intent.live import LiveIntent, Reply
 from telesdm.intent.store import MemoryStore
-from telesdm.intent.tracker import Estimate
 from telesdm.protocol import (
     ArmState,
     AssistReply,
@@ -62,14 +46,11 @@ __all__ = ["IntentService"]
 
 log = logging.getLogger(__name__)
 
-MAX_TRAJECTORY_SAMPLES = 60_000
-"""The longest trajectory kept (10 minutes of states at the server's default 100 Hz): an arm
-that never comes back home to rest would otherwise grow the trajectory and the tracker without
-bound. Past it the service starts a new trajectory from where the arm is (no completion runs
-then)."""
-
 WAIT_LOG_PERIOD_S = 10.0
 """How often the service says that no state came from the robot server yet."""
+
+INFO_RETRY_S = 2.0
+"""How often the service asks a silent server for its ``info`` (not a busy retry)."""
 
 
 class IntentService:
@@ -81,13 +62,13 @@ class IntentService:
         classifier: A fitted classifier to use instead of the memory file (not changed: what
             the service learns goes into copies, see :meth:`learn`).
         record: Records the data set when there is neither a memory nor a data set (the app
-            passes :func:`telesdm.recording.generate_dataset`); ``None`` makes that an error.
+            passes :func:`telesdm.recording.record_dataset`); ``None`` makes that an error.
 
     Attributes:
-        clf: The memory in use (replaced, never changed in place, by :meth:`learn`).
         store: Where the memory is saved.
         link: The service's robot link (``role="assist"``), made by :meth:`start`.
         completion: The completion runner (:class:`~telesdm.intent.assist.completion.CompletionRunner`).
+        live: The live path (:class:`~telesdm.intent.live.LiveIntent`), made by :meth:`start`.
     """
 
     def __init__(
@@ -102,26 +83,30 @@ class IntentService:
         self._own_session = session is None
         self._session = session
         self.store = MemoryStore(cfg.memory or default_memory_path())
-        self.clf = classifier
+        self._clf = classifier
         self._record = record
-        self._lock = threading.RLock()  # the live path: tracker, trajectory, estimate, offer
         self._learn_lock = threading.Lock()  # one learner at a time
         self._stop = threading.Event()
         self._seq = itertools.count(1)  # estimates and statuses, from several threads
         self._history: collections.deque[IntentEstimate] = collections.deque(maxlen=cfg.history)
-        self._est: Estimate | None = None
-        self._tracker: Any = None
-        self._traj: list[np.ndarray] = []
-        self._left_home = False
-        self._completed = False
-        self._accepted_by = ""  # the client whose accept started the current (or last) run
-        self._q_home: np.ndarray | None = None
         self._threads: list[threading.Thread] = []
         self._declared: list[Any] = []
         self._have_info = False  # the server answered ``info`` (scene, home pose)
         self._where = ""  # the endpoints, for log lines
         self.link: Any = None
         self.completion: CompletionRunner | None = None
+        self.live: LiveIntent | None = None
+
+    @property
+    def clf(self) -> MultiSDMClassifier | None:
+        """The memory in use (replaced, never changed in place, by :meth:`learn`)."""
+        return self.live.clf if self.live is not None else self._clf
+
+    @clf.setter
+    def clf(self, clf: MultiSDMClassifier) -> None:
+        if self.live is not None:
+            self.live.use(clf)
+        self._clf = clf
 
     @property
     def last_plan(self) -> CompletionPlan | None:
@@ -151,16 +136,9 @@ class IntentService:
         return self
 
     def _start(self) -> None:
-
-        if self.clf is None:
-            self.clf = self.load_memory()
-        width = 6 + (7 if "tool_pose" in self.cfg.modalities else 0)
-        if self.clf.n_features_in_ != width:
-            raise ConfigError(
-                "modalities",
-                self.cfg.modalities,
-                f"the memory expects {self.clf.n_features_in_} features, these give {width}",
-            )
+        clf = self._clf if self._clf is not None else self.load_memory()
+        check_memory(clf, self.cfg.modalities)  # before joining the bus
+        self._clf = clf
         bus = self.cfg.bus
         if self._session is None:
             bus = bus.or_default(connect=(DEFAULT_ENDPOINT,))
@@ -170,6 +148,9 @@ class IntentService:
         self.link = RobotLink(s, robot=self.cfg.bus.robot, client_id=None, role="assist")
         self.completion = CompletionRunner(
             self.cfg, self.link, self._trajectory, self._report, self._on_completion_end, self._stop
+        )
+        self.live = LiveIntent(
+            clf, self.completion, modalities=self.cfg.modalities, home_rad=self.cfg.home_rad
         )
         self._pub = s.declare_publisher(self.keys.intent)
         self._status_pub = s.declare_publisher(self.keys.assist_status)
@@ -191,7 +172,6 @@ class IntentService:
                 self.cfg.bus.robot,
                 exc,
             )
-        self._reset_tracker()
         self.link.on_state(self._on_state)
         self._watcher = DemoWatcher(self.cfg.demos, self.store, self.cfg.modalities)
         for target, name in (
@@ -202,15 +182,14 @@ class IntentService:
             t = threading.Thread(target=target, name=name, daemon=True)
             t.start()
             self._threads.append(t)
-        log.info("intention service up: tasks %s", list(self.clf.classes_))
+        log.info("intention service up: tasks %s", list(clf.classes_))
 
     def _use_info(self, info: Any) -> None:
         """Take the scene and the home pose from the server's ``info``."""
-
         if self.completion is not None and self.completion.scene is None and info.scene:
             self.completion.scene = Scene.from_dict(info.scene)
-        with self._lock:
-            self._q_home = np.asarray(info.q_home, dtype=float)
+        if self.live is not None:
+            self.live.set_home(info.q_home)
         self._have_info = True
 
     def _server_loop(self) -> None:
@@ -223,7 +202,7 @@ class IntentService:
             if got_state and self._have_info:
                 return
             if not self._have_info and time.monotonic() >= next_info:
-                next_info = time.monotonic() + 2.0  # a query every 2 s, not a busy retry
+                next_info = time.monotonic() + INFO_RETRY_S
                 try:
                     self._use_info(self.link.info(timeout_s=0.5))
                     log.info("robot server %r answered", self.cfg.bus.robot)
@@ -275,69 +254,34 @@ class IntentService:
 
     # ---------------------------------------------------------------------------- tracking
 
-    @property
-    def _assisting(self) -> bool:
-        return self.completion is not None and self.completion.busy
-
-    def _reset_tracker(self) -> None:
-        assert self.clf is not None
-        with self._lock:
-            self._tracker = self.clf.tracker()
-            self._traj = []
-            self._est = self._tracker.estimate
-            self._left_home = False
-            self._completed = False
-
     def _trajectory(self) -> np.ndarray:
         """The features observed since the trajectory began, shape (n_steps, n_features)."""
-        with self._lock:
-            return np.asarray(self._traj)
+        assert self.live is not None
+        return self.live.trajectory()
 
     def _on_state(self, st: ArmState) -> None:
-        q = np.asarray(st.q, dtype=float)
-        assisting = self._assisting
-        if assisting and self.completion is not None:
-            self.completion.observe(st)
-        with self._lock:
-            if self._q_home is None:
-                self._q_home = q.copy()
-            d_home = float(np.max(np.abs(q - self._q_home)))
-            at_rest = float(np.max(np.abs(st.dq))) < 0.02
-            if self._left_home and d_home < self.cfg.home_rad and at_rest and not assisting:
-                self._reset_tracker()
-            elif len(self._traj) >= MAX_TRAJECTORY_SAMPLES and not assisting:
-                log.info(
-                    "the arm has not come back home for %d states: starting a new trajectory",
-                    len(self._traj),
-                )
-                self._reset_tracker()
-            if d_home > 2 * self.cfg.home_rad:
-                self._left_home = True
-            x = _features(st, self.cfg.modalities)
-            self._traj.append(x)
-            self._est = self._tracker.update(x)
+        if self.live is not None:
+            self.live.observe(st)
 
     def _message(self) -> IntentEstimate:
-        with self._lock:
-            est = self._est
-            assert est is not None
-            offer = bool(est.decided and not est.unknown and not self._assisting)
-            offer = offer and not self._completed
-            return IntentEstimate(
-                robot=self.cfg.bus.robot,
-                seq=next(self._seq),
-                stamp_ns=now_ns(),
-                classes=[str(c) for c in self._tracker.classes],  # its memory's, see learn
-                proba=est.proba.astype(np.float32),
-                belief=est.belief.astype(np.float32),
-                label=est.label,
-                confidence=est.confidence,
-                progress=est.progress,
-                decided=est.decided,
-                unknown=est.unknown,
-                novelty=min(est.novelty, 1e6),
-                offer=offer,
-            )
+        assert self.live is not None
+        snap = self.live.snapshot()
+        est = snap.estimate
+        return IntentEstimate(
+            robot=self.cfg.bus.robot,
+            seq=next(self._seq),
+            stamp_ns=now_ns(),
+            classes=snap.classes,  # its memory's, see learn
+            proba=est.proba.astype(np.float32),
+            belief=est.belief.astype(np.float32),
+            label=est.label,
+            confidence=est.confidence,
+            progress=est.progress,
+            decided=est.decided,
+            unknown=est.unknown,
+            novelty=min(est.novelty, 1e6),
+            offer=snap.offer,
+        )
 
     def _publish_loop(self) -> None:
         period = 1.0 / self.cfg.publish_hz
@@ -394,7 +338,8 @@ class IntentService:
     ) -> AssistReply:
         """A change of the run's state: published on ``Keys.assist_status``, naming who
         accepted it."""
-        rep = self._reply(state, task, success, detail, client=self._accepted_by)
+        client = self.live.accepted_by if self.live is not None else ""
+        rep = self._reply(state, task, success, detail, client=client)
         try:
             self._status_pub.put(encode(rep))
         except Exception:
@@ -414,45 +359,18 @@ class IntentService:
         query.reply(self.keys.assist, encode(rep))
 
     def _handle_assist(self, req: AssistRequest) -> AssistReply:
-        run = self.completion
-        assert self.clf is not None and run is not None
-        if req.action == "cancel":
-            reason = "cancelled by " + req.client
-            if run.cancel(reason):
-                # Published as ``cancelled`` once the lease is given back (the run's end).
-                return self._reply("cancelled", run.task, detail=reason)
-            return self._reply("idle", detail="nothing to cancel")
-        if req.action == "status":
-            if run.busy:
-                return self._reply("running", run.task, client=self._accepted_by)
-            with self._lock:
-                est = self._est
-                offered = est is not None and est.decided and not est.unknown
-                if offered and not self._completed:
-                    assert est is not None
-                    return self._reply("offered", est.label)
-            return self._reply("idle")
-        if req.action != "accept":
-            return self._reply("failed", detail=f"unknown action {req.action!r}")
-        with self._lock:  # check and claim at once: two tabs may accept together
-            est = self._est
-            if run.busy:
-                return self._reply("running", run.task, detail="already running")
-            if est is None or not est.decided or est.unknown or self._completed:
-                return self._reply("failed", detail="nothing is offered")
-            if req.task and req.task != est.label:
-                return self._reply("failed", req.task, detail=f"the offer is {est.label!r}")
-            if not run.claim(est.label):
-                return self._reply("running", run.task, detail="already running")
-            self._accepted_by = req.client
-        run.start(self.clf)
-        return self._report("running", est.label, detail="taking the lease")
+        assert self.live is not None and self.completion is not None
+        r: Reply = self.live.request(req)
+        if r.claimed:
+            self.completion.start(self.live.clf)
+            return self._report(r.state, r.task, detail=r.detail)
+        return self._reply(r.state, r.task, r.success, r.detail, r.client)
 
     def _on_completion_end(self, task: str, result: str, success: bool) -> None:
         """A completion that streamed has ended and the lease is back: no new offer before
         the arm is home again; learn the trajectory if the task was done."""
-        with self._lock:
-            self._completed = True
+        assert self.live is not None
+        self.live.completion_ended()
         if result == "done" and success and self.cfg.learn_confirmed:
             try:
                 self.learn([self._trajectory()], [task])
@@ -464,11 +382,11 @@ class IntentService:
     def learn(self, X: list[np.ndarray], y: list[str]) -> MultiSDMClassifier:
         """Learn trajectories into a copy of the memory, save it, then swap it in.
 
-        The live path never waits for it: fitting and saving run outside the tracker lock, and
-        only the swap takes it. The tracker of the trajectory under way keeps the memory it
-        started with (its classes stay those of its estimates); the next trajectory's tracker
-        uses the new one. Learners run one at a time, each from the latest memory. If learning
-        or saving fails the memory in use is unchanged.
+        The live path never waits for it: fitting and saving run outside its lock, and only
+        the swap takes it. The tracker of the trajectory under way keeps the memory it started
+        with (its classes stay those of its estimates); the next trajectory's tracker uses the
+        new one. Learners run one at a time, each from the latest memory. If learning or
+        saving fails the memory in use is unchanged.
 
         Args:
             X: Trajectories, each an array of shape (n_steps_i, n_features).
@@ -477,13 +395,12 @@ class IntentService:
         Returns:
             The new memory (now :attr:`clf`).
         """
-        assert self.clf is not None
         with self._learn_lock:
-            # ``self.clf`` is replaced, never changed in place: copying it needs no lock.
-            clf = learnt_copy(self.clf, X, y)
+            old = self.clf  # replaced, never changed in place: copying it needs no lock
+            assert old is not None
+            clf = learnt_copy(old, X, y)
             self.store.save(clf)
-            with self._lock:
-                self.clf = clf
+            self.clf = clf
         return clf
 
     def _demo_loop(self) -> None:
@@ -504,11 +421,3 @@ def _where(bus: BusConfig) -> str:
     if bus.zenoh_config is not None:
         parts.append(f"the endpoints of {bus.zenoh_config}")
     return ", ".join(parts) or "the bus (no endpoint given)"
-
-
-def _features(st: ArmState, modalities: tuple[str, ...]) -> np.ndarray:
-    """The classifier's input from one state, in the column order of ``arm_features``."""
-    parts = [np.asarray(st.q, dtype=float)]
-    if "tool_pose" in modalities:
-        parts += [np.asarray(st.tool_pos, dtype=float), np.asarray(st.tool_quat, dtype=float)]
-    return np.concatenate(parts)

@@ -1,36 +1,11 @@
 """Online intention tracking: Algorithm 3 of the thesis, one sample at a time.
 
-A tracker follows one trajectory. Every sample is scaled and filtered; whenever it completes a
-keyframe (:mod:`telesdm.intent.features`), the keyframe is compared with what each task's
-SDM predicted for it, and every ``h`` keyframes each SDM predicts the next ``h`` keyframes from
-the current one (Algorithm 2, lines 3-19). The squared prediction errors are summed per interval
-and the intervals weighted by their index, so that recent ones count more (Eq. 7.1):
-
-    Theta_{q,c} = sum_{i=1..q} i * sum_{t in interval i} w^2 * ||p_{t,c} - a_t||^2
-
-The estimate derived from it:
-
-- ``proba``: calibrated probabilities, ``softmax(-beta * log(Theta_c / N_q))`` with ``beta``
-  fitted by cross-validation on the training data (``N_q`` is the weighted sample count);
-- ``belief``: the belief value of Eq. 8.5, ``(S - Theta_c) / sum_k (S - Theta_k)``;
-- ``decided``: the commit rule -- ``proba[label] >= commit_threshold`` for ``commit_keyframes``
-  keyframes in a row, counted only from the ``commit_min_keyframes``-th keyframe on (minimum
-  evidence; default 0) and only while the motion is typical of the
-  label's memory (its error and nearest-location distance within ``commit_error_max`` and
-  ``commit_nearest_max``, the novelty gate), never while ``unknown``; the threshold is calibrated
-  by cross-validation so that commits on held-out training trajectories are right; once decided
-  it stays decided while the label holds;
-- ``novelty``: the Eq. 7.2 decision quantity ``theta * delta`` -- the winner's mean error relative
-  to the error of known tasks (``theta``) times the tendency of its error (``delta``, the last
-  interval's error over the mean, clipped to [0.5, 2]); ``unknown`` when it exceeds the
-  calibrated threshold ``xi``.
-
-Example:
-    >>> from telesdm.experiments.synthetic import make_tasks
-    >>> X, y = make_tasks(n_per_task=4, seed=0)
-    >>> clf = MultiSDMClassifier().fit(X, y)          # doctest: +SKIP
-    >>> tr = clf.tracker()                              # doctest: +SKIP
-    >>> est = [tr.update(x) for x in X[0]][-1]          # doctest: +SKIP
+An :class:`IntentTracker` follows one trajectory. Whenever a sample completes a keyframe
+(:mod:`telesdm.intent.features`) it is compared with what each task's SDM predicted for it, and
+every ``h`` keyframes each SDM predicts the next ``h`` (Algorithm 2). The index-weighted squared
+errors (Eq. 7.1) give the :class:`Estimate`: calibrated probabilities, the belief (Eq. 8.5), the
+commit rule (``decided``) and the novelty (Eq. 7.2, ``unknown``); ``docs/intention.md`` has the
+equations.
 """
 
 from __future__ import annotations
@@ -63,7 +38,11 @@ class Estimate:
         nearest: Squared distance of the latest keyframe to each task's closest hard location.
         label: The most probable task.
         confidence: ``proba`` of ``label``.
-        decided: Confident enough to offer completion (see the module docstring).
+        decided: Confident enough to offer completion: ``proba[label] >= commit_threshold``
+            for ``commit_keyframes`` keyframes in a row, from the ``commit_min_keyframes``-th
+            keyframe on, while the motion is typical of the label's memory (the novelty gate,
+            :class:`~telesdm.intent.calibration.Calibration`) and never while ``unknown``;
+            once decided it stays decided while the label holds.
         novelty: Eq. 7.2 quantity; higher = less like any learnt task.
         unknown: ``novelty`` exceeds the calibrated threshold.
         progress: Path length so far over the learnt path length of ``label``, 0..1.

@@ -1,22 +1,10 @@
 """One accepted completion, from the lease to the report (thesis Sect. 5.2, Fig. 7.6).
 
-:class:`CompletionRunner` is the intention service's runner: once the service has checked an
-``accept`` against its offer and :meth:`CompletionRunner.claim` ed the runner, :meth:`CompletionRunner.start`
-runs, in its own thread,
-
-1. **lease** — acquire the control lease (``role="assist"``, ``lease_ms``), retrying for up
-   to ``lease_wait_s`` while the operator's client gives it up;
-2. **plan** — the memory's completion of the task from the trajectory observed so far
-   (:meth:`~telesdm.intent.classifier.MultiSDMClassifier.complete`, joint columns), clipped to
-   the joint limits, made into a velocity- and acceleration-limited path
-   (:func:`~telesdm.intent.assist.path.plan_path`);
-3. **stream** — one target per control period (:class:`~telesdm.intent.assist.plan.AssistRun`),
-   until the end, a :meth:`CompletionRunner.cancel`, the lease lost or the service stopping;
-4. **hand back** — release the lease;
-5. **report** — ``done`` (``success``: the task's object was touched from its required side),
-   ``cancelled`` or ``failed`` with the reason, through the service's ``report`` callback.
-
-Whatever fails, the lease is given back and ``failed`` is reported with the error.
+Once an ``accept`` has claimed the :class:`CompletionRunner` (:mod:`telesdm.intent.live`), its
+thread takes the control lease, plans the memory's remainder of the task
+(:func:`~telesdm.intent.assist.path.plan_path`), streams it one target per control period,
+hands the lease back and reports ``done``, ``cancelled`` or ``failed``. Whatever fails, the
+lease is given back and ``failed`` is reported with the error.
 """
 
 from __future__ import annotations
@@ -29,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from telesdm.intent.arm import ARM_BLOCKS
 from telesdm.intent.assist.path import plan_path
 from telesdm.intent.assist.plan import AssistRun, CompletionPlan
 from telesdm.intent.classifier import MultiSDMClassifier
@@ -40,12 +29,29 @@ __all__ = ["CompletionRunner"]
 
 log = logging.getLogger(__name__)
 
+JOINTS = list(ARM_BLOCKS["joints"])  # the joints lead every layout's columns
+
 SETTLE_S = 0.5
 """How long the last target is held after the path (the tool settles on the object), s."""
 
 
 class CompletionRunner:
     """Runs one completion at a time for the intention service.
+
+    Once the live state machine has claimed it (:meth:`claim`) for an accepted offer,
+    :meth:`start` runs, in its own thread,
+
+    1. **lease** — acquire the control lease (``role="assist"``, ``lease_ms``), retrying for up
+       to ``lease_wait_s`` while the operator's client gives it up;
+    2. **plan** — the memory's completion of the task from the trajectory observed so far
+       (:meth:`~telesdm.intent.classifier.MultiSDMClassifier.complete`, joint columns), clipped to
+       the joint limits, made into a velocity- and acceleration-limited path
+       (:func:`~telesdm.intent.assist.path.plan_path`);
+    3. **stream** — one target per control period (:class:`~telesdm.intent.assist.plan.AssistRun`),
+       until the end, a :meth:`CompletionRunner.cancel`, the lease lost or the service stopping;
+    4. **hand back** — release the lease;
+    5. **report** — ``done`` (``success``: the task's object was touched from its required side),
+       ``cancelled`` or ``failed`` with the reason, through the service's ``report`` callback.
 
     Args:
         cfg: The service's settings (``lease_ms``, ``lease_wait_s``, ``speed_scale``,
@@ -160,12 +166,12 @@ class CompletionRunner:
         if self.scene is None and info.scene:
             self.scene = Scene.from_dict(info.scene)  # the server came up after the service
         prefix = self._trajectory()
-        keyframes = clf.complete(prefix, task)[:, :6]  # the joints lead the columns
+        keyframes = clf.complete(prefix, task)[:, JOINTS]
         if not np.isfinite(keyframes).all():
             raise ValueError(f"the memory's completion of {task} is not finite")
         keyframes = np.clip(keyframes, np.asarray(info.q_min), np.asarray(info.q_max))
         dt = 1.0 / max(info.state_rate_hz, 1.0)
-        q_start = prefix[-1, :6]
+        q_start = prefix[-1, JOINTS]
         v_max = np.asarray(info.v_max) * self.cfg.speed_scale
         path = plan_path(q_start, keyframes, v_max, dt, self.cfg.accel_rad_s2)
         self.last_plan = CompletionPlan(task, q_start, keyframes, path, dt)

@@ -1,28 +1,9 @@
 """The joint path of a completion: velocity- and acceleration-limited, ending at the goal.
 
 :func:`plan_path` turns the SDM's completion (keyframes in joint space) into one target per
-control period, in three stages:
-
-1. **Speed along the polyline** from the current pose through the keyframes. At full speed a
-   segment ``i`` moves with the joint velocity ``u_i`` (its slowest joint at ``v_max``); the
-   path runs at ``sigma(t) * u_i`` with a speed scale ``0 <= sigma <= 1``. At a keyframe the
-   velocity jumps by ``sigma * (u_{i+1} - u_i)``, so the scale there is capped to keep that
-   jump within ``a_max * blend_s / 2`` (sharp corners are taken slowly, straight ones at full
-   speed); along a segment ``sigma`` changes at most as fast as gives ``a_max / 2`` on every
-   joint. A forward and a backward pass over the keyframes (as in the look-ahead planners of
-   CNC controllers) give the fastest such profile from rest to rest, trapezoidal per segment.
-2. **Sampling** it at the control period: every step is an average of velocities within
-   ``v_max``, so within ``v_max`` itself.
-3. **A moving average** of the steps over ``w`` periods (a FIR filter, as in Biagiotti &
-   Melchiorri's filter-based trajectory planning) smooths the velocity jumps left at the
-   keyframes, the start and the stop into ramps. Averages of velocities within ``v_max`` stay
-   within it; consecutive averages differ by ``(v[k] - v[k-w]) / w``, and ``w`` is the
-   smallest window that keeps every such change within ``a_max * dt`` on every joint — about
-   ``blend_s / dt`` after stage 1, which bounds how much a corner is rounded. The steps still
-   sum to the same displacement: the path ends exactly at the last keyframe.
-
-The bounds are checked on the sampled path itself (stage 3), so they hold whatever the
-keyframes; stage 1 only keeps the window, the rounding and the duration small.
+control period: a look-ahead speed profile along the keyframe polyline (sharp corners slowly),
+sampled, then smoothed by the shortest moving average that meets the acceleration bound. The
+bounds are checked on the sampled path itself, so they hold whatever the keyframes.
 """
 
 from __future__ import annotations
@@ -41,6 +22,29 @@ def plan_path(
     blend_s: float = 0.1,
 ) -> np.ndarray:
     """A dense joint path from ``q_start`` (at rest) through ``keyframes``, ending at rest.
+
+    Three stages:
+
+    1. **Speed along the polyline** from the current pose through the keyframes. At full speed a
+       segment ``i`` moves with the joint velocity ``u_i`` (its slowest joint at ``v_max``); the
+       path runs at ``sigma(t) * u_i`` with a speed scale ``0 <= sigma <= 1``. At a keyframe the
+       velocity jumps by ``sigma * (u_{i+1} - u_i)``, so the scale there is capped to keep that
+       jump within ``a_max * blend_s / 2`` (sharp corners are taken slowly, straight ones at full
+       speed); along a segment ``sigma`` changes at most as fast as gives ``a_max / 2`` on every
+       joint. A forward and a backward pass over the keyframes (as in the look-ahead planners of
+       CNC controllers) give the fastest such profile from rest to rest, trapezoidal per segment.
+    2. **Sampling** it at the control period: every step is an average of velocities within
+       ``v_max``, so within ``v_max`` itself.
+    3. **A moving average** of the steps over ``w`` periods (a FIR filter, as in Biagiotti &
+       Melchiorri's filter-based trajectory planning) smooths the velocity jumps left at the
+       keyframes, the start and the stop into ramps. Averages of velocities within ``v_max`` stay
+       within it; consecutive averages differ by ``(v[k] - v[k-w]) / w``, and ``w`` is the
+       smallest window that keeps every such change within ``a_max * dt`` on every joint — about
+       ``blend_s / dt`` after stage 1, which bounds how much a corner is rounded. The steps still
+       sum to the same displacement: the path ends exactly at the last keyframe.
+
+    The bounds are checked on the sampled path itself (stage 3), so they hold whatever the
+    keyframes; stage 1 only keeps the window, the rounding and the duration small.
 
     Args:
         q_start: Current joint angles, shape (n_joints,), rad.

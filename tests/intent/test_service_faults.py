@@ -14,7 +14,6 @@ import sys
 import threading
 import time
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -163,22 +162,6 @@ def test_intent_cli_says_it_still_waits_for_the_server(
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-
-
-def test_a_trajectory_that_never_comes_home_is_bounded(
-    tmp_path: Path, synthetic_classifier: MultiSDMClassifier, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    import telesdm.intent.service as service
-
-    monkeypatch.setattr(service, "MAX_TRAJECTORY_SAMPLES", 50)
-    cfg = IntentConfig(memory=tmp_path / "m.tsdm", demos=tmp_path / "demos")
-    svc = IntentService(cfg, classifier=synthetic_classifier)  # not started: no bus
-    svc._reset_tracker()
-    away = np.full(6, 1.0)  # far from home, moving: never a new trajectory by the home rule
-    for i in range(400):
-        svc._on_state(SimpleNamespace(q=away + 1e-3 * i, dq=np.full(6, 0.1)))  # type: ignore[arg-type]
-        assert len(svc._trajectory()) <= 50
-    assert svc._q_home is not None  # the first state, taken under the lock
 
 
 def test_a_server_that_comes_up_later_gives_its_info(

@@ -1,0 +1,324 @@
+"""The live intention without a bus: trajectories cut from the arm's states, and the offer.
+
+:class:`Segmenter` cuts the state stream into trajectories (a new one when the arm is back home
+at rest) and tracks the current one. :class:`LiveIntent` adds the offer/accept/cancel/status
+state machine around a completion runner, with one rule for "is offered" (:func:`offer_of`).
+Both are plain classes; :mod:`telesdm.intent.service` is the Zenoh adapter that feeds them
+states and requests and publishes what they return.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from telesdm.intent.arm import check_memory, features_of_state
+from telesdm.intent.classifier import MultiSDMClassifier
+from telesdm.intent.tracker import Estimate, IntentTracker
+from telesdm.protocol import ArmState, AssistRequest
+
+__all__ = [
+    "MAX_TRAJECTORY_SAMPLES",
+    "LiveIntent",
+    "Reply",
+    "Runner",
+    "Segmenter",
+    "Snapshot",
+    "offer_of",
+]
+
+log = logging.getLogger(__name__)
+
+MAX_TRAJECTORY_SAMPLES = 60_000
+"""The longest trajectory kept (10 minutes of states at the server's default 100 Hz): past it
+a new trajectory starts from where the arm is, so an arm that never comes home stays bounded."""
+
+AT_REST_RAD_S = 0.02
+"""The arm is at rest when no joint moves faster than this, rad/s."""
+
+
+def offer_of(est: Estimate, completed: bool, assisting: bool) -> str | None:
+    """The one rule for "is offered": the task of ``est`` if it is decided on a known task,
+    no completion runs (``assisting``) and none has ended since the trajectory began
+    (``completed``); otherwise ``None``."""
+    if est.decided and not est.unknown and not completed and not assisting:
+        return est.label
+    return None
+
+
+class Runner(Protocol):
+    """What :class:`LiveIntent` needs of the completion runner
+    (:class:`~telesdm.intent.assist.completion.CompletionRunner`)."""
+
+    @property
+    def busy(self) -> bool:
+        """Whether a completion is claimed or running."""
+        ...
+
+    @property
+    def task(self) -> str:
+        """The task of the current (or last) run."""
+        ...
+
+    def claim(self, task: str) -> bool:
+        """Claim the runner for ``task``; ``False`` if it is busy."""
+        ...
+
+    def cancel(self, reason: str) -> bool:
+        """Ask the running completion to stop; ``False`` if none runs."""
+        ...
+
+    def observe(self, st: ArmState) -> bool:
+        """Check one state during a run (the task's touch)."""
+        ...
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """The current estimate, as the service publishes it.
+
+    Attributes:
+        estimate: The tracker's latest estimate.
+        classes: The tasks of its columns (the current trajectory's memory's).
+        offer: Whether its task is offered (:func:`offer_of`).
+    """
+
+    estimate: Estimate
+    classes: list[str]
+    offer: bool
+
+
+@dataclass(frozen=True)
+class Reply:
+    """The answer to an :class:`~telesdm.protocol.AssistRequest` (an ``AssistReply`` without
+    its header).
+
+    Attributes:
+        state: ``offered``, ``idle``, ``running``, ``cancelled`` or ``failed``.
+        task: The task it is about (``""``: none).
+        success: Always ``False`` here (only a run's end reports success).
+        detail: Why, for refusals.
+        client: Who accepted the run (``status`` of a running one, and an accept's own reply).
+        claimed: This accept claimed the runner: start the run and publish this reply.
+    """
+
+    state: str
+    task: str = ""
+    success: bool = False
+    detail: str = ""
+    client: str = ""
+    claimed: bool = False
+
+
+class Segmenter:
+    """Cuts the arm's states into trajectories and tracks the current one.
+
+    A new trajectory starts when the arm, having left its home pose by more than
+    ``2 * home_rad`` on some joint, is back within ``home_rad`` on every joint and at rest
+    (never during a completion), or when the trajectory reaches ``max_samples``. Not locked:
+    :class:`LiveIntent` serialises its calls.
+
+    Args:
+        clf: A fitted memory of :func:`~telesdm.intent.arm.arm_features` columns.
+        modalities: The columns it takes from each state.
+        home_rad: Home radius, rad (largest per-joint deviation from the home pose).
+        max_samples: The longest trajectory kept.
+
+    Attributes:
+        clf: The memory the next trajectory's tracker uses.
+        q_home: The home pose, shape (n_joints,), rad; the first state's until :meth:`set_home`.
+        estimate: The current trajectory's latest estimate.
+        completed: A completion ended during this trajectory (no offer until the next).
+    """
+
+    def __init__(
+        self,
+        clf: MultiSDMClassifier,
+        modalities: Sequence[str] = ("joints",),
+        home_rad: float = 0.05,
+        max_samples: int = MAX_TRAJECTORY_SAMPLES,
+    ) -> None:
+        check_memory(clf, modalities)
+        self.clf = clf
+        self.modalities = tuple(modalities)
+        self.home_rad = float(home_rad)
+        self.max_samples = int(max_samples)
+        self.q_home: np.ndarray | None = None
+        self.reset()
+
+    def reset(self) -> None:
+        """Start a new trajectory, tracked with :attr:`clf`."""
+        self._tracker: IntentTracker = self.clf.tracker()
+        self._samples: list[np.ndarray] = []
+        self.estimate: Estimate = self._tracker.estimate
+        self._left_home = False
+        self.completed = False
+
+    @property
+    def classes(self) -> list[str]:
+        """The tasks of :attr:`estimate`'s columns."""
+        return [str(c) for c in self._tracker.classes]
+
+    def trajectory(self) -> np.ndarray:
+        """The features since the trajectory began, array of shape (n_steps, n_features)."""
+        return np.asarray(self._samples)
+
+    def push(self, st: ArmState, assisting: bool = False) -> Estimate:
+        """Take one state (a new trajectory first if it ends the current one).
+
+        Args:
+            st: The state.
+            assisting: A completion is running: the trajectory goes on whatever the arm does.
+
+        Returns:
+            The estimate after it.
+        """
+        q = np.asarray(st.q, dtype=float)
+        if self.q_home is None:
+            self.q_home = q.copy()
+        d_home = float(np.max(np.abs(q - self.q_home)))
+        at_rest = float(np.max(np.abs(st.dq))) < AT_REST_RAD_S
+        if self._left_home and d_home < self.home_rad and at_rest and not assisting:
+            self.reset()
+        elif len(self._samples) >= self.max_samples and not assisting:
+            log.info(
+                "the arm has not come back home for %d states: starting a new trajectory",
+                len(self._samples),
+            )
+            self.reset()
+        if d_home > 2 * self.home_rad:
+            self._left_home = True
+        x = features_of_state(st, self.modalities)
+        self._samples.append(x)
+        self.estimate = self._tracker.update(x)
+        return self.estimate
+
+
+class LiveIntent:
+    """The live path of the intention service: states in, estimates and replies out.
+
+    Thread-safe: states, requests, snapshots and a memory swap may come from different
+    threads; one lock covers the trajectory, the estimate and the offer, so an ``accept``
+    checks the offer and claims the runner at once.
+
+    Args:
+        clf: A fitted memory (see :class:`Segmenter`).
+        runner: Runs an accepted completion (:class:`Runner`).
+        modalities, home_rad, max_samples: As :class:`Segmenter`.
+    """
+
+    def __init__(
+        self,
+        clf: MultiSDMClassifier,
+        runner: Runner,
+        *,
+        modalities: Sequence[str] = ("joints",),
+        home_rad: float = 0.05,
+        max_samples: int = MAX_TRAJECTORY_SAMPLES,
+    ) -> None:
+        self._runner = runner
+        self._lock = threading.RLock()
+        self._seg = Segmenter(clf, modalities, home_rad, max_samples)
+        self._accepted_by = ""  # the client whose accept started the current (or last) run
+
+    @property
+    def clf(self) -> MultiSDMClassifier:
+        """The memory in use (the next trajectory's)."""
+        return self._seg.clf
+
+    @property
+    def accepted_by(self) -> str:
+        """The client whose accept started the current (or last) run."""
+        return self._accepted_by
+
+    @property
+    def q_home(self) -> np.ndarray | None:
+        """The home pose, shape (n_joints,), rad, or ``None`` before a state or :meth:`set_home`."""
+        with self._lock:
+            return self._seg.q_home
+
+    def use(self, clf: MultiSDMClassifier) -> None:
+        """Swap in a new memory: the trajectory under way keeps its tracker, the next uses it."""
+        check_memory(clf, self._seg.modalities)
+        with self._lock:
+            self._seg.clf = clf
+
+    def set_home(self, q_home: np.ndarray) -> None:
+        """The home pose from the server, shape (n_joints,), rad."""
+        with self._lock:
+            self._seg.q_home = np.asarray(q_home, dtype=float)
+
+    def observe(self, st: ArmState) -> Estimate:
+        """Take one state of the arm; the estimate after it."""
+        assisting = self._runner.busy
+        if assisting:
+            self._runner.observe(st)
+        with self._lock:
+            return self._seg.push(st, assisting)
+
+    def trajectory(self) -> np.ndarray:
+        """The features observed since the trajectory began, shape (n_steps, n_features)."""
+        with self._lock:
+            return self._seg.trajectory()
+
+    def completion_ended(self) -> None:
+        """A completion that streamed has ended: no new offer before the arm is home again."""
+        with self._lock:
+            self._seg.completed = True
+
+    def offered(self) -> str | None:
+        """The task offered now, or ``None`` (:func:`offer_of` of the current estimate)."""
+        with self._lock:
+            return offer_of(self._seg.estimate, self._seg.completed, self._runner.busy)
+
+    def snapshot(self) -> Snapshot:
+        """The current estimate and whether it is offered."""
+        with self._lock:
+            return Snapshot(self._seg.estimate, self._seg.classes, self.offered() is not None)
+
+    def request(self, req: AssistRequest) -> Reply:
+        """Answer an ``accept``, ``cancel`` or ``status`` request.
+
+        A reply with ``claimed`` set means the runner is now claimed for its task: the caller
+        starts the run and publishes the reply. Every other reply changes nothing.
+        """
+        if req.action == "cancel":
+            return self._cancel(req.client)
+        if req.action == "status":
+            return self._status()
+        if req.action == "accept":
+            return self._accept(req.client, req.task)
+        return Reply("failed", detail=f"unknown action {req.action!r}")
+
+    def _cancel(self, client: str) -> Reply:
+        reason = "cancelled by " + client
+        if self._runner.cancel(reason):
+            # Published as ``cancelled`` once the lease is given back (the run's end).
+            return Reply("cancelled", self._runner.task, detail=reason)
+        return Reply("idle", detail="nothing to cancel")
+
+    def _status(self) -> Reply:
+        with self._lock:
+            if self._runner.busy:
+                return Reply("running", self._runner.task, client=self._accepted_by)
+            label = self.offered()
+            return Reply("offered", label) if label is not None else Reply("idle")
+
+    def _accept(self, client: str, task: str) -> Reply:
+        with self._lock:  # check and claim at once: two tabs may accept together
+            if self._runner.busy:
+                return Reply("running", self._runner.task, detail="already running")
+            label = self.offered()
+            if label is None:
+                return Reply("failed", detail="nothing is offered")
+            if task and task != label:
+                return Reply("failed", task, detail=f"the offer is {label!r}")
+            if not self._runner.claim(label):
+                return Reply("running", self._runner.task, detail="already running")
+            self._accepted_by = client
+        return Reply("running", label, detail="taking the lease", client=client, claimed=True)
