@@ -6,7 +6,7 @@ Usage::
     python benchmarks/bench_intent.py --data ~/.cache/telesdm/dataset
     python benchmarks/bench_intent.py --n 40          # quick
 
-Fits :class:`telesdm.memory.MultiSDMClassifier` on ``--n`` trajectories (the recorded data set if
+Fits :class:`telesdm.intent.MultiSDMClassifier` on ``--n`` trajectories (the recorded data set if
 ``--data`` is given or the default cache holds one, else the synthetic stand-in) and times
 ``tracker.update(x_t)`` over every sample of held-out trajectories. Baseline in the same run:
 one 1-NN DTW query of the prefix against the same training set (what a DTW early classifier

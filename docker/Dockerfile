@@ -16,11 +16,16 @@ RUN apt-get update \
 RUN useradd --create-home --uid 1000 telesdm
 WORKDIR /opt/telesdm
 COPY pyproject.toml README.md ./
+# Every folder that pyproject.toml maps to a package (tests/app/test_deploy_files.py checks).
 COPY app ./app
-COPY kinematics ./kinematics
+COPY protocol ./protocol
 COPY server ./server
 COPY client ./client
+COPY kinematics ./kinematics
 COPY memory ./memory
+COPY intent ./intent
+COPY experiments ./experiments
+COPY mobile ./mobile
 RUN pip install . && rm -rf /opt/telesdm/build
 
 USER telesdm

@@ -64,8 +64,12 @@ def test_dockerfile_is_a_thin_non_root_wrapper() -> None:
     assert re.search(r"^USER\s+(?!root)\w+", text, re.M)
     assert "HEALTHCHECK" in text
     assert 'ENTRYPOINT ["telesdm"]' in text
-    for src in re.findall(r"^COPY\s+(\S+)\s", text, re.M):
+    copied = re.findall(r"^COPY\s+(\S+)\s", text, re.M)
+    for src in copied:
         assert (ROOT / src).exists(), src
+    folders = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    missing = set(folders["package-dir"].values()) - set(copied)
+    assert not missing, f"the image would not install: {sorted(missing)} not copied"
     scripts = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
     assert "telesdm-healthcheck" in scripts
 

@@ -8,7 +8,17 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-PACKAGES = ("app", "protocol", "server", "client", "kinematics", "memory", "intent", "experiments")
+PACKAGES = (
+    "app",
+    "protocol",
+    "server",
+    "client",
+    "kinematics",
+    "memory",
+    "intent",
+    "experiments",
+    "mobile",
+)
 
 
 def _function_imports(path: Path) -> list[tuple[int, str]]:
