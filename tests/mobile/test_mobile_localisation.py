@@ -1,0 +1,91 @@
+"""The multi-SDM localiser (Sect. 8.2): Eq. 8.5, partial cues, and rooms told apart."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from telesdm.errors import NotFittedError
+from telesdm.mobile.localisation import (
+    MultiSDMLocaliser,
+    NearestNeighbourRooms,
+    belief,
+    cue_weights,
+)
+from telesdm.mobile.visits import Sensing, collect, modality_blocks
+from telesdm.mobile.world import OfficeWorld
+
+ROOMS = [
+    "Office 1",
+    "Office 3",
+    "Office 4",
+    "Archive 1",
+    "Archive 2",
+    "Hallway 2",
+    "Hallway 4",
+    "Lab 1",
+]
+BLOCKS = {"laser": slice(0, 4), "vision": slice(4, 6)}
+
+
+def test_belief_is_eq_8_5_and_sums_to_one() -> None:
+    theta = np.array([[2.0, 1.0, 3.0], [0.0, 0.0, 0.0]])
+    psi = belief(theta)
+    np.testing.assert_allclose(psi.sum(axis=1), 1.0)
+    np.testing.assert_allclose(psi[0], [(6 - 2) / 12, (6 - 1) / 12, (6 - 3) / 12])
+    np.testing.assert_allclose(psi[1], 1 / 3)  # no evidence: uniform
+
+
+def test_partial_cues_mask_the_other_modality_and_keep_the_radius_meaning() -> None:
+    spread = np.array([1.0, 1.0, 1.0, 1.0, 2.0, 2.0])
+    laser = cue_weights(BLOCKS, 6, "laser", 20.0, spread=spread)
+    vision = cue_weights(BLOCKS, 6, "vision", 20.0, spread=spread)
+    full = cue_weights(BLOCKS, 6, "crossmodal", 20.0, spread=spread)
+    assert np.all(laser[4:] == 0) and np.all(vision[:4] == 0)
+    assert full.tolist() == [1, 1, 1, 1, 20, 20]
+    for w in (laser, vision):  # same expected squared distance as the full cue
+        assert np.dot(w, spread) == pytest.approx(np.dot(full, spread))
+
+
+def _toy(seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Two rooms told apart by the vision portion only (the laser portion is noise)."""
+    rng = np.random.default_rng(seed)
+    y = np.repeat(["a", "b"], 8)
+    X = rng.normal(5.0, 1.0, (16, 6))
+    X[y == "b", 4:] += 5.0
+    return np.abs(X), y
+
+
+@pytest.mark.parametrize("mode", ["sum", "arithmetic"])
+def test_classes_and_probabilities_follow_scikit_learn(mode: str) -> None:
+    X, y = _toy(0)
+    clf = MultiSDMLocaliser(BLOCKS, vision_weight=5.0, mode=mode, seed=0)
+    with pytest.raises(NotFittedError):
+        clf.predict(X)
+    clf.fit(X, y)
+    proba = clf.predict_proba(X)
+    assert list(clf.classes_) == ["a", "b"] and clf.n_features_in_ == 6
+    np.testing.assert_allclose(proba.sum(axis=1), 1.0)
+    assert (clf.predict(X) == clf.classes_[proba.argmax(axis=1)]).all()
+    Xt, yt = _toy(1)
+    assert clf.score(Xt, yt, "vision") >= 0.9
+    assert clf.score(Xt, yt, "laser") <= 0.8  # noise alone cannot tell them apart
+
+
+def test_the_sdm_localiser_beats_chance_and_nearest_neighbour_on_a_small_office() -> None:
+    """Eight rooms (similar offices, archives, hallways), four training days each, three
+    test days of each room across two seeds of the world."""
+    sensing = Sensing()
+    sdm_right = nn_right = total = 0
+    for seed in (0, 1):
+        with OfficeWorld(seed=seed) as world:
+            X, y, _ = collect(world, sensing, {r: range(4) for r in ROOMS})
+            Xt, yt, _ = collect(world, sensing, {r: range(50, 53) for r in ROOMS})
+        blocks = modality_blocks(sensing)
+        sdm = MultiSDMLocaliser(blocks, seed=seed).fit(X, y)
+        nn = NearestNeighbourRooms(blocks).fit(X, y)
+        sdm_right += int((sdm.predict(Xt) == yt).sum())
+        nn_right += int((nn.predict(Xt) == yt).sum())
+        total += len(yt)
+    assert sdm_right >= 0.8 * total > 6 * total / len(ROOMS)  # chance is 1 in 8
+    assert sdm_right >= nn_right
