@@ -9,7 +9,7 @@ both aligned with the heading the robot believes it has (its compass, with a sma
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -93,7 +93,7 @@ def sense(world: OfficeWorld, sensing: Sensing, room: str, day: int, visit: int 
 def collect(
     world: OfficeWorld,
     sensing: Sensing,
-    days_per_room: dict[str, Sequence[int]],
+    days_per_room: Mapping[str, Sequence[int]],
 ) -> tuple[NDArray[np.float64], NDArray[np.str_], list[Visit]]:
     """Visit every room on each of its days (day by day, as a robot would).
 
