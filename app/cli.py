@@ -83,6 +83,16 @@ COMMANDS: dict[str, Command] = {
         "Experiments A-E and baselines (Ch. 7)",
         "EvalIntentionConfig",
     ),
+    "eval localisation": Command(
+        "telesdm.experiments.eval_localisation",
+        "crossmodal room localisation and baselines (Ch. 8, Fig. 8.6)",
+        "EvalLocalisationConfig",
+    ),
+    "eval navigation": Command(
+        "telesdm.experiments.eval_navigation",
+        "view-sequence navigation and Tables 6.1, 6.2 (Ch. 6)",
+        "EvalNavigationConfig",
+    ),
     "bench": Command(
         "telesdm.commands.bench", "run a benchmark script from benchmarks/", "BenchConfig"
     ),
