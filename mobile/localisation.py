@@ -179,7 +179,7 @@ class MultiSDMLocaliser(_RoomModel):
         radius: float = 1.0,
         min_active: int = 1,
         theta: Literal["recall", "location"] = "recall",
-        levels_per_std: int = 20,
+        levels_per_std: int = 10,
         seed: int = 0,
     ) -> None:
         super().__init__(blocks, vision_weight)
