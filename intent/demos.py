@@ -1,28 +1,46 @@
 """Watching the folder of taught demonstrations (what the viewer records) for new ones.
 
-The viewer saves each demonstration with :func:`telesdm.protocol.dataset.save_demonstration` into
-a data set folder (default :func:`telesdm.protocol.dataset.default_demo_dir`). A
-:class:`DemoWatcher` reads that folder's index and returns the demonstrations it has not handed
-out before; which ones were learnt is remembered in ``<memory>.demos.json`` beside the memory
-file, so a restarted service does not learn them twice.
+A :class:`DemoWatcher` returns the demonstrations of a data set folder that the memory does not
+hold yet: which ones it holds is :attr:`MemoryStore.learnt`, saved inside the memory archive
+with the memory that learnt them, so the two never disagree. A demonstration whose file is
+damaged is moved to ``quarantine/`` with a one-line warning, and the others are learnt.
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import os
+import shutil
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from telesdm.intent.arm import arm_features
 from telesdm.intent.store import MemoryStore
-from telesdm.protocol.dataset import default_demo_dir, load_dataset
+from telesdm.protocol.dataset import DatasetError, default_demo_dir, load_trajectory, read_index
 
-__all__ = ["DemoWatcher"]
+__all__ = ["QUARANTINE", "DemoWatcher", "Taught"]
 
 log = logging.getLogger(__name__)
+
+QUARANTINE = "quarantine"
+"""Subfolder of the demonstration folder where damaged demonstrations are moved."""
+
+
+@dataclass(frozen=True)
+class Taught:
+    """One demonstration to learn.
+
+    Attributes:
+        id: What identifies it in :attr:`MemoryStore.learnt` (its file and digest).
+        x: Its features, array of shape (n_steps, n_features).
+        task: Its task label.
+    """
+
+    id: str
+    x: np.ndarray
+    task: str
 
 
 class DemoWatcher:
@@ -30,7 +48,8 @@ class DemoWatcher:
 
     Args:
         directory: The folder (``None``: the client's default demonstration folder).
-        store: The memory store whose file names the "already learnt" list.
+        store: The memory store; its :attr:`~MemoryStore.learnt` says what is learnt already.
+        modalities: The columns to return (the service's input).
     """
 
     def __init__(
@@ -39,42 +58,47 @@ class DemoWatcher:
         store: MemoryStore,
         modalities: tuple[str, ...] = ("joints",),
     ) -> None:
-        if directory is None:
-            directory = default_demo_dir()
-        self.directory = Path(directory).expanduser()
+        self.directory = Path(directory if directory is not None else default_demo_dir())
+        self.directory = self.directory.expanduser()
+        self.store = store
         self.modalities = modalities
-        self.seen_file = store.path.with_name(store.path.name + ".demos.json")
-        try:
-            self.seen: set[str] = set(json.loads(self.seen_file.read_text()))
-        except (OSError, ValueError):
-            self.seen = set()
-        self._pending: list[str] = []
 
-    def poll(self) -> list[tuple[np.ndarray, str]]:
-        """``(features, task)`` of each demonstration not returned before, with the columns of
-        ``modalities`` (the service's input); call :meth:`mark_seen` once they are learnt."""
-        index = self.directory / "index.json"
-        if not index.exists():
+    def poll(self) -> list[Taught]:
+        """The demonstrations the memory does not hold yet (learn them, then save the memory
+        with their ids: ``store.save(clf, learnt=[t.id for t in taught])``)."""
+        if not (self.directory / "index.json").exists():
             return []
-
         try:
-            entries = json.loads(index.read_text())["trajectories"]
-        except (OSError, ValueError, KeyError) as exc:
-            log.warning("unreadable demonstration index %s: %s", index, exc)
-            return []
-        new = [e["file"] for e in entries if e.get("file") not in self.seen]
-        if not new:
+            entries = read_index(self.directory)["trajectories"]
+        except DatasetError as exc:
+            log.warning("unreadable demonstration index: %s", exc)
             return []
         out = []
-        for traj, entry in zip(load_dataset(self.directory), entries, strict=False):
-            if entry.get("file") in new and len(traj.q) >= 2 and traj.task:
-                out.append((arm_features(traj, self.modalities), str(traj.task)))
-        self._pending = new
+        for entry in entries:
+            ident = _demo_id(entry)
+            if ident in self.store.learnt or not (self.directory / str(entry["file"])).exists():
+                continue  # learnt, or quarantined (its index entry stays)
+            try:
+                traj = load_trajectory(self.directory, entry)
+            except DatasetError as exc:
+                self._quarantine(Path(exc.path), exc.reason)
+                continue
+            if len(traj.q) >= 2 and traj.task:
+                out.append(Taught(ident, arm_features(traj, self.modalities), str(traj.task)))
         return out
 
-    def mark_seen(self) -> None:
-        """Remember the demonstrations of the last :meth:`poll` as learnt (and saved)."""
-        self.seen.update(getattr(self, "_pending", []))
-        self._pending = []
-        self.seen_file.parent.mkdir(parents=True, exist_ok=True)
-        self.seen_file.write_text(json.dumps(sorted(self.seen)))
+    def _quarantine(self, path: Path, reason: str) -> None:
+        folder = self.directory / QUARANTINE
+        folder.mkdir(exist_ok=True)
+        try:
+            shutil.move(path, folder / path.name)
+        except OSError as exc:
+            log.warning("damaged demonstration %s (%s) could not be moved: %s", path, reason, exc)
+            return
+        log.warning("damaged demonstration %s (%s): moved to %s", path.name, reason, folder)
+
+
+def _demo_id(entry: dict[str, object]) -> str:
+    """A demonstration's id: its file name, with its digest when the index lists one."""
+    digest = entry.get("sha256")
+    return f"{entry['file']}:{digest}" if digest else str(entry["file"])

@@ -10,10 +10,10 @@ demonstrations to learn. What it does for a user: ``docs/intention.md``.
 from __future__ import annotations
 
 import collections
-import itertools
 import logging
 import threading
 import time
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -31,12 +31,12 @@ from telesdm.protocol import (
     ArmState,
     AssistReply,
     AssistRequest,
+    Headers,
     IntentEstimate,
     Keys,
     ProtocolError,
     decode,
     encode,
-    now_ns,
 )
 from telesdm.protocol.bus import DEFAULT_ENDPOINT, BusConfig, open_session, zenoh
 from telesdm.protocol.robot_link import RobotLink
@@ -87,7 +87,7 @@ class IntentService:
         self._record = record
         self._learn_lock = threading.Lock()  # one learner at a time
         self._stop = threading.Event()
-        self._seq = itertools.count(1)  # estimates and statuses, from several threads
+        self._headers = Headers(cfg.bus.robot)  # estimates and statuses, from several threads
         self._history: collections.deque[IntentEstimate] = collections.deque(maxlen=cfg.history)
         self._threads: list[threading.Thread] = []
         self._declared: list[Any] = []
@@ -268,9 +268,7 @@ class IntentService:
         snap = self.live.snapshot()
         est = snap.estimate
         return IntentEstimate(
-            robot=self.cfg.bus.robot,
-            seq=next(self._seq),
-            stamp_ns=now_ns(),
+            **self._headers.next(),
             classes=snap.classes,  # its memory's, see learn
             proba=est.proba.astype(np.float32),
             belief=est.belief.astype(np.float32),
@@ -323,9 +321,7 @@ class IntentService:
     ) -> AssistReply:
         """An answer to a request that changes nothing (not published)."""
         return AssistReply(
-            robot=self.cfg.bus.robot,
-            seq=next(self._seq),
-            stamp_ns=now_ns(),
+            **self._headers.next(),
             state=state,
             task=task,
             success=success,
@@ -379,7 +375,9 @@ class IntentService:
 
     # ----------------------------------------------------------------------------- learning
 
-    def learn(self, X: list[np.ndarray], y: list[str]) -> MultiSDMClassifier:
+    def learn(
+        self, X: list[np.ndarray], y: list[str], learnt: Sequence[str] = ()
+    ) -> MultiSDMClassifier:
         """Learn trajectories into a copy of the memory, save it, then swap it in.
 
         The live path never waits for it: fitting and saving run outside its lock, and only
@@ -391,6 +389,8 @@ class IntentService:
         Args:
             X: Trajectories, each an array of shape (n_steps_i, n_features).
             y: Task label of each (a new label adds a task).
+            learnt: Ids of the taught demonstrations among them, saved in the same archive
+                as the memory (:attr:`MemoryStore.learnt`): never learnt twice.
 
         Returns:
             The new memory (now :attr:`clf`).
@@ -399,7 +399,7 @@ class IntentService:
             old = self.clf  # replaced, never changed in place: copying it needs no lock
             assert old is not None
             clf = learnt_copy(old, X, y)
-            self.store.save(clf)
+            self.store.save(clf, learnt=learnt)
             self.clf = clf
         return clf
 
@@ -408,8 +408,7 @@ class IntentService:
             try:
                 new = self._watcher.poll()
                 if new and self.clf is not None:
-                    self.learn([x for x, _ in new], [task for _, task in new])
-                    self._watcher.mark_seen()  # only once learnt and saved
+                    self.learn([t.x for t in new], [t.task for t in new], [t.id for t in new])
                     log.info("learnt %d taught demonstration(s)", len(new))
             except Exception:
                 log.exception("learning demonstrations failed")

@@ -1,22 +1,10 @@
-"""Persistence of the multi-SDM classifier: the robot's autobiographical memory on disk.
+"""The multi-SDM classifier on disk: the robot's autobiographical memory.
 
 :func:`save_classifier` / :func:`load_classifier` write and read one archive with the SDM
-library's :func:`~telesdm.memory.save_archive` (versioned, checksummed, atomic). A
-:class:`MemoryStore` adds the "last good" rule the service needs: every successful save is
-verified by reading it back and then copied to ``<name>.good``; a file that fails to load is
-refused (:class:`~telesdm.memory.CorruptMemoryFile`), moved aside to ``<name>.corrupt`` and the
-last good copy is used instead.
-
-Example:
-    >>> import tempfile, pathlib
-    >>> from telesdm.experiments.synthetic import make_tasks
-    >>> from telesdm.intent.classifier import MultiSDMClassifier
-    >>> X, y = make_tasks(n_per_task=3, n_tasks=2)
-    >>> clf = MultiSDMClassifier().fit(X, y)
-    >>> path = pathlib.Path(tempfile.mkdtemp()) / "memory.tsdm"
-    >>> save_classifier(clf, path)
-    >>> list(load_classifier(path).classes_)
-    ['task_0', 'task_1']
+library's :func:`~telesdm.memory.save_archive` (versioned, checksummed, atomic), including the
+ids of the taught demonstrations it holds. :class:`MemoryStore` adds the "last good" rule: every
+save is read back, then copied to ``<name>.good``; a file that fails to load is moved to
+``<name>.corrupt`` and the good copy used; both refused is an error naming both.
 """
 
 from __future__ import annotations
@@ -57,6 +45,16 @@ def save_classifier(
         path: The archive file.
         learnt: Ids of the demonstrations the memory holds, stored in the same archive (so the
             list can never disagree with the memory it describes).
+
+    Example:
+        >>> import tempfile, pathlib
+        >>> from telesdm.experiments.synthetic import make_tasks
+        >>> X, y = make_tasks(n_per_task=3, n_tasks=2)
+        >>> clf = MultiSDMClassifier().fit(X, y)
+        >>> path = pathlib.Path(tempfile.mkdtemp()) / "memory.tsdm"
+        >>> save_classifier(clf, path)
+        >>> list(load_classifier(path).classes_)
+        ['task_0', 'task_1']
     """
     clf._check_fitted()
     arrays: dict[str, np.ndarray] = {

@@ -102,15 +102,36 @@ def test_taught_demonstrations_are_learnt_once(tmp_path, fitted) -> None:
     save_demonstration(_trajectory(Xt[0], "task_0"), demos)
     save_demonstration(_trajectory(Xt[2], "new_task"), demos)
     new = watcher.poll()
-    assert [task for _, task in new] == ["task_0", "new_task"]
-    np.testing.assert_allclose(new[0][0], Xt[0])
+    assert [t.task for t in new] == ["task_0", "new_task"]
+    np.testing.assert_allclose(new[0].x, Xt[0])
     assert len(DemoWatcher(demos, store).poll()) == 2, "not learnt yet: a restart sees them again"
-    watcher.mark_seen()
+    for t in new:
+        clf.learn(t.x, t.task)
+    store.save(clf, learnt=[t.id for t in new])  # the ids go into the memory's own archive
     assert watcher.poll() == []
-    assert DemoWatcher(demos, store).poll() == []  # remembered across restarts
-    for x, task in new:
-        clf.learn(x, task)
+    restarted = MemoryStore(store.path)
+    assert restarted.load() is not None
+    assert DemoWatcher(demos, restarted).poll() == []  # remembered across restarts
     assert "new_task" in clf.classes_  # a new task from one demonstration
+
+
+def test_a_damaged_demonstration_is_quarantined_and_the_others_learnt(tmp_path, fitted) -> None:
+    from telesdm.intent.demos import QUARANTINE, DemoWatcher
+    from telesdm.protocol.dataset import save_demonstration
+
+    _, Xt = fitted
+    store = MemoryStore(tmp_path / "memory.tsdm")
+    store.save(fitted[0])
+    demos = tmp_path / "demos"
+    for k in range(3):
+        save_demonstration(_trajectory(Xt[k], f"task_{k % 2}"), demos)
+    victim = demos / "traj_0001.npz"
+    victim.write_bytes(victim.read_bytes()[:50])
+    watcher = DemoWatcher(demos, store)
+    new = watcher.poll()
+    assert [t.id.split(":")[0] for t in new] == ["traj_0000.npz", "traj_0002.npz"]
+    assert (demos / QUARANTINE / "traj_0001.npz").exists() and not victim.exists()
+    assert [t.id for t in watcher.poll()] == [t.id for t in new]  # no second warning
 
 
 def test_service_memory_survives_restarts(tmp_path) -> None:
