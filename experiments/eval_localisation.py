@@ -3,13 +3,11 @@
 Usage::
 
     telesdm eval localisation                       # 18 rooms, 5 test days, ~2-4 min
-    telesdm eval localisation --out-dir /tmp/loc    # and the Fig. 8.6 / floor-plan PNGs
-    telesdm eval localisation --quick               # 8 rooms, no tuning, seconds
+    telesdm eval localisation --out-dir /tmp/loc    # and the PNGs; --quick: 8 rooms, seconds
 
-Prints the rooms found per test day (laser only, vision only, crossmodal; NN on the same
-features), the effect of the vision weight, the rooms one by one, then a JSON line
-(docs/mobile.md). The radius and the vision weight are chosen by leave-one-day-out on the
-training visits; the test days are only ever predicted.
+Prints the rooms found per test day (laser, vision, crossmodal; NN on the same features), the
+vision weight's effect, the rooms one by one and a JSON line (docs/mobile.md). Radius and weight
+are chosen by leave-one-day-out on the training visits; test days are only ever predicted.
 """
 
 from __future__ import annotations

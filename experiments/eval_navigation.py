@@ -3,14 +3,11 @@
 Usage::
 
     telesdm eval navigation                       # 30 autonomous runs, Tables 6.1 and 6.2
-    telesdm eval navigation --out-dir /tmp/nav    # and the Fig. 6.2 PNG
-    telesdm eval navigation --quick               # 4 runs, 2 per table row
+    telesdm eval navigation --out-dir /tmp/nav    # and the Fig. 6.2 PNG; --quick: 4 runs
 
-The teacher drives the 55-step route once; the memory's radius is set 20 % above the noise of
-three images at the start. Autonomous runs start near the start and address the memory with
-their current image alone. Prints the route-following result, Tables 6.1 (one copy of each
-datum) and 6.2 (five copies) for the navigation domain beside the thesis' values, and a JSON
-line (docs/mobile.md).
+The route (55 images) is taught once; autonomous runs address the memory with their current
+image alone. Prints the route following, Tables 6.1 (one copy of each datum) and 6.2 (five
+copies) for the navigation domain beside the thesis' values, and a JSON line (docs/mobile.md).
 """
 
 from __future__ import annotations

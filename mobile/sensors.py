@@ -1,14 +1,11 @@
 """The base's two senses (Sect. 8.2.1, 8.2.2): a 360 deg laser and an omnidirectional camera.
 
-- :class:`Laser360`: two 180 deg scanners (front and back) of 361 beams at 0.5 deg, 722 ranges
-  in all, cast with one ``rayTestBatch`` from the scanners' windows (outside the robot's body).
-- :class:`OmniCamera`: ``n_views`` TinyRenderer views stitched into a cylindrical panorama
-  (1 px per degree), then :func:`edge_slices`: Gaussian blur, Sobel magnitude, edge pixels
-  counted in tau = 10 deg slices (Eq. 8.2, 8.3).
-
-Both are read in the robot's frame; :func:`align_scan` and :func:`edge_slices` lay the first
-element at the compass direction 0 using the heading eta, so a turn on the spot leaves the
-vectors unchanged (a circular shift of the raw readings, Sect. 8.2.1).
+:class:`Laser360` is two 180 deg scanners of 361 beams at 0.5 deg (722 ranges, one
+``rayTestBatch`` from outside the robot's body); :class:`OmniCamera` stitches TinyRenderer
+views into a cylindrical panorama (1 px per degree), and :func:`edge_slices` blurs it, takes the
+Sobel magnitude and counts edge pixels in tau = 10 deg slices (Eq. 8.2, 8.3). Both read in the
+robot's frame; :func:`align_scan` and :func:`edge_slices` start at the compass direction 0 using
+the heading eta, so a turn on the spot leaves the vectors unchanged.
 """
 
 from __future__ import annotations

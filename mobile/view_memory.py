@@ -1,14 +1,11 @@
-"""The SDM of view-sequence navigation (Sect. 6.2, 6.4): Eq. 6.1 vectors in three modes.
+"""The SDM of view-sequence navigation (Sect. 6.2, 6.4): Eq. 6.1 records in three modes.
 
-A record ``x_i = <im_i, seq_id, i, timestamp, motion>`` (Eq. 6.1) is stored in one of the
-thesis' three operation modes (Sect. 6.4): ``"arithmetic"`` (pixels and fields as reals,
-Euclidean distance), ``"bitwise"`` (8-bit natural binary per pixel, Hamming distance; 41064
-bits) or ``"sum"`` (17 grey levels in a 16-bit sum code per pixel; 82024 bits). The overhead
-(4-byte ``seq_id``, ``i``, ``timestamp``, 1-byte ``motion``) is natural binary in both binary
-modes. Reads address the memory with the image alone (weights 0 on the rest: a partial cue).
-The access radius is 20 % above the noise level, the mean distance between three images taken
-at one place (Sect. 6.2). ``copies`` is F, the number of hard locations each record is
-written to (Tables 6.1 and 6.2: 1 and 5).
+``x_i = <im_i, seq_id, i, timestamp, motion>`` is stored as reals (``"arithmetic"``, Euclidean),
+as 8-bit natural binary per pixel (``"bitwise"``, Hamming, 41064 bits) or as 17 grey levels in
+a 16-bit sum code per pixel (``"sum"``, 82024 bits); the 13 bytes after the image are natural
+binary. Reads address the memory with the image alone (a partial cue). The access radius is
+20 % above the noise level, the mean distance between three images of one place; ``copies`` is
+F, the hard locations each record is written to (Tables 6.1 and 6.2: 1 and 5).
 """
 
 from __future__ import annotations
