@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from telesdm.errors import ConfigError
-from telesdm.mobile.layout import ROOMS, Room
+from telesdm.mobile.layout import ROOMS, SIMILAR_ROOMS, Room
 from telesdm.mobile.localisation import CUES, MultiSDMLocaliser, NearestNeighbourRooms
 from telesdm.mobile.visits import Sensing, collect, modality_blocks
 from telesdm.mobile.world import OfficeWorld
@@ -36,16 +36,6 @@ __all__ = ["EvalLocalisationConfig", "main"]
 log = logging.getLogger(__name__)
 
 THESIS = {"laser": 12, "vision": 12, "crossmodal": 14}  # Fig. 8.6, of 18
-QUICK_ROOMS = (
-    "Office 1",
-    "Office 3",
-    "Office 4",
-    "Archive 1",
-    "Archive 2",
-    "Hallway 2",
-    "Hallway 4",
-    "Lab 1",
-)
 TEST_DAY0 = 1000
 
 
@@ -147,7 +137,7 @@ def main(cfg: EvalLocalisationConfig) -> int:
             str(cfg.out_dir),
             "needs matplotlib: pip install 'telesdm[eval]' (or no --out-dir)",
         )
-    rooms = [r for r in ROOMS if not cfg.quick or r.name in QUICK_ROOMS]
+    rooms = [r for r in ROOMS if not cfg.quick or r.name in SIMILAR_ROOMS]
     n_test = 2 if cfg.quick else cfg.test_seeds
     sensing = Sensing()
     blocks = modality_blocks(sensing)

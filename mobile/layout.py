@@ -16,6 +16,7 @@ __all__ = [
     "CORRIDOR_HALF_WIDTH_M",
     "FLOOR_LENGTH_M",
     "ROOMS",
+    "SIMILAR_ROOMS",
     "WALL_HEIGHT_M",
     "Decor",
     "Item",
@@ -382,6 +383,19 @@ def _rooms() -> tuple[Room, ...]:
 
 
 ROOMS: tuple[Room, ...] = _rooms()
+
+
+SIMILAR_ROOMS: tuple[str, ...] = (
+    "Office 1",
+    "Office 3",
+    "Office 4",
+    "Archive 1",
+    "Archive 2",
+    "Hallway 2",
+    "Hallway 4",
+    "Lab 1",
+)
+"""Eight rooms, most with a look-alike among them: a small floor for quick runs and tests."""
 
 
 def room_names() -> list[str]:

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from telesdm.errors import NotFittedError
+from telesdm.mobile.layout import SIMILAR_ROOMS
 from telesdm.mobile.localisation import (
     MultiSDMLocaliser,
     NearestNeighbourRooms,
@@ -15,16 +16,7 @@ from telesdm.mobile.localisation import (
 from telesdm.mobile.visits import Sensing, collect, modality_blocks
 from telesdm.mobile.world import OfficeWorld
 
-ROOMS = [
-    "Office 1",
-    "Office 3",
-    "Office 4",
-    "Archive 1",
-    "Archive 2",
-    "Hallway 2",
-    "Hallway 4",
-    "Lab 1",
-]
+ROOMS = list(SIMILAR_ROOMS)
 BLOCKS = {"laser": slice(0, 4), "vision": slice(4, 6)}
 
 
