@@ -3,7 +3,8 @@
 :func:`record_run` drives one run -- scripted stylus -> :class:`~telesdm.client.teleop.TeleopLoop`
 (mapping, gradient-descent IK) -> :class:`~telesdm.protocol.robot_link.RobotLink` -> a lockstep
 :class:`~telesdm.server.robot.RobotServer` -- and samples the states at ``rate_hz``;
-:func:`generate_dataset` records Table 7.1 (200 runs) on an in-process Zenoh session.
+:func:`generate_dataset` records Table 7.1 (200 runs) on an in-process Zenoh session, or the
+runs of one operator population (:mod:`telesdm.client.devices.populations`) in any scene file.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from telesdm.client.devices.populations import POPULATIONS, start_joints
 from telesdm.client.devices.scripted import ScriptedConfig, ScriptedDevice
 from telesdm.client.homing import move_to
 from telesdm.client.teleop import TeleopConfig, TeleopLoop
@@ -32,7 +34,14 @@ from telesdm.protocol.scene import Scene
 from telesdm.server.config import ServerConfig
 from telesdm.server.robot import RobotServer
 
-__all__ = ["generate_dataset", "move_to", "record_dataset", "record_run", "run_plan"]
+__all__ = [
+    "generate_dataset",
+    "move_to",
+    "population_table",
+    "record_dataset",
+    "record_run",
+    "run_plan",
+]
 
 log = logging.getLogger(__name__)
 
@@ -47,18 +56,28 @@ def record_run(
     rate_hz: float = 10.0,
     settle_s: float = 0.3,
     max_s: float = 40.0,
+    population: str = "",
 ) -> Trajectory:
     """Record one run of a scripted operator on a lockstep server.
 
     The run ends ``settle_s`` after the task's object is touched from its required side, when
-    the operator's plan is over, or after ``max_s`` of simulated time.
+    the operator's plan is over, or after ``max_s`` of simulated time. With ``population`` (a
+    key of :data:`~telesdm.client.devices.populations.POPULATIONS`) a subject of that
+    population performs it and ``skill`` is only the label recorded.
 
     Returns:
         The run sampled at ``rate_hz`` (``success`` tells whether the task was done).
     """
     dt = 1.0 / loop.cfg.rate_hz
     device = ScriptedDevice(
-        ScriptedConfig(task=task, skill=skill, seed=seed, operator=operator, dt_s=dt),  # type: ignore[arg-type]
+        ScriptedConfig(
+            task=task,
+            skill="skilled" if population else skill,  # type: ignore[arg-type]
+            population=population,
+            seed=seed,
+            operator=operator,
+            dt_s=dt,
+        ),
         mapping_factory=loop.mapping_factory,
         scene=scene,
     )
@@ -125,6 +144,17 @@ def _trajectory(
     )
 
 
+def population_table(
+    population: str, subjects: int = 5, runs: int = 5
+) -> tuple[tuple[str, str, int], ...]:
+    """The subjects of a population's data set, shaped like :data:`TABLE_7_1`:
+    ``(name, population, runs per task)``, named by the population's initial (``S1``, ``R1``,
+    ``H1``, ...)."""
+    if population not in POPULATIONS:
+        raise TelesdmError(f"unknown population {population!r}; choose from {sorted(POPULATIONS)}")
+    return tuple((f"{population[0].upper()}{i + 1}", population, runs) for i in range(subjects))
+
+
 def run_plan(
     tasks: Sequence[str], table: Sequence[tuple[str, str, int]] = TABLE_7_1
 ) -> list[tuple[str, str, str, int]]:
@@ -148,8 +178,10 @@ def generate_dataset(
     session: Any = None,
     progress: bool = True,
     replace: bool = False,
+    population: str = "",
+    scene: str | Path | None = None,
 ) -> list[Trajectory]:
-    """Record the thesis' data set (Table 7.1: 200 runs) into ``out_dir``.
+    """Record the thesis' data set (Table 7.1: 200 runs), or a population's, into ``out_dir``.
 
     Each run is committed as it ends (:class:`~telesdm.protocol.dataset_writer.DatasetWriter`):
     a killed recording loses at most the run under way and resumes where it stopped when called
@@ -160,12 +192,16 @@ def generate_dataset(
         out_dir: Data set directory (default :func:`default_dataset_dir`).
         rate_hz: Sampling rate of the recording (thesis: 6-10 Hz).
         control_hz: Control rate of the teleop loop and the lockstep server.
-        table: Subjects as ``(name, skill, runs per task)``.
+        table: Subjects as ``(name, skill, runs per task)``; a skill that names a population
+            (:data:`~telesdm.client.devices.populations.POPULATIONS`) records subjects of that
+            population. Default: Table 7.1, or :func:`population_table` with ``population``.
         tasks: Task names (default: all of the scene's).
         seed: Base seed; run ``i`` of a subject uses ``seed * 1000 + i``.
         session: A Zenoh session to use (default: an in-process one without endpoints).
         progress: Show a tqdm progress bar (else log every 10th run).
         replace: Record over a complete data set in ``out_dir``.
+        population: Record five subjects of this population (when ``table`` is not given).
+        scene: A scene file (default: the thesis' scene), used by the server and the operators.
 
     Returns:
         The trajectories of the whole set (resumed runs read back from their files).
@@ -173,11 +209,17 @@ def generate_dataset(
     Raises:
         DatasetExistsError: ``out_dir`` holds a complete set and ``replace`` is false.
     """
-    scene = Scene.load()
-    tasks = list(tasks) if tasks else scene.task_names
+    scene_path = Path(scene) if scene is not None else None
+    the_scene = Scene.load(scene_path)
+    if population and table is TABLE_7_1:
+        table = population_table(population)
+    tasks = list(tasks) if tasks else the_scene.task_names
     plan = run_plan(tasks, table)
     out = Path(out_dir) if out_dir is not None else default_dataset_dir()
-    what = {"seed": seed, "rate_hz": rate_hz, "control_hz": control_hz, "plan": plan}
+    what: dict[str, Any] = {"seed": seed, "rate_hz": rate_hz, "control_hz": control_hz}
+    what["plan"] = plan
+    if scene_path is not None:  # the thesis' scene keeps the plan of sets recorded before
+        what["scene"] = the_scene.to_dict()
     t0 = time.perf_counter()
     with DatasetWriter(out, json.loads(json.dumps(what)), replace=replace) as writer:
         done = writer.done
@@ -190,7 +232,17 @@ def generate_dataset(
                 len(plan),
             )
         if todo:
-            _record(writer, scene, todo, seed, rate_hz, control_hz, session, progress, len(plan))
+            _record(
+                writer,
+                (the_scene, scene_path),
+                todo,
+                seed,
+                rate_hz,
+                control_hz,
+                session,
+                progress,
+                len(plan),
+            )
         trajs = writer.committed()
         writer.finish()
     log.info(
@@ -205,7 +257,7 @@ def generate_dataset(
 
 def _record(
     writer: DatasetWriter,
-    scene: Scene,
+    scenes: tuple[Scene, Path | None],
     todo: list[tuple[str, str, str, int]],
     seed: int,
     rate_hz: float,
@@ -215,6 +267,7 @@ def _record(
     total: int,
 ) -> None:
     """Record the runs of ``todo`` through the full pipeline, committing each to ``writer``."""
+    scene, scene_path = scenes
     own = session is None
     sess = open_session(BusConfig()) if own else session
     try:
@@ -222,7 +275,11 @@ def _record(
         # watchdog nor a command's wall-clock age means anything here -- and a loaded machine
         # must not change the recorded runs.
         scfg = ServerConfig(
-            lockstep=True, rate_hz=control_hz, watchdog_ms=1e6, max_command_age_ms=0.0
+            lockstep=True,
+            rate_hz=control_hz,
+            watchdog_ms=1e6,
+            max_command_age_ms=0.0,
+            scene=scene_path,
         )
         with RobotServer(scfg, session=sess) as server:
             server.start()
@@ -238,8 +295,22 @@ def _record(
                 bar = _progress(len(todo), progress)
                 n_done, ok = total - len(todo), 0
                 for task, name, skill, run in todo:
+                    population = skill if skill in POPULATIONS else ""
                     move_to(loop, q_home)
-                    traj = record_run(loop, scene, task, skill, name, seed * 1000 + run, rate_hz)
+                    if population:  # some populations start elsewhere: from home, go there
+                        q0 = start_joints(population, name, task, seed * 1000 + run, q_home, scene)
+                        if np.any(q0 != q_home):
+                            move_to(loop, q0, retract_m=0.0)
+                    traj = record_run(
+                        loop,
+                        scene,
+                        task,
+                        skill,
+                        name,
+                        seed * 1000 + run,
+                        rate_hz,
+                        population=population,
+                    )
                     writer.add(traj)
                     n_done += 1
                     ok += int(traj.success)

@@ -4,9 +4,11 @@ Usage::
 
     telesdm record                          # 200 runs into ~/.cache/telesdm/dataset
     telesdm record --runs-skilled 2 --runs-unskilled 1 --tasks top_object bottom_object
+    telesdm record --population hesitant --out data/hesitant     # 5 subjects x 5 runs per task
+    telesdm record --scene protocol/data/scene_many.toml --out data/many
 
-Scripted operators (A skilled, B-E unskilled) perform the five tasks through the full pipeline
-against an embedded lockstep server; the format is :mod:`telesdm.protocol.dataset`.
+Scripted operators (A skilled, B-E unskilled), or the subjects of one operator population,
+perform the scene's tasks through the full pipeline against an embedded lockstep server.
 """
 
 from __future__ import annotations
@@ -16,11 +18,12 @@ from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from telesdm.client.devices.populations import POPULATIONS, profile_of
 from telesdm.errors import ConfigError
 from telesdm.protocol.dataset import default_dataset_dir
 from telesdm.protocol.dataset_writer import DatasetExistsError
 from telesdm.protocol.scene import Scene
-from telesdm.recording import generate_dataset
+from telesdm.recording import generate_dataset, population_table
 
 __all__ = ["RecordConfig", "main"]
 
@@ -39,6 +42,17 @@ class RecordConfig:
     runs_skilled: int = field(default=20, metadata={"help": "runs per task of subject A"})
     runs_unskilled: int = field(default=5, metadata={"help": "runs per task of subjects B-E"})
     tasks: tuple[str, ...] = field(default=(), metadata={"help": "tasks (default: all five)"})
+    population: str = field(
+        default="",
+        metadata={
+            "help": f"record subjects of this operator population ({', '.join(POPULATIONS)})"
+            " instead of Table 7.1: --subjects of them, --runs-unskilled runs per task each"
+        },
+    )
+    subjects: int = field(default=5, metadata={"help": "subjects of --population"})
+    scene: Path | None = field(
+        default=None, metadata={"help": "scene TOML for the server and operators (default: thesis)"}
+    )
     seed: int = field(default=0, metadata={"help": "base seed"})
     progress: bool = field(default=True, metadata={"help": "show a progress bar"})
     replace: bool = field(
@@ -61,7 +75,13 @@ class RecordConfig:
             raise ConfigError(
                 "runs", (self.runs_skilled, self.runs_unskilled), "nothing to record: all zero"
             )
-        known = Scene.load().task_names
+        if self.population:
+            profile_of(self.population)  # refuses an unknown one, naming the known ones
+        if self.population and (self.subjects < 1 or self.runs_unskilled < 1):
+            raise ConfigError(
+                "subjects", (self.subjects, self.runs_unskilled), "--population needs >= 1 each"
+            )
+        known = Scene.load(self.scene).task_names
         unknown = [t for t in self.tasks if t not in known]
         if unknown:
             raise ConfigError("tasks", unknown[0], f"unknown task; choose from {known}")
@@ -72,6 +92,8 @@ def main(cfg: RecordConfig) -> int:
 
     unskilled = tuple((name, "unskilled", cfg.runs_unskilled) for name in "BCDE")
     table = (("A", "skilled", cfg.runs_skilled), *unskilled)
+    if cfg.population:
+        table = population_table(cfg.population, cfg.subjects, cfg.runs_unskilled)
     out = cfg.out or default_dataset_dir()
     try:
         trajs = generate_dataset(
@@ -83,6 +105,7 @@ def main(cfg: RecordConfig) -> int:
             seed=cfg.seed,
             progress=cfg.progress,
             replace=cfg.replace,
+            scene=cfg.scene,
         )
     except DatasetExistsError as exc:
         raise ConfigError(

@@ -27,6 +27,7 @@ from telesdm.client.devices.base import (
 )
 from telesdm.client.devices.inverse_mapping import MappingInverse
 from telesdm.client.devices.operators import ScriptedOperator, ToolPath, minimum_jerk
+from telesdm.client.devices.populations import PopulationOperator, profile_of
 from telesdm.kinematics import MappingConfig, StylusMapping
 from telesdm.protocol.stylus_file import StylusRecording
 
@@ -47,6 +48,13 @@ class ScriptedConfig(DeviceConfig):
     )
     seed: int = field(default=0, metadata={"help": "run seed"})
     operator: str = field(default="A", metadata={"help": "subject name (personal style)"})
+    population: str = field(
+        default="",
+        metadata={
+            "help": "operator population of client/devices/populations.py (submovements,"
+            " random_start, hesitant); empty: the scripted operators of --skill"
+        },
+    )
     realtime: bool = field(default=False, metadata={"help": "pace by the wall clock"})
     dt_s: float = field(default=0.01, metadata={"help": "time per sample (= per read)"})
     workspace_half_m: tuple[float, ...] = field(
@@ -59,6 +67,10 @@ class ScriptedConfig(DeviceConfig):
     clutch_s: float = field(default=0.4, metadata={"help": "duration of one clutch stroke"})
     hold_end: bool = field(default=False, metadata={"help": "keep the last pose at the end"})
 
+    def __post_init__(self) -> None:
+        if self.population:
+            profile_of(self.population)  # refuses an unknown one, naming the known ones
+
 
 def default_mapping_factory() -> Any:
     """A fresh :class:`~telesdm.kinematics.StylusMapping` with its default configuration."""
@@ -67,10 +79,11 @@ def default_mapping_factory() -> Any:
 
 
 class ScriptedDevice(StylusDevice):
-    """A :class:`StylusDevice` driven by a :class:`ScriptedOperator`.
+    """A :class:`StylusDevice` driven by a :class:`ScriptedOperator` (or, with
+    ``config.population``, a :class:`~.populations.PopulationOperator`).
 
     Args:
-        config: Device settings (task, skill, seed, operator name, clock).
+        config: Device settings (task, skill or population, seed, operator name, clock).
         operator: An operator to use instead of one built from ``config``.
         mapping_factory: Builds a mapping configured like the teleop loop's (default:
             :func:`default_mapping_factory`); the teleop loop passes its own.
@@ -88,7 +101,7 @@ class ScriptedDevice(StylusDevice):
     def __init__(
         self,
         config: DeviceConfig | None = None,
-        operator: ScriptedOperator | None = None,
+        operator: ScriptedOperator | PopulationOperator | None = None,
         mapping_factory: Callable[[], Any] | None = None,
         scene: Scene | None = None,
     ) -> None:
@@ -115,7 +128,15 @@ class ScriptedDevice(StylusDevice):
         return self.stylus is not None and self._i >= len(self.stylus)
 
     def _connect(self) -> None:
-        if self.operator is None:
+        if self.operator is None and self.cfg.population:
+            self.operator = PopulationOperator(
+                self.cfg.task,
+                self.cfg.population,
+                self.cfg.seed,
+                operator=self.cfg.operator,
+                scene=self.scene,
+            )
+        elif self.operator is None:
             self.operator = ScriptedOperator(
                 self.cfg.task,
                 self.cfg.skill,
@@ -193,6 +214,13 @@ class ScriptedDevice(StylusDevice):
                 ahead = inv.stylus_pos_for(path.pos[min(k + 50, len(path.t) - 1)]) - last_p
                 goal = np.clip(-0.6 * half * np.sign(ahead) * (np.abs(ahead) > 1e-3), -half, half)
                 goal = np.where(np.abs(ahead) > 1e-3, goal, last_p)
+                # An idle axis that the stroke would leave outside (the slow tail of a motion
+                # ending at the edge) clutches again at every sample, possibly to the end of
+                # the plan: with a population it goes back to 0.6 of the way too. (The
+                # scripted operators keep their strokes, so their recordings stay the same.)
+                edge = (np.abs(ahead) <= 1e-3) & (np.abs(goal + sp - last_p) > half)
+                edge &= bool(cfg.population)
+                goal = np.where(edge, 0.6 * half * np.sign(last_p), goal)
                 s = minimum_jerk(np.linspace(0.0, 1.0, n_stroke))
                 for j in range(n_stroke):
                     shift += cfg.dt_s
