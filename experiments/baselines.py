@@ -2,8 +2,9 @@
 
 Both see the prefix the multi-SDM sees and nothing of the test trajectory's length; features are
 standardised on the training set. Their commit rule is the early-classification literature's
-confidence threshold, ``1 - d_best / d_other >= tau``, with ``tau`` chosen by leave-one-out on
-the training data to maximise the harmonic mean of accuracy and 1 - earliness.
+confidence threshold, ``1 - d_best / d_other >= tau``, and their probabilities a softmax of the
+log distance to each class' nearest series, ``p_c ∝ d_c^-beta``; ``tau`` (maximum harmonic mean
+of accuracy and 1 - earliness) and ``beta`` (minimum log loss) by leave-one-out on training data.
 """
 
 from __future__ import annotations
@@ -48,7 +49,9 @@ class _Nearest:
         self.X_ = [self._prep(x) for x in X]
         self.y_ = np.asarray(y)
         self.classes_ = np.array(sorted(set(self.y_)))
-        self.tau_ = self._choose_tau(X)
+        loo = [[self._distances(_prefix(x, f), skip=i) for f in FRACTIONS] for i, x in enumerate(X)]
+        self.tau_ = self._choose_tau([[self.decide(d) for d in row] for row in loo])
+        self.beta_ = self._choose_beta(loo)
         return self
 
     def _prep(self, x: np.ndarray) -> np.ndarray:
@@ -58,7 +61,8 @@ class _Nearest:
     def _distances(self, prefix: np.ndarray, skip: int | None = None) -> np.ndarray:
         raise NotImplementedError
 
-    def _decide(self, d: np.ndarray) -> tuple[str, float]:
+    def decide(self, d: np.ndarray) -> tuple[str, float]:
+        """``(label, confidence)`` from the distances ``d`` (n_train,) to the training series."""
         best = int(np.argmin(d))
         label = self.y_[best]
         other = d[self.y_ != label]
@@ -67,14 +71,39 @@ class _Nearest:
 
     def curve(self, x: np.ndarray, skip: int | None = None) -> list[tuple[str, float]]:
         """``(label, confidence)`` at every fraction of :data:`FRACTIONS`."""
-        return [self._decide(self._distances(_prefix(x, f), skip)) for f in FRACTIONS]
+        return [self.decide(d) for d in self.distance_curve(x, skip)]
+
+    def distance_curve(self, x: np.ndarray, skip: int | None = None) -> list[np.ndarray]:
+        """Distances (n_train,) of the prefix at every fraction of :data:`FRACTIONS`."""
+        return [self._distances(_prefix(x, f), skip) for f in FRACTIONS]
+
+    def proba(self, d: np.ndarray) -> np.ndarray:
+        """Class probabilities (n_classes,) from the distances ``d`` (n_train,): a softmax of
+        ``-beta_ log d_c`` over the distance ``d_c`` to each class' nearest training series."""
+        return _softmax_log(self._class_min(d[None])[0], self.beta_)
+
+    def _class_min(self, d: np.ndarray) -> np.ndarray:
+        """(n, n_classes) nearest distance per class from (n, n_train) distances."""
+        return np.stack([d[:, self.y_ == c].min(axis=1) for c in self.classes_], axis=1)
+
+    def _choose_beta(self, loo: list[list[np.ndarray]]) -> float:
+        d = self._class_min(np.array([v for row in loo for v in row]))  # (n * n_frac, n_cls)
+        truth = np.repeat(
+            [int(np.flatnonzero(self.classes_ == t)[0]) for t in self.y_], len(FRACTIONS)
+        )
+        best, best_loss = 1.0, np.inf
+        for beta in np.geomspace(0.25, 64.0, 25):
+            p = _softmax_log(d, float(beta))
+            loss = -float(np.mean(np.log(np.maximum(p[np.arange(len(p)), truth], 1e-12))))
+            if loss < best_loss:
+                best, best_loss = float(beta), loss
+        return best
 
     def predict_prefix(self, x: np.ndarray, frac: float) -> str:
         """The 1-NN label of the prefix of ``x`` covering ``frac`` of it."""
-        return self._decide(self._distances(_prefix(x, frac)))[0]
+        return self.decide(self._distances(_prefix(x, frac)))[0]
 
-    def _choose_tau(self, X: Sequence[np.ndarray]) -> float:
-        curves = [self.curve(x, skip=i) for i, x in enumerate(X)]
+    def _choose_tau(self, curves: list[list[tuple[str, float]]]) -> float:
         best_tau, best_hm = 0.5, -1.0
         for tau in np.linspace(0.0, 0.95, 20):
             acc, earl = commit_stats(curves, list(self.y_), float(tau))
@@ -82,6 +111,17 @@ class _Nearest:
             if hm > best_hm:
                 best_tau, best_hm = float(tau), hm
         return best_tau
+
+
+def _softmax_log(d: np.ndarray, beta: float) -> np.ndarray:
+    """Softmax of ``-beta log d`` along the last axis (``d`` of shape (..., n_classes), > 0 or
+    inf): the inverse distances raised to ``beta``, normalised."""
+    finite = np.isfinite(d)
+    scale = float(np.median(d[finite & (d > 0)])) if np.any(finite & (d > 0)) else 1.0
+    logits = -beta * np.log(np.where(finite, d, np.inf) / scale + 1e-9)
+    logits -= logits.max(axis=-1, keepdims=True)
+    p = np.exp(logits)
+    return p / p.sum(axis=-1, keepdims=True)
 
 
 def commit_stats(

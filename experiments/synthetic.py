@@ -3,6 +3,7 @@
 Each task is a smooth joint-space motion from a common home pose to its own goal through a via
 point; each demonstration varies the via point, the timing and a small smooth jitter, as
 operators would. Two goals lie close together (like the thesis' *middle object 1a / 1b*).
+:func:`scale_demos` is the scale series of 5 / 30 / 100 tasks, three to a shared first half.
 
 >>> X, y = make_tasks(n_per_task=2, n_tasks=3, seed=1)
 >>> len(X), X[0].shape[1], sorted(set(map(str, y)))
@@ -15,7 +16,7 @@ import numpy as np
 
 from telesdm.intent.arm import Demo
 
-__all__ = ["make_tasks", "synthetic_demos", "task_goals"]
+__all__ = ["SCALE_OPERATORS", "make_tasks", "scale_demos", "synthetic_demos", "task_goals"]
 
 HOME = np.array([0.0, 0.6, 1.4, 0.0, 0.9, 0.0])
 """Home pose (rad) of the synthetic six-joint arm."""
@@ -119,3 +120,65 @@ def synthetic_demos(seed: int = 0, n_tasks: int = 5) -> list[Demo]:
         )
         out += [Demo(x, str(lab), op, skilled) for x, lab in zip(X, y, strict=True)]
     return out
+
+
+SCALE_OPERATORS: tuple[tuple[str, bool, int], ...] = (
+    ("A", True, 2),
+    ("B", False, 2),
+    ("C", False, 2),
+    ("D", False, 1),
+    ("E", False, 1),
+)
+"""Operators of :func:`scale_demos`: (name, skilled, demonstrations per task). A-C teach 6 per
+task, D and E are the users (2 per task)."""
+
+
+def _unit(rng: np.random.Generator, n: int) -> np.ndarray:
+    d = rng.normal(size=n)
+    return d / np.linalg.norm(d)
+
+
+def scale_demos(n_tasks: int, seed: int = 0, n_features: int = 6) -> list[Demo]:
+    """The synthetic scale series: ``n_tasks`` tasks in groups of three that share the first
+    half of their path (home to the group's via point, where the tasks part).
+
+    Each demonstration goes from home to the via point and on to its goal in two minimum-jerk
+    strokes of 80-130 samples in all, with the operator's own bias of the via point (a
+    strategy), a time warp and a smooth jitter; :data:`SCALE_OPERATORS` says who demonstrates
+    how often.
+
+    Returns:
+        Demonstrations of shape (n_steps, n_features), rad; tasks ``task_<k>``.
+
+    Example:
+        >>> demos = scale_demos(5, seed=1)
+        >>> len(demos), len({d.task for d in demos}), demos[0].x.shape[1]
+        (40, 5, 6)
+    """
+    layout = np.random.default_rng(20_000 + n_tasks)
+    home = _home(n_features)
+    vias = [home + 0.55 * _unit(layout, n_features) for _ in range((n_tasks + 2) // 3)]
+    goals = [vias[k // 3] + 0.5 * _unit(layout, n_features) for k in range(n_tasks)]
+    out: list[Demo] = []
+    for i, (op, skilled, n_demos) in enumerate(SCALE_OPERATORS):
+        rng = np.random.default_rng([seed, n_tasks, i])
+        skill = 1.0 if skilled else 1.6
+        bias = [rng.normal(scale=0.03, size=n_features) for _ in vias]
+        for k, goal in enumerate(goals):
+            for _ in range(n_demos):
+                via = vias[k // 3] + bias[k // 3] + rng.normal(scale=0.02 * skill, size=n_features)
+                x = _two_strokes(rng, home, via, goal, skill)
+                out.append(Demo(x, f"task_{k}", op, skilled))
+    return out
+
+
+def _two_strokes(
+    rng: np.random.Generator, home: np.ndarray, via: np.ndarray, goal: np.ndarray, skill: float
+) -> np.ndarray:
+    n = int(rng.integers(80, 131))
+    s = np.linspace(0.0, 1.0, n) ** rng.uniform(0.8, 1.25)
+    first = _min_jerk(np.clip(2 * s, 0, 1))[:, None] * (via - home)
+    second = _min_jerk(np.clip(2 * s - 1, 0, 1))[:, None] * (goal - via)
+    jitter = np.cumsum(rng.normal(scale=0.002 * skill, size=(n, home.size)), axis=0)
+    jitter -= np.linspace(0, 1, n)[:, None] * jitter[-1]
+    return home + first + second + jitter
