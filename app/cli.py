@@ -8,6 +8,7 @@ Usage::
     telesdm client --device browser --connect tcp/127.0.0.1:7447
     telesdm operator --task bottom_object --skill unskilled --connect tcp/127.0.0.1:7447
     telesdm intent --connect tcp/127.0.0.1:7447
+    telesdm watch --once --json             # the current estimate of the intention service
     telesdm router --listen tcp/0.0.0.0:7447  # the hub of a deployment across machines
     telesdm record --out data/recordings
     telesdm eval memory | telesdm eval intention
@@ -16,10 +17,11 @@ Usage::
 Every subcommand's settings are a typed dataclass (see :mod:`telesdm.config`). They come, in
 increasing precedence, from the dataclass defaults, from the table named after the subcommand in
 the TOML file given by ``--config`` (plus a shared ``[bus]`` table), and from the flags. The
-subcommands that join a bus (``server``, ``client``, ``operator``, ``intent``, ``demo``) have a
-``bus`` field and share the Zenoh flags ``--robot``, ``--connect``, ``--listen``,
-``--zenoh-config``, ``--mode`` and ``--connect-timeout-s`` (:class:`telesdm.protocol.bus.BusConfig`);
-``router`` takes only endpoints and a Zenoh file; ``record``, ``bench`` and ``eval`` take none.
+subcommands that join a bus (``server``, ``client``, ``operator``, ``intent``, ``watch``,
+``demo``) have a ``bus`` field and share the Zenoh flags ``--robot``, ``--connect``,
+``--listen``, ``--zenoh-config``, ``--mode`` and ``--connect-timeout-s``
+(:class:`telesdm.protocol.bus.BusConfig`); ``router`` takes only endpoints and a Zenoh file;
+``record``, ``bench`` and ``eval`` take none.
 Mains are pure: ``main(cfg)`` takes the built configuration and returns an exit code;
 parsing happens only here.
 """
@@ -27,13 +29,17 @@ parsing happens only here.
 from __future__ import annotations
 
 import argparse
+import ast
 import dataclasses
 import importlib
+import importlib.util
 import logging
+import re
 import signal
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from telesdm import __version__
@@ -46,7 +52,12 @@ __all__ = ["COMMANDS", "main", "parse"]
 
 @dataclass(frozen=True)
 class Command:
-    """A subcommand: where its config dataclass and its ``main(cfg) -> int`` live."""
+    """A subcommand: where its ``main(cfg) -> int`` and its config dataclass live.
+
+    ``config`` is ``"Class"`` (in ``module``) or ``"light.module:Class"``: a module that loads
+    none of the heavy parts (pybullet, Pinocchio, numba, viser), so that ``--help`` and parsing
+    stay fast; ``module`` itself is imported only to run the subcommand.
+    """
 
     module: str
     help: str
@@ -56,10 +67,14 @@ class Command:
 
 COMMANDS: dict[str, Command] = {
     "server": Command(
-        "telesdm.commands.server", "run the simulated PA10 robot server", "ServerConfig"
+        "telesdm.commands.server",
+        "run the simulated PA10 robot server",
+        "telesdm.server.config:ServerConfig",
     ),
     "client": Command(
-        "telesdm.commands.client", "serve the browser viewer and drive the arm", "ClientConfig"
+        "telesdm.commands.client",
+        "serve the browser viewer and drive the arm",
+        "telesdm.commands.client_config:ClientConfig",
     ),
     "operator": Command(
         "telesdm.commands.operator",
@@ -69,7 +84,14 @@ COMMANDS: dict[str, Command] = {
     "router": Command(
         "telesdm.server.router", "a Zenoh router for machines without zenohd", "RouterConfig"
     ),
-    "intent": Command("telesdm.commands.intent", "run the live intention service", "IntentConfig"),
+    "intent": Command(
+        "telesdm.commands.intent",
+        "run the live intention service",
+        "telesdm.intent.config:IntentConfig",
+    ),
+    "watch": Command(
+        "telesdm.commands.watch", "follow the live estimates of a robot", "WatchConfig"
+    ),
     "record": Command(
         "telesdm.commands.record", "record the demonstration data set", "RecordConfig"
     ),
@@ -96,15 +118,56 @@ COMMANDS: dict[str, Command] = {
     "bench": Command(
         "telesdm.commands.bench", "run a benchmark script from benchmarks/", "BenchConfig"
     ),
-    "demo": Command("telesdm.commands.demo", "the whole system in one command", "DemoConfig"),
+    "demo": Command(
+        "telesdm.commands.demo",
+        "the whole system in one command",
+        "telesdm.commands.demo_config:DemoConfig",
+    ),
 }
 
 LOG_FORMAT = "%(asctime)s %(levelname)-7s %(name)s: %(message)s"
 
 
+class _Entry:
+    """A subcommand's ``main``, imported when it is called (not when the line is parsed)."""
+
+    def __init__(self, module: str, name: str) -> None:
+        self.module, self.name = module, name
+
+    def __call__(self, cfg: Any) -> Any:
+        return getattr(importlib.import_module(self.module), self.name)(cfg)
+
+
 def _load(cmd: Command) -> tuple[type, Any]:
-    module = importlib.import_module(cmd.module)
-    return getattr(module, cmd.config), getattr(module, cmd.entry)
+    """The subcommand's config class (imported) and its ``main`` (imported when called)."""
+    module, _, name = cmd.config.rpartition(":")
+    cfg_cls = getattr(importlib.import_module(module or cmd.module), name)
+    return cfg_cls, _Entry(cmd.module, cmd.entry)
+
+
+def _docstring(module: str) -> str:
+    """A module's docstring, read from its source without importing it."""
+    spec = importlib.util.find_spec(module)
+    if spec is None or spec.origin is None or not spec.origin.endswith(".py"):
+        return ""
+    return ast.get_docstring(ast.parse(Path(spec.origin).read_text())) or ""
+
+
+_ROLE = re.compile(r":[a-z]+:`(~?)([^`]+)`")  # :class:`~a.B`, :mod:`a.b`
+_LITERAL = re.compile(r"``([^`]+)``")
+
+
+def plain(text: str) -> str:
+    """``text`` without reST markup, as a terminal shows it: roles and literals become their
+    text (``~`` keeps the last name only), a literal block's ``::`` one colon.
+
+    Example:
+        >>> plain("the ``[intent]`` table of :class:`~telesdm.intent.config.IntentConfig`::")
+        'the [intent] table of IntentConfig:'
+    """
+    text = _ROLE.sub(lambda m: m[2].rsplit(".", 1)[-1] if m[1] else m[2], text)
+    text = _LITERAL.sub(r"\1", text)
+    return re.sub(r"(?m)::$", ":", text)
 
 
 def _common(parser: argparse.ArgumentParser) -> None:
@@ -121,7 +184,7 @@ def _common(parser: argparse.ArgumentParser) -> None:
 
 def _parser_for(name: str, cmd: Command, prog: str) -> tuple[argparse.ArgumentParser, type, Any]:
     cfg_cls, entry = _load(cmd)
-    doc = (sys.modules[cmd.module].__doc__ or cmd.help).strip()
+    doc = plain((_docstring(cmd.module) or cmd.help).strip())
     parser = argparse.ArgumentParser(
         prog=f"{prog} {name}",
         description=doc,
@@ -131,6 +194,9 @@ def _parser_for(name: str, cmd: Command, prog: str) -> tuple[argparse.ArgumentPa
     _common(parser)
     add_arguments(parser, cfg_cls)
     _endpoint_help(parser, name)
+    for action in parser._actions:
+        if action.help and action.help is not argparse.SUPPRESS:
+            action.help = plain(action.help)
     return parser, cfg_cls, entry
 
 
@@ -140,6 +206,7 @@ _DEFAULT_SIDE = {
     "client": "connect",
     "operator": "connect",
     "intent": "connect",
+    "watch": "connect",
 }
 """The side on which a bus subcommand uses ``tcp/127.0.0.1:7447`` when given no endpoint and
 no Zenoh file (:meth:`telesdm.protocol.bus.BusConfig.or_default`)."""
@@ -174,7 +241,8 @@ def _endpoint_help(parser: argparse.ArgumentParser, name: str) -> None:
 
 
 def _top_parser(prog: str) -> argparse.ArgumentParser:
-    lines = [f"  {name:<16} {cmd.help}" for name, cmd in COMMANDS.items()]
+    width = max(len(name) for name in COMMANDS) + 1
+    lines = [f"  {name:<{width}} {cmd.help}" for name, cmd in COMMANDS.items()]
     parser = argparse.ArgumentParser(
         prog=prog,
         description="telesdm: teleoperation with intention detection by sparse distributed memories.",

@@ -82,11 +82,25 @@ class IntentConfig:
     lease_wait_s: float = field(
         default=3.0, metadata={"help": "how long an accepted completion waits for the lease"}
     )
+    shipped_memory: bool = field(
+        default=True,
+        metadata={
+            "help": "without a memory file and without --data, start from the memory shipped"
+            " for the default scene (joints); what it learns is saved to --memory"
+        },
+    )
     record_if_missing: bool = field(
         default=True,
         metadata={
             "help": "record the data set into the cache (telesdm record, a few minutes) if"
-            " there is neither a memory nor a cached data set and no --data is given"
+            " there is no memory to start from, no cached data set and no --data"
+        },
+    )
+    train_only: bool = field(
+        default=False,
+        metadata={
+            "help": "train a memory on --data, write it to --memory and exit (how the"
+            " shipped memory is built)"
         },
     )
     modalities: tuple[str, ...] = field(
@@ -98,6 +112,10 @@ class IntentConfig:
     )
 
     def __post_init__(self) -> None:
+        if self.train_only and (self.data is None or self.memory is None):
+            raise ConfigError(
+                "train_only", self.train_only, "needs --data (a data set) and --memory (the file)"
+            )
         if not self.publish_hz > 0:
             raise ConfigError("publish_hz", self.publish_hz, "must be > 0")
         if not self.lease_ms > 0:

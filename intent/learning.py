@@ -1,30 +1,42 @@
-"""The intention service's memory over time: trained on the first run, learnt into later.
+"""The intention service's memory over time: where it starts from, and how it learns.
 
-:func:`load_or_train` gives the service its memory at start: the stored one (a
-:class:`~telesdm.intent.store.MemoryStore` refuses a corrupt file and falls back to the
-last good copy), or one trained on the recorded data set — recorded first, with the scripted
-operators, if there is none. :func:`learnt_copy` is how the running service learns (taught
-demonstrations, confirmed completions): into a copy, so that the memory in use, which the live
-tracker reads, never changes under it.
+:func:`load_or_train` gives the service its memory at start: the stored one, one trained on
+``--data``, the one shipped for the default scene (:func:`shipped_memory_path`), or one trained
+on the recorded data set. :func:`learnt_copy` is how the running service learns: into a copy,
+so the memory the live tracker reads never changes under it.
 """
 
 from __future__ import annotations
 
 import copy
+import importlib.resources
 import logging
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
 
 from telesdm.errors import ConfigError
-from telesdm.intent.arm import arm_classifier, load_demos
+from telesdm.intent.arm import Demo, arm_classifier, load_demos
 from telesdm.intent.classifier import MultiSDMClassifier
 from telesdm.intent.config import IntentConfig
-from telesdm.intent.store import MemoryStore
+from telesdm.intent.store import MemoryStore, load_classifier
+from telesdm.memory.errors import CorruptMemoryFile
 from telesdm.protocol.dataset import DatasetError, MissingDatasetError, default_dataset_dir
 
-__all__ = ["Recorder", "check_data_dir", "learnt_copy", "load_or_train"]
+__all__ = [
+    "SHIPPED_MODALITIES",
+    "Recorder",
+    "check_data_dir",
+    "learnt_copy",
+    "load_or_train",
+    "load_shipped",
+    "shipped_memory_path",
+    "train",
+]
+
+SHIPPED_MODALITIES = ("joints",)
+"""The features of the shipped memory (the thesis' joint space)."""
 
 Recorder = Callable[[Path], object]
 """Records the demonstration data set into a folder (the app's :func:`telesdm.recording.generate_dataset`)."""
@@ -32,17 +44,45 @@ Recorder = Callable[[Path], object]
 log = logging.getLogger(__name__)
 
 
+def shipped_memory_path() -> Path:
+    """The memory shipped with the package for the default scene (``telesdm.intent/data``),
+    trained on ``telesdm record``'s data set (``docs/intention.md`` says how it is built)."""
+    with importlib.resources.as_file(
+        importlib.resources.files("telesdm.intent") / "data" / "memory.tsdm"
+    ) as path:
+        return Path(path)
+
+
+def load_shipped(modalities: tuple[str, ...]) -> MultiSDMClassifier | None:
+    """The shipped memory if it is there, readable and made of ``modalities``; else ``None``
+    (a warning says why when the file is there but cannot serve)."""
+    path = shipped_memory_path()
+    if tuple(modalities) != SHIPPED_MODALITIES or not path.is_file():
+        return None
+    try:
+        return load_classifier(path)
+    except CorruptMemoryFile as exc:
+        log.warning("the shipped memory cannot be read (%s): training one instead", exc)
+        return None
+
+
 def load_or_train(
     cfg: IntentConfig, store: MemoryStore, record: Recorder | None = None
 ) -> MultiSDMClassifier:
-    """The stored memory (the last good copy if the file is refused), or one trained (and
-    saved) from ``cfg.data``. Without ``cfg.data`` that is the data set in the cache, recorded
-    first if missing and ``cfg.record_if_missing``; a ``cfg.data`` given but not a data set is
-    an error (never recorded into: it is more likely a typo than a new folder).
+    """The service's memory at start, the first of:
+
+    1. the stored one (``store``; the last good copy if the file is refused);
+    2. one trained on ``cfg.data`` (and saved to ``store``); a ``cfg.data`` that is not a data
+       set is an error (never recorded into: more likely a typo than a new folder);
+    3. one trained on the data set in the cache (``telesdm record``'s), if there is one; a
+       damaged one is an error (never recorded over);
+    4. the memory shipped for the default scene (:func:`load_shipped`, with
+       ``cfg.shipped_memory``): nothing is saved until it learns, and then into ``store``;
+    5. one trained on a data set recorded first into the cache (``cfg.record_if_missing``).
 
     Raises:
         ConfigError: ``cfg.data`` is given and is not a data set.
-        MissingDatasetError: There is neither a memory nor a data set, and recording is off.
+        MissingDatasetError: There is no memory to start from, and recording is off.
         DatasetError: The data set is damaged (the error names the file); it is not recorded
             over.
     """
@@ -60,6 +100,16 @@ def load_or_train(
             raise DatasetError(
                 exc.path, f"{exc.reason}; `telesdm record --replace` records the set anew"
             ) from exc
+        shipped = load_shipped(cfg.modalities) if cfg.shipped_memory else None
+        if shipped is not None:
+            log.info(
+                "no memory at %s: starting from the one shipped for the default scene (%s);"
+                " what it learns is saved to %s",
+                store.path,
+                list(shipped.classes_),
+                store.path,
+            )
+            return shipped
         if not cfg.record_if_missing or record is None:
             raise
         out = default_dataset_dir()
@@ -72,12 +122,19 @@ def load_or_train(
         )
         record(out)  # its own session and server
         demos = load_demos(out, cfg.modalities)
-    clf = arm_classifier(cfg.modalities).fit(
-        [d.x for d in demos], [d.task for d in demos], groups=[d.operator for d in demos]
-    )
+    clf = train(demos, cfg.modalities)
     store.save(clf)
     log.info("memory trained on %d demonstrations, saved to %s", len(demos), store.path)
     return clf
+
+
+def train(demos: Sequence[Demo], modalities: Sequence[str]) -> MultiSDMClassifier:
+    """A memory fitted on ``demos`` (:func:`~telesdm.intent.arm.load_demos`), each operator
+    one group of the calibration's cross-validation. Deterministic: the same demonstrations
+    give the same memory, byte for byte once saved."""
+    return arm_classifier(modalities).fit(
+        [d.x for d in demos], [d.task for d in demos], groups=[d.operator for d in demos]
+    )
 
 
 def check_data_dir(data: Path | None) -> Path | None:

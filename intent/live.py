@@ -1,10 +1,10 @@
 """The live intention without a bus: trajectories cut from the arm's states, and the offer.
 
 :class:`Segmenter` cuts the state stream into trajectories (a new one when the arm is back home
-at rest) and tracks the current one. :class:`LiveIntent` adds the offer/accept/cancel/status
-state machine around a completion runner, with one rule for "is offered" (:func:`offer_of`).
-Both are plain classes; :mod:`telesdm.intent.service` is the Zenoh adapter that feeds them
-states and requests and publishes what they return.
+at rest, or on a ``reset`` request) and tracks the current one. :class:`LiveIntent` adds the
+accept/cancel/status/reset/learn state machine around a completion runner, with one rule for
+"is offered" (:func:`offer_of`) and one for "the task named" (:func:`leading_task`). Both are
+plain classes; :mod:`telesdm.intent.service` is the Zenoh adapter around them.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from __future__ import annotations
 import logging
 import threading
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
@@ -23,12 +23,14 @@ from telesdm.intent.tracker import Estimate, IntentTracker
 from telesdm.protocol import ArmState, AssistRequest
 
 __all__ = [
+    "LEAD_MARGIN",
     "MAX_TRAJECTORY_SAMPLES",
     "LiveIntent",
     "Reply",
     "Runner",
     "Segmenter",
     "Snapshot",
+    "leading_task",
     "offer_of",
 ]
 
@@ -40,6 +42,35 @@ a new trajectory starts from where the arm is, so an arm that never comes home s
 
 AT_REST_RAD_S = 0.02
 """The arm is at rest when no joint moves faster than this, rad/s."""
+
+LEAD_MARGIN = 0.01
+"""A task leads when its probability exceeds every other task's by at least this."""
+
+MAX_LABEL_CHARS = 64
+"""The longest task name a ``learn`` request may give."""
+
+
+def leading_task(est: Estimate, classes: Sequence[str]) -> str:
+    """The one rule for "the current best task": the most probable task of ``est`` if it
+    leads the next by :data:`LEAD_MARGIN`, else ``""`` (no task leads, e.g. all equal at the
+    start of a trajectory). The service publishes it as the estimate's ``label``, so the
+    viewer, ``telesdm watch`` and the query API name the same task.
+
+    Example:
+        >>> import numpy as np
+        >>> from types import SimpleNamespace
+        >>> leading_task(SimpleNamespace(proba=np.full(3, 1 / 3)), ["a", "b", "c"])
+        ''
+        >>> leading_task(SimpleNamespace(proba=np.array([0.2, 0.5, 0.3])), ["a", "b", "c"])
+        'b'
+    """
+    proba = np.asarray(est.proba, dtype=float)
+    if len(proba) == 0:
+        return ""
+    if len(proba) == 1:
+        return str(classes[0])
+    first, second = np.sort(proba)[::-1][:2]
+    return str(classes[int(np.argmax(proba))]) if first - second >= LEAD_MARGIN else ""
 
 
 def offer_of(est: Estimate, completed: bool, assisting: bool) -> str | None:
@@ -86,11 +117,13 @@ class Snapshot:
         estimate: The tracker's latest estimate.
         classes: The tasks of its columns (the current trajectory's memory's).
         offer: Whether its task is offered (:func:`offer_of`).
+        label: The task it names (:func:`leading_task`; the offered one when ``offer``).
     """
 
     estimate: Estimate
     classes: list[str]
     offer: bool
+    label: str = ""
 
 
 @dataclass(frozen=True)
@@ -105,6 +138,8 @@ class Reply:
         detail: Why, for refusals.
         client: Who accepted the run (``status`` of a running one, and an accept's own reply).
         claimed: This accept claimed the runner: start the run and publish this reply.
+        learn: A ``learn`` request's trajectory, shape (n_steps, n_features): the caller learns
+            it as ``task`` (``None`` for every other reply).
     """
 
     state: str
@@ -113,6 +148,7 @@ class Reply:
     detail: str = ""
     client: str = ""
     claimed: bool = False
+    learn: np.ndarray | None = field(default=None, compare=False, repr=False)
 
 
 class Segmenter:
@@ -134,6 +170,8 @@ class Segmenter:
         q_home: The home pose, shape (n_joints,), rad; the first state's until :meth:`set_home`.
         estimate: The current trajectory's latest estimate.
         completed: A completion ended during this trajectory (no offer until the next).
+        previous: The features of the trajectory before this one, shape (n_steps,
+            n_features) (empty before the first ends).
     """
 
     def __init__(
@@ -149,10 +187,19 @@ class Segmenter:
         self.home_rad = float(home_rad)
         self.max_samples = int(max_samples)
         self.q_home: np.ndarray | None = None
+        self._samples: list[np.ndarray] = []
+        self.previous = np.zeros((0, 0))
         self.reset()
 
+    @property
+    def left_home(self) -> bool:
+        """The arm has left home by more than ``2 * home_rad`` during this trajectory."""
+        return self._left_home
+
     def reset(self) -> None:
-        """Start a new trajectory, tracked with :attr:`clf`."""
+        """Start a new trajectory, tracked with :attr:`clf`, from the next state on."""
+        if self._samples:
+            self.previous = self.trajectory()
         self._tracker: IntentTracker = self.clf.tracker()
         self._samples: list[np.ndarray] = []
         self.estimate: Estimate = self._tracker.estimate
@@ -277,15 +324,20 @@ class LiveIntent:
             return offer_of(self._seg.estimate, self._seg.completed, self._runner.busy)
 
     def snapshot(self) -> Snapshot:
-        """The current estimate and whether it is offered."""
+        """The current estimate, whether it is offered and the task it names."""
         with self._lock:
-            return Snapshot(self._seg.estimate, self._seg.classes, self.offered() is not None)
+            est, classes = self._seg.estimate, self._seg.classes
+            offer = self.offered()
+            label = offer if offer is not None else leading_task(est, classes)
+            return Snapshot(est, classes, offer is not None, label)
 
     def request(self, req: AssistRequest) -> Reply:
-        """Answer an ``accept``, ``cancel`` or ``status`` request.
+        """Answer an ``accept``, ``cancel``, ``status``, ``reset`` or ``learn`` request.
 
         A reply with ``claimed`` set means the runner is now claimed for its task: the caller
-        starts the run and publishes the reply. Every other reply changes nothing.
+        starts the run and publishes the reply; one with ``learn`` set carries the trajectory
+        the caller learns as ``task``. ``reset`` starts a new trajectory where the arm is (a
+        new attempt). Every other reply changes nothing.
         """
         if req.action == "cancel":
             return self._cancel(req.client)
@@ -293,7 +345,37 @@ class LiveIntent:
             return self._status()
         if req.action == "accept":
             return self._accept(req.client, req.task)
+        if req.action == "reset":
+            return self._reset(req.client)
+        if req.action == "learn":
+            return self._learn(req.task)
         return Reply("failed", detail=f"unknown action {req.action!r}")
+
+    def _reset(self, client: str) -> Reply:
+        with self._lock:
+            if self._runner.busy:
+                return Reply("failed", self._runner.task, detail="a completion runs: cancel it")
+            self._seg.reset()
+        log.info("new attempt (asked by %s): the estimate starts again where the arm is", client)
+        return Reply("idle", detail="new attempt: the estimate starts again here")
+
+    def _learn(self, task: str) -> Reply:
+        """The trajectory to learn as ``task``: the current one once the arm has left home,
+        else the one before it (the arm came home since)."""
+        task = task.strip()
+        if not task or len(task) > MAX_LABEL_CHARS:
+            why = "a learn request needs a task name" if not task else "the name is too long"
+            return Reply("failed", task[:MAX_LABEL_CHARS], detail=f"{why} (1-{MAX_LABEL_CHARS})")
+        with self._lock:
+            if self._runner.busy:
+                return Reply("failed", task, detail="a completion runs")
+            seg = self._seg
+            x = seg.trajectory() if seg.left_home or not len(seg.previous) else seg.previous
+        if len(x) < 2:
+            return Reply("failed", task, detail="no trajectory to learn yet")
+        known = task in {str(c) for c in self.clf.classes_}
+        what = "more of" if known else "a new task,"
+        return Reply("idle", task, detail=f"learning {what} {task!r} ({len(x)} states)", learn=x)
 
     def _cancel(self, client: str) -> Reply:
         reason = "cancelled by " + client

@@ -2,9 +2,9 @@
 
 It declares the entities (estimate publisher, history queryable, assist queryable and status
 publisher, liveliness token), feeds the robot's states and the assist requests to a
-:class:`~telesdm.intent.live.LiveIntent`, publishes what it returns, and runs three threads:
-estimates at ``publish_hz``, the server's ``info`` until it answers, and the taught
-demonstrations to learn. What it does for a user: ``docs/intention.md``.
+:class:`~telesdm.intent.live.LiveIntent`, publishes what it returns, logs each offer, accept and
+completion, and runs three threads: estimates at ``publish_hz``, the server's ``info`` until it
+answers, and the taught demonstrations to learn. For a user: ``docs/intention.md``.
 """
 
 from __future__ import annotations
@@ -93,6 +93,7 @@ class IntentService:
         self._declared: list[Any] = []
         self._have_info = False  # the server answered ``info`` (scene, home pose)
         self._where = ""  # the endpoints, for log lines
+        self._offered = ""  # the task offered in the last published estimate (for the log)
         self.link: Any = None
         self.completion: CompletionRunner | None = None
         self.live: LiveIntent | None = None
@@ -272,7 +273,7 @@ class IntentService:
             classes=snap.classes,  # its memory's, see learn
             proba=est.proba.astype(np.float32),
             belief=est.belief.astype(np.float32),
-            label=est.label,
+            label=snap.label,  # live.leading_task: the one "current best task"
             confidence=est.confidence,
             progress=est.progress,
             decided=est.decided,
@@ -289,10 +290,23 @@ class IntentService:
                 msg = self._message()
                 self._history.append(msg)
                 self._pub.put(encode(msg))
+                self._log_offer(msg)
             except Exception:
                 log.exception("publishing the estimate failed")
             next_t += period
             self._stop.wait(max(0.0, next_t - time.monotonic()))
+
+    def _log_offer(self, msg: IntentEstimate) -> None:
+        """One log line when a task comes to be offered."""
+        offered = msg.label if msg.offer else ""
+        if offered and offered != self._offered:
+            log.info(
+                "offer: complete %r (confidence %.2f, progress %.0f %%)",
+                offered,
+                msg.confidence,
+                100 * msg.progress,
+            )
+        self._offered = offered
 
     def _on_query(self, query: zenoh.Query) -> None:
         try:
@@ -335,6 +349,12 @@ class IntentService:
         """A change of the run's state: published on ``Keys.assist_status``, naming who
         accepted it."""
         client = self.live.accepted_by if self.live is not None else ""
+        if state == "running":
+            log.info("accepted by %s: completing %r", client, task)
+        elif state == "done":
+            log.info("completion of %r done: %s", task, "task done" if success else "not done")
+        else:
+            log.info("completion of %r %s: %s", task, state, detail)
         rep = self._reply(state, task, success, detail, client=client)
         try:
             self._status_pub.put(encode(rep))
@@ -360,7 +380,32 @@ class IntentService:
         if r.claimed:
             self.completion.start(self.live.clf)
             return self._report(r.state, r.task, detail=r.detail)
+        if r.learn is not None:
+            self._learn_in_background(r.learn, r.task, req.client)
         return self._reply(r.state, r.task, r.success, r.detail, r.client)
+
+    def _learn_in_background(self, x: np.ndarray, task: str, client: str) -> None:
+        """Learn one trajectory the operator named (a ``learn`` request) without holding up
+        the queryable: a new name becomes a new SDM (Sect. 7.6), used from the next
+        trajectory on."""
+
+        def learn() -> None:
+            try:
+                new = task not in {str(c) for c in self.clf.classes_} if self.clf else False
+                clf = self.learn([x], [task])
+                log.info(
+                    "learnt %s %r from %s's trajectory (%d states); tasks now %s",
+                    "new task" if new else "more of",
+                    task,
+                    client,
+                    len(x),
+                    list(clf.classes_),
+                )
+            except Exception:
+                log.exception("learning the trajectory named %r failed", task)
+
+        t = threading.Thread(target=learn, name="intent-learn-named", daemon=True)
+        t.start()
 
     def _on_completion_end(self, task: str, result: str, success: bool) -> None:
         """A completion that streamed has ended and the lease is back: no new offer before

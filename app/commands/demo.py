@@ -6,7 +6,8 @@ Usage::
     telesdm demo --headless --task bottom_object   # a scripted operator; exit 0 on completion
     telesdm demo --list-tasks
 
-One process on loopback; the first run records and trains the memory (cached: $TELESDM_CACHE).
+One process on loopback. The intention service starts from the memory shipped for the default
+scene; what it learns goes into the cache ($TELESDM_CACHE, default ~/.cache/telesdm).
 """
 
 from __future__ import annotations
@@ -14,20 +15,19 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Literal
 
 from telesdm.client.assisted import accept_and_wait, drive_until_offer
 from telesdm.client.devices import make_device
 from telesdm.client.devices.scripted import ScriptedDevice
 from telesdm.client.teleop import TeleopConfig, TeleopLoop
 from telesdm.client.viewer import Viewer, ViewerConfig
-from telesdm.errors import ConfigError
+from telesdm.commands.demo_config import DemoConfig
+from telesdm.commands.watch import EstimatePrinter
 from telesdm.intent.config import IntentConfig
+from telesdm.intent.learning import shipped_memory_path
 from telesdm.intent.service import IntentService
-from telesdm.protocol import IntentEstimate
 from telesdm.protocol.bus import DEFAULT_ENDPOINT, BusConfig, new_client_id, open_session, zenoh
+from telesdm.protocol.dataset import default_dataset_dir
 from telesdm.protocol.intent_link import IntentClient
 from telesdm.protocol.robot_link import RobotLink
 from telesdm.protocol.scene import Scene
@@ -40,42 +40,11 @@ __all__ = ["DemoConfig", "main"]
 log = logging.getLogger(__name__)
 
 
-@dataclass(frozen=True, kw_only=True)
-class DemoConfig:
-    """Settings of ``telesdm demo``."""
-
-    bus: BusConfig = field(default_factory=BusConfig)
-    headless: bool = field(default=False, metadata={"help": "a scripted operator, no browser"})
-    task: str = field(default="", metadata={"help": "headless: the operator's task"})
-    skill: Literal["skilled", "unskilled"] = field(
-        default="skilled", metadata={"help": "headless: the operator's skill"}
-    )
-    seed: int = field(default=7, metadata={"help": "headless: the operator's seed"})
-    list_tasks: bool = field(default=False, metadata={"help": "print the task names and exit"})
-    host: str = field(default="127.0.0.1", metadata={"help": "viewer HTTP host"})
-    port: int = field(default=8080, metadata={"help": "viewer HTTP port"})
-    memory: Path | None = field(
-        default=None,
-        metadata={"help": "intention memory file (default: <cache>/intent/memory.tsdm)"},
-    )
-    scene: Path | None = field(default=None, metadata={"help": "scene TOML (default: thesis)"})
-    timeout_s: float = field(default=90.0, metadata={"help": "headless: give up after this long"})
-    duration_s: float = field(default=0.0, metadata={"help": "viewer: stop after (0: never)"})
-
-    def __post_init__(self) -> None:
-        if self.headless and not self.task:
-            raise ConfigError("task", "", "--headless needs --task (see --list-tasks)")
-        if not self.timeout_s > 0:
-            raise ConfigError("timeout_s", self.timeout_s, "must be > 0")
-        if self.task:
-            Scene.load(self.scene).task(self.task)  # names the known tasks
-
-
 def main(cfg: DemoConfig) -> int:
     """Run the demo until interrupted, or headless until the offered task is completed.
 
-    The memory is loaded (on a first run: the demonstrations recorded and the memory trained)
-    before the embedded real-time server starts. Headless, a scripted operator drives, the live
+    The memory is loaded (the cache's, else the one shipped for the default scene; recorded
+    and trained only when neither serves) before the embedded real-time server starts. Headless, a scripted operator drives, the live
     estimates are printed as they change, and the operator accepts the service's offer.
 
     Returns:
@@ -94,9 +63,13 @@ def main(cfg: DemoConfig) -> int:
         service = IntentService(
             IntentConfig(bus=bus, memory=cfg.memory), session, record=record_dataset
         )
-        if not service.store.path.exists():
+        if not (
+            service.store.path.exists()
+            or shipped_memory_path().is_file()
+            or (default_dataset_dir() / "index.json").is_file()
+        ):
             print(
-                f"first run: recording demonstrations (a few minutes), training"
+                f"no memory to start from: recording demonstrations (a few minutes), training"
                 f" {service.store.path}",
                 flush=True,
             )
@@ -122,41 +95,6 @@ def _interactive(cfg: DemoConfig, session: zenoh.Session, bus: BusConfig) -> int
     return 0
 
 
-class _EstimatePrinter:
-    """Print an estimate when the label, the decision or the offer changes.
-
-    The label is ``-`` while nothing is known yet: all tasks (about) equally likely.
-    """
-
-    def __init__(self, t0: float) -> None:
-        self.t0 = t0
-        self.last: tuple[str, bool, bool, bool] | None = None
-
-    def __call__(self, est: IntentEstimate) -> None:
-        n = len(est.classes)
-        known = n > 0 and est.confidence > 1.0 / n + 0.01
-        label = est.label if known else ""
-        key = (label, est.decided, est.offer, est.unknown)
-        if key == self.last:
-            return
-        self.last = key
-        flags = " ".join(
-            name
-            for name, on in (
-                ("decided", est.decided),
-                ("offer", est.offer),
-                ("unknown", est.unknown),
-            )
-            if on
-        )
-        bars = "  ".join(f"{c}={p:.2f}" for c, p in zip(est.classes, est.proba, strict=True))
-        print(
-            f"[{time.monotonic() - self.t0:6.2f} s] {label or '-':<18} "
-            f"conf {est.confidence:.2f} progress {est.progress:.0%} {flags:<15} | {bars}",
-            flush=True,
-        )
-
-
 def _headless(cfg: DemoConfig, session: zenoh.Session, bus: BusConfig, scene: Scene) -> int:
 
     t0 = time.monotonic()
@@ -168,7 +106,7 @@ def _headless(cfg: DemoConfig, session: zenoh.Session, bus: BusConfig, scene: Sc
         if not link.wait_for_server(10.0):
             print("no robot server")
             return 1
-        intent.on_estimate(_EstimatePrinter(t0))
+        intent.on_estimate(EstimatePrinter(t0))
         device = make_device(
             "scripted",
             task=cfg.task,

@@ -4,23 +4,47 @@ Usage::
 
     telesdm intent --connect tcp/127.0.0.1:7447
     telesdm intent --memory ~/.cache/telesdm/intent/memory.tsdm --publish-hz 20
+    telesdm intent --train-only --data data/rec --memory intent/data/memory.tsdm
 
-It follows the robot's state, publishes the estimate on ``telesdm/<robot>/intent``, offers to
-complete a recognised task and completes it when accepted (``docs/intention.md``). Without a
-memory it trains one from the data set, recording that first if there is none.
+It follows the robot's state, publishes the estimate on telesdm/<robot>/intent, offers to
+complete a recognised task and completes it when accepted (docs/intention.md). Without a memory
+it starts from the one shipped for the default scene; --train-only builds a memory and exits.
 """
 
 from __future__ import annotations
 
+import logging
+from pathlib import Path
+
+from telesdm.intent.arm import load_demos
 from telesdm.intent.config import IntentConfig
+from telesdm.intent.learning import check_data_dir, train
 from telesdm.intent.service import IntentService
+from telesdm.intent.store import save_classifier
 from telesdm.recording import record_dataset
 
 __all__ = ["IntentConfig", "main"]
 
+log = logging.getLogger(__name__)
+
 
 def main(cfg: IntentConfig) -> int:
-    """Run the intention service until interrupted."""
+    """Run the intention service until interrupted, or (``--train-only``) build a memory."""
+    if cfg.train_only:
+        return _train_only(cfg)
     with IntentService(cfg, record=record_dataset) as svc:
         svc.serve_forever()
+    return 0
+
+
+def _train_only(cfg: IntentConfig) -> int:
+    """Train on ``cfg.data`` and write the memory to ``cfg.memory`` (nothing else is written:
+    no last-good copy beside it)."""
+    assert cfg.data is not None and cfg.memory is not None  # IntentConfig checks it
+    demos = load_demos(check_data_dir(cfg.data), cfg.modalities)
+    clf = train(demos, cfg.modalities)
+    out = Path(cfg.memory).expanduser()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    save_classifier(clf, out)
+    log.info("memory of %s trained on %d demonstrations: %s", list(clf.classes_), len(demos), out)
     return 0

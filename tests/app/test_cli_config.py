@@ -7,13 +7,14 @@ import dataclasses
 import re
 import subprocess
 import sys
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
 import pytest
 
-from telesdm.cli import COMMANDS, _load, _parser_for, main, parse
+from telesdm.cli import COMMANDS, _load, _parser_for, main, parse, plain
 from telesdm.config import _UNITS, add_arguments, build, from_dict, load_toml
 from telesdm.errors import ConfigError
 from telesdm.protocol.bus import BusConfig
@@ -290,3 +291,61 @@ def test_a_stop_that_breaks_a_lock_on_its_way_out_still_exits_cleanly(
     monkeypatch.setattr(cli, "parse", lambda argv: ("server", None, broken, args))
     with pytest.raises(RuntimeError, match="a bug"):
         main(["server"])
+
+
+# ------------------------------------------------------------------ help: plain text, and fast
+
+HEAVY = {"numba", "pybullet", "pinocchio", "viser"}
+"""What a subcommand's ``--help`` must not load (seconds of imports on a loaded machine)."""
+
+
+@pytest.mark.parametrize("name", sorted(COMMANDS))
+def test_help_is_plain_text(name: str) -> None:
+    """No reST markup reaches the terminal: roles, double back-quotes, literal-block colons."""
+    parser, _cls, _entry = _parser_for(name, COMMANDS[name], "telesdm")
+    text = parser.format_help()
+    for markup in ("``", ":class:", ":mod:", ":func:", ":meth:", ":attr:", ":data:"):
+        assert markup not in text, (name, markup)
+    assert not re.search(r"::\s*$", text, re.M), name
+
+
+def test_plain_removes_roles_and_literals() -> None:
+    assert plain("see :class:`~telesdm.protocol.bus.BusConfig` and ``Keys.intent``") == (
+        "see BusConfig and Keys.intent"
+    )
+    assert plain(":mod:`telesdm.config` says::\n") == "telesdm.config says:\n"
+
+
+@pytest.mark.parametrize("name", ["intent", "server", "watch", "demo", "router"])
+def test_help_loads_none_of_the_heavy_parts(name: str) -> None:
+    """The config dataclass comes from a light module and the command module (with its main)
+    is imported only to run: ``--help`` loads neither the simulation nor the SDM kernels nor
+    the viewer."""
+    proc = subprocess.run(
+        [sys.executable, "-X", "importtime", "-m", "telesdm", name, "--help"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    loaded = {
+        line.rsplit("|", 1)[-1].strip()
+        for line in proc.stderr.splitlines()
+        if line.startswith("import time:")
+    }
+    assert not loaded & HEAVY, sorted(loaded & HEAVY)
+    assert f"telesdm.commands.{name}" not in loaded or name == "watch"  # watch's is light
+
+
+def test_intent_help_returns_within_a_second_and_a_half() -> None:
+    """``telesdm intent --help`` (the fastest of three runs, so a loaded machine's slowest
+    moments do not count) within 1.5 s; about 0.2 s of CPU on the 2-core machine."""
+    best = float("inf")
+    for _ in range(3):
+        t0 = time.perf_counter()
+        proc = subprocess.run(
+            [sys.executable, "-m", "telesdm", "intent", "--help"], capture_output=True, timeout=60
+        )
+        best = min(best, time.perf_counter() - t0)
+        assert proc.returncode == 0
+    assert best < 1.5, f"telesdm intent --help took {best:.2f} s"

@@ -7,7 +7,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from telesdm.commands import demo
+from telesdm.commands import demo, watch
 from telesdm.protocol.bus import BusConfig
 from tests.support import free_port
 
@@ -15,11 +15,13 @@ CLASSES = ["top_object", "bottom_object", "left_object", "right_object", "front_
 
 
 def _est(proba: list[float], **flags: bool) -> SimpleNamespace:
+    """An estimate as the service publishes it: no label while no task leads by 0.01."""
     p = np.asarray(proba)
+    top, second = np.sort(p)[::-1][:2]
     return SimpleNamespace(
         classes=CLASSES,
         proba=p,
-        label=CLASSES[int(np.argmax(p))],
+        label=CLASSES[int(np.argmax(p))] if top - second >= 0.01 else "",
         confidence=float(p.max()),
         progress=0.0,
         decided=flags.get("decided", False),
@@ -31,7 +33,7 @@ def _est(proba: list[float], **flags: bool) -> SimpleNamespace:
 def test_the_printer_names_no_task_while_all_are_equally_likely(
     capsys: pytest.CaptureFixture[str],
 ) -> None:
-    printer = demo._EstimatePrinter(t0=0.0)
+    printer = watch.EstimatePrinter(t0=0.0)
     printer(_est([0.2] * 5))
     printer(_est([0.205, 0.2, 0.2, 0.2, 0.195]))  # still nothing known: not printed again
     printer(_est([0.1, 0.6, 0.1, 0.1, 0.1]))

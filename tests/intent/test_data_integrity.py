@@ -88,12 +88,15 @@ def test_a_missing_data_set_is_recorded_then_trained(
             out, [_as_trajectory(x, str(t), k) for k, (x, t) in enumerate(zip(X, y, strict=True))]
         )
 
-    cfg = IntentConfig(memory=tmp_path / "m.tsdm")
+    cfg = IntentConfig(memory=tmp_path / "m.tsdm", shipped_memory=False)  # else: the shipped one
     clf = load_or_train(cfg, MemoryStore(cfg.memory), record=record)
     assert recorded == [default_dataset_dir()] and len(clf.classes_) == 2
     monkeypatch.setenv("TELESDM_CACHE", str(tmp_path / "empty"))
     with pytest.raises(MissingDatasetError):  # and without a recorder: said, not guessed
-        load_or_train(IntentConfig(memory=tmp_path / "o.tsdm"), MemoryStore(tmp_path / "o.tsdm"))
+        load_or_train(
+            IntentConfig(memory=tmp_path / "o.tsdm", shipped_memory=False),
+            MemoryStore(tmp_path / "o.tsdm"),
+        )
 
 
 def test_memory_and_last_good_copy_both_corrupt_are_refused_and_kept(tmp_path: Path) -> None:

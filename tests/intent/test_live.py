@@ -1,4 +1,4 @@
-"""The live intention without Zenoh: segmentation and the offer/accept/cancel/status machine.
+"""The live intention without Zenoh: segmentation and the accept/cancel/status/reset/learn machine.
 
 States are real :class:`~telesdm.protocol.ArmState` messages of synthetic joint trajectories,
 requests real :class:`~telesdm.protocol.AssistRequest` messages, the memory the shared
@@ -22,7 +22,7 @@ from telesdm.intent.assist.completion import CompletionRunner
 from telesdm.intent.classifier import MultiSDMClassifier
 from telesdm.intent.config import IntentConfig
 from telesdm.intent.learning import learnt_copy
-from telesdm.intent.live import LiveIntent, Reply, Segmenter, offer_of
+from telesdm.intent.live import LiveIntent, Reply, Segmenter, leading_task, offer_of
 from telesdm.protocol import ArmState, AssistRequest
 
 RATE_HZ = 50.0  # the synthetic trajectories' sampling rate
@@ -307,3 +307,74 @@ def test_a_new_memory_is_used_from_the_next_trajectory(
 def test_a_memory_of_another_width_is_refused(synthetic_classifier: MultiSDMClassifier) -> None:
     with pytest.raises(ConfigError, match="expects 6 features, these give 13"):
         Segmenter(synthetic_classifier, modalities=("joints", "tool_pose"))
+
+
+# ------------------------------------------------------------------- the task named, new attempts
+
+
+def test_no_task_is_named_while_all_are_equally_likely(
+    synthetic_classifier: MultiSDMClassifier, unseen: tuple[np.ndarray, str]
+) -> None:
+    live = LiveIntent(synthetic_classifier, _runner(), home_rad=HOME_RAD)
+    snap = live.snapshot()
+    assert np.allclose(snap.estimate.proba, 1 / 5) and snap.label == ""  # not classes[0]
+    traj, task = unseen
+    _drive_until_offered(live, traj)
+    snap = live.snapshot()
+    assert snap.label == task == leading_task(snap.estimate, snap.classes)
+
+
+@pytest.mark.parametrize(
+    ("proba", "label"),
+    [([0.2] * 5, ""), ([0.205, 0.2, 0.2, 0.2, 0.195], ""), ([0.1, 0.6, 0.1, 0.1, 0.1], "b")],
+)
+def test_a_task_is_named_when_it_leads_the_next_by_the_margin(
+    synthetic_classifier: MultiSDMClassifier, proba: list[float], label: str
+) -> None:
+    est = replace(synthetic_classifier.tracker().estimate, proba=np.asarray(proba))
+    assert leading_task(est, ["a", "b", "c", "d", "e"]) == label
+
+
+def test_a_new_attempt_starts_where_the_arm_is_and_may_be_offered_again(
+    offering: Offering,
+) -> None:
+    live, traj, task, n = offering.live, offering.traj, offering.task, offering.n
+    live.completion_ended()  # a completion ended: no offer until home, or a new attempt
+    assert live.offered() is None
+    rep = live.request(_request("reset", "viewer-1"))
+    assert rep == Reply("idle", detail="new attempt: the estimate starts again here")
+    assert len(live.trajectory()) == 0 and live.snapshot().label == ""
+    live.observe(_state(traj[n]))
+    assert len(live.trajectory()) == 1  # the new trajectory starts where the arm is
+    _drive_until_offered(live, traj)  # away from home, and offered again
+    assert live.offered() == task
+
+
+def test_no_new_attempt_while_a_completion_runs(offering: Offering) -> None:
+    live, task = offering.live, offering.task
+    assert live.request(_request("accept", "op")).claimed
+    n = len(live.trajectory())
+    rep = live.request(_request("reset"))
+    assert (rep.state, rep.task, rep.detail) == ("failed", task, "a completion runs: cancel it")
+    assert len(live.trajectory()) == n
+
+
+def test_learn_names_the_current_trajectory_or_the_one_before(
+    synthetic_classifier: MultiSDMClassifier, unseen: tuple[np.ndarray, str]
+) -> None:
+    traj, _ = unseen
+    live = LiveIntent(synthetic_classifier, _runner(), home_rad=HOME_RAD)
+    live.set_home(HOME)
+    assert live.request(_request("learn", task="  ")).state == "failed"
+    rep = live.request(_request("learn", task="wave"))
+    assert (rep.state, rep.detail, rep.learn) == ("failed", "no trajectory to learn yet", None)
+    for st in _states(traj):
+        live.observe(st)
+    rep = live.request(_request("learn", task=" wave "))
+    assert rep.state == "idle" and rep.task == "wave" and rep.learn is not None
+    assert rep.detail == f"learning a new task, 'wave' ({len(traj)} states)"
+    np.testing.assert_array_equal(rep.learn, traj)
+    _go_home(live, traj[-1])  # home: a new trajectory, which has not left home yet
+    again = live.request(_request("learn", task="task_1"))
+    assert again.detail.startswith("learning more of 'task_1'")
+    assert again.learn is not None and len(again.learn) == len(traj) + 40  # the one before
