@@ -1,29 +1,112 @@
-"""Bring the arm to a pose and to rest before a run (``telesdm record``, ``telesdm operator``).
+"""Bring the arm to a pose and to rest before a run (``telesdm record``, ``telesdm operator``, Home).
 
 Every demonstration of Table 7.1 starts at the arm's home pose, and so does every run that the
 intention service can recognise (it starts a new trajectory when the arm rests at home). A run
-that starts where the last one ended -- touching an object -- would be done before it moved,
-and no offer would come. :func:`go_home` takes the lease and drives the arm home first.
+that starts where the last one ended -- touching an object -- would be done before it moved.
+:func:`go_home` takes the lease and drives the arm home: the tool backs off the object, then
+joint-space moves whose tool path :func:`plan_home` checks against the scene.
 """
 
 from __future__ import annotations
 
 import logging
 import time
-from typing import TYPE_CHECKING
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from telesdm.client.devices.base import quat_to_matrix
 from telesdm.errors import TelesdmError
 from telesdm.protocol import ArmState
+from telesdm.protocol.scene import Scene
 
 if TYPE_CHECKING:
     from telesdm.client.teleop import TeleopLoop
 
-__all__ = ["go_home", "move_to"]
+__all__ = ["CLEARANCE_M", "go_home", "move_to", "plan_home", "tool_clear"]
 
 log = logging.getLogger(__name__)
+
+CLEARANCE_M = 0.03
+"""How far the tool (tip and flange) must stay from the scene's objects, fixtures and floor, m."""
+
+TOOL_POINTS_M = (0.0, 0.08, 0.16)
+"""Points checked along the tool axis, metres back from the tip (the tip, the tool, the wrist)."""
+
+HOME_SPEED_RAD_S = 0.5
+"""Speed of the fastest joint on a planned way home, rad/s."""
+
+LIFTS_M = (0.15, 0.3, 0.45)
+"""Heights of the via points tried above the backed-off tool when the direct move collides, m."""
+
+
+def tool_clear(scene: Scene, pos: np.ndarray, rot: np.ndarray, clearance_m: float) -> bool:
+    """Whether the tool of tip ``pos`` (3,) m and rotation ``rot`` (3, 3) keeps ``clearance_m``
+    from every object (sphere), fixture (box) and the floor."""
+    pts = [np.asarray(pos) - d * np.asarray(rot)[:, 2] for d in TOOL_POINTS_M]
+    for p in pts:
+        if p[2] < scene.floor_z + clearance_m:
+            return False
+        for obj in scene.objects:
+            if np.linalg.norm(p - np.asarray(obj.center)) < obj.radius + clearance_m:
+                return False
+        for fx in scene.fixtures:
+            half = np.asarray(fx.size) / 2 + clearance_m
+            if np.all(np.abs(p - np.asarray(fx.center)) < half):
+                return False
+    return True
+
+
+def _segment_clear(model: Any, scene: Scene, qa: np.ndarray, qb: np.ndarray, margin: float) -> bool:
+    """Whether the straight joint-space move ``qa`` -> ``qb`` keeps the tool clear (sampled
+    every 0.02 rad of the largest joint's travel)."""
+    n = max(2, int(np.ceil(np.max(np.abs(qb - qa)) / 0.02)) + 1)
+    qs = qa + np.linspace(0.0, 1.0, n)[:, None] * (qb - qa)  # (n, n_joints) rad
+    pos, rot = model.fk_batch(qs)  # (n, 3), (n, 3, 3)
+    return all(tool_clear(scene, p, r, margin) for p, r in zip(pos, rot, strict=True))
+
+
+def plan_home(
+    loop: TeleopLoop,
+    scene: Scene,
+    q_start: np.ndarray,
+    q_home: np.ndarray,
+    retract_m: float = 0.12,
+    clearance_m: float = CLEARANCE_M,
+) -> list[np.ndarray]:
+    """Joint waypoints from ``q_start`` to ``q_home``, each straight in joint space.
+
+    First the tool backs off ``retract_m`` along its own axis (out of an object it touches);
+    then, if the direct joint move home would bring the tool within ``clearance_m`` of the
+    scene, a via point above the backed-off tool (:data:`LIFTS_M`) whose two moves are clear.
+    If none is, the direct move is kept and a warning says so.
+
+    Returns:
+        The waypoints, each of shape (n_joints,), rad; the last is ``q_home``.
+    """
+    model, ik = loop.model, loop.ik
+    q_start, q_home = np.asarray(q_start, float), np.asarray(q_home, float)
+    pos, rot = model.fk(q_start)
+    way: list[np.ndarray] = []
+    q_from = q_start
+    if retract_m > 0:
+        res = ik.solve(pos - retract_m * rot[:, 2], rot, q_init=q_start)
+        if res.pos_err_m < 0.01:
+            way.append(np.asarray(res.q, float))
+            q_from, pos = way[-1], pos - retract_m * rot[:, 2]
+    if _segment_clear(model, scene, q_from, q_home, clearance_m):
+        return [*way, q_home]
+    for lift in LIFTS_M:
+        res = ik.solve(pos + np.array([0.0, 0.0, lift]), rot, q_init=q_from)
+        q_via = np.asarray(res.q, float)
+        if res.pos_err_m < 0.01 and all(
+            _segment_clear(model, scene, a, b, clearance_m)
+            for a, b in ((q_from, q_via), (q_via, q_home))
+        ):
+            return [*way, q_via, q_home]
+    log.warning("no clear way home found: moving straight (the tool may brush the scene)")
+    return [*way, q_home]
 
 
 def move_to(
@@ -33,14 +116,20 @@ def move_to(
     max_steps: int = 800,
     retract_m: float = 0.12,
     lockstep: bool = True,
+    via: Sequence[np.ndarray] = (),
+    speed_rad_s: float | None = None,
 ) -> ArmState:
     """Drive the arm to ``q_goal`` (joint targets; the server limits velocity) and wait until it
     is there and at rest. The loop must hold the lease.
 
-    The tool first backs off ``retract_m`` along its own axis (out of the object it may be
-    touching), so the joint-space move home does not sweep through the object. In lockstep
-    each command advances the simulation one control period; in real time the targets are sent
-    at the loop's rate, ``max_steps`` of them at most.
+    Without ``via`` the tool first backs off ``retract_m`` along its own axis (out of the object
+    it may be touching), so the joint-space move does not sweep through the object; with
+    ``via`` (e.g. :func:`plan_home`'s waypoints before the last) the arm passes through those
+    instead. With ``speed_rad_s`` every move is a straight line in joint space, its fastest
+    joint at that speed (the server's per-joint velocity limit alone would bend it); without,
+    each waypoint is sent as it is. In lockstep each command advances the simulation one
+    control period; in real time the targets are sent at the loop's rate, ``max_steps`` of
+    them at most per waypoint after the line.
     """
     period = 1.0 / loop.cfg.rate_hz
 
@@ -53,15 +142,20 @@ def move_to(
         return st
 
     st = loop.last_state
-    if st is not None and retract_m > 0:
+    vias = [np.asarray(q, float) for q in via]
+    if not vias and st is not None and retract_m > 0:
         pos = np.asarray(st.tool_pos, float)
         rot = quat_to_matrix(st.tool_quat)
         res = loop.ik.solve(pos - retract_m * rot[:, 2], rot, q_init=np.asarray(st.q, float))
         if res.pos_err_m < 0.01:
-            for _ in range(200):
-                st = command(res.q) or st
-                if float(np.max(np.abs(np.asarray(st.q) - res.q))) < 0.01:
-                    break
+            vias.append(np.asarray(res.q, float))
+    for q_via in vias:
+        st = _line(command, st, q_via, speed_rad_s, period)
+        for _ in range(200):
+            st = command(q_via) or st
+            if st is not None and float(np.max(np.abs(np.asarray(st.q) - q_via))) < 0.01:
+                break
+    st = _line(command, st, q_goal, speed_rad_s, period)
     for _ in range(max_steps):
         st = command(q_goal) or st
         if (
@@ -79,10 +173,32 @@ def move_to(
     return st
 
 
-def go_home(
-    loop: TeleopLoop, q_home: np.ndarray, lockstep: bool = False, timeout_s: float = 10.0
+def _line(
+    command: Any, st: ArmState | None, q_to: np.ndarray, speed: float | None, period: float
 ) -> ArmState | None:
-    """Take the lease and drive the arm to ``q_home`` and to rest, before :meth:`TeleopLoop.begin`.
+    """Send targets along the joint-space line from the arm's pose to ``q_to``, the fastest
+    joint at ``speed`` rad/s (nothing without a speed or a state)."""
+    if speed is None or st is None:
+        return st
+    q_from = np.asarray(st.q, float)
+    n = int(np.ceil(float(np.max(np.abs(q_to - q_from))) / (speed * period)))
+    for s in np.linspace(0.0, 1.0, n + 1)[1:]:
+        st = command(q_from + s * (q_to - q_from)) or st
+    return st
+
+
+def go_home(
+    loop: TeleopLoop,
+    q_home: np.ndarray,
+    lockstep: bool = False,
+    timeout_s: float = 10.0,
+    scene: Scene | None = None,
+) -> ArmState | None:
+    """Take the lease and drive the arm to ``q_home`` and to rest (before
+    :meth:`TeleopLoop.begin`, or from the viewer's *Home*).
+
+    With ``scene`` the way home is :func:`plan_home`'s (clear of the scene); without, the tool
+    backs off its object and the arm moves straight in joint space.
 
     Returns the state at home, or ``None`` when another client holds the lease (the arm is
     theirs: nothing is moved, and the loop will watch).
@@ -104,6 +220,12 @@ def go_home(
     if st is None:
         raise TelesdmError(f"no state from robot server {link.robot!r}")
     loop._accept_state(st)
-    st = move_to(loop, q_home, tol_rad=5e-3, lockstep=lockstep)
+    if scene is None:
+        st = move_to(loop, q_home, tol_rad=5e-3, lockstep=lockstep)
+    else:
+        via = plan_home(loop, scene, np.asarray(st.q, float), q_home)[:-1]
+        st = move_to(
+            loop, q_home, tol_rad=5e-3, lockstep=lockstep, via=via, speed_rad_s=HOME_SPEED_RAD_S
+        )
     log.info("arm at home")
     return st

@@ -2,10 +2,10 @@
 
 ``Viewer(session, cfg)`` joins the robot's key space on an open Zenoh session and serves a page
 (default ``http://127.0.0.1:8080``) with the scene (:mod:`.viewer_scene`), the panel
-(:mod:`.viewer_panel`: status, intention bars, *Accept assistance*, teach) and a transform gizmo,
-the browser stylus, that drives the arm through a :class:`~telesdm.client.teleop.TeleopLoop`.
-The first tab to drag drives until it closes or another presses *Take control*; the others
-watch. Without a server within ``server_timeout_s``: :class:`~.teleop.ServerNotFoundError`.
+(:mod:`.viewer_panel`), its actions (:mod:`.viewer_control`: *Home*, *New attempt*, the idle
+lease) and a transform gizmo, the browser stylus, that drives the arm through a
+:class:`~telesdm.client.teleop.TeleopLoop`. The first tab to drag drives until it closes or
+another presses *Take control*; the others watch. ``docs/client.md`` has every rule.
 """
 
 from __future__ import annotations
@@ -25,13 +25,13 @@ import viser
 from telesdm.client.devices.browser import BrowserStylus, browser_mapping_config
 from telesdm.client.teach import DemoRecorder
 from telesdm.client.teleop import ServerNotFoundError, TeleopConfig, TeleopLoop
+from telesdm.client.viewer_control import ViewerControl, ViewerIntent
 from telesdm.client.viewer_panel import Panel
-from telesdm.client.viewer_scene import SceneView
+from telesdm.client.viewer_scene import SceneView, frame_camera
 from telesdm.errors import ConfigError
 from telesdm.kinematics import RobotModel, StylusMapping
 from telesdm.protocol import ArmState, AssistReply, IntentEstimate, Keys
 from telesdm.protocol.bus import new_client_id, zenoh
-from telesdm.protocol.intent_link import IntentClient
 from telesdm.protocol.robot_link import RobotLink
 from telesdm.protocol.scene import Scene
 
@@ -52,7 +52,16 @@ class ViewerConfig:
     trail_s: float = field(
         default=8.0, metadata={"help": "the tool trail shows the last this many seconds"}
     )
-    force_scale_m_per_n: float = field(default=0.03, metadata={"help": "force arrow length"})
+    force_scale_m_per_n: float = field(
+        default=0.01, metadata={"help": "force arrow length per newton, for small forces"}
+    )
+    force_max_m: float = field(
+        default=0.15, metadata={"help": "the force arrow's length for a very large force"}
+    )
+    release_s: float = field(
+        default=5.0,
+        metadata={"help": "give the lease up this long after the last drag (0: keep it), s"},
+    )
     demo_dir: Path | None = field(
         default=None, metadata={"help": "where taught demonstrations go (default: cache)"}
     )
@@ -65,8 +74,10 @@ class ViewerConfig:
                 raise ConfigError(name, value, "must be > 0")
         if not 0 <= self.port <= 65535:
             raise ConfigError("port", self.port, "must be in 0..65535 (0: any free port)")
-        if not self.force_scale_m_per_n >= 0:
-            raise ConfigError("force_scale_m_per_n", self.force_scale_m_per_n, "must be >= 0")
+        for name in ("force_scale_m_per_n", "force_max_m", "release_s"):
+            value = getattr(self, name)
+            if not value >= 0:
+                raise ConfigError(name, value, "must be >= 0")
 
 
 def _check_host(host: str) -> None:
@@ -138,19 +149,26 @@ class Viewer:
             log.warning("port %d is in use: serving on %d", self.cfg.port, self.server.get_port())
         self.url = f"http://{self.cfg.host}:{self.server.get_port()}"
         self.view = SceneView(
-            self.server, self._urdf_file, self.scene, self.cfg.trail_s, self.cfg.force_scale_m_per_n
+            self.server,
+            self._urdf_file,
+            self.scene,
+            self.cfg.trail_s,
+            self.cfg.force_scale_m_per_n,
+            self.cfg.force_max_m,
         )
+        frame_camera(self.server, self.scene)
         self.assist_replies: list[AssistReply] = []
         self._driver: int | None = None
         self.stylus = BrowserStylus()
         self.stylus.set_enabled(False)  # no tab drives yet: the first drag holds enable
         self.recorder = DemoRecorder(self.cfg.demo_dir)
-        self.intent = IntentClient(self.session, self.cfg.robot, client_id=self.client_id)
+        self.intent = ViewerIntent(self.session, self.cfg.robot, client_id=self.client_id)
         self._teardown.append(("intention client", lambda: self.intent.close()))
         self.loop = loop
         if loop is not None:
             loop.acts_for(self.client_id)  # its Accept button accepts for that loop's operator
         self._gizmo_drives = loop is None and self.cfg.drive
+        self.control = ViewerControl(self, self.cfg.release_s)
         self.panel = Panel(self)
         self._add_gizmo()
         if self._gizmo_drives:
@@ -169,9 +187,15 @@ class Viewer:
             self._teardown.append(("teleop loop", lambda: own.stop()))
             own.start()
             self.loop = own
+        self._teardown.append(("Home", lambda: self.control.join(timeout_s=5.0)))
         self._thread = threading.Thread(target=self._refresh_loop, name="viewer", daemon=True)
         self._thread.start()
         self._teardown.append(("refresh thread", lambda: self._thread.join(timeout=2.0)))
+
+    @property
+    def gizmo_drives(self) -> bool:
+        """Whether the gizmo drives the arm (else another device's loop, or nobody, does)."""
+        return self._gizmo_drives
 
     @property
     def estimate(self) -> IntentEstimate | None:
@@ -198,10 +222,15 @@ class Viewer:
         pos = np.asarray(st.tool_pos, float) if st is not None else np.zeros(3)
         quat = np.asarray(st.tool_quat, float) if st is not None else np.array([1.0, 0, 0, 0])
         self.gizmo = self.server.scene.add_transform_controls(
-            "/stylus", scale=0.3, line_width=4.0, position=pos, wxyz=quat
+            "/stylus", scale=0.3, line_width=4.0, position=pos, wxyz=quat, disable_rotations=True
         )
         self.gizmo.on_update(self.on_gizmo)
         self.server.on_client_disconnect(self._on_disconnect)
+
+    def set_rotation(self, enabled: bool) -> None:
+        """Show the gizmo's rotation rings (turn the tool) or hide them (move it only: the
+        default, so a drag cannot catch a ring and flip the wrist)."""
+        self.gizmo.disable_rotations = not enabled
 
     def _on_disconnect(self, client: Any) -> None:
         if client.client_id == self._driver:
@@ -212,8 +241,8 @@ class Viewer:
     # -- the browser stylus ------------------------------------------------------------------
     def on_gizmo(self, event: Any) -> None:
         """The gizmo's ``on_update`` handler (a test may call it with a stand-in event)."""
-        if not self._gizmo_drives:
-            return  # another device drives (or nobody): the gizmo only shows the tool
+        if not self._gizmo_drives or self.control.homing:
+            return  # another device drives (or nobody, or Home): the gizmo only shows the tool
         client_id = getattr(event, "client_id", None)
         if self._driver is None:
             self._driver = client_id
@@ -280,6 +309,7 @@ class Viewer:
         if st is not None:
             self._show_state(st)
             self.recorder.add(st, self.stylus_pose())
+        self.control.release_if_idle()
         self.panel.update(st)
 
     def stylus_pose(self) -> tuple[np.ndarray, np.ndarray] | None:
@@ -298,6 +328,7 @@ class Viewer:
                 and self.loop is not None
                 and self.loop.link.holds_lease
                 and self._driver is not None
+                and not self.control.homing
             )
             if not driving:
                 # The gizmo follows the tool (server-side writes do not fire on_update).

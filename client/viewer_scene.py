@@ -1,8 +1,10 @@
 """The viewer's 3-D scene: the actual arm, the commanded ghost, fixtures, objects, trail, force.
 
-:class:`SceneView` draws the server's scene once and poses the arm from each
+:class:`SceneView` draws the server's scene once -- each task as a label with its name and a
+short arrow at its touch point along the approach -- and poses the arm from each
 :class:`~telesdm.protocol.ArmState`: the actual joints, the commanded ones (``q_cmd``) as a
-translucent ghost, the tool tip's recent path (:class:`ToolTrail`) and the contact force.
+translucent ghost, the tool tip's recent path (:class:`ToolTrail`) and the contact force as an
+arrow of bounded length (:func:`force_arrow_m`). :func:`frame_camera` frames the work cell.
 """
 
 from __future__ import annotations
@@ -19,7 +21,84 @@ from viser.extras import ViserUrdf
 from telesdm.protocol import ArmState
 from telesdm.protocol.scene import Scene
 
-__all__ = ["SceneView", "ToolTrail"]
+__all__ = ["SceneView", "ToolTrail", "force_arrow_m", "frame_camera", "task_marks"]
+
+MARK_M = 0.08
+"""Length of the arrow showing each task's approach (its label sits at its start), m."""
+
+VIEW = (-0.75, 0.45, 0.55)
+"""Where the first camera looks from, relative to the work cell's centre (front, robot's left,
+above: both sides of the left object, and the bottom object past the arm's base, are seen)."""
+
+
+def force_arrow_m(force_n: float, scale_m_per_n: float, max_m: float) -> float:
+    """The force arrow's length for a force of ``force_n`` newtons: ``scale_m_per_n`` metres per
+    newton for small forces, never longer than ``max_m`` (``max_m (1 - exp(-k F / max_m))``),
+    so an arm pressing on an object draws an arrow of the scene's size, not of metres.
+
+    Example:
+        >>> round(force_arrow_m(1.0, 0.01, 0.15), 4), round(force_arrow_m(500.0, 0.01, 0.15), 3)
+        (0.0097, 0.15)
+    """
+    if max_m <= 0 or scale_m_per_n <= 0:
+        return 0.0
+    return float(max_m * -np.expm1(-scale_m_per_n * max(force_n, 0.0) / max_m))
+
+
+def task_marks(scene: Scene) -> list[tuple[str, np.ndarray, np.ndarray, str]]:
+    """For each task: its name, the approach arrow's start and end (the touch point), shape
+    (3,) each, metres, and the viser anchor of its label at the arrow's start.
+
+    The anchor puts the text on the far side of the start from the object as the first camera
+    (:data:`VIEW`) sees it: two tasks on one object (front, left) get their texts apart.
+
+    Returns:
+        ``[(task, start, touch, label_anchor), ...]`` in the scene's task order.
+    """
+    right, up = _screen_axes(np.asarray(VIEW, float))
+    out = []
+    for task in scene.tasks:
+        touch, inwards = scene.touch_point(task.name)  # the tool points along ``inwards``
+        start = touch - MARK_M * inwards
+        out.append((task.name, start, touch, _anchor(-inwards, right, up)))
+    return out
+
+
+def _screen_axes(view: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The screen's right and up directions in the world, for a camera at ``view`` from its
+    target with z up."""
+    forward = -view / np.linalg.norm(view)
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    return right, np.cross(right, forward)
+
+
+def _anchor(outwards: np.ndarray, right: np.ndarray, up: np.ndarray) -> str:
+    """A label anchor that puts the text where ``outwards`` points on the screen."""
+    x, y = float(outwards @ right), float(outwards @ up)
+    if abs(y) >= abs(x):
+        return "bottom-center" if y > 0 else "top-center"
+    return "center-left" if x > 0 else "center-right"
+
+
+def frame_camera(server: viser.ViserServer, scene: Scene, base_m: float = 0.4) -> None:
+    """Start every new tab's camera on the work cell: the objects, the fixtures and the arm's
+    base (``base_m`` around the origin), seen from the front left, above, at a distance that
+    fits them in the view (:data:`VIEW`)."""
+    pts = [np.asarray(o.center) for o in scene.objects]
+    for fx in scene.fixtures:
+        half = np.asarray(fx.size) / 2
+        pts += [np.asarray(fx.center) - half, np.asarray(fx.center) + half]
+    pts += [np.array([-base_m, -base_m, 0.0]), np.array([base_m, base_m, base_m])]
+    lo, hi = np.min(pts, axis=0), np.max(pts, axis=0)
+    centre = (lo + hi) / 2
+    radius = float(np.linalg.norm(hi - lo) / 2)
+    view = np.asarray(VIEW, float) / np.linalg.norm(VIEW)
+    fov = float(server.initial_camera.fov)
+    dist = radius / np.sin(fov / 2) * 0.8
+    server.initial_camera.up = (0.0, 0.0, 1.0)
+    server.initial_camera.look_at = tuple(float(v) for v in centre)
+    server.initial_camera.position = tuple(float(v) for v in centre + dist * view)
 
 
 class ToolTrail:
@@ -76,7 +155,8 @@ class SceneView:
         urdf_file: The robot's URDF.
         scene: The fixtures and objects to show.
         trail_s: The trail shows the last this many seconds.
-        force_scale_m_per_n: Length of the force line per newton, metres.
+        force_scale_m_per_n: Length of the force arrow per newton for small forces, metres.
+        force_max_m: The force arrow's longest length, metres (:func:`force_arrow_m`).
     """
 
     def __init__(
@@ -86,9 +166,11 @@ class SceneView:
         scene: Scene,
         trail_s: float,
         force_scale_m_per_n: float,
+        force_max_m: float = 0.15,
     ) -> None:
         self.server = server
         self.force_scale_m_per_n = force_scale_m_per_n
+        self.force_max_m = force_max_m
         urdf = yourdfpy.URDF.load(str(urdf_file))
         ghost = yourdfpy.URDF.load(str(urdf_file))
         self.arm = ViserUrdf(server, urdf, root_node_name="/arm")
@@ -96,6 +178,7 @@ class SceneView:
             server, ghost, root_node_name="/ghost", mesh_color_override=(0.3, 0.6, 1.0, 0.3)
         )
         self.trail = ToolTrail(trail_s)
+        self._force_shown = False
         self._add_scene(scene)
 
     def _add_scene(self, scene: Scene) -> None:
@@ -112,9 +195,17 @@ class SceneView:
                 color=_rgb(obj.rgba),
                 position=obj.center,
             )
-            sc.add_label(
-                f"/scene/{obj.name}/label", obj.name, position=(0.0, 0.0, obj.radius + 0.03)
+        for name, start, touch, anchor in task_marks(scene):
+            obj = scene.object(scene.task(name).object)
+            sc.add_arrows(
+                f"/tasks/{name}/approach",
+                np.array([[start, touch]]),
+                colors=_rgb(obj.rgba),
+                shaft_radius=0.004,
+                head_radius=0.012,
+                head_length=0.025,
             )
+            sc.add_label(f"/tasks/{name}/label", name, position=start, anchor=anchor)  # type: ignore[arg-type]
 
     def show(self, st: ArmState) -> None:
         """Pose the arm and the ghost, extend the trail and draw the force (call it inside
@@ -133,14 +224,22 @@ class SceneView:
                     "/trail", np.zeros((1, 2, 3)), colors=(255, 140, 0), visible=False
                 )
         force = np.asarray(st.force, float)
-        tip = tool + self.force_scale_m_per_n * force
-        sc.add_line_segments(
-            "/force",
-            np.array([[tool, tip]]),
-            colors=(220, 30, 30),
-            thickness=0.008,
-            visible=bool(np.linalg.norm(force) > 1e-3),
-        )
+        magnitude = float(np.linalg.norm(force))
+        if magnitude > 1e-3:
+            length = force_arrow_m(magnitude, self.force_scale_m_per_n, self.force_max_m)
+            tip = tool + length * force / magnitude
+            sc.add_arrows(
+                "/force",
+                np.array([[tool, tip]]),
+                colors=(220, 30, 30),
+                shaft_radius=0.005,
+                head_radius=0.014,
+                head_length=min(0.03, 0.4 * length),
+            )
+            self._force_shown = True
+        elif self._force_shown:
+            sc.add_arrows("/force", np.zeros((1, 2, 3)), colors=(220, 30, 30), visible=False)
+            self._force_shown = False
 
 
 def _rgb(rgba: tuple[float, ...]) -> tuple[int, int, int]:

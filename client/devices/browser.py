@@ -70,10 +70,23 @@ class BrowserStylus(StylusDevice):
             self._t_update = time.monotonic()
             self.n_updates += 1
 
+    def place(self, pos: np.ndarray, quat_wxyz: np.ndarray) -> None:
+        """Put the stylus at a pose without a drag (e.g. at the tool after *Home*): the pose
+        the next drag starts from; :attr:`idle_s` and staleness are left as they were."""
+        with self._lock:
+            self._pos = np.asarray(pos, float).copy()
+            self._quat = np.asarray(quat_wxyz, float).copy()
+
     def set_enabled(self, enabled: bool) -> None:
         """Hold (True) or release (False) the enable button."""
         with self._lock:
             self._enabled = bool(enabled)
+
+    @property
+    def idle_s(self) -> float:
+        """Seconds since the gizmo last moved (since :meth:`connect` before the first move)."""
+        with self._lock:
+            return time.monotonic() - self._t_update
 
     @property
     def pose(self) -> tuple[np.ndarray, np.ndarray] | None:
