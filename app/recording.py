@@ -18,13 +18,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
 from telesdm.client.devices.populations import POPULATIONS, start_joints
 from telesdm.client.devices.scripted import ScriptedConfig, ScriptedDevice
 from telesdm.client.homing import move_to
 from telesdm.client.teleop import TeleopConfig, TeleopLoop
 from telesdm.errors import TelesdmError
+from telesdm.progress import ProgressLine
 from telesdm.protocol import ArmState
 from telesdm.protocol.bus import BusConfig, open_session
 from telesdm.protocol.dataset import TABLE_7_1, Trajectory, default_dataset_dir
@@ -198,7 +198,8 @@ def generate_dataset(
         tasks: Task names (default: all of the scene's).
         seed: Base seed; run ``i`` of a subject uses ``seed * 1000 + i``.
         session: A Zenoh session to use (default: an in-process one without endpoints).
-        progress: Show a tqdm progress bar (else log every 10th run).
+        progress: Show one progress line (run k/N, time left) on a terminal, else log one
+            every 10 runs.
         replace: Record over a complete data set in ``out_dir``.
         population: Record five subjects of this population (when ``table`` is not given).
         scene: A scene file (default: the thesis' scene), used by the server and the operators.
@@ -292,50 +293,40 @@ def _record(
                 loop = TeleopLoop(link, device, config=tcfg)
                 loop.begin(timeout_s=10.0)
                 q_home = np.asarray(link.info().q_home, float)
-                bar = _progress(len(todo), progress)
                 n_done, ok = total - len(todo), 0
-                for task, name, skill, run in todo:
-                    population = skill if skill in POPULATIONS else ""
-                    move_to(loop, q_home)
-                    if population:  # some populations start elsewhere: from home, go there
-                        q0 = start_joints(population, name, task, seed * 1000 + run, q_home, scene)
-                        if np.any(q0 != q_home):
-                            move_to(loop, q0, retract_m=0.0)
-                    traj = record_run(
-                        loop,
-                        scene,
-                        task,
-                        skill,
-                        name,
-                        seed * 1000 + run,
-                        rate_hz,
-                        population=population,
-                    )
-                    writer.add(traj)
-                    n_done += 1
-                    ok += int(traj.success)
-                    if bar is not None:
-                        bar.set_postfix_str(f"{task} {name} ok {ok}")
-                        bar.update(1)
-                    elif n_done % 10 == 0:  # no bar (no tty): a line every 10 runs
-                        log.info("recording run %d/%d", n_done, total)
-                if bar is not None:
-                    bar.close()
+                tty = None if progress else False  # None: the line on a terminal only
+                with ProgressLine(total, n_done, "recording run", tty=tty) as bar:
+                    for task, name, skill, run in todo:
+                        population = skill if skill in POPULATIONS else ""
+                        move_to(loop, q_home)
+                        if population:  # some populations start elsewhere: from home, go there
+                            q0 = start_joints(
+                                population, name, task, seed * 1000 + run, q_home, scene
+                            )
+                            if np.any(q0 != q_home):
+                                move_to(loop, q0, retract_m=0.0)
+                        traj = record_run(
+                            loop,
+                            scene,
+                            task,
+                            skill,
+                            name,
+                            seed * 1000 + run,
+                            rate_hz,
+                            population=population,
+                        )
+                        writer.add(traj)
+                        n_done += 1
+                        ok += int(traj.success)
+                        bar.update(n_done, f"{task} {name} · {ok} ok")
                 loop.stop()
     finally:
         if own:
             sess.close()
 
 
-def _progress(total: int, enabled: bool) -> Any:
-    if not enabled:
-        return None
-
-    return tqdm(total=total, desc="recording", unit="run")
-
-
 def record_dataset(out: Path) -> None:
     """Record Table 7.1's data set into ``out`` (its own session and lockstep server), with a
-    progress bar on a terminal: what the intention service does when it has nothing to learn
+    progress line on a terminal: what the intention service does when it has nothing to learn
     from (:func:`telesdm.intent.learning.load_or_train`'s ``record``)."""
     generate_dataset(out, progress=sys.stderr.isatty())  # resumes a killed recording
