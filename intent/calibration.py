@@ -2,20 +2,25 @@
 
 :func:`fit_calibration` fits the constants of :class:`Calibration` from per-keyframe records
 of held-out training trajectories (:class:`KeyframeRecord`, made by
-:mod:`telesdm.intent.cross_validation`): the error scales, the softmax temperatures, the
-novelty gate and threshold of the commit rule, and the unknown-task threshold. Everything is
-fitted on the training data only; ``docs/intention.md`` has the measured effect of each rule.
+:mod:`telesdm.intent.cross_validation`): the reference scales, the weights of the evidence in
+the logits (a conditional-logit regression by Newton's method), the novelty gate and threshold
+of the commit rule, and the unknown-task threshold. Everything is fitted on training data only.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
 import numpy as np
 
-__all__ = ["Calibration", "KeyframeRecord", "fit_calibration"]
+__all__ = ["DECISIONS", "Calibration", "KeyframeRecord", "commit_index", "fit_calibration"]
+
+DECISIONS = ("calibrated", "theta", "nearest")
+"""The decision rules: every piece of evidence, Eq. 7.1's Theta alone, the nearest location."""
+
+_SLOTS = ("beta", "beta_motion", "beta_nearest", "beta_aligned", "beta_bag")
 
 
 @dataclass(frozen=True)
@@ -23,35 +28,47 @@ class Calibration:
     """Fitted constants of the tracker.
 
     Attributes:
-        beta, beta_motion, beta_nearest: Temperatures of ``softmax(-beta log E - beta_motion
-            log E_motion - beta_nearest log D)`` (:meth:`logits`), by minimum log loss -- only
-            when the folds held out whole operators: folds of one operator's runs measure how
-            well that operator repeats itself, not how far a new one deviates, so with one
-            operator they stay at 1 (odds in proportion to the inverse errors and distances).
+        beta, beta_motion, beta_nearest, beta_aligned, beta_bag: Weights of the evidence in
+            the calibrated rule's logits (:meth:`logits`), by minimum cross-validated log loss.
+        theta_beta, nearest_beta: The temperature of the ``theta`` rule (``Theta^-beta``) and
+            of the ``nearest`` rule (``D^-beta``), by the same loss (at least 1e-3, so that
+            the most probable task is always the argmin).
+        gamma: How the aligned and bag costs grow with evidence: they count ``n ** gamma``
+            times for ``n`` keyframes seen (0, 0.5 or 1, by log loss).
         eps, eps_motion, eps_nearest: Floors inside the logarithms.
-        error_ref, motion_ref: The median error of the true task (the scale of "a known
-            motion"), and the same for the motion error.
-        commit_threshold: The smallest probability threshold from ``commit_floor`` (0.9) up
-            whose commits on the held-out trajectories (with the novelty gate and the minimum
-            evidence) are right with at least ``commit_precision``, with the remaining error
-            mass then halved (``1 - (1 - t) / 2``) as a margin for users never seen.
+        error_ref, motion_ref, aligned_ref, bag_ref: The median of the true task's error,
+            motion error, aligned cost and bag cost on held-out keyframes (the scale of "a
+            known motion").
+        commit_threshold: The smallest probability, from ``commit_precision`` on (a commit
+            is never less sure than the precision asked of it), from which on every higher
+            threshold's commits on the held-out trajectories (with the novelty gate and the
+            minimum evidence) are right with at least ``commit_precision``; the probabilities
+            of a held-out trajectory come from weights fitted on the other half of them.
         commit_error_max, commit_nearest_max: The novelty gate: the ``typicality`` quantile
             (default the maximum) of the true task's error and nearest-location distance over
             the held-out keyframes; no commit while the motion is less like the label's memory.
         novelty_threshold: ``xi`` of Eq. 7.2: 3 x the 95th percentile of the novelty over all
             held-out keyframes of known tasks.
-        cv_brier, cv_log_loss, cv_commit_precision: How well it did on the held-out data.
+        cv_brier, cv_log_loss, cv_commit_precision, cv_decided: How well it did on the
+            held-out data (``cv_decided``: the share of held-out trajectories committed).
         n_trajectories: Held-out trajectories it was fitted on.
     """
 
     beta: float = 2.0
     beta_motion: float = 2.0
     beta_nearest: float = 0.0
+    beta_aligned: float = 0.0
+    beta_bag: float = 0.0
+    theta_beta: float = 1.0
+    nearest_beta: float = 1.0
+    gamma: float = 0.0
     eps: float = 1e-12
     eps_motion: float = 1e-12
     eps_nearest: float = 1e-12
     error_ref: float = 1.0
     motion_ref: float = 1.0
+    aligned_ref: float = 1.0
+    bag_ref: float = 1.0
     commit_threshold: float = 0.95
     commit_error_max: float = math.inf
     commit_nearest_max: float = math.inf
@@ -59,20 +76,69 @@ class Calibration:
     cv_brier: float = math.nan
     cv_log_loss: float = math.nan
     cv_commit_precision: float = math.nan
+    cv_decided: float = math.nan
     n_trajectories: int = 0
 
-    def logits(self, errors: np.ndarray, motion: np.ndarray, nearest: np.ndarray) -> np.ndarray:
-        """Log-probabilities up to a constant from the mean absolute and motion errors and the
-        squared distance to the closest hard location.
+    def evidence(
+        self,
+        errors: np.ndarray,
+        motion: np.ndarray,
+        nearest: np.ndarray,
+        aligned: np.ndarray,
+        bag: np.ndarray,
+        n_keyframes: np.ndarray | float,
+    ) -> np.ndarray:
+        """The evidence features, array of shape (5, ..., n_classes) (higher = more likely).
 
-        ``-beta log(E + eps) - beta_motion log(E_motion + eps_motion)
-        - beta_nearest log(D + eps_nearest)``; works on arrays of shape (..., n_classes).
+        Args:
+            errors, motion, nearest, aligned, bag: Per-class arrays of shape (..., n_classes).
+            n_keyframes: Keyframes seen, a number or an array of shape (...,).
         """
-        return (
-            -self.beta * np.log(errors + self.eps)
-            - self.beta_motion * np.log(motion + self.eps_motion)
-            - self.beta_nearest * np.log(nearest + self.eps_nearest)
+        grow = np.power(np.maximum(np.asarray(n_keyframes, dtype=float), 1.0), self.gamma)
+        grow = np.asarray(grow)[..., None] if np.ndim(grow) else grow
+        return np.stack(
+            [
+                -np.log(errors + self.eps),
+                -np.log(motion + self.eps_motion),
+                -np.log(nearest + self.eps_nearest),
+                -grow * aligned / self.aligned_ref,
+                -grow * bag / self.bag_ref,
+            ]
         )
+
+    def weights(self) -> np.ndarray:
+        """The evidence weights in :meth:`evidence` order, shape (5,)."""
+        return np.array([getattr(self, k) for k in _SLOTS])
+
+    def logits(
+        self,
+        errors: np.ndarray,
+        motion: np.ndarray,
+        nearest: np.ndarray,
+        aligned: np.ndarray | None = None,
+        bag: np.ndarray | None = None,
+        n_keyframes: np.ndarray | float = 1.0,
+        decision: str = "calibrated",
+    ) -> np.ndarray:
+        """Log-probabilities up to a constant, shape (..., n_classes), of a decision rule:
+        ``calibrated``: ``-beta log(E + eps) - beta_motion log(E_motion + eps_motion) -
+        beta_nearest log(D + eps_nearest) - n^gamma (beta_aligned A / A_ref + beta_bag B /
+        B_ref)``; ``theta``: ``-theta_beta log(E + eps)``; ``nearest``: ``-nearest_beta
+        log(D + eps_nearest)``."""
+        if decision == "theta":
+            return -self.theta_beta * np.log(errors + self.eps)
+        if decision == "nearest":
+            return -self.nearest_beta * np.log(nearest + self.eps_nearest)
+        zero = np.zeros_like(errors)
+        feats = self.evidence(
+            errors,
+            motion,
+            nearest,
+            zero if aligned is None else aligned,
+            zero if bag is None else bag,
+            n_keyframes,
+        )
+        return np.tensordot(self.weights(), feats, axes=1)
 
     def typical(self, errors: np.ndarray, nearest: np.ndarray, top: np.ndarray) -> np.ndarray:
         """The novelty gate of the commit rule: is the top task's motion as well explained as
@@ -93,7 +159,7 @@ class Calibration:
         )
 
     def to_meta(self) -> dict[str, Any]:
-        """JSON-able form (infinities as strings)."""
+        """JSON-able form (infinities and NaN as strings)."""
         return {
             k: (repr(v) if isinstance(v, float) and not math.isfinite(v) else v)
             for k, v in asdict(self).items()
@@ -101,9 +167,10 @@ class Calibration:
 
     @classmethod
     def from_meta(cls, meta: dict[str, Any]) -> Calibration:
-        """Inverse of :meth:`to_meta`."""
+        """Inverse of :meth:`to_meta` (fields it does not name keep their defaults)."""
+        known = {f.name for f in fields(cls)}
         values: dict[str, Any] = {
-            k: (float(v) if isinstance(v, str) else v) for k, v in meta.items()
+            k: (float(v) if isinstance(v, str) else v) for k, v in meta.items() if k in known
         }
         return cls(**values)
 
@@ -116,8 +183,10 @@ class KeyframeRecord:
         errors: Weighted mean error per task, array of shape (n_keyframes, n_classes).
         motion: Weighted mean motion error per task, same shape.
         nearest: Squared distance to each task's closest hard location, same shape.
-        novelty: Raw Eq. 7.2 quantity with ``error_ref = 1``, shape (n_keyframes,).
+        novelty: Raw Eq. 7.2 quantity with ``aligned_ref = 1``, shape (n_keyframes,).
         label: Index of the true task.
+        aligned: Mean aligned cost per task, same shape as ``errors``.
+        bag: Mean nearest-keyframe cost per task, same shape.
     """
 
     errors: np.ndarray
@@ -125,6 +194,8 @@ class KeyframeRecord:
     nearest: np.ndarray
     novelty: np.ndarray
     label: int
+    aligned: np.ndarray
+    bag: np.ndarray
 
 
 def _softmax(logits: np.ndarray) -> np.ndarray:
@@ -150,17 +221,72 @@ def commit_index(
             :meth:`Calibration.typical`), bool array of shape (n_keyframes,); ``None``: always.
         min_keyframes: Keyframes that must have been seen before a commit (minimum evidence).
     """
+    j = _commit_levels(proba, n_stable, typical, min_keyframes)
+    hit = np.flatnonzero(j >= threshold)
+    return int(hit[0]) if len(hit) else None
+
+
+def _commit_levels(
+    proba: np.ndarray, n_stable: int, typical: np.ndarray | None, min_keyframes: int
+) -> np.ndarray:
+    """The highest threshold at which the commit rule fires at each keyframe, (n_keyframes,):
+    the least top probability over the last ``n_stable`` keyframes if they share their top
+    task and pass the gate and the evidence, else -1."""
     top = np.argmax(proba, axis=1)
-    ok = proba[np.arange(len(top)), top] >= threshold
-    if typical is not None:
-        ok &= typical
+    p = proba[np.arange(len(top)), top]
+    ok = np.ones(len(top), bool) if typical is None else np.asarray(typical, bool).copy()
     ok[: max(0, min_keyframes - 1)] = False  # keyframe j is the (j + 1)-th one seen
-    run = 0
-    for j in range(len(top)):
-        run = run + 1 if ok[j] and (run == 0 or top[j] == top[j - 1]) else (1 if ok[j] else 0)
-        if run >= n_stable:
-            return j
-    return None
+    n = max(1, int(n_stable))
+    level = np.full(len(top), -1.0)
+    for j in range(n - 1, len(top)):
+        w = slice(j - n + 1, j + 1)
+        if ok[w].all() and (top[w] == top[j]).all():
+            level[j] = float(p[w].min())
+    return level
+
+
+def _fit_weights(
+    feats: np.ndarray, labels: np.ndarray, weight: np.ndarray, use: np.ndarray
+) -> tuple[np.ndarray, float]:
+    """Non-negative weights of the evidence by Newton's method on the weighted log loss of a
+    conditional logit; ``feats`` has shape (5, rows, classes), ``use`` (5,) says which take
+    part. Returns (weights (5,), loss)."""
+    F = feats[use]  # (k, rows, classes)
+    F = F - F.max(axis=2, keepdims=True)  # invariant shift per row keeps exp in range
+    idx = np.arange(len(labels))
+    wsum = weight.sum()
+
+    def loss_grad(b: np.ndarray) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+        z = np.tensordot(b, F, axes=1)
+        z -= z.max(axis=1, keepdims=True)
+        p = np.exp(z)
+        p /= p.sum(axis=1, keepdims=True)
+        nll = float(np.sum(weight * -np.log(np.maximum(p[idx, labels], 1e-300))) / wsum)
+        mean_f = np.einsum("krc,rc->kr", F, p)  # (k, rows)
+        g = -np.sum(weight * (F[:, idx, labels] - mean_f), axis=1) / wsum
+        return nll, g, p, mean_f
+
+    b = np.ones(F.shape[0])
+    loss, g, p, mean_f = loss_grad(b)
+    for _ in range(30):
+        centered = F - mean_f[:, :, None]
+        H = np.einsum("krc,lrc,rc,r->kl", centered, centered, p, weight) / wsum
+        step = np.linalg.solve(H + 1e-6 * np.eye(len(b)), g)
+        t = 1.0
+        while t > 1e-4:
+            cand = np.maximum(b - t * step, 0.0)
+            c_loss, c_g, c_p, c_mean = loss_grad(cand)
+            if c_loss <= loss:
+                break
+            t /= 2
+        if t <= 1e-4 or loss - c_loss < 1e-7:
+            if c_loss <= loss:
+                b, loss = cand, c_loss
+            break
+        b, loss, g, p, mean_f = cand, c_loss, c_g, c_p, c_mean
+    out = np.zeros(len(use))
+    out[use] = b
+    return out, loss
 
 
 def fit_calibration(
@@ -169,74 +295,45 @@ def fit_calibration(
     commit_precision: float,
     commit_keyframes: int,
     min_keyframes: int,
-    commit_floor: float = 0.9,
+    commit_floor: float = 0.5,
     typicality: float = 1.0,
     commit_min_keyframes: int = 0,
-    fixed_temperatures: tuple[float, float, float] | None = None,
+    decision: str = "calibrated",
 ) -> Calibration:
-    """Fit the :class:`Calibration` from cross-validation records (see its attributes).
-
-    ``fixed_temperatures`` (``beta``, ``beta_motion``, ``beta_nearest``) skips the temperature
-    fit: the records then serve only the reference scales, the commit threshold and ``xi``.
-    """
+    """Fit the :class:`Calibration` from cross-validation records (see its attributes)."""
     usable = [r for r in records if len(r.errors)]
     if not usable:
         return Calibration()
-    rows = [r.errors for r in usable]
-    mrows = [r.motion for r in usable]
-    nrows = [r.nearest for r in usable]
-    labels = np.concatenate([np.full(len(e), r.label) for e, r in zip(rows, usable, strict=True)])
-    weight = np.concatenate([np.full(len(e), 1.0 / len(e)) for e in rows])
-    E, M, N = np.concatenate(rows), np.concatenate(mrows), np.concatenate(nrows)
+    cal, loss = _fit_logits(_reference_scales(usable), usable, (0.0, 0.5))
+    E = np.concatenate([r.errors for r in usable])
+    N = np.concatenate([r.nearest for r in usable])
+    labels = np.concatenate([np.full(len(r.errors), r.label) for r in usable])
     idx = np.arange(len(labels))
-    on = E.sum(axis=1) > 0
-    error_ref = _positive(float(np.median(E[idx, labels][on]))) if on.any() else 1.0
-    motion_ref = _positive(float(np.median(M[idx, labels][on]))) if on.any() else 1.0
-    near_ref = _positive(float(np.median(N[idx, labels])))
-    eps, eps_m, eps_n = 1e-6 * error_ref, 1e-6 * motion_ref, 1e-3 * near_ref
-    feats = np.stack(
-        [-np.log(E + eps), -np.log(M + eps_m), -np.log(N + eps_n)]
-    )  # (3, rows, classes)
-
-    def loss(b: np.ndarray) -> float:
-        logits = np.tensordot(b, feats, axes=1)
-        logits -= logits.max(axis=1, keepdims=True)
-        lse = np.log(np.exp(logits).sum(axis=1))
-        return float(np.sum(weight * (lse - logits[idx, labels])) / weight.sum())
-
-    if fixed_temperatures is not None:
-        a, m, d = fixed_temperatures
-        best = (loss(np.array([a, m, d])), a, m, d)
-    else:  # by minimum log loss on a log grid (every trajectory weighs the same)
-        grid = np.concatenate([[0.0], np.exp(np.linspace(np.log(0.05), np.log(30.0), 11))])
-        best = min(
-            (loss(np.array([a, m, d])), a, m, d)
-            for a in grid
-            for m in grid
-            for d in grid
-            if a + m + d > 0
-        )
-    _, beta, beta_m, beta_n = best
-    cal = Calibration(
-        beta=float(beta),
-        beta_motion=float(beta_m),
-        beta_nearest=float(beta_n),
-        eps=eps,
-        eps_motion=eps_m,
-        eps_nearest=eps_n,
-        error_ref=error_ref,
-        motion_ref=motion_ref,
-    )
     # Novelty gate: the ``typicality`` quantile of the true task's error (where predictions
     # were compared) and of its nearest-location distance over the held-out keyframes.
     true_e, true_n = E[idx, labels], N[idx, labels]
     err_max = float(np.quantile(true_e[true_e > 0], typicality)) if (true_e > 0).any() else math.inf
-    near_max = float(np.quantile(true_n, typicality))
-    cal = replace(cal, commit_error_max=err_max, commit_nearest_max=near_max)
-    probas = [_softmax(cal.logits(e, m, d)) for e, m, d in zip(rows, mrows, nrows, strict=True)]
-    gates = [
-        cal.typical(e, d, np.argmax(p, axis=1)) for e, d, p in zip(rows, nrows, probas, strict=True)
-    ]
+    cal = replace(
+        cal, commit_error_max=err_max, commit_nearest_max=float(np.quantile(true_n, typicality))
+    )
+    probas = [_proba(cal, r, decision) for r in usable]
+    if decision != "calibrated":
+        loss = float(
+            np.mean(
+                [
+                    -np.mean(np.log(np.maximum(p[:, r.label], 1e-300)))
+                    for p, r in zip(probas, usable, strict=True)
+                ]
+            )
+        )
+    held = probas  # the threshold is chosen on probabilities whose weights did not see them
+    if decision == "calibrated" and len(usable) >= 4:
+        held = list(probas)
+        for part in (0, 1):
+            other = [r for i, r in enumerate(usable) if i % 2 != part]
+            sub, _ = _fit_logits(replace(cal), other, (cal.gamma,))
+            for i in range(part, len(usable), 2):
+                held[i] = _proba(sub, usable[i], decision)
     brier = float(
         np.mean(
             [
@@ -245,25 +342,20 @@ def fit_calibration(
             ]
         )
     )
-    # Commit threshold: smallest grid value meeting the precision target, then a margin.
-    chosen, chosen_prec = 0.999, math.nan
-    for t in np.linspace(commit_floor, 0.999, 100):
-        right = wrong = 0
-        for p, g, r in zip(probas, gates, usable, strict=True):
-            j = commit_index(p, float(t), commit_keyframes, g, commit_min_keyframes)
-            if j is None:
-                continue
-            if int(np.argmax(p[j])) == r.label:
-                right += 1
-            else:
-                wrong += 1
-        if right + wrong and right / (right + wrong) >= commit_precision:
-            chosen, chosen_prec = float(t), right / (right + wrong)
-            break
-    threshold = 1.0 - (1.0 - chosen) / 2.0
+    threshold, precision, decided = _commit_threshold(
+        cal,
+        usable,
+        held,
+        commit_precision,
+        commit_keyframes,
+        commit_min_keyframes,
+        max(commit_floor, commit_precision),
+    )
     # Unknown-task threshold xi of Eq. 7.2.
     values = [
-        r.novelty[min_keyframes:] / error_ref for r in usable if len(r.novelty) > min_keyframes
+        r.novelty[min_keyframes:] / cal.aligned_ref
+        for r in usable
+        if len(r.novelty) > min_keyframes
     ]
     pooled = np.concatenate(values) if values else np.empty(0)
     xi = 3.0 * float(np.quantile(pooled, 0.95)) if pooled.size else math.inf
@@ -272,10 +364,107 @@ def fit_calibration(
         commit_threshold=threshold,
         novelty_threshold=xi,
         cv_brier=brier,
-        cv_log_loss=float(best[0]),
-        cv_commit_precision=chosen_prec,
+        cv_log_loss=float(loss),
+        cv_commit_precision=precision,
+        cv_decided=decided,
         n_trajectories=len(usable),
     )
+
+
+_ARRAYS = ("errors", "motion", "nearest", "aligned", "bag")
+
+
+def _reference_scales(records: list[KeyframeRecord]) -> Calibration:
+    """A calibration holding the medians of the true task's evidence (the references) and the
+    floors of the logarithms derived from them."""
+    cat = {k: np.concatenate([getattr(r, k) for r in records]) for k in _ARRAYS}
+    labels = np.concatenate([np.full(len(r.errors), r.label) for r in records])
+    idx = np.arange(len(labels))
+    on = cat["errors"].sum(axis=1) > 0
+    truth = {k: cat[k][idx, labels] for k in _ARRAYS}
+    rows = {k: on if k in ("errors", "motion") and on.any() else idx for k in _ARRAYS}
+    refs = {k: _positive(float(np.median(truth[k][rows[k]]))) for k in _ARRAYS}
+    return Calibration(
+        eps=1e-6 * refs["errors"],
+        eps_motion=1e-6 * refs["motion"],
+        eps_nearest=1e-3 * refs["nearest"],
+        error_ref=refs["errors"],
+        motion_ref=refs["motion"],
+        aligned_ref=refs["aligned"],
+        bag_ref=refs["bag"],
+    )
+
+
+def _fit_logits(
+    base: Calibration, records: list[KeyframeRecord], gammas: tuple[float, ...]
+) -> tuple[Calibration, float]:
+    """``base`` with the evidence weights, ``gamma`` and the single-rule temperatures of least
+    log loss on ``records`` (every trajectory weighs the same); returns it and its loss."""
+    cat = {k: np.concatenate([getattr(r, k) for r in records]) for k in _ARRAYS}
+    labels = np.concatenate([np.full(len(r.errors), r.label) for r in records])
+    n_kf = np.concatenate([np.arange(1, len(r.errors) + 1) for r in records])
+    weight = np.concatenate([np.full(len(r.errors), 1.0 / len(r.errors)) for r in records])
+    best: tuple[float, Calibration] | None = None
+    for gamma in gammas:
+        cal = replace(base, gamma=gamma)
+        feats = cal.evidence(*(cat[k] for k in _ARRAYS), n_kf)
+        w, loss = _fit_weights(feats, labels, weight, np.ones(len(_SLOTS), bool))
+        if best is None or loss < best[0]:
+            best = (loss, replace(cal, **dict(zip(_SLOTS, map(float, w), strict=True))))
+    assert best is not None
+    loss, cal = best
+    single = {
+        name: max(1e-3, float(_fit_weights(feats, labels, weight, _SLOTS_OF[name])[0][i]))
+        for name, i in (("theta_beta", 0), ("nearest_beta", 2))
+    }
+    cal = replace(cal, **single)
+    if not cal.weights().any():
+        cal = replace(cal, beta_aligned=1e-3)  # no evidence helped: still a strict argmin
+    return cal, loss
+
+
+def _proba(cal: Calibration, r: KeyframeRecord, decision: str) -> np.ndarray:
+    """The probabilities ``cal`` gives at every keyframe of ``r``, (n_keyframes, n_classes)."""
+    n = np.arange(1, len(r.errors) + 1)
+    return _softmax(cal.logits(r.errors, r.motion, r.nearest, r.aligned, r.bag, n, decision))
+
+
+_SLOTS_OF = {
+    "theta_beta": np.array([True, False, False, False, False]),
+    "nearest_beta": np.array([False, False, True, False, False]),
+}
+
+
+def _commit_threshold(
+    cal: Calibration,
+    records: list[KeyframeRecord],
+    probas: list[np.ndarray],
+    precision: float,
+    n_stable: int,
+    min_kf: int,
+    floor: float,
+) -> tuple[float, float, float]:
+    """The smallest threshold from ``floor`` from which on every higher threshold's held-out
+    commits reach ``precision`` (a lucky low threshold alone is not enough):
+    ``(threshold, its precision, share of trajectories committed)``; 0.999 if none does."""
+    grid = np.linspace(floor, 0.999, 120)
+    first = np.full((len(records), len(grid)), -1)
+    right = np.zeros((len(records), len(grid)), bool)
+    for i, (p, r) in enumerate(zip(probas, records, strict=True)):
+        gate = cal.typical(r.errors, r.nearest, np.argmax(p, axis=1))
+        level = np.maximum.accumulate(_commit_levels(p, n_stable, gate, min_kf))
+        j = np.searchsorted(level, grid, side="left")  # first keyframe reaching each level
+        hit = j < len(level)
+        first[i, hit] = j[hit]
+        right[i, hit] = np.argmax(p[j[hit]], axis=1) == r.label
+    n_dec = (first >= 0).sum(axis=0)
+    prec = np.where(n_dec > 0, right.sum(axis=0) / np.maximum(n_dec, 1), 0.0)
+    good = (n_dec == 0) | (prec >= precision)
+    bad = np.flatnonzero(~good)
+    k = int(bad[-1]) + 1 if len(bad) else 0
+    if k >= len(grid) or n_dec[k] == 0:  # none is enough: the highest, as precise as it is
+        return 0.999, float(prec[-1]), float(n_dec[-1] / len(records))
+    return float(grid[k]), float(prec[k]), float(n_dec[k] / len(records))
 
 
 def _positive(v: float) -> float:

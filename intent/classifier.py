@@ -2,10 +2,10 @@
 
 One :class:`~telesdm.intent.task_memory.TaskMemory` per task and modality block stores each
 demonstration's keyframe sequence; classifying lets every memory predict the next ``h``
-keyframes of the unfolding trajectory and compares them with what happens (Algorithms 2 and 3,
-:mod:`telesdm.intent.tracker`). The calibration is cross-validated on the training data
-(:mod:`telesdm.intent.cross_validation`). It follows scikit-learn's conventions: ``__init__``
-only stores hyperparameters, fitted state ends in ``_``, ``fit`` resets and calls
+keyframes (Algorithms 2 and 3, :mod:`telesdm.intent.tracker`) and reads the memories along the
+unfolding motion (:mod:`telesdm.intent.reading`); the reading, the decision rule's weights and
+the commit rule are cross-validated on the training data only. scikit-learn's conventions:
+``__init__`` stores hyperparameters, fitted state ends in ``_``, ``fit`` resets and calls
 ``partial_fit``, ``predict`` is ``classes_[argmax(predict_proba)]``.
 """
 
@@ -17,10 +17,11 @@ from typing import Any
 import numpy as np
 
 from telesdm.errors import NotFittedError
-from telesdm.intent.calibration import Calibration
-from telesdm.intent.cross_validation import cross_validated_calibration
+from telesdm.intent.calibration import DECISIONS, Calibration
+from telesdm.intent.cross_validation import cross_validated_calibration, select_reading
 from telesdm.intent.errors import IntentInputError, UnknownTaskError
 from telesdm.intent.features import Blocks, Scaler, block_path_lengths, keyframes
+from telesdm.intent.reading import MemoryIndex
 from telesdm.intent.task_memory import TaskMemory
 from telesdm.intent.tracker import Estimate, IntentTracker, Trace
 
@@ -34,7 +35,8 @@ class MultiSDMClassifier:
         horizon: ``h`` of Algorithms 2 and 3, in keyframes: every ``h`` keyframes each SDM
             predicts the next ``h``.
         n_keyframes: Typical number of keyframes per demonstration; sets the keyframe step
-            (median training path length / ``n_keyframes``).
+            (median training path length / ``n_keyframes``), or by time the stride
+            (median training length in samples / ``n_keyframes``, at least 1).
         smoothing: Length of the input low-pass filter as a share of the median training
             trajectory length in samples (0 = none).
         folds: Sequence folds k of every task memory (Sect. 5.2).
@@ -62,6 +64,21 @@ class MultiSDMClassifier:
             :data:`~telesdm.intent.arm.ARM_PERIODIC` for the arm's layout.
         max_locations: Capacity of every task memory.
         seed: Seed of the memories and the cross-validation split.
+        decision: The decision rule: ``"calibrated"`` (every piece of evidence: Eq. 7.1's
+            errors, the nearest location and the aligned reading, weighted by
+            cross-validated log loss), ``"theta"`` (the thesis' argmin of Eq. 7.1, Algorithms
+            2 and 3 as written: probabilities ``~ Theta^-beta``) or ``"nearest"`` (the
+            distance to each task's nearest hard location alone).
+        keyframing: ``"path"`` (keyframes by arc length, indifferent to speed and pauses),
+            ``"time"`` (every k-th sample: signals whose meaning is their rhythm) or
+            ``"auto"`` (the one whose aligned reading classifies held-out training
+            trajectories better).
+        direction: Weight of the direction of motion in the aligned reading's addresses
+            (``None``: 0 or 1, chosen with ``keyframing``).
+        open_begin: Whether a motion may join a learnt sequence anywhere (a start away from
+            the demonstrations' start, periodic activity) rather than at its beginning.
+        warp: How the aligned reading may warp time: ``"dtw"`` (any speed ratio) or
+            ``"slope"`` (at most twice as fast; see :class:`~telesdm.intent.reading.Alignment`).
 
     Example:
         >>> from telesdm.experiments.synthetic import make_tasks
@@ -92,6 +109,11 @@ class MultiSDMClassifier:
         periodic: Sequence[int] = (),
         max_locations: int = 20000,
         seed: int = 0,
+        decision: str = "calibrated",
+        keyframing: str = "auto",
+        direction: float | None = None,
+        open_begin: bool = True,
+        warp: str = "dtw",
     ) -> None:
         self.horizon = horizon
         self.n_keyframes = n_keyframes
@@ -109,6 +131,11 @@ class MultiSDMClassifier:
         self.periodic = periodic
         self.max_locations = max_locations
         self.seed = seed
+        self.decision = decision
+        self.keyframing = keyframing
+        self.direction = direction
+        self.open_begin = open_begin
+        self.warp = warp
 
     # ------------------------------------------------------------------------------ fitting
 
@@ -150,7 +177,8 @@ class MultiSDMClassifier:
         """
         trajs, labels = self._validate(X, y, first=not self._fitted)
         if not self._fitted:
-            self._init_from(trajs, labels)
+            self._check_params()
+            self._init_from(trajs, labels, groups)
             self.classes_ = np.array([], dtype=object)
             self.memories_: dict[str, list[TaskMemory]] = {}
             self.path_length_: dict[str, float] = {}
@@ -197,7 +225,19 @@ class MultiSDMClassifier:
                 raise IntentInputError(f"X[{i}]", "holds NaN or inf")
         return trajs, labels
 
-    def _init_from(self, trajs: list[np.ndarray], labels: list[str]) -> None:
+    def _check_params(self) -> None:
+        if self.decision not in DECISIONS:
+            raise IntentInputError("decision", f"{self.decision!r}; have {list(DECISIONS)}")
+        if self.keyframing not in ("path", "time", "auto"):
+            raise IntentInputError("keyframing", f"{self.keyframing!r}; have path, time, auto")
+        if self.warp not in ("dtw", "slope"):
+            raise IntentInputError("warp", f"{self.warp!r}; have dtw, slope")
+        if self.direction is not None and not (np.isfinite(self.direction) and self.direction >= 0):
+            raise IntentInputError("direction", f"{self.direction!r}: must be >= 0 or None")
+
+    def _init_from(
+        self, trajs: list[np.ndarray], labels: list[str], groups: Sequence[Any] | None
+    ) -> None:
         self.n_features_in_ = trajs[0].shape[1]
         self.blocks_ = Blocks.from_spec(self.blocks, self.weights, self.n_features_in_)
         self.scaler_ = Scaler.fit(
@@ -210,11 +250,21 @@ class MultiSDMClassifier:
         cols = self.blocks_.columns
         paths = np.array([block_path_lengths(self.scaler_.transform(t), w, cols) for t in trajs])
         self.step_ = np.maximum(np.median(paths, axis=0) / self.n_keyframes, 1e-9)  # per block
+        self.time_stride_ = max(1, round(median_len / self.n_keyframes))
+        self.keyframing_, self.direction_, self.dir_scale_ = select_reading(
+            self, trajs, labels, groups
+        )
+        self.stride_ = self.time_stride_ if self.keyframing_ == "time" else 0
 
     def _keyframes(self, traj: np.ndarray) -> np.ndarray:
         z = self.scaler_.transform(traj)
         return keyframes(
-            z, self.step_, self.alpha_, self.blocks_.feature_weights(), self.blocks_.columns
+            z,
+            self.step_,
+            self.alpha_,
+            self.blocks_.feature_weights(),
+            self.blocks_.columns,
+            stride=self.stride_,
         )
 
     def _new_memory(self, cols: tuple[int, ...], k: int) -> TaskMemory:
@@ -230,6 +280,7 @@ class MultiSDMClassifier:
         self, trajs: list[np.ndarray], labels: list[str], kfs: list[np.ndarray] | None = None
     ) -> None:
         w = self.blocks_.feature_weights()
+        self._index_cache: MemoryIndex | None = None
         for i, (traj, label) in enumerate(zip(trajs, labels, strict=True)):
             kf = kfs[i] if kfs is not None else self._keyframes(traj)
             if label not in self.memories_:
@@ -250,6 +301,11 @@ class MultiSDMClassifier:
         sub.scaler_ = self.scaler_
         sub.alpha_ = self.alpha_
         sub.step_ = self.step_
+        sub.time_stride_ = self.time_stride_
+        sub.stride_ = self.stride_
+        sub.keyframing_ = self.keyframing_
+        sub.direction_ = self.direction_
+        sub.dir_scale_ = self.dir_scale_
         sub.classes_ = np.array([], dtype=object)
         sub.memories_ = {}
         sub.path_length_ = {}
@@ -259,27 +315,17 @@ class MultiSDMClassifier:
 
     # ---------------------------------------------------------------------------- predicting
 
-    def _predict_ahead(self, history: np.ndarray, h: int, block_w: np.ndarray) -> np.ndarray:
-        """Predictions of every task memory, array of shape (n_classes, h, n_features)."""
-        out = np.zeros((len(self.classes_), h, self.n_features_in_))
-        for c, label in enumerate(self.classes_):
-            for mem, cols, w in zip(
-                self.memories_[label], self.blocks_.columns, block_w, strict=True
-            ):
-                if w > 0:
-                    out[c][:, list(cols)] = mem.predict_ahead(history[:, list(cols)], h)
-        return out
-
-    def _nearest(self, key: np.ndarray, block_w: np.ndarray) -> np.ndarray:
-        """Squared weighted distance of ``key`` to each task's closest location, (n_classes,)."""
-        out = np.zeros(len(self.classes_))
-        for c, label in enumerate(self.classes_):
-            for mem, cols, w in zip(
-                self.memories_[label], self.blocks_.columns, block_w, strict=True
-            ):
-                if w > 0:
-                    out[c] += (w * mem.nearest_distance(key[list(cols)])) ** 2
-        return out
+    def _index(self) -> MemoryIndex:
+        """The packed view of the task memories (rebuilt after learning)."""
+        if getattr(self, "_index_cache", None) is None:
+            self._index_cache = MemoryIndex(
+                [self.memories_[c] for c in self.classes_],
+                self.blocks_.columns,
+                self.direction_,
+                self.dir_scale_,
+            )
+        assert self._index_cache is not None
+        return self._index_cache
 
     def tracker(self, mask: Sequence[str] | None = None) -> IntentTracker:
         """An online tracker for one new trajectory (see :mod:`telesdm.intent.tracker`).
@@ -361,6 +407,7 @@ class MultiSDMClassifier:
             self.blocks_.feature_weights(),
             self.blocks_.columns,
             close=False,
+            stride=self.stride_,
         )
         if np.any(kf[-1] != z[-1]):
             kf = np.concatenate([kf, z[-1:]], axis=0)  # start from the current state itself
@@ -398,6 +445,11 @@ class MultiSDMClassifier:
                 "periodic",
                 "max_locations",
                 "seed",
+                "decision",
+                "keyframing",
+                "direction",
+                "open_begin",
+                "warp",
             )
         }
 

@@ -1,10 +1,11 @@
 """The calibration's data: every training trajectory tracked by a memory that did not learn it.
 
-:func:`cross_validated_calibration` splits the training trajectories into folds (one per
-operator when there are two or more, else stratified k-fold), tracks each held-out trajectory
-with a memory learnt on the other folds, records the per-keyframe errors
-(:class:`~telesdm.intent.calibration.KeyframeRecord`) and fits the
-:class:`~telesdm.intent.calibration.Calibration` from them. Nothing here sees test data.
+:func:`select_reading` chooses the keyframing and the direction weight by how well the aligned
+reading classifies training trajectories left out of it. :func:`cross_validated_calibration`
+splits the training trajectories into folds (one per operator when there are two or more, else
+stratified k-fold), tracks each held-out trajectory with a memory learnt on the other folds,
+records what the tracker saw (:class:`~telesdm.intent.calibration.KeyframeRecord`) and fits
+the :class:`~telesdm.intent.calibration.Calibration`. Nothing here sees test data.
 """
 
 from __future__ import annotations
@@ -15,11 +16,22 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from telesdm.intent.calibration import Calibration, KeyframeRecord, fit_calibration
+from telesdm.intent.features import Keyframer
+from telesdm.intent.reading import Alignment, Episodes, addresses
 
 if TYPE_CHECKING:
     from telesdm.intent.classifier import MultiSDMClassifier
 
-__all__ = ["cross_validated_calibration", "fold_of", "held_out_records", "keyframe_record"]
+__all__ = [
+    "cross_validated_calibration",
+    "fold_of",
+    "held_out_records",
+    "keyframe_record",
+    "select_reading",
+]
+
+SHARES = (0.1, 0.2, 0.3, 0.5, 1.0)
+"""Shares of a held-out trajectory at which :func:`select_reading` scores a reading."""
 
 
 def cross_validated_calibration(
@@ -29,12 +41,10 @@ def cross_validated_calibration(
     groups: Sequence[Any] | None,
 ) -> Calibration:
     """The calibration of ``clf`` (fitted on ``trajs``) from its held-out records; the default
-    :class:`~telesdm.intent.calibration.Calibration` when there are too few to cross-validate.
-    With one group (operator) or none the temperatures stay at 1 (``docs/intention.md``)."""
+    :class:`~telesdm.intent.calibration.Calibration` when there are too few to cross-validate."""
     records = held_out_records(clf, trajs, labels, groups)
     if records is None:
         return Calibration()
-    n_groups = len({str(g) for g in groups}) if groups is not None else 1
     return fit_calibration(
         records,
         commit_precision=clf.commit_precision,
@@ -42,7 +52,7 @@ def cross_validated_calibration(
         min_keyframes=2 * clf.horizon,
         typicality=clf.commit_typicality,
         commit_min_keyframes=clf.commit_min_keyframes,
-        fixed_temperatures=None if n_groups >= 2 else (1.0, 1.0, 1.0),
+        decision=clf.decision,
     )
 
 
@@ -105,7 +115,7 @@ def keyframe_record(clf: MultiSDMClassifier, traj: np.ndarray, label: int) -> Ke
     """What ``clf``'s tracker saw at every keyframe of ``traj`` (shape (n_steps, n_features)),
     whose true task is ``clf.classes_[label]``."""
     tracker = clf.tracker()
-    errors, motion, near, novelty = [], [], [], []
+    errors, motion, near, novelty, aligned, bag = [], [], [], [], [], []
     last = 0
     for x in traj:
         est = tracker.update(x)
@@ -114,7 +124,118 @@ def keyframe_record(clf: MultiSDMClassifier, traj: np.ndarray, label: int) -> Ke
             errors.append(est.errors)
             motion.append(est.motion_errors)
             near.append(est.nearest)
-            novelty.append(est.novelty * clf.calibration_.error_ref)
+            aligned.append(est.aligned)
+            bag.append(tracker._bag.copy())
+            novelty.append(tracker._novelty(1.0))
     return KeyframeRecord(
-        np.asarray(errors), np.asarray(motion), np.asarray(near), np.asarray(novelty), label
+        np.asarray(errors),
+        np.asarray(motion),
+        np.asarray(near),
+        np.asarray(novelty),
+        label,
+        np.asarray(aligned),
+        np.asarray(bag),
     )
+
+
+def select_reading(
+    clf: MultiSDMClassifier,
+    trajs: list[np.ndarray],
+    labels: list[str],
+    groups: Sequence[Any] | None,
+    max_held_out: int = 64,
+) -> tuple[str, float, float]:
+    """The keyframing and direction weight whose aligned reading best classifies training
+    trajectories it does not hold (their operator's, or else their own, sequences left out).
+
+    The score is the accuracy at :data:`SHARES` of each held-out trajectory of the task
+    that minimises the aligned plus the bag cost (each over its mean across tasks); at most
+    ``max_held_out`` trajectories (stratified, seeded) are held out. Ties keep the earlier
+    candidate: by arc length before by time, with direction before without.
+
+    Args:
+        clf: The classifier being fitted (scales, ``step_``, ``alpha_``, ``time_stride_``).
+        trajs, labels, groups: Its training data.
+        max_held_out: Most trajectories scored.
+
+    Returns:
+        ``(keyframing, direction, dir_scale)``: ``"path"`` or ``"time"``, the weight, and the
+        median distance between consecutive keyframes of that keyframing.
+    """
+    modes = ("path", "time") if clf.keyframing == "auto" else (clf.keyframing,)
+    dirs = (1.0, 0.0) if clf.direction is None else (float(clf.direction),)
+    classes = sorted(set(labels), key=labels.index)
+    order = sorted(range(len(trajs)), key=lambda i: classes.index(labels[i]))
+    cls = [classes.index(labels[i]) for i in order]
+    w = clf.blocks_.feature_weights()
+    w2 = np.concatenate([w, w]) ** 2
+    names = [str(g) for g in groups] if groups is not None else []
+    by_group = len(set(names)) >= 2
+    held = _stratified(labels, max_held_out, clf.seed)
+    best: tuple[float, str, float, float] | None = None
+    for mode in modes:
+        stride = clf.time_stride_ if mode == "time" else 0
+        online = [_online(clf, t, stride) for t in trajs]
+        kfs = [k for k, _ in online]  # the sequences as tracked (no settling at the end)
+        steps = np.concatenate([np.linalg.norm(np.diff(k, axis=0) * w, axis=1) for k in kfs])
+        scale = float(np.median(steps[steps > 0])) if (steps > 0).any() else 1.0
+        for d in dirs:
+            if len(modes) * len(dirs) == 1:
+                return mode, d, scale
+            eps = Episodes([addresses(kfs[i], d, scale) for i in order], cls, len(classes))
+            right = []
+            for i in held:
+                out = [
+                    order.index(j) for j in range(len(trajs)) if by_group and names[j] == names[i]
+                ]
+                align = Alignment(
+                    eps, w2, clf.open_begin, np.array(out or [order.index(i)]), clf.warp
+                )
+                a = addresses(kfs[i], d, scale)
+                scores = []
+                for row in a:
+                    al, bag = align.push(row)
+                    scores.append(al / max(al.mean(), 1e-300) + bag / max(bag.mean(), 1e-300))
+                at = online[i][1]
+                n = len(trajs[i])
+                for share in SHARES:
+                    j = int(np.searchsorted(at, max(2, round(share * n)) - 1, side="right")) - 1
+                    right.append(int(np.argmin(scores[max(j, 0)])) == classes.index(labels[i]))
+            acc = float(np.mean(right))
+            if best is None or acc > best[0]:
+                best = (acc, mode, d, scale)
+    assert best is not None
+    return best[1], best[2], best[3]
+
+
+def _online(
+    clf: MultiSDMClassifier, traj: np.ndarray, stride: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The keyframes a tracker would emit for ``traj`` (n_keyframes, n_features) and the
+    index of the sample that emitted each, shape (n_keyframes,)."""
+    kf = Keyframer(
+        clf.step_, clf.alpha_, clf.blocks_.feature_weights(), clf.blocks_.columns, stride
+    )
+    rows, at = [], []
+    for i, z in enumerate(clf.scaler_.transform(traj)):
+        k = kf.push(z)
+        if k is not None:
+            rows.append(k)
+            at.append(i)
+    return np.asarray(rows), np.asarray(at)
+
+
+def _stratified(labels: list[str], n: int, seed: int) -> list[int]:
+    """At most ``n`` indices, as many of every label as possible (seeded)."""
+    rng = np.random.default_rng(seed)
+    by = {c: [i for i, lab in enumerate(labels) if lab == c] for c in sorted(set(labels))}
+    for v in by.values():
+        rng.shuffle(v)
+    out: list[int] = []
+    k = 0
+    while len(out) < min(n, len(labels)):
+        for v in by.values():
+            if k < len(v) and len(out) < n:
+                out.append(v[k])
+        k += 1
+    return sorted(out)

@@ -245,11 +245,13 @@ def _relevance(X: Sequence[np.ndarray], y: Sequence[str], blocks: Blocks) -> np.
 
 
 class Keyframer:
-    """Streaming low-pass filter and arc-length resampler (one per trajectory).
+    """Streaming low-pass filter and resampler (one per trajectory).
 
-    Every modality block has its own keyframe step; a new keyframe is emitted as soon as any
-    taking part block has moved by its step since the last keyframe. Masking a block therefore
-    leaves the keyframes of the other blocks as they were during training.
+    By arc length (``stride == 0``): every modality block has its own keyframe step; a new
+    keyframe is emitted as soon as any taking part block has moved by its step since the last
+    keyframe, so masking a block leaves the keyframes of the other blocks as they were during
+    training. By time (``stride >= 1``): every ``stride``-th filtered sample is a keyframe
+    (signals whose meaning is in their rhythm, not their path: activity, gestures).
 
     Args:
         step: Keyframe step per block, array of shape (n_blocks,) (scaled units).
@@ -257,6 +259,7 @@ class Keyframer:
         weights: Per-column block weights, array of shape (n_features,) (zero for masked
             columns), as :meth:`Blocks.feature_weights`.
         columns: The columns of every block.
+        stride: 0 = by arc length; ``k >= 1`` = every k-th sample.
     """
 
     def __init__(
@@ -265,7 +268,10 @@ class Keyframer:
         alpha: float,
         weights: np.ndarray,
         columns: Sequence[Sequence[int]],
+        stride: int = 0,
     ) -> None:
+        self.stride = int(stride)
+        self._count = 0
         self.step = np.asarray(step, dtype=float)
         self.alpha = float(alpha)
         self.weights = np.asarray(weights, dtype=float)
@@ -292,7 +298,8 @@ class Keyframer:
         self._y += self.alpha * (z - self._y)
         assert self._last is not None
         ratio, dist = self._ratio(self._y - self._last)
-        if ratio >= 1.0:
+        self._count += 1
+        if (self.stride and self._count % self.stride == 0) or (not self.stride and ratio >= 1.0):
             self.path_length += dist
             self._last = self._y.copy()
             return self._y.copy()
@@ -311,17 +318,23 @@ def keyframes(
     weights: np.ndarray,
     columns: Sequence[Sequence[int]],
     close: bool = True,
+    stride: int = 0,
 ) -> np.ndarray:
     """Keyframes of a whole scaled trajectory, array of shape (n_keyframes, n_features).
 
     Args:
         z: Scaled trajectory, array of shape (n_steps, n_features).
-        step, alpha, weights, columns: As :class:`Keyframer`.
+        step, alpha, weights, columns, stride: As :class:`Keyframer`.
         close: Let the filter settle on the last sample and end exactly there (the learnt end
-            of the task; training uses it, online tracking does not).
+            of the task; training uses it, online tracking does not). By time, the last
+            sample is appended instead.
     """
-    kf = Keyframer(step, alpha, weights, columns)
+    kf = Keyframer(step, alpha, weights, columns, stride)
     out = [k for k in (kf.push(row) for row in z) if k is not None]
+    if close and stride:
+        if len(z) > 1 and (len(z) - 1) % stride:
+            out.append(np.asarray(kf.current))
+        return np.asarray(out)
     if close:
         for _ in range(int(np.ceil(np.log(1e-3) / np.log(max(1e-9, 1.0 - alpha)))) + 1):
             k = kf.push(z[-1])

@@ -11,9 +11,11 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import os
 import shutil
 from collections.abc import Iterable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -32,7 +34,8 @@ __all__ = ["KIND", "MemoryStore", "load_classifier", "save_classifier"]
 log = logging.getLogger(__name__)
 
 KIND = "MultiSDMClassifier"
-VERSION = 1
+VERSION = 2
+"""The archive version written; version 1 (before the aligned reading) still loads."""
 
 
 def save_classifier(
@@ -91,6 +94,13 @@ def save_classifier(
         },
         "step": [float(v) for v in clf.step_],
         "alpha": clf.alpha_,
+        "reading": {
+            "keyframing": clf.keyframing_,
+            "stride": int(clf.stride_),
+            "time_stride": int(clf.time_stride_),
+            "direction": float(clf.direction_),
+            "dir_scale": float(clf.dir_scale_),
+        },
         "calibration": clf.calibration_.to_meta(),
         "memories": memories,
         "learnt": sorted(set(learnt)),
@@ -110,8 +120,14 @@ def load_classifier(path: str | os.PathLike[str]) -> MultiSDMClassifier:
 def _read(path: str | os.PathLike[str]) -> tuple[MultiSDMClassifier, dict[str, Any]]:
     """The classifier of an archive and the archive's metadata."""
     arrays, meta = load_archive(path)
-    if meta.get("kind") != KIND or meta.get("version") != VERSION:
-        raise CorruptMemoryFile(str(path), f"not a {KIND} v{VERSION} archive: {meta.get('kind')!r}")
+    if meta.get("kind") != KIND:
+        raise CorruptMemoryFile(str(path), f"not a {KIND} archive: {meta.get('kind')!r}")
+    if meta.get("version") not in (1, VERSION):
+        raise CorruptMemoryFile(
+            str(path),
+            f"a {KIND} archive of version {meta.get('version')!r}; this build reads 1 and"
+            f" {VERSION} (train the memory again with this build)",
+        )
     try:
         params = dict(meta["params"])
         params["periodic"] = tuple(int(c) for c in params.get("periodic", ()))
@@ -133,6 +149,8 @@ def _read(path: str | os.PathLike[str]) -> tuple[MultiSDMClassifier, dict[str, A
         clf.step_ = np.asarray(meta["step"], dtype=float)
         clf.alpha_ = float(meta["alpha"])
         clf.calibration_ = Calibration.from_meta(meta["calibration"])
+        if meta["version"] == 1:  # no aligned reading: the v1 logits, no unknown flag
+            clf.calibration_ = replace(clf.calibration_, novelty_threshold=math.inf)
         clf.classes_ = np.array(meta["classes"], dtype=object)
         clf.memories_ = {}
         clf._lengths = {}
@@ -146,9 +164,30 @@ def _read(path: str | os.PathLike[str]) -> tuple[MultiSDMClassifier, dict[str, A
             clf.memories_[label] = mems
             clf._lengths[label] = [float(v) for v in arrays[f"lengths_{c}"]]
             clf.path_length_[label] = float(np.median(clf._lengths[label]))
+        _read_reading(clf, meta)
     except (KeyError, TypeError, ValueError, IndexError) as exc:
         raise CorruptMemoryFile(str(path), f"malformed classifier archive: {exc!r}") from exc
     return clf, meta
+
+
+def _read_reading(clf: MultiSDMClassifier, meta: dict[str, Any]) -> None:
+    """The aligned reading's fitted attributes; a version 1 archive gets arc-length keyframes,
+    no direction and episodes recovered from each memory's hard locations (allocated in
+    learning order, one per keyframe, each learnt sequence ending at one of its ends)."""
+    if "reading" in meta:
+        r = meta["reading"]
+        clf.keyframing_, clf.stride_ = str(r["keyframing"]), int(r["stride"])
+        clf.time_stride_, clf.direction_ = int(r["time_stride"]), float(r["direction"])
+        clf.dir_scale_ = float(r["dir_scale"])
+        return
+    clf.keyframing_, clf.stride_, clf.time_stride_, clf.direction_ = "path", 0, 1, 0.0
+    steps = []
+    for mems in clf.memories_.values():
+        for mem in mems:
+            mem.episodes = mem.recovered_episodes()
+            steps += [np.linalg.norm(np.diff(e, axis=0), axis=1) for e in mem.episodes]
+    flat = np.concatenate(steps) if steps else np.ones(1)
+    clf.dir_scale_ = float(np.median(flat[flat > 0])) if (flat > 0).any() else 1.0
 
 
 class MemoryStore:

@@ -4,7 +4,8 @@ The classifier keeps one :class:`TaskMemory` per task and modality block (the SD
 Sect. 7.4.1). It stores keyframe sequences (see :mod:`telesdm.intent.features`) as
 ``z_t -> z_{t+1}`` transitions in an arithmetic-mode :class:`telesdm.memory.SequenceMemory`
 (Euclidean activation, Eq. 5.3), with the last keyframe stored as ``z_end -> z_end`` so that
-iterating the memory stops at the learnt end of the task (Algorithm 1).
+iterating the memory stops at the learnt end of the task (Algorithm 1). It also keeps each
+learnt sequence in order (its episodes), which the aligned reading walks along.
 
 Only this module talks to the SDM library; everything above it speaks scaled keyframes.
 """
@@ -48,6 +49,7 @@ class TaskMemory:
         self.max_locations = int(max_locations)
         self.seed = int(seed)
         self.n_learnt = 0
+        self.episodes: list[np.ndarray] = []  # every learnt keyframe sequence, in order
         self._mem = (
             _memory
             if _memory is not None
@@ -63,10 +65,27 @@ class TaskMemory:
 
     def learn(self, keyframes: np.ndarray) -> None:
         """Store one keyframe sequence, array of shape (n_keyframes, n_features)."""
-        self._mem.learn(
-            np.asarray(keyframes, dtype=float)
-        )  # the last keyframe becomes a fixed point
+        kf = np.asarray(keyframes, dtype=float)
+        self._mem.learn(kf)  # the last keyframe becomes a fixed point
+        self.episodes.append(kf.copy())
         self.n_learnt += 1
+
+    @property
+    def k(self) -> int:
+        """Hard locations a read activates."""
+        return int(self._mem.sdm.k_active or 1)
+
+    def locations(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The hard locations: addresses (n, n_features), the contents of the first fold
+        (n, n_features) and how often each was written, shape (n,)."""
+        sdm = self._mem.sdm
+        store = sdm.stores[0]
+        n = sdm.n_locations
+        return (
+            np.asarray(sdm.addresses, dtype=float),
+            np.asarray(store.data[:n], dtype=float),
+            np.asarray(store.writes[:n]),
+        )
 
     def predict_ahead(self, history: np.ndarray, h: int) -> np.ndarray:
         """Iterate ``h`` predictions from the last rows of ``history`` (m, n_features);
@@ -77,6 +96,24 @@ class TaskMemory:
         """Distance from keyframe ``z`` (n_features,) to the closest hard location."""
         return float(self._mem.nearest_distance(z))
 
+    def recovered_episodes(self) -> list[np.ndarray]:
+        """The learnt sequences as far as the hard locations tell them (for memories saved
+        before episodes were kept): locations are allocated one per new keyframe in learning
+        order, and each sequence ends at one of the memory's learnt ends; what is left after
+        the last end is one more sequence. Each has shape (n_i, n_features)."""
+        rows = np.asarray(self._mem.sdm.addresses, dtype=float)
+        out, start = [], 0
+        for end in np.asarray(self._mem.ends_, dtype=float):
+            hit = np.flatnonzero(np.all(rows[start:] == end, axis=1))
+            if not len(hit):
+                continue
+            stop = start + int(hit[0]) + 1
+            out.append(rows[start:stop])
+            start = stop
+        if start < len(rows):
+            out.append(rows[start:])
+        return [e for e in out if len(e)]
+
     def complete(self, history: np.ndarray, max_steps: int) -> np.ndarray:
         """Keyframes from the state after ``history`` to the learnt end, (n, n_features)."""
         completion = self._mem.complete(history[-self.folds :], max_steps)
@@ -85,6 +122,9 @@ class TaskMemory:
     def state_dict(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         """Arrays and JSON-able metadata that :meth:`from_state_dict` restores."""
         arrays, meta = self._mem.state_dict()
+        arrays = dict(arrays)
+        for i, ep in enumerate(self.episodes):
+            arrays[f"episode_{i}"] = ep
         meta = dict(meta)
         meta["task_memory"] = {
             "n_features": self.n_features,
@@ -93,6 +133,7 @@ class TaskMemory:
             "max_locations": self.max_locations,
             "seed": self.seed,
             "n_learnt": self.n_learnt,
+            "n_episodes": len(self.episodes),
         }
         return dict(arrays), meta
 
@@ -101,7 +142,10 @@ class TaskMemory:
         """Rebuild a memory saved with :meth:`state_dict`."""
         info = dict(meta["task_memory"])
         inner_meta = {k: v for k, v in meta.items() if k != "task_memory"}
-        mem = SequenceMemory.from_state_dict(arrays, inner_meta)
+        n_episodes = int(info.get("n_episodes", 0))  # 0 in archives before episodes were kept
+        episodes = [np.asarray(arrays[f"episode_{i}"]) for i in range(n_episodes)]
+        inner = {k: v for k, v in arrays.items() if not k.startswith("episode_")}
+        mem = SequenceMemory.from_state_dict(inner, inner_meta)
         out = cls(
             info["n_features"],
             folds=info["folds"],
@@ -111,4 +155,5 @@ class TaskMemory:
             _memory=mem,
         )
         out.n_learnt = int(info["n_learnt"])
+        out.episodes = episodes
         return out

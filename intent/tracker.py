@@ -3,26 +3,31 @@
 An :class:`IntentTracker` follows one trajectory. Whenever a sample completes a keyframe
 (:mod:`telesdm.intent.features`) it is compared with what each task's SDM predicted for it, and
 every ``h`` keyframes each SDM predicts the next ``h`` (Algorithm 2). The index-weighted squared
-errors (Eq. 7.1) give the :class:`Estimate`: calibrated probabilities, the belief (Eq. 8.5), the
-commit rule (``decided``) and the novelty (Eq. 7.2, ``unknown``); ``docs/intention.md`` has the
-equations.
+errors (Eq. 7.1), with the aligned reading of the memories
+(:class:`~telesdm.intent.reading.Alignment`), give the :class:`Estimate`: probabilities, the
+belief (Eq. 8.5), the commit rule (``decided``, or the ``reason`` it is not) and the novelty
+(Eq. 7.2, ``unknown``); ``docs/intention.md`` has the equations.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from telesdm.intent.errors import IntentInputError
 from telesdm.intent.features import Keyframer
+from telesdm.intent.reading import Alignment
 
 if TYPE_CHECKING:
     from telesdm.intent.classifier import MultiSDMClassifier
 
-__all__ = ["Estimate", "IntentTracker", "Trace"]
+__all__ = ["REASONS", "Estimate", "IntentTracker", "Trace"]
+
+REASONS = ("threshold", "consecutive keyframes", "novelty gate", "unknown", "")
+"""Why an estimate is not decided (:attr:`Estimate.reason`); ``""`` when it is."""
 
 
 @dataclass(frozen=True)
@@ -48,6 +53,13 @@ class Estimate:
         progress: Path length so far over the learnt path length of ``label``, 0..1.
         n_samples: Samples seen.
         n_keyframes: Keyframes seen.
+        aligned: Mean cost of the aligned reading per task (:class:`Alignment`), (n_classes,).
+        reason: Why it is not decided, one of :data:`REASONS`: ``"unknown"`` (the motion is
+            unlike every task), ``"threshold"`` (``confidence`` below the commit threshold),
+            ``"novelty gate"`` (the label's memory explains the motion less well than it
+            explained every held-out training motion), ``"consecutive keyframes"`` (above the
+            threshold, but not yet for ``commit_keyframes`` keyframes in a row, or fewer than
+            ``commit_min_keyframes`` seen); ``""`` when decided.
     """
 
     proba: np.ndarray
@@ -63,6 +75,8 @@ class Estimate:
     progress: float
     n_samples: int
     n_keyframes: int
+    aligned: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    reason: str = "threshold"
 
 
 @dataclass
@@ -109,10 +123,19 @@ class IntentTracker:
         )
         # Scaled features already carry 1/sqrt(block width): apply the block weight only.
         self._err_w = clf.blocks_.feature_weights(mask)
-        self._last_err_done: np.ndarray | None = None
-        self._kf = Keyframer(clf.step_, clf.alpha_, self._err_w, clf.blocks_.columns)
+        self._kf = Keyframer(clf.step_, clf.alpha_, self._err_w, clf.blocks_.columns, clf.stride_)
         self._history: list[np.ndarray] = []
+        self._index = clf._index()
+        self._align = Alignment(
+            self._index.episodes,
+            np.concatenate([self._err_w, self._err_w]) ** 2,
+            clf.open_begin,
+            warp=clf.warp,
+        )
         n = len(self.classes)
+        self._aligned = np.zeros(n)
+        self._bag = np.zeros(n)
+        self._best_sums: list[float] = []  # cumulative aligned cost of the best task
         self._theta = np.zeros(n)  # Eq. 7.1 numerator per class (absolute error)
         self._theta_mot = np.zeros(n)  # the same for the error of the predicted motion
         self._pred_origin = np.zeros((n, clf.n_features_in_))
@@ -120,10 +143,9 @@ class IntentTracker:
         self._novel_kf = -1
         self._near = np.zeros(n)  # squared distance of the keyframe to each task's locations
         self._norm = 0.0  # sum of interval weights over compared keyframes
-        self._last_err = np.zeros(n)  # error sum of the latest interval
-        self._last_cnt = 0
         self._q = 0  # index of the current interval
-        self._pred: np.ndarray | None = None  # (n_classes, h, n_features) predictions of interval q
+        self._steps: list[np.ndarray] = []  # predictions of interval q, (n_classes, n_features)
+        self._next_origin = np.zeros((n, clf.n_features_in_))
         self._pred_start = 0
         self._n = 0
         self._stable = 0
@@ -162,42 +184,54 @@ class IntentTracker:
 
     def _on_keyframe(self, key: np.ndarray) -> None:
         j = len(self._history)
+        prev = self._history[-1] if self._history else key
         self._history.append(key)
-        self._near = self.clf._nearest(key, self._block_w)
-        h = self.clf.horizon
-        if self._pred is not None and 0 < j - self._pred_start <= h:
-            p = self._pred[:, j - self._pred_start - 1, :]  # (n_classes, n_features)
+        clf = self.clf
+        address = np.concatenate([key, (key - prev) * (clf.direction_ / clf.dir_scale_)])
+        self._aligned, self._bag = self._align.push(address)
+        self._best_sums.append(float(self._aligned.min()) * (j + 1))
+        self._near = self._index.nearest(key, self._block_w)
+        h = clf.horizon
+        # Algorithm 2: at every h-th keyframe (the trigger) each SDM predicts the next h by
+        # iterating its read; the i-th step is read when keyframe trigger + i arrives (the same
+        # values, the cost spread over the interval).
+        i = j - self._pred_start
+        if self._steps and 0 < i <= h:
+            if len(self._steps) < i:
+                self._steps.append(self._index.predict(self._steps[-1], self._block_w))
+            p = self._steps[i - 1]  # (n_classes, n_features)
             err = np.sum(((p - key) * self._err_w) ** 2, axis=1)  # (n_classes,)
             moved = key - self._history[self._pred_start]  # observed motion since the trigger
             mot = np.sum(((p - self._pred_origin - moved) * self._err_w) ** 2, axis=1)
             self._theta += self._q * err
             self._theta_mot += self._q * mot
             self._norm += self._q
-            self._last_err += err
-            self._last_cnt += 1
         if j % h == 0:
             self._q += 1
-            hist = np.asarray(self._history)
-            self._pred = self.clf._predict_ahead(hist, h, self._block_w)
-            # Where each memory would have put the trigger itself (its prediction from the
-            # keyframe before): the origin of its predicted motion.
-            self._pred_origin = (
-                self.clf._predict_ahead(hist[:-1], 1, self._block_w)[:, 0, :] if j else hist[-1:]
-            )
+            self._pred_origin = self._next_origin if j else self._repeat(key)
+            self._steps = [self._index.predict(self._repeat(key), self._block_w)]
             self._pred_start = j
-            if self._last_cnt:
-                self._last_err_done = self._last_err / self._last_cnt
-            self._last_err = np.zeros(len(self.classes))
-            self._last_cnt = 0
+        if (j + 1) % h == 0:
+            # Where each memory will have put the next trigger itself (its read of this
+            # keyframe): the origin of the motion it predicts from there.
+            self._next_origin = (
+                self._steps[0] if h == 1 else self._index.predict(self._repeat(key), self._block_w)
+            )
+
+    def _repeat(self, key: np.ndarray) -> np.ndarray:
+        return np.repeat(key[None], len(self.classes), axis=0)
 
     def _estimate(self) -> Estimate:
         clf = self.clf
         cal = clf.calibration_
         n = len(self.classes)
+        n_kf = len(self._history)
         if self._history:
             errors = self._theta / self._norm if self._norm > 0 else np.zeros(n)
             motion = self._theta_mot / self._norm if self._norm > 0 else np.zeros(n)
-            logits = cal.logits(errors, motion, self._near)
+            logits = cal.logits(
+                errors, motion, self._near, self._aligned, self._bag, n_kf, clf.decision
+            )
             logits -= logits.max()
             proba = np.exp(logits)
             proba /= proba.sum()
@@ -212,15 +246,7 @@ class IntentTracker:
         k = int(np.argmax(proba))
         label = self.classes[k]
         conf = float(proba[k])
-        novelty = 0.0
-        if self._norm > 0:
-            theta = errors[k] / cal.error_ref
-            recent = self._last_err / self._last_cnt if self._last_cnt else None
-            if recent is None:
-                recent = self._last_err_done if self._last_err_done is not None else errors
-            delta = float(np.clip(recent[k] / max(errors[k], 1e-12), 0.5, 2.0))
-            novelty = float(theta * delta)
-        n_kf = len(self._history)
+        novelty = self._novelty(cal.aligned_ref)
         above = novelty > cal.novelty_threshold and n_kf >= 2 * clf.horizon
         if n_kf != self._novel_kf:  # count consecutive keyframes above xi
             self._novel_kf = n_kf
@@ -229,7 +255,8 @@ class IntentTracker:
         # Commit rule with a latch.
         typical = bool(cal.typical(errors[None], self._near[None], np.array([k]))[0])
         evidence = n_kf >= clf.commit_min_keyframes
-        if conf >= cal.commit_threshold and typical and evidence:
+        above_t = conf >= cal.commit_threshold
+        if above_t and typical and evidence and not unknown:
             prev = self._est.label if hasattr(self, "_est") else None
             self._stable = self._stable + 1 if prev == label else 1
         else:
@@ -239,6 +266,17 @@ class IntentTracker:
         if self._committed is None and self._stable >= clf.commit_keyframes and not unknown:
             self._committed = label
         decided = self._committed is not None
+        reason = (
+            ""
+            if decided
+            else "unknown"
+            if unknown
+            else "threshold"
+            if not above_t
+            else "novelty gate"
+            if not typical
+            else "consecutive keyframes"
+        )
         length = clf.path_length_.get(label, 0.0)
         progress = float(np.clip(self._kf.path_length / length, 0.0, 1.0)) if length > 0 else 0.0
         return Estimate(
@@ -255,22 +293,26 @@ class IntentTracker:
             progress=progress,
             n_samples=self._n,
             n_keyframes=n_kf,
+            aligned=self._aligned.copy(),
+            reason=reason,
         )
+
+    def _novelty(self, ref: float) -> float:
+        """Eq. 7.2, ``theta * delta``: the best task's mean aligned cost over its reference
+        (``theta``) times its tendency, the cost of the last ``h`` keyframes over the mean
+        (``delta``, clipped to [0.5, 2])."""
+        sums = self._best_sums
+        if not sums:
+            return 0.0
+        n, h = len(sums), self.clf.horizon
+        mean = sums[-1] / n
+        if mean <= 0:
+            return 0.0
+        delta = 1.0
+        if n > h:
+            delta = float(np.clip((sums[-1] - sums[-1 - h]) / h / mean, 0.5, 2.0))
+        return float(mean / ref * delta)
 
 
 def _with_samples(est: Estimate, n: int) -> Estimate:
-    return Estimate(
-        proba=est.proba,
-        belief=est.belief,
-        errors=est.errors,
-        motion_errors=est.motion_errors,
-        nearest=est.nearest,
-        label=est.label,
-        confidence=est.confidence,
-        decided=est.decided,
-        novelty=est.novelty,
-        unknown=est.unknown,
-        progress=est.progress,
-        n_samples=n,
-        n_keyframes=est.n_keyframes,
-    )
+    return replace(est, n_samples=n)

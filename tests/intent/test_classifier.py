@@ -11,6 +11,7 @@ from telesdm.errors import NotFittedError
 from telesdm.experiments.synthetic import make_tasks, task_goals
 from telesdm.intent.calibration import commit_index
 from telesdm.intent.classifier import MultiSDMClassifier
+from telesdm.intent.cross_validation import fold_of
 from telesdm.intent.errors import IntentInputError, UnknownTaskError
 
 
@@ -265,13 +266,15 @@ def test_wrap_keeps_one_turn_data_and_cuts_in_the_widest_gap() -> None:
         Scaler.fit([on_turn], Blocks.from_spec(None, None, 1), periodic=(3,))
 
 
-def test_one_operator_keeps_the_temperatures_unfitted(data) -> None:
-    """Folds of one operator's runs cannot measure how far a new operator deviates: the
-    temperatures stay at 1 without groups, and are fitted leaving one operator out."""
+def test_temperatures_are_fitted_on_held_out_runs(data) -> None:
+    """The weights of the evidence are fitted by held-out log loss with or without operators
+    (a data set without operator ids needs calibrated probabilities too); with operators the
+    folds leave one operator out."""
     X, y, _, _ = data
-    one = MultiSDMClassifier(seed=0).fit(X, y)
-    cal = one.calibration_
-    assert (cal.beta, cal.beta_motion, cal.beta_nearest) == (1.0, 1.0, 1.0)
+    one = MultiSDMClassifier(seed=0).fit(X, y).calibration_
+    assert one.cv_log_loss < np.log(len(set(y)))  # better than knowing nothing
+    assert one.weights().any() and (one.weights() >= 0).all()
     groups = [i % 2 for i in range(len(X))]
     two = MultiSDMClassifier(seed=0).fit(X, y, groups=groups).calibration_
-    assert (two.beta, two.beta_motion, two.beta_nearest) != (1.0, 1.0, 1.0)
+    assert two.n_trajectories == len(X) and two.cv_log_loss < np.log(len(set(y)))
+    assert (fold_of(list(map(str, y)), groups, 4, 0) == np.array(groups)).all()
