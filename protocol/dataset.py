@@ -340,7 +340,8 @@ def save_dataset(directory: str | Path, trajs: list[Trajectory], append: bool = 
     d.mkdir(parents=True, exist_ok=True)
     index_path = d / "index.json"
     with locked(d):
-        remove_stale_temporaries(d)
+        # Under the lock no other write is under way: every temporary is a dead one's.
+        remove_stale_temporaries(d, older_than_s=0.0)
         entries: list[dict[str, Any]] = []
         if append and index_path.exists():
             entries = read_index(d)["trajectories"]

@@ -92,7 +92,7 @@ class DatasetWriter:
 
     def _open(self) -> None:
         d = self.directory
-        remove_stale_temporaries(d)
+        remove_stale_temporaries(d, older_than_s=0.0)  # the lock is ours: all are dead writes
         if (d / "index.json").exists() and not self.replace:
             raise DatasetExistsError(d, "holds a complete data set (replace it explicitly)")
         try:
