@@ -20,8 +20,18 @@ from telesdm.experiments.baselines import harmonic_mean as hm_of
 from telesdm.experiments.scoring import PREFIXES
 from telesdm.intent.arm import Demo
 from telesdm.intent.classifier import MultiSDMClassifier
+from telesdm.intent.tracker import Trace
 
-__all__ = ["Benchmark", "Run", "evaluate", "score_baseline", "score_run", "summary", "track"]
+__all__ = [
+    "Benchmark",
+    "Run",
+    "as_trace",
+    "evaluate",
+    "score_baseline",
+    "score_run",
+    "summary",
+    "track",
+]
 
 Fit = Callable[[list[Demo]], MultiSDMClassifier]
 _FRAC_IDX = [int(np.argmin(np.abs(FRACTIONS - p))) for p in PREFIXES]
@@ -76,14 +86,23 @@ def track(clf: MultiSDMClassifier, x: np.ndarray) -> dict[str, np.ndarray]:
 
     Returns:
         ``proba``, ``belief``, ``errors`` (Eq. 7.1's Θ over its weight), ``nearest`` of shape
-        (n_steps, n_classes) and ``decided`` of shape (n_steps,).
+        (n_steps, n_classes) and ``decided``, ``unknown``, ``novelty`` of shape (n_steps,).
     """
     tracker = clf.tracker()
     ests = [tracker.update(row) for row in np.asarray(x, dtype=float)]
-    out = {k: np.array([getattr(e, k) for e in ests]) for k in ("proba", "belief", "errors")}
-    out["nearest"] = np.array([e.nearest for e in ests])
-    out["decided"] = np.array([e.decided for e in ests])
-    return out
+    keys = ("proba", "belief", "errors", "nearest", "decided", "unknown", "novelty")
+    return {k: np.array([getattr(e, k) for e in ests]) for k in keys}
+
+
+def as_trace(tr: dict[str, np.ndarray]) -> Trace:
+    """The :class:`~telesdm.intent.tracker.Trace` of a :func:`track` result."""
+    return Trace(
+        proba=tr["proba"],
+        decided=tr["decided"],
+        unknown=tr["unknown"],
+        novelty=tr["novelty"],
+        errors=tr["errors"],
+    )
 
 
 def _at(labels: np.ndarray, truth: int) -> tuple[bool, ...]:
@@ -116,11 +135,12 @@ def _theta_labels(clf: MultiSDMClassifier, x: np.ndarray, tr: dict[str, np.ndarr
         clf.set_params(decision=old)
 
 
-def score_run(clf: MultiSDMClassifier, d: Demo) -> Run:
-    """Track the test run ``d`` and score the calibrated rule, Θ alone and nearest alone."""
+def score_run(clf: MultiSDMClassifier, d: Demo, tr: dict[str, np.ndarray] | None = None) -> Run:
+    """Score the calibrated rule, Θ alone and nearest alone on the test run ``d`` (tracked
+    here unless its :func:`track` result ``tr`` is given)."""
     classes = list(clf.classes_)
     truth = classes.index(d.task) if d.task in classes else -1
-    tr = track(clf, d.x)
+    tr = track(clf, d.x) if tr is None else tr
     labels = np.argmax(tr["proba"], axis=1)
     n = len(labels)
     right = labels == truth

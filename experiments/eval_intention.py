@@ -5,8 +5,11 @@ Usage::
     telesdm eval intention                      # the recorded data set (telesdm record)
     telesdm eval intention --synthetic          # the synthetic stand-in (no recordings needed)
     telesdm eval intention --no-basic-motions --noise-runs 3
+    telesdm eval intention --quick --plots out/    # < 5 min: small recorded sets, no studies
+    telesdm eval intention --benchmarks public scale
 
-Prints Tables 7.2-7.5, Fig. 7.11, baselines, BasicMotions, then a JSON line (docs/intention.md).
+Prints Tables 7.2-7.5, Fig. 7.11 and the baselines, the benchmarks (operator kinds, experiment
+F, public human motion, many tasks, scale) each beside its baselines, then a JSON line.
 """
 
 from __future__ import annotations
@@ -21,8 +24,11 @@ from pathlib import Path
 import numpy as np
 
 from telesdm.errors import ConfigError
-from telesdm.experiments.baselines import FRACTIONS, NearestDTW, NearestEuclid, commit_stats
+from telesdm.experiments.baselines import NearestDTW, NearestEuclid
 from telesdm.experiments.baselines import harmonic_mean as hm_of
+from telesdm.experiments.benchmark_runs import run_benchmarks
+from telesdm.experiments.benchmarks import Run, as_trace, score_baseline, score_run, track
+from telesdm.experiments.benchmarks import summary as bench_summary
 from telesdm.experiments.scoring import (
     EXPERIMENTS,
     PREFIXES,
@@ -32,13 +38,13 @@ from telesdm.experiments.scoring import (
     splits,
 )
 from telesdm.experiments.studies import (
-    basic_motions_table,
     learning_table,
     noise_table,
     pct,
     plots,
     unknown_table,
 )
+from telesdm.experiments.suite import GROUPS
 from telesdm.experiments.synthetic import synthetic_demos
 from telesdm.intent.arm import (
     Demo,
@@ -52,7 +58,6 @@ from telesdm.protocol.dataset import DatasetError, default_dataset_dir
 __all__ = ["EvalIntentionConfig", "main"]
 
 log = logging.getLogger(__name__)
-_FRAC_IDX = [int(np.argmin(np.abs(FRACTIONS - p))) for p in PREFIXES]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -70,7 +75,28 @@ class EvalIntentionConfig:
     seed: int = field(default=0, metadata={"help": "seed of the random splits and the noise"})
     noise_runs: int = field(default=10, metadata={"help": "noisy trials per level (Table 7.5)"})
     baselines: bool = field(default=True, metadata={"help": "run 1-NN DTW and 1-NN Euclidean"})
-    basic_motions: bool = field(default=True, metadata={"help": "evaluate UEA BasicMotions too"})
+    basic_motions: bool = field(
+        default=True,
+        metadata={
+            "help": "evaluate the public human-motion sets (BasicMotions, GunPoint,"
+            " PickupGestureWiimoteZ) too"
+        },
+    )
+    benchmarks: tuple[str, ...] = field(
+        default=GROUPS,
+        metadata={
+            "help": "benchmark groups beyond Table 7.1 (recorded in the cache on first use;"
+            " many_tasks takes ~15 min to record): " + ", ".join(GROUPS)
+        },
+    )
+    quick: bool = field(
+        default=False,
+        metadata={
+            "help": "under 5 minutes: Table 7.1 thinned (5 / 2 runs per task), small recorded"
+            " sets, no noise/unknown/learning studies, no feature selection, public test sets"
+            " thinned, no many_tasks, scale 5 only"
+        },
+    )
     modalities: tuple[str, ...] = field(
         default=("joints", "tool_pose"),
         metadata={"help": "feature blocks: joints, tool_pose, stylus, force (recorded data only)"},
@@ -89,6 +115,8 @@ class EvalIntentionConfig:
         known = ("joints", "tool_pose", "stylus", "force")
         if not self.modalities or not set(self.modalities) <= set(known):
             raise ConfigError("modalities", self.modalities, f"a non-empty subset of {known}")
+        if not set(self.benchmarks) <= set(GROUPS):
+            raise ConfigError("benchmarks", self.benchmarks, f"a subset of {GROUPS}")
 
 
 def _demos(cfg: EvalIntentionConfig) -> tuple[list[Demo], str]:
@@ -109,6 +137,19 @@ def _demos(cfg: EvalIntentionConfig) -> tuple[list[Demo], str]:
         log.warning("no recorded data set in %s (telesdm record); using the synthetic one", cache)
         return synthetic_demos(cfg.seed), "synthetic (no recordings found)"
     return load_demos(cache, cfg.modalities), f"recorded data set {cache}"
+
+
+def thinned(demos: list[Demo]) -> list[Demo]:
+    """The ``--quick`` share of a Table 7.1 set: the first 5 runs per task of each skilled
+    operator and 2 of each unskilled one (the splits keep their shape)."""
+    seen: dict[tuple[str, str], int] = {}
+    out = []
+    for d in demos:
+        k = (d.operator, d.task)
+        seen[k] = seen.get(k, 0) + 1
+        if seen[k] <= (5 if d.skilled else 2):
+            out.append(d)
+    return out
 
 
 def check_extras(cfg: EvalIntentionConfig) -> None:
@@ -158,18 +199,22 @@ def _run(
     train = [Demo(d.x[:, cols], d.task, d.operator, d.skilled) for d in train]
     test = [Demo(d.x[:, cols], d.task, d.operator, d.skilled) for d in test]
     classes = list(clf.classes_)
-    outcomes = [score_trace(clf.trace(d.x), classes, d.task) for d in test]
+    tracks = [track(clf, d.x) for d in test]
+    outcomes = [
+        score_trace(as_trace(tr), classes, d.task) for tr, d in zip(tracks, test, strict=True)
+    ]
+    # the benchmark figures of the same tracking (ablation, Brier at 10 %)
+    runs = [score_run(clf, d, tr) for tr, d in zip(tracks, test, strict=True)]
     res: dict = {"outcomes": outcomes, "clf": clf, "base": {}, "test": test, "features": chosen}
+    res["runs"] = runs
     if baselines:
         for name, cls in (("dtw", NearestDTW), ("euclid", NearestEuclid)):
             b = cls().fit([d.x for d in train], [d.task for d in train])
-            curves = [b.curve(d.x) for d in test]
-            y = [d.task for d in test]
-            acc_at = [
-                np.mean([c[j][0] == t for c, t in zip(curves, y, strict=True)]) for j in _FRAC_IDX
-            ]
-            acc, earl = commit_stats(curves, y, b.tau_)
-            res["base"][name] = {"acc_at": acc_at, "acc": acc, "earl": earl, "n": len(y)}
+            score_baseline(b, name, test, runs)
+            acc_at = [float(np.mean([r.acc[name][k] for r in runs])) for k in range(len(PREFIXES))]
+            acc = float(np.mean([r.commit[name][0] for r in runs]))
+            earl = float(np.mean([r.commit[name][1] for r in runs]))
+            res["base"][name] = {"acc_at": acc_at, "acc": acc, "earl": earl, "n": len(runs)}
     return res
 
 
@@ -185,10 +230,12 @@ def main(cfg: EvalIntentionConfig) -> int:
     t0 = time.perf_counter()
     check_extras(cfg)
     demos, source = _demos(cfg)
+    if cfg.quick:
+        demos = thinned(demos)
     if cfg.basic_motions and importlib.util.find_spec("aeon") is None:
         log.warning(
-            "aeon is not installed (pip install 'telesdm[eval]'): UEA BasicMotions will be"
-            " skipped (--no-basic-motions skips it without this warning)"
+            "aeon is not installed (pip install 'telesdm[eval]'): the public human-motion sets"
+            " will be skipped (--no-basic-motions skips them without this warning)"
         )
     sp = splits(demos, cfg.seed)
     width = sum(len(c) for c in blocks_for(cfg.modalities).values())
@@ -211,7 +258,7 @@ def main(cfg: EvalIntentionConfig) -> int:
                 cfg.seed,
                 cfg.baselines,
                 mods,
-                cfg.select,
+                cfg.select and not cfg.quick,
             )
             for tr, te in sp[exp]
         ]
@@ -295,16 +342,32 @@ def main(cfg: EvalIntentionConfig) -> int:
         f"cross-validated on training (A): {results['A'][0]['clf'].calibration_.cv_brier:.4f}"
     )
 
-    noise_table(demos, sp["A"][0], results["A"][0]["features"], cfg.seed, cfg.noise_runs)
-    unknown_rate, false_unknown = unknown_table(
-        demos, sp["D"][0], results["D"][0]["features"], cfg.seed
-    )
-    learning = {  # one teacher (A) and four, with leave-one-operator-out calibration (D)
-        e: learning_table(demos, sp[e][0], results[e][0]["features"], cfg.seed, e) for e in "AD"
-    }
+    unknown_rate, false_unknown = float("nan"), float("nan")
+    learning: dict[str, dict[str, float]] = {}
+    if cfg.quick:
+        print("\n(--quick: Table 7.5, the unknown-task and the learning studies are skipped)")
+    else:
+        noise_table(demos, sp["A"][0], results["A"][0]["features"], cfg.seed, cfg.noise_runs)
+        unknown_rate, false_unknown = unknown_table(
+            demos, sp["D"][0], results["D"][0]["features"], cfg.seed
+        )
+        learning = {  # one teacher (A) and four, with leave-one-operator-out calibration (D)
+            e: learning_table(demos, sp[e][0], results[e][0]["features"], cfg.seed, e) for e in "AD"
+        }
     if cfg.plots is not None:
         plots(cfg.plots, results, ttc_all)
-    bm = basic_motions_table(cfg.seed) if cfg.basic_motions else None
+    thesis_runs: list[Run] = [r for e in EXPERIMENTS for res in results[e] for r in res["runs"]]
+    groups = tuple(g for g in cfg.benchmarks if g != "public" or cfg.basic_motions)
+    bench = run_benchmarks(
+        groups,
+        seed=cfg.seed,
+        quick=cfg.quick,
+        modalities=tuple(cfg.modalities),
+        baselines=cfg.baselines,
+        plots=cfg.plots,
+        first={"table_7_1": bench_summary(thesis_runs)},
+    )
+    bm = bench["benchmarks"].get("public:BasicMotions")
 
     summary = {
         **{e: round(success[e], 4) for e in EXPERIMENTS},
@@ -325,10 +388,18 @@ def main(cfg: EvalIntentionConfig) -> int:
             for e in EXPERIMENTS
         },
         "earliness": round(earl, 4),
-        "unknown_detected": round(unknown_rate, 4),
-        "unknown_false_alarm": round(false_unknown, 4),
+        "unknown_detected": None if cfg.quick else round(unknown_rate, 4),
+        "unknown_false_alarm": None if cfg.quick else round(false_unknown, 4),
         **{f"learning_{e}_{k}": round(v, 4) for e in learning for k, v in learning[e].items()},
-        **{f"basic_motions_{k}": v for k, v in (bm or {}).items()},
+        **(
+            {}
+            if bm is None
+            else {
+                "basic_motions_acc_10": bm["acc_10"],
+                "basic_motions_acc_10_dtw": bm["dtw_acc_10"],
+            }
+        ),
+        **bench,
         "data": source,
         "features": {e: "/".join(v) for e, v in chosen.items()},
         "seconds": round(time.perf_counter() - t0, 1),

@@ -1,47 +1,36 @@
-"""The further studies of ``telesdm eval intention``: noise, unknown tasks, learning, BasicMotions.
+"""The further studies of ``telesdm eval intention``: noise, unknown tasks, learning, figures.
 
 Each function fits its own classifiers on the given split (no hyperparameter sees test data),
 prints its table and returns its figures for the JSON line: Table 7.5 (:func:`noise_table`),
 a task left out (:func:`unknown_table`), learning confirmed trajectories (:func:`learning_table`,
-Sect. 7.6), UEA BasicMotions against 1-NN DTW (:func:`basic_motions_table`) and the figures
-7.8 and 7.11 (:func:`plots`).
+Sect. 7.6) and the figures 7.8 and 7.11 (:func:`plots`). The public human-motion sets are
+benchmarks now (:mod:`telesdm.experiments.suite`).
 """
 
 from __future__ import annotations
 
 import copy
-import importlib.util
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from telesdm.experiments.baselines import NearestDTW
 from telesdm.experiments.baselines import harmonic_mean as hm_of
 from telesdm.experiments.scoring import (
     EXPERIMENTS,
-    PREFIXES,
     SKILL_CELL,
     Outcome,
     score_trace,
 )
 from telesdm.intent.arm import Demo, arm_classifier, blocks_for
-from telesdm.intent.classifier import MultiSDMClassifier
 
 __all__ = [
-    "BASIC_MOTIONS_KEYFRAMES",
-    "basic_motions_table",
     "learning_table",
-    "load_basic_motions",
     "noise_table",
     "pct",
     "plots",
     "unknown_table",
 ]
-
-BASIC_MOTIONS_KEYFRAMES = (40, 160, 400, 1000)
-"""Keyframe densities the BasicMotions run chooses from, by cross-validated log loss."""
 
 Split = tuple[list[int], list[int]]
 
@@ -169,74 +158,6 @@ def learning_table(
                 out[f"decided_{memory}"] = acc
                 out[f"hm_{memory}"] = hm_of(acc, earl)
     return out
-
-
-def _read_ts(path: Path) -> tuple[list[np.ndarray], list[str]]:
-    X, y = [], []
-    data = False
-    for line in path.read_text().splitlines():
-        line = line.strip()
-        if not line or line.startswith("#"):
-            continue
-        if line.lower().startswith("@data"):
-            data = True
-            continue
-        if data:
-            *dims, label = line.split(":")
-            X.append(np.array([[float(v) for v in d.split(",")] for d in dims]).T)
-            y.append(label)
-    return X, y
-
-
-def load_basic_motions() -> tuple[list[np.ndarray], list[str], list[np.ndarray], list[str]] | None:
-    """UEA BasicMotions from the ``aeon`` package's data folder (read without importing aeon),
-    as ``(X_train, y_train, X_test, y_test)`` with series of shape (100, 6); ``None`` if absent."""
-    spec = importlib.util.find_spec("aeon")
-    if spec is None or not spec.submodule_search_locations:
-        return None
-    base = Path(next(iter(spec.submodule_search_locations))) / "datasets" / "data" / "BasicMotions"
-    if not (base / "BasicMotions_TRAIN.ts").exists():
-        return None
-    return (*_read_ts(base / "BasicMotions_TRAIN.ts"), *_read_ts(base / "BasicMotions_TEST.ts"))
-
-
-def basic_motions_table(seed: int) -> dict[str, Any] | None:
-    """Accuracy at a share of the series on UEA BasicMotions, multi-SDM against 1-NN DTW.
-
-    The keyframe density is chosen from :data:`BASIC_MOTIONS_KEYFRAMES` by the cross-validated
-    log loss on the training series: activity signals oscillate, and the arm's 40 keyframes per
-    path leave a resting series with a handful of keyframes.
-
-    Returns:
-        ``acc_10``, ``acc_10_dtw`` and the chosen ``n_keyframes``; ``None`` without aeon.
-    """
-    bm = load_basic_motions()
-    if bm is None:
-        print("\nBasicMotions: aeon is not installed; skipped")
-        return None
-    Xtr, ytr, Xte, yte = bm
-    fits = [
-        MultiSDMClassifier(seed=seed, n_keyframes=n).fit(Xtr, ytr) for n in BASIC_MOTIONS_KEYFRAMES
-    ]
-    clf = min(fits, key=lambda c: c.calibration_.cv_log_loss)
-    dtw = NearestDTW().fit(Xtr, ytr)
-    truth = np.array(yte)
-    ours = [
-        float(np.mean(clf.predict([x[: max(2, int(p * len(x)))] for x in Xte]) == truth))
-        for p in PREFIXES
-    ]
-    theirs = [
-        float(np.mean([dtw.predict_prefix(x, p) == t for x, t in zip(Xte, yte, strict=True)]))
-        for p in PREFIXES
-    ]
-    print(
-        "\n## UEA BasicMotions (aeon's copy): accuracy at a share of the series"
-        f" (n_keyframes {clf.n_keyframes} of {list(BASIC_MOTIONS_KEYFRAMES)} by CV log loss)"
-    )
-    print(f"{'method':<22}" + "".join(f"{int(100 * p):>8}%" for p in PREFIXES))
-    print(f"{'multi-SDM':<22}" + "".join(f"{pct(a):>9}" for a in ours))
-    print(f"{'1-NN DTW (open end)':<22}" + "".join(f"{pct(a):>9}" for a in theirs))
-    return {"acc_10": ours[0], "acc_10_dtw": theirs[0], "n_keyframes": clf.n_keyframes}
 
 
 def plots(folder: Path, results: dict[str, list[dict]], ttc: dict[str, list[float]]) -> None:

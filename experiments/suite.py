@@ -107,16 +107,23 @@ def kind_of(sets: dict[str, list[Demo]]) -> dict[str, str]:
     return {d.operator: name for name, demos in sets.items() for d in demos}
 
 
+QUICK_TEST = 20
+"""With ``--quick`` a public set is tested on every k-th of its test series, at most this many,
+and fitted with the default 40 keyframes only."""
+
+
 def public(seed: int, quick: bool) -> list[Benchmark]:
     """The public human-motion sets on their own train/test split (skipped if not installed)."""
     out = []
-    keyframes = (40, 160) if quick else PUBLIC_KEYFRAMES
+    keyframes = (40,) if quick else PUBLIC_KEYFRAMES
     for name in PUBLIC_SETS:
         s = load_public_set(name)
         if s is None:
             continue
         train = [Demo(x, y, "train", False) for x, y in zip(s.X_train, s.y_train, strict=True)]
         test = [Demo(x, y, "test", False) for x, y in zip(s.X_test, s.y_test, strict=True)]
+        if quick:  # every k-th test series, at most QUICK_TEST of them
+            test = test[:: -(-len(test) // QUICK_TEST)]
         out.append(
             Benchmark(f"public:{name}", [(train, test)], public_fit(seed, keyframes), s.description)
         )
