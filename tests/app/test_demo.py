@@ -1,10 +1,10 @@
 """The whole system, end to end: ``telesdm demo`` as a user runs it.
 
-The first headless run records the demonstration data set through the full pipeline (scripted
-operators -> client IK -> server simulation), trains the multi-SDM memory and caches both; every
-run then lets a scripted operator start a task, waits for the intention service to offer the
-completion, accepts it and checks that the service drove the arm to touch the task's object from
-its required side. Each run is a separate ``telesdm`` process on its own loopback port.
+The first run starts from the memory shipped for the default scene (nothing is recorded) and
+saves what it learns into the cache; every run lets a scripted operator start a task, waits for
+the intention service to offer the completion, accepts it and checks that the service drove the
+arm to touch the task's object from its required side. Each run is a separate ``telesdm``
+process on its own loopback port.
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -26,7 +27,8 @@ pytestmark = pytest.mark.slow
 
 @pytest.fixture(scope="module")
 def cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """One cache for the module: the first demo records and trains, the others reuse it."""
+    """One cache for the module: the first demo starts from the shipped memory and saves what
+    it learns there; the others start from that."""
     return tmp_path_factory.mktemp("telesdm-cache")
 
 
@@ -34,6 +36,48 @@ def _demo(cache: Path, *args: str, timeout: float = 900) -> subprocess.Completed
     env = {**os.environ, "TELESDM_CACHE": str(cache)}
     argv = [sys.executable, "-m", "telesdm", "demo", "--listen", f"tcp/127.0.0.1:{free_port()}"]
     return subprocess.run([*argv, *args], capture_output=True, text=True, timeout=timeout, env=env)
+
+
+def test_a_first_run_starts_from_the_shipped_memory_in_seconds(tmp_path: Path) -> None:
+    """With an empty cache the headless demo records nothing, finishes within 2 minutes and
+    leaves the memory it learnt in the cache."""
+    t0 = time.monotonic()
+    proc = _demo(tmp_path, "--headless", "--task", "bottom_object", timeout=300)
+    took = time.monotonic() - t0
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 0, out[-3000:]
+    assert "starting from the one shipped for the default scene" in proc.stderr
+    assert "recording" not in out.lower()
+    assert took < 120, f"the first headless run took {took:.0f} s"
+    assert (tmp_path / "intent" / "memory.tsdm").is_file()  # what it learnt, in the cache
+
+
+def test_demo_prints_its_url_within_30_s(tmp_path: Path) -> None:
+    env = {**os.environ, "TELESDM_CACHE": str(tmp_path)}
+    argv = [sys.executable, "-m", "telesdm", "demo", "--port", "0", "--duration-s", "2"]
+    argv += ["--listen", f"tcp/127.0.0.1:{free_port()}"]
+    t0 = time.monotonic()
+    proc = subprocess.Popen(
+        argv, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=env
+    )
+    seen: list[float] = []
+
+    def read() -> None:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            if line.startswith("viewer: http://127.0.0.1:") and not seen:
+                seen.append(time.monotonic() - t0)
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    try:
+        assert proc.wait(timeout=120) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    reader.join(5)
+    assert seen, "no viewer URL printed"
+    assert seen[0] < 30, f"the URL came after {seen[0]:.1f} s"
 
 
 def test_list_tasks_prints_the_scene_tasks(cache: Path) -> None:
