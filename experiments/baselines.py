@@ -15,7 +15,7 @@ import numpy as np
 
 from telesdm.errors import ConfigError
 
-__all__ = ["NearestDTW", "NearestEuclid", "harmonic_mean"]
+__all__ = ["NearestDTW", "NearestEuclid", "NearestPrefix", "harmonic_mean"]
 
 FRACTIONS = np.linspace(0.05, 1.0, 20)
 
@@ -36,11 +36,15 @@ def _prefix(x: np.ndarray, frac: float) -> np.ndarray:
     return x[: max(2, round(frac * len(x)))]
 
 
-class _Nearest:
+class NearestPrefix:
+    """1-NN on prefixes: what :class:`NearestDTW` and :class:`NearestEuclid` share (``fit``,
+    the leave-one-out ``tau_`` and ``beta_``, ``decide``, ``proba``); a subclass gives the
+    distances."""
+
     def __init__(self, stride: int | None = None) -> None:
         self.stride = stride
 
-    def fit(self, X: Sequence[np.ndarray], y: Sequence[str]) -> _Nearest:
+    def fit(self, X: Sequence[np.ndarray], y: Sequence[str]) -> NearestPrefix:
         data = np.concatenate(X)
         self.mean_ = data.mean(axis=0)
         self.std_ = np.where(data.std(axis=0) > 1e-12, data.std(axis=0), 1.0)
@@ -136,7 +140,7 @@ def commit_stats(
     return right / len(y), float(np.mean(earl))
 
 
-class NearestDTW(_Nearest):
+class NearestDTW(NearestPrefix):
     """1-NN multivariate DTW on the prefix, open end on the training side.
 
     ``dtaidistance``'s ``dtw_ndim`` (squared Euclidean inner distance) with the ``psi``
@@ -161,7 +165,7 @@ class NearestDTW(_Nearest):
         return out
 
 
-class NearestEuclid(_Nearest):
+class NearestEuclid(NearestPrefix):
     """1-NN Euclidean distance on prefixes resampled to ``n_points``.
 
     The test prefix is compared with every training trajectory's prefixes at 5 %, 10 %, ...,

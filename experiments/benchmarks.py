@@ -15,7 +15,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from telesdm.experiments.baselines import FRACTIONS, NearestDTW, NearestEuclid, commit_stats
+from telesdm.experiments.baselines import (
+    FRACTIONS,
+    NearestDTW,
+    NearestEuclid,
+    NearestPrefix,
+    commit_stats,
+)
 from telesdm.experiments.baselines import harmonic_mean as hm_of
 from telesdm.experiments.scoring import PREFIXES
 from telesdm.intent.arm import Demo
@@ -161,9 +167,7 @@ def score_run(clf: MultiSDMClassifier, d: Demo, tr: dict[str, np.ndarray] | None
     return run
 
 
-def score_baseline(
-    b: NearestDTW | NearestEuclid, name: str, test: list[Demo], runs: list[Run]
-) -> None:
+def score_baseline(b: NearestPrefix, name: str, test: list[Demo], runs: list[Run]) -> None:
     """Add the fitted baseline ``b``'s figures, as method ``name``, to each run of ``test``."""
     classes = list(b.classes_)
     for d, run in zip(test, runs, strict=True):
@@ -228,11 +232,11 @@ def summary(runs: list[Run]) -> dict[str, float]:
             if share in (0.1, 0.3, 1.0):
                 out[f"{prefix}acc_{round(100 * share)}"] = _mean([r.acc[method][k] for r in have])
     for method in ("sdm", "dtw", "euclid"):
-        have = [r.commit[method] for r in runs if method in r.commit]
-        if not have:
+        commits = [r.commit[method] for r in runs if method in r.commit]
+        if not commits:
             continue
         suffix = "" if method == "sdm" else f"_{method}"
-        acc, earl = _mean([c[0] for c in have]), _mean([c[1] for c in have])
+        acc, earl = _mean([c[0] for c in commits]), _mean([c[1] for c in commits])
         out[f"hm{suffix}"] = hm_of(acc, earl)
         out[f"earliness{suffix}"] = earl
         out[f"decided_acc{suffix}"] = acc
