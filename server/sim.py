@@ -2,9 +2,10 @@
 
 :class:`ArmSim` owns one private pybullet client: the PA10-6C URDF of
 :mod:`telesdm.kinematics`, the floor, and the scene's fixtures and objects as static bodies.
-Joint-position control under the velocity limits (a setpoint moving at most ``v_max * dt`` per
-step, tracked by pybullet's position controller); the tool's contacts give the contact force
-and the touched object and side. Details: "Simulation" in ``docs/server.md``.
+Joint-position control that keeps the arm's own speed within ``v_max`` and its angles within the
+limits: a setpoint that accelerates and brakes at most ``ACCEL_MAX``, tracked by pybullet's
+position controller, whose velocity is capped at ``v_max``. The tool's contacts give the contact
+force and the touched object and side. Details: "Simulation" in ``docs/server.md``.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import importlib.util
+import math
 import os
 import sys
 from collections.abc import Iterator
@@ -26,9 +28,19 @@ from telesdm.errors import ConfigError
 from telesdm.protocol.scene import Scene
 from telesdm.server.config import DEFAULT_Q_HOME
 
-__all__ = ["ArmReading", "ArmSim", "default_urdf_path"]
+__all__ = ["ACCEL_MAX", "LIMIT_MARGIN_RAD", "ArmReading", "ArmSim", "default_urdf_path"]
 
 _TOOL_LINKS = ("tool", "tool_tip")
+
+ACCEL_MAX = (30.0, 10.0, 12.0, 300.0, 300.0, 300.0)
+"""How fast the setpoint of each joint (S1 .. W2) may speed up and brake, rad/s^2: about half of
+what the PA10-6C's motors reach from the home pose (S1 68, S2 36 against gravity, E1 44, E2 665,
+W1 877 rad/s^2), so that the arm can brake as its setpoint does, also stretched out with every
+joint moving. Table 4.1 of the thesis gives no acceleration."""
+
+LIMIT_MARGIN_RAD = 1e-4
+"""The setpoint stays this far inside the joint limits (0.1 mrad; the arm tracks it to a few
+µrad), so that the arm itself never passes one."""
 
 
 def default_urdf_path() -> Path:
@@ -117,6 +129,8 @@ class ArmSim:
         q_home: Start configuration, shape (6,), rad (default: ``DEFAULT_Q_HOME``).
         position_gain: pybullet position-control gain ``Kp`` (0..1, per step).
         velocity_gain: pybullet position-control gain ``Kd``.
+        accel_max: Acceleration limit of each joint's setpoint, rad/s^2 (default
+            :data:`ACCEL_MAX`).
 
     Example:
         >>> sim = ArmSim(Scene.load())
@@ -136,6 +150,7 @@ class ArmSim:
         q_home: np.ndarray | tuple[float, ...] | None = None,
         position_gain: float = 0.3,
         velocity_gain: float = 1.0,
+        accel_max: tuple[float, ...] = ACCEL_MAX,
     ) -> None:
         if not physics_hz > 0:
             raise ConfigError("physics_hz", physics_hz, "must be > 0")
@@ -156,15 +171,35 @@ class ArmSim:
         self._tool_links = {self._links[n] for n in _TOOL_LINKS if n in self._links}
         self._kp = [position_gain] * self.n_joints
         self._kd = [velocity_gain] * self.n_joints
+        self.accel_max = self._checked_accel(accel_max)
         self.object_ids: dict[int, str] = {}
         self._build_scene()
-        for j, qj in zip(self._joints, self.q_home, strict=True):
+        for k, (j, qj) in enumerate(zip(self._joints, self.q_home, strict=True)):
             p.resetJointState(self.robot, j, float(qj), 0.0)
-            # Disable the default velocity motors so POSITION_CONTROL alone drives the joints.
-            p.setJointMotorControl2(self.robot, j, p.VELOCITY_CONTROL, force=0.0)
+            # The position motor's velocity is capped at v_max: pybullet keeps the cap for the
+            # joint through later setJointMotorControlArray calls (which cannot set it).
+            p.setJointMotorControl2(
+                self.robot,
+                j,
+                p.POSITION_CONTROL,
+                targetPosition=float(qj),
+                force=float(self.limits.effort[k]),
+                maxVelocity=float(self.limits.v_max[k]),
+            )
             p.enableJointForceTorqueSensor(self.robot, j, True)
-        self._setpoint = self.q_home.copy()
+        self._lo = self.limits.q_min + LIMIT_MARGIN_RAD  # where the setpoint may go
+        self._hi = self.limits.q_max - LIMIT_MARGIN_RAD
+        # The setpoint's kernel runs on lists of floats (six joints: 6x faster than numpy).
+        self._setpoint = self.q_home.tolist()
+        self._velocity = [0.0] * self.n_joints  # of the setpoint, rad/s
         self._goal = self.q_home.copy()
+        self._target = self.q_home.tolist()  # the goal, LIMIT_MARGIN_RAD inside the limits
+        self._effort = self.limits.effort.tolist()
+        self._motors_set = False  # whether the motors already hold the setpoint at rest
+        self._joint_consts = [  # per joint: a (rad/s^2), a dt (rad/s), (a dt / 2)^2, v_max
+            (a, a * self.dt, (0.5 * a * self.dt) ** 2, v)
+            for a, v in zip(self.accel_max.tolist(), self.limits.v_max.tolist(), strict=True)
+        ]
         self.steps = 0
         self._reading: ArmReading | None = None  # read() of the current physics state
 
@@ -200,6 +235,12 @@ class ArmSim:
                     f"joint {name} = {v:g} rad outside its limits [{a:.4g}, {b:.4g}]",
                 )
         return self.clip(q)
+
+    def _checked_accel(self, accel_max: tuple[float, ...]) -> np.ndarray:
+        a = np.asarray(accel_max, dtype=float)
+        if a.shape != (self.n_joints,) or not np.all(a > 0):
+            raise ConfigError("accel_max", tuple(accel_max), f"expected {self.n_joints} values > 0")
+        return a
 
     def _read_joints(self) -> tuple[list[int], dict[str, int], _Limits]:
         p = self._p
@@ -250,32 +291,72 @@ class ArmSim:
     def set_goal(self, q: np.ndarray) -> None:
         """Set the joint target, shape (6,), rad; clipped into the joint limits."""
         self._goal = self.clip(np.asarray(q, dtype=float))
+        self._target = np.clip(self._goal, self._lo, self._hi).tolist()
 
     def hold(self) -> None:
-        """Stop where the setpoint is now: the goal becomes the current setpoint."""
-        self._goal = self._setpoint.copy()
+        """Stop where the setpoint is now: the goal becomes the current setpoint, which stops
+        at once (the arm brakes as hard as its motors allow, within the limits)."""
+        self._goal = np.array(self._setpoint)
+        self._target = list(self._setpoint)
+        self._velocity = [0.0] * self.n_joints
 
     def step(self, n: int = 1) -> None:
-        """Advance the physics by ``n`` steps, moving the setpoint towards the goal at most
-        ``v_max * dt`` per step."""
-        p = self._p
-        max_step = self.limits.v_max * self.dt
+        """Advance the physics by ``n`` steps, the setpoint moving towards the goal within the
+        velocity and acceleration limits and braking in time to stop at it."""
+        p, dt = self._p, self.dt
         for _ in range(n):
-            delta = np.clip(self._goal - self._setpoint, -max_step, max_step)
-            self._setpoint = self._setpoint + delta
-            p.setJointMotorControlArray(
-                self.robot,
-                self._joints,
-                p.POSITION_CONTROL,
-                targetPositions=self._setpoint.tolist(),
-                targetVelocities=(delta / self.dt).tolist(),
-                forces=self.limits.effort.tolist(),
-                positionGains=self._kp,
-                velocityGains=self._kd,
-            )
+            start = self._setpoint
+            velocity = self._setpoint_velocity()  # rad/s, over this step
+            self._setpoint = [x + v * dt for x, v in zip(start, velocity, strict=True)]
+            resting = start == self._setpoint
+            if not (resting and self._motors_set):
+                self._set_motors(start, velocity)
+            self._motors_set = resting
             p.stepSimulation()
             self.steps += 1
             self._reading = None
+
+    def _set_motors(self, start: list[float], velocity: list[float]) -> None:
+        # The motor tracks the setpoint at the start of the step moving at `velocity`: with the
+        # position at the end of the step it would run one step ahead of it (and past a limit).
+        p = self._p
+        p.setJointMotorControlArray(
+            self.robot,
+            self._joints,
+            p.POSITION_CONTROL,
+            targetPositions=start,
+            targetVelocities=velocity,
+            forces=self._effort,
+            positionGains=self._kp,
+            velocityGains=self._kd,
+        )
+
+    def _setpoint_velocity(self) -> list[float]:
+        """The setpoint's velocity over the next step, rad/s, one per joint.
+
+        Per joint: towards the goal (kept ``LIMIT_MARGIN_RAD`` inside the limits), at most
+        ``v_max``, changing by at most ``accel_max * dt`` per step, and no faster than a stop
+        within the remaining distance allows (``v^2 / 2a + v dt / 2 <= d``). Braking for a goal
+        that came closer may carry the setpoint past it (it then comes back), never past a
+        joint limit: it stops within the distance it was braking for.
+        """
+        if self._target == self._setpoint and not any(self._velocity):
+            return self._velocity  # at rest on the goal (the common case)
+        dt = self.dt
+        out = []
+        for goal, x, v, (a, a_dt, half_sq, v_max) in zip(
+            self._target, self._setpoint, self._velocity, self._joint_consts, strict=True
+        ):
+            sign = 1.0 if goal >= x else -1.0
+            dist = (goal - x) * sign  # rad, >= 0
+            toward = v * sign  # speed towards the goal; < 0: moving away from it
+            stoppable = math.sqrt(half_sq + 2.0 * a * dist) - 0.5 * a_dt  # fastest to stop in dist
+            speed = max(min(stoppable, v_max, toward + a_dt), toward - a_dt)
+            if speed * dt >= dist and speed <= stoppable:  # the last step of an approach
+                speed = dist / dt
+            out.append(speed * sign)
+        self._velocity = out
+        return out
 
     def read(self) -> ArmReading:
         """The arm's state after the last step.
@@ -314,7 +395,7 @@ class ArmSim:
             q=q,
             dq=dq,
             tau=tau,
-            setpoint=self._setpoint.copy(),
+            setpoint=np.array(self._setpoint),
             tool_pos=pos,
             tool_quat=np.array([w, x, y, z]),
             force=force,
@@ -327,8 +408,11 @@ class ArmSim:
         q = self.q_home if q is None else self.clip(np.asarray(q, dtype=float))
         for j, qj in zip(self._joints, q, strict=True):
             self._p.resetJointState(self.robot, j, float(qj), 0.0)
-        self._setpoint = q.copy()
+        self._setpoint = q.tolist()
+        self._velocity = [0.0] * self.n_joints
         self._goal = q.copy()
+        self._target = q.tolist()
+        self._motors_set = False
         self._reading = None
 
     def close(self) -> None:
