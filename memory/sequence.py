@@ -289,6 +289,15 @@ class SequenceMemory:
         address = self.encoder.encode(state) if self.encoder is not None else state
         return self.sdm.distance_profile(address)
 
+    def activation(self, x: ArrayLike) -> NDArray[np.int64]:
+        """Indices of the hard locations a read at state ``x`` (n_features,) activates (fold 0),
+        shape (m,): within the radius, or the nearest one by the fallback."""
+        state = self._states(x, "x")[-1]
+        if self.sdm.n_locations == 0:
+            return np.empty(0, np.int64)
+        idx, _ = self.sdm._activate_row(self._row(state), self.sdm._default_masks, reading=True)
+        return idx
+
     @property
     def n_locations(self) -> int:
         """Number of hard locations."""

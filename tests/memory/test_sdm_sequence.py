@@ -132,3 +132,14 @@ def test_locate_tracks_repeated_loops() -> None:
     ref = figure_eight(loops=2)
     assert locate(ref, ref[130], around=128, window=5) == 130
     assert locate(ref, ref[10]) == 10
+
+
+def test_the_thesis_cap_of_10000_locations_holds() -> None:
+    """Sect. 5.3.5: N' is capped at 10 000; beyond it the memory forgets, it does not grow."""
+    rng = np.random.default_rng(0)
+    states = np.cumsum(rng.normal(0, 1.0, (10_300, 3)), axis=0)  # all distinct
+    mem = SequenceMemory(3, seed=0)
+    assert mem.sdm.allocation is not None and mem.sdm.allocation.max_locations == 10_000
+    mem.learn(states)
+    assert mem.n_locations == 10_000
+    assert np.all(np.isfinite(mem.predict(states[-2])))
