@@ -7,6 +7,10 @@ no run starts from the singular all-zero pose):
 (b) tracking — targets along smooth joint-space paths (tip steps of a few millimetres), each
     warm-started from the previous solution.
 
+The default GD is the Levenberg-Marquardt form of Eq. B.2 (docs/kinematics.md); Eq. B.2 as
+written (fixed step c, r_t at every iteration: ``GDConfig.eq_b2()``) runs on subsets as
+``gd_literal_cold`` and ``gd_literal_tracking``.
+
 Success: the returned configuration, checked by Pinocchio's FK, is within 1 mm and 1 degree of
 the target. The baseline in the same run is pin-pink (one FrameTask + ConfigurationLimit,
 QP solver daqp), iterated per target up to the same tolerances as telesdm's solvers.
@@ -198,6 +202,9 @@ def main() -> None:
     parser.add_argument("--n-pink-cold", type=int, default=1000, help="cold targets for pink")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--no-pink", action="store_true", help="skip the pink baseline")
+    parser.add_argument(
+        "--n-literal", type=int, default=200, help="cold targets for the literal Eq. B.2"
+    )
     args = parser.parse_args()
 
     model = RobotModel.pa10()
@@ -215,6 +222,8 @@ def main() -> None:
         model, GDConfig(preconditioner="none", track_max_iters=2000), seed=args.seed
     )
     plain.track(track[1].translation, track[1].rotation, q_path[0])
+    literal = GradientDescentIK(model, GDConfig.eq_b2(), seed=args.seed)
+    literal.track(track[1].translation, track[1].rotation, q_path[0])
 
     runs: dict[str, Run] = {}
     runs["gd_cold"] = run_ours("GD cold (<=30 restarts)", model, gd.solve, cold, None)
@@ -227,6 +236,17 @@ def main() -> None:
     n_plain = min(args.n, 1000)
     runs["plain_tracking"] = run_ours(
         f"steepest descent tracking ({n_plain})", model, plain.track, track[:n_plain], q_path[0]
+    )
+    n_lit = min(args.n, args.n_literal)
+    runs["gd_literal_cold"] = run_ours(
+        f"Eq. B.2 literal cold ({n_lit})", model, literal.solve, cold[:n_lit], None
+    )
+    runs["gd_literal_tracking"] = run_ours(
+        f"Eq. B.2 literal tracking ({n_plain})",
+        model,
+        literal.track,
+        track[:n_plain],
+        q_path[0],
     )
     if not args.no_pink:
         runs["pink_tracking"] = run_pink(

@@ -1,6 +1,6 @@
 """Compiled iteration loops of the IK solvers (private; see :mod:`telesdm.kinematics.ik`).
 
-Both loops return one tuple: ``(q_best (n,), pos_err_m, rot_err_rad, iterations, n_perturbations)``.
+Every loop returns one tuple: ``(q_best (n,), pos_err_m, rot_err_rad, iterations, n_perturbations)``.
 """
 
 from __future__ import annotations
@@ -279,3 +279,63 @@ def damped_least_squares(
             q_best[:] = q
             best = (cost, pos_err, rot_err)
     return q_best, best[1], best[2], it, 0
+
+
+@njit(cache=True)
+def steepest_descent_literal(
+    q0: np.ndarray,
+    q_min: np.ndarray,
+    q_max: np.ndarray,
+    rots: np.ndarray,
+    trans: np.ndarray,
+    axes: np.ndarray,
+    tip_rot: np.ndarray,
+    tip_trans: np.ndarray,
+    target_pos: np.ndarray,
+    target_rot: np.ndarray,
+    use_rot: bool,
+    w_rot: float,
+    pos_tol: float,
+    rot_tol: float,
+    max_iters: int,
+    c: float,
+    noise: np.ndarray,
+) -> tuple[np.ndarray, float, float, int, int]:
+    """Eq. B.2 as written: ``q_{t+1} = clip(q_t - c grad e(q_t) + r_t)``, every iteration.
+
+    A fixed scalar step ``c`` (rad^2/m^2), the random term ``r_t = noise[t]`` (already in
+    [-eps, eps]) added at every iteration, every iterate clipped into the limits; no line
+    search, no acceptance test. Stops when both errors are within tolerance or after
+    ``max_iters`` iterations (``noise`` has at least that many rows) and returns the best
+    iterate; the perturbation count is the number of iterations.
+    """
+    n = q0.shape[0]
+    w2 = w_rot * w_rot
+    q = np.minimum(np.maximum(q0, q_min), q_max)
+    pos = np.empty(3)
+    rot = np.empty((3, 3))
+    jac = np.empty((6, n))
+    err = np.empty(6)
+    fk_jac_into(q, rots, trans, axes, tip_rot, tip_trans, pos, rot, jac, True)
+    pos_err, rot_err = pose_error_into(pos, rot, target_pos, target_rot, use_rot, err)
+    cost = _cost(err, w2)
+    q_best = q.copy()
+    best = (cost, pos_err, rot_err)
+    it = 0
+    while it < max_iters:
+        if pos_err <= pos_tol and (not use_rot or rot_err <= rot_tol):
+            q_best[:] = q  # converged: this iterate, even if a lower-cost one missed a tolerance
+            best = (cost, pos_err, rot_err)
+            break
+        for i in range(n):  # grad e = -J^T W err, m^2/rad
+            g = -(jac[0, i] * err[0] + jac[1, i] * err[1] + jac[2, i] * err[2])
+            g -= w2 * (jac[3, i] * err[3] + jac[4, i] * err[4] + jac[5, i] * err[5])
+            q[i] = min(max(q[i] - c * g + noise[it, i], q_min[i]), q_max[i])
+        it += 1
+        fk_jac_into(q, rots, trans, axes, tip_rot, tip_trans, pos, rot, jac, True)
+        pos_err, rot_err = pose_error_into(pos, rot, target_pos, target_rot, use_rot, err)
+        cost = _cost(err, w2)
+        if cost < best[0]:
+            q_best[:] = q
+            best = (cost, pos_err, rot_err)
+    return q_best, best[1], best[2], it, it

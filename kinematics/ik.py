@@ -2,7 +2,8 @@
 
 Each iteration steps against the gradient of the weighted pose error, plus a perturbation when
 the search stalls: ``q_{t+1} = clip(q_t - c_t grad e(q_t) + r_t)``, c_t a Levenberg-Marquardt
-matrix (``"gauss-newton"``) or a scalar line search (``"none"``). See ``docs/kinematics.md``.
+matrix (``"gauss-newton"``, the default) or a scalar line search (``"none"``); ``"literal"`` is
+Eq. B.2 as written (fixed c, r_t at every iteration). See ``docs/kinematics.md``.
 
 >>> model = RobotModel.pa10()
 >>> GradientDescentIK(model, seed=0).solve(model.fk(model.q_home + 0.2)[0]).converged
@@ -23,7 +24,7 @@ from telesdm.kinematics.solver import IKResult, IKSolver, _Raw
 
 __all__ = ["GDConfig", "GradientDescentIK", "IKResult"]
 
-Preconditioner = Literal["gauss-newton", "none"]
+Preconditioner = Literal["gauss-newton", "none", "literal"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -36,7 +37,14 @@ class GDConfig:
         default=0.1, metadata={"help": "orientation weight w in the cost, m/rad"}
     )
     preconditioner: Preconditioner = field(
-        default="gauss-newton", metadata={"help": "step metric c_t: gauss-newton or none"}
+        default="gauss-newton",
+        metadata={"help": "step c_t: gauss-newton, none (line search) or literal (Eq. B.2)"},
+    )
+    literal_c: float = field(
+        default=0.5, metadata={"help": "fixed step c of the literal Eq. B.2, rad^2/m^2"}
+    )
+    literal_eps_rad: float = field(
+        default=1e-5, metadata={"help": "epsilon of r_t drawn at every literal iteration, rad"}
     )
     max_iters: int = field(default=40, metadata={"help": "iterations per cold-start attempt"})
     track_max_iters: int = field(default=20, metadata={"help": "iterations per tracking call"})
@@ -67,6 +75,7 @@ class GDConfig:
             "damping",
             "damping_min",
             "damping_max",
+            "literal_c",
         )
         for name in positive:
             if not getattr(self, name) > 0.0:
@@ -77,16 +86,35 @@ class GDConfig:
         for name in ("settle_iters", "max_perturbations", "n_restarts"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"GDConfig.{name}", getattr(self, name), "must be >= 0")
-        if self.eps_rad < 0.0:
-            raise ConfigError("GDConfig.eps_rad", self.eps_rad, "must be >= 0")
-        if self.preconditioner not in ("gauss-newton", "none"):
+        for name in ("eps_rad", "literal_eps_rad"):
+            if getattr(self, name) < 0.0:
+                raise ConfigError(f"GDConfig.{name}", getattr(self, name), "must be >= 0")
+        if self.preconditioner not in ("gauss-newton", "none", "literal"):
             raise ConfigError(
-                "GDConfig.preconditioner", self.preconditioner, "must be 'gauss-newton' or 'none'"
+                "GDConfig.preconditioner",
+                self.preconditioner,
+                "must be 'gauss-newton', 'none' or 'literal'",
             )
+
+    @classmethod
+    def eq_b2(cls, **overrides: object) -> GDConfig:
+        """Eq. B.2 as written (``preconditioner="literal"``) with budgets it needs: a fixed
+        step converges in hundreds to thousands of iterations, not tens."""
+        settings: dict[str, object] = {
+            "preconditioner": "literal",
+            "max_iters": 3000,
+            "track_max_iters": 300,
+            "n_restarts": 5,
+        }
+        settings.update(overrides)
+        return cls(**settings)  # type: ignore[arg-type]
 
 
 class GradientDescentIK(IKSolver):
     """Gradient-descent IK (Eq. B.2) with an adaptive step, perturbation and restarts.
+
+    ``GDConfig.eq_b2()`` selects Eq. B.2 as written instead (a fixed step c and the random
+    term r_t at every iteration); it converges far more slowly (docs/kinematics.md).
 
     Args:
         model: The arm.
@@ -111,39 +139,55 @@ class GradientDescentIK(IKSolver):
         self, q0: np.ndarray, pos: np.ndarray, rot: np.ndarray, use_rot: bool, max_iters: int
     ) -> _Raw:
         cfg, model = self.config, self.model
-        noise = self._noise(cfg.max_perturbations if cfg.eps_rad > 0.0 else 0)
-        raw: _Raw = _descent.gradient_descent(
-            q0,
-            model.q_min,
-            model.q_max,
-            *model.chain,
-            pos,
-            rot,
-            use_rot,
-            cfg.rot_weight_m_per_rad,
-            cfg.pos_tol_m,
-            cfg.rot_tol_rad,
-            max_iters,
-            min(cfg.settle_iters, max_iters),
-            self._precond,
-            cfg.damping,
-            cfg.damping_min,
-            cfg.damping_max,
-            cfg.stall_ratio,
-            noise,
-        )
+        if cfg.preconditioner == "literal":
+            raw: _Raw = _descent.steepest_descent_literal(
+                q0,
+                model.q_min,
+                model.q_max,
+                *model.chain,
+                pos,
+                rot,
+                use_rot,
+                cfg.rot_weight_m_per_rad,
+                cfg.pos_tol_m,
+                cfg.rot_tol_rad,
+                max_iters,
+                cfg.literal_c,
+                self._noise(max_iters, cfg.literal_eps_rad),
+            )
+        else:
+            raw = _descent.gradient_descent(
+                q0,
+                model.q_min,
+                model.q_max,
+                *model.chain,
+                pos,
+                rot,
+                use_rot,
+                cfg.rot_weight_m_per_rad,
+                cfg.pos_tol_m,
+                cfg.rot_tol_rad,
+                max_iters,
+                min(cfg.settle_iters, max_iters),
+                self._precond,
+                cfg.damping,
+                cfg.damping_min,
+                cfg.damping_max,
+                cfg.stall_ratio,
+                self._noise(cfg.max_perturbations if cfg.eps_rad > 0.0 else 0, cfg.eps_rad),
+            )
         self._noise_used += raw[4]
         return raw
 
-    def _noise(self, rows: int) -> np.ndarray:
+    def _noise(self, rows: int, eps: float) -> np.ndarray:
         """The next ``rows`` unused perturbations r_t in [-eps, eps], array of shape (rows, n).
 
         Drawn in blocks from the solver's generator (drawing per call would cost more than a
         tracking step); only the rows a descent actually used are consumed, so the sequence
-        is deterministic for a seed.
+        is deterministic for a seed. One solver draws with one epsilon (its configuration's).
         """
         if self._noise_used + rows > self._noise_pool.shape[0]:
-            eps, n = self.config.eps_rad, self.model.n_joints
+            n = self.model.n_joints
             self._noise_pool = self._rng.uniform(-eps, eps, size=(max(1024, rows), n))
             self._noise_used = 0
         return self._noise_pool[self._noise_used : self._noise_used + rows]

@@ -31,6 +31,8 @@ def test_bench_ik_smoke() -> None:
         "pink_tracking_median_ms",
         "gd_cold_success",
         "gd_cold_p99_ms",
+        "gd_literal_cold_success",
+        "gd_literal_tracking_success",
         "n_targets",
     ):
         assert key in figures
