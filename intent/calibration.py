@@ -42,8 +42,11 @@ class Calibration:
         commit_threshold: The smallest probability, from ``commit_precision`` on (a commit
             is never less sure than the precision asked of it), from which on every higher
             threshold's commits on the held-out trajectories (with the novelty gate and the
-            minimum evidence) are right with at least ``commit_precision``; the probabilities
-            of a held-out trajectory come from weights fitted on the other half of them.
+            minimum evidence) are right with at least ``commit_precision`` on at least half
+            of them; where none is, the one of highest harmonic mean of accuracy and 1 -
+            earliness (``commit_mode``). The probabilities of a held-out trajectory come from
+            weights fitted on the other half of them.
+        commit_mode: ``"precision"`` or ``"harmonic mean"``: which rule chose the threshold.
         commit_error_max, commit_nearest_max: The novelty gate: the ``typicality`` quantile
             (default the maximum) of the true task's error and nearest-location distance over
             the held-out keyframes; no commit while the motion is less like the label's memory.
@@ -77,6 +80,7 @@ class Calibration:
     cv_log_loss: float = math.nan
     cv_commit_precision: float = math.nan
     cv_decided: float = math.nan
+    commit_mode: str = "precision"
     n_trajectories: int = 0
 
     def evidence(
@@ -101,8 +105,8 @@ class Calibration:
                 -np.log(errors + self.eps),
                 -np.log(motion + self.eps_motion),
                 -np.log(nearest + self.eps_nearest),
-                -grow * aligned / self.aligned_ref,
-                -grow * bag / self.bag_ref,
+                -grow * np.log(aligned / self.aligned_ref + 1e-3),
+                -grow * np.log(bag / self.bag_ref + 1e-3),
             ]
         )
 
@@ -122,8 +126,8 @@ class Calibration:
     ) -> np.ndarray:
         """Log-probabilities up to a constant, shape (..., n_classes), of a decision rule:
         ``calibrated``: ``-beta log(E + eps) - beta_motion log(E_motion + eps_motion) -
-        beta_nearest log(D + eps_nearest) - n^gamma (beta_aligned A / A_ref + beta_bag B /
-        B_ref)``; ``theta``: ``-theta_beta log(E + eps)``; ``nearest``: ``-nearest_beta
+        beta_nearest log(D + eps_nearest) - n^gamma (beta_aligned log(A / A_ref + 0.001) +
+        beta_bag log(B / B_ref + 0.001))``; ``theta``: ``-theta_beta log(E + eps)``; ``nearest``: ``-nearest_beta
         log(D + eps_nearest)``."""
         if decision == "theta":
             return -self.theta_beta * np.log(errors + self.eps)
@@ -138,7 +142,7 @@ class Calibration:
             zero if bag is None else bag,
             n_keyframes,
         )
-        return np.tensordot(self.weights(), feats, axes=1)
+        return _combine(self.weights(), feats)
 
     def typical(self, errors: np.ndarray, nearest: np.ndarray, top: np.ndarray) -> np.ndarray:
         """The novelty gate of the commit rule: is the top task's motion as well explained as
@@ -168,9 +172,11 @@ class Calibration:
     @classmethod
     def from_meta(cls, meta: dict[str, Any]) -> Calibration:
         """Inverse of :meth:`to_meta` (fields it does not name keep their defaults)."""
-        known = {f.name for f in fields(cls)}
+        kinds = {f.name: type(f.default) for f in fields(cls)}
         values: dict[str, Any] = {
-            k: (float(v) if isinstance(v, str) else v) for k, v in meta.items() if k in known
+            k: (float(v) if isinstance(v, str) and kinds[k] is float else v)
+            for k, v in meta.items()
+            if k in kinds
         }
         return cls(**values)
 
@@ -196,6 +202,14 @@ class KeyframeRecord:
     label: int
     aligned: np.ndarray
     bag: np.ndarray
+
+
+def _combine(w: np.ndarray, feats: np.ndarray) -> np.ndarray:
+    """``sum_k w[k] feats[k]``, skipping zero weights; shape ``feats.shape[1:]``."""
+    out = np.zeros(feats.shape[1:])
+    for k in np.flatnonzero(w):
+        out += w[k] * feats[k]
+    return out
 
 
 def _softmax(logits: np.ndarray) -> np.ndarray:
@@ -257,33 +271,37 @@ def _fit_weights(
     wsum = weight.sum()
 
     def loss_grad(b: np.ndarray) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
-        z = np.tensordot(b, F, axes=1)
+        z = _combine(b, F)
         z -= z.max(axis=1, keepdims=True)
         p = np.exp(z)
         p /= p.sum(axis=1, keepdims=True)
         nll = float(np.sum(weight * -np.log(np.maximum(p[idx, labels], 1e-300))) / wsum)
-        mean_f = np.einsum("krc,rc->kr", F, p)  # (k, rows)
+        mean_f = np.sum(F * p[None], axis=2)  # (k, rows)
         g = -np.sum(weight * (F[:, idx, labels] - mean_f), axis=1) / wsum
         return nll, g, p, mean_f
 
     b = np.ones(F.shape[0])
     loss, g, p, mean_f = loss_grad(b)
-    for _ in range(30):
-        centered = F - mean_f[:, :, None]
-        H = np.einsum("krc,lrc,rc,r->kl", centered, centered, p, weight) / wsum
+    root_w = np.sqrt(weight / wsum)[None, :, None]
+    for _ in range(15):
+        G = (F - mean_f[:, :, None]) * np.sqrt(p)[None] * root_w  # (k, rows, classes)
+        G = G.reshape(len(b), -1)
+        H = G @ G.T
         step = np.linalg.solve(H + 1e-6 * np.eye(len(b)), g)
-        t = 1.0
+        t, moved = 1.0, False
         while t > 1e-4:
             cand = np.maximum(b - t * step, 0.0)
             c_loss, c_g, c_p, c_mean = loss_grad(cand)
             if c_loss <= loss:
+                moved = True
                 break
             t /= 2
-        if t <= 1e-4 or loss - c_loss < 1e-7:
-            if c_loss <= loss:
-                b, loss = cand, c_loss
+        if not moved:
             break
+        gain = loss - c_loss
         b, loss, g, p, mean_f = cand, c_loss, c_g, c_p, c_mean
+        if gain < 1e-7:
+            break
     out = np.zeros(len(use))
     out[use] = b
     return out, loss
@@ -331,7 +349,7 @@ def fit_calibration(
         held = list(probas)
         for part in (0, 1):
             other = [r for i, r in enumerate(usable) if i % 2 != part]
-            sub, _ = _fit_logits(replace(cal), other, (cal.gamma,))
+            sub, _ = _fit_logits(replace(cal), other, (cal.gamma,), single=False)
             for i in range(part, len(usable), 2):
                 held[i] = _proba(sub, usable[i], decision)
     brier = float(
@@ -342,14 +360,8 @@ def fit_calibration(
             ]
         )
     )
-    threshold, precision, decided = _commit_threshold(
-        cal,
-        usable,
-        held,
-        commit_precision,
-        commit_keyframes,
-        commit_min_keyframes,
-        max(commit_floor, commit_precision),
+    threshold, precision, decided, mode = _commit_threshold(
+        cal, usable, held, commit_precision, commit_keyframes, commit_min_keyframes, commit_floor
     )
     # Unknown-task threshold xi of Eq. 7.2.
     values = [
@@ -367,6 +379,7 @@ def fit_calibration(
         cv_log_loss=float(loss),
         cv_commit_precision=precision,
         cv_decided=decided,
+        commit_mode=mode,
         n_trajectories=len(usable),
     )
 
@@ -396,14 +409,26 @@ def _reference_scales(records: list[KeyframeRecord]) -> Calibration:
 
 
 def _fit_logits(
-    base: Calibration, records: list[KeyframeRecord], gammas: tuple[float, ...]
+    base: Calibration,
+    records: list[KeyframeRecord],
+    gammas: tuple[float, ...],
+    single: bool = True,
 ) -> tuple[Calibration, float]:
-    """``base`` with the evidence weights, ``gamma`` and the single-rule temperatures of least
-    log loss on ``records`` (every trajectory weighs the same); returns it and its loss."""
-    cat = {k: np.concatenate([getattr(r, k) for r in records]) for k in _ARRAYS}
-    labels = np.concatenate([np.full(len(r.errors), r.label) for r in records])
-    n_kf = np.concatenate([np.arange(1, len(r.errors) + 1) for r in records])
-    weight = np.concatenate([np.full(len(r.errors), 1.0 / len(r.errors)) for r in records])
+    """``base`` with the evidence weights, ``gamma`` and (``single``) the single-rule
+    temperatures of least log loss on ``records`` (every trajectory weighs the same, at most
+    3000 keyframes in all, evenly spaced in each); returns it and its loss."""
+    cap = max(8, 3000 // len(records))  # keyframes per trajectory in the fit (evenly spaced)
+    rows = [
+        np.unique(np.linspace(0, len(r.errors) - 1, min(cap, len(r.errors))).round().astype(int))
+        for r in records
+    ]
+    cat = {
+        k: np.concatenate([getattr(r, k)[i] for r, i in zip(records, rows, strict=True)])
+        for k in _ARRAYS
+    }
+    labels = np.concatenate([np.full(len(i), r.label) for r, i in zip(records, rows, strict=True)])
+    n_kf = np.concatenate([i + 1 for i in rows])
+    weight = np.concatenate([np.full(len(i), 1.0 / len(i)) for i in rows])
     best: tuple[float, Calibration] | None = None
     for gamma in gammas:
         cal = replace(base, gamma=gamma)
@@ -413,11 +438,12 @@ def _fit_logits(
             best = (loss, replace(cal, **dict(zip(_SLOTS, map(float, w), strict=True))))
     assert best is not None
     loss, cal = best
-    single = {
-        name: max(1e-3, float(_fit_weights(feats, labels, weight, _SLOTS_OF[name])[0][i]))
-        for name, i in (("theta_beta", 0), ("nearest_beta", 2))
-    }
-    cal = replace(cal, **single)
+    if single:
+        temps = {
+            name: max(1e-3, float(_fit_weights(feats, labels, weight, _SLOTS_OF[name])[0][i]))
+            for name, i in (("theta_beta", 0), ("nearest_beta", 2))
+        }
+        cal = replace(cal, **temps)
     if not cal.weights().any():
         cal = replace(cal, beta_aligned=1e-3)  # no evidence helped: still a strict argmin
     return cal, loss
@@ -443,13 +469,21 @@ def _commit_threshold(
     n_stable: int,
     min_kf: int,
     floor: float,
-) -> tuple[float, float, float]:
-    """The smallest threshold from ``floor`` from which on every higher threshold's held-out
-    commits reach ``precision`` (a lucky low threshold alone is not enough):
-    ``(threshold, its precision, share of trajectories committed)``; 0.999 if none does."""
+) -> tuple[float, float, float, str]:
+    """The commit threshold on held-out trajectories, ``(threshold, precision of its commits,
+    share of trajectories committed, mode)``.
+
+    ``"precision"``: the smallest threshold from ``max(floor, precision)`` from which on every
+    higher threshold's commits reach ``precision`` (a lucky low threshold alone is not
+    enough) while committing on at least half of the trajectories. Where no threshold does,
+    ``"harmonic mean"``: the one of highest harmonic mean of the commit's accuracy and 1 -
+    earliness (a trajectory never committed counts its last label, at earliness 1).
+    """
     grid = np.linspace(floor, 0.999, 120)
     first = np.full((len(records), len(grid)), -1)
     right = np.zeros((len(records), len(grid)), bool)
+    final = np.zeros(len(records), bool)
+    length = np.array([len(p) for p in probas], dtype=float)
     for i, (p, r) in enumerate(zip(probas, records, strict=True)):
         gate = cal.typical(r.errors, r.nearest, np.argmax(p, axis=1))
         level = np.maximum.accumulate(_commit_levels(p, n_stable, gate, min_kf))
@@ -457,14 +491,20 @@ def _commit_threshold(
         hit = j < len(level)
         first[i, hit] = j[hit]
         right[i, hit] = np.argmax(p[j[hit]], axis=1) == r.label
-    n_dec = (first >= 0).sum(axis=0)
+        final[i] = int(np.argmax(p[-1])) == r.label
+    decided = first >= 0
+    n_dec = decided.sum(axis=0)
     prec = np.where(n_dec > 0, right.sum(axis=0) / np.maximum(n_dec, 1), 0.0)
-    good = (n_dec == 0) | (prec >= precision)
+    good = (n_dec == 0) | (prec >= precision) | (grid < precision)
     bad = np.flatnonzero(~good)
-    k = int(bad[-1]) + 1 if len(bad) else 0
-    if k >= len(grid) or n_dec[k] == 0:  # none is enough: the highest, as precise as it is
-        return 0.999, float(prec[-1]), float(n_dec[-1] / len(records))
-    return float(grid[k]), float(prec[k]), float(n_dec[k] / len(records))
+    k = max(int(bad[-1]) + 1 if len(bad) else 0, int(np.searchsorted(grid, precision)))
+    if k < len(grid) and n_dec[k] >= 0.5 * len(records):
+        return float(grid[k]), float(prec[k]), float(n_dec[k] / len(records)), "precision"
+    acc = np.where(decided, right, final[:, None]).mean(axis=0)
+    earl = np.where(decided, (first + 1) / length[:, None], 1.0).mean(axis=0)
+    hm = np.where(acc + 1 - earl > 0, 2 * acc * (1 - earl) / np.maximum(acc + 1 - earl, 1e-12), 0)
+    k = int(len(grid) - 1 - np.argmax(hm[::-1]))  # the highest of the best
+    return float(grid[k]), float(prec[k]), float(n_dec[k] / len(records)), "harmonic mean"
 
 
 def _positive(v: float) -> float:

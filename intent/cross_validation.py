@@ -17,7 +17,7 @@ import numpy as np
 
 from telesdm.intent.calibration import Calibration, KeyframeRecord, fit_calibration
 from telesdm.intent.features import Keyframer
-from telesdm.intent.reading import Alignment, Episodes, addresses
+from telesdm.intent.reading import Alignment, Episodes, MemoryUnion, addresses
 
 if TYPE_CHECKING:
     from telesdm.intent.classifier import MultiSDMClassifier
@@ -98,43 +98,65 @@ def held_out_records(
         return None
     classes = list(clf.classes_)
     kfs = [clf._keyframes(t) for t in trajs]
+    n_folds = int(fold.max()) + 1
+    if clf.folds == 1:  # learn every fold once; read the other folds' memories together
+        own = [
+            _fold_memories(clf, trajs, labels, kfs, [i for i in range(len(trajs)) if fold[i] == f])
+            for f in range(n_folds)
+        ]
     records: list[KeyframeRecord] = []
-    for f in range(int(fold.max()) + 1):
-        sub = clf._spawn()
-        train = [i for i in range(len(trajs)) if fold[i] != f]
-        order = sorted(train, key=lambda i: classes.index(labels[i]))  # the full class order
-        sub._learn([trajs[i] for i in order], [labels[i] for i in order], [kfs[i] for i in order])
-        if list(sub.classes_) != classes:
+    for f in range(n_folds):
+        if clf.folds == 1:
+            sub = _union(clf, classes, [own[g] for g in range(n_folds) if g != f])
+        else:
+            sub = _fold_memories(
+                clf, trajs, labels, kfs, [i for i in range(len(trajs)) if fold[i] != f]
+            )
+        if sub is None or list(sub.classes_) != classes:
             continue
         for i in (i for i in range(len(trajs)) if fold[i] == f):
             records.append(keyframe_record(sub, trajs[i], classes.index(labels[i])))
     return records
 
 
+def _fold_memories(
+    clf: MultiSDMClassifier,
+    trajs: list[np.ndarray],
+    labels: list[str],
+    kfs: list[np.ndarray],
+    which: list[int],
+) -> MultiSDMClassifier:
+    """An empty copy of ``clf`` (its scales) that learnt the trajectories ``which``."""
+    classes = list(clf.classes_)
+    sub = clf._spawn()
+    order = sorted(which, key=lambda i: classes.index(labels[i]))  # the full class order
+    sub._learn([trajs[i] for i in order], [labels[i] for i in order], [kfs[i] for i in order])
+    return sub
+
+
+def _union(
+    clf: MultiSDMClassifier, classes: list[str], parts: list[MultiSDMClassifier]
+) -> MultiSDMClassifier | None:
+    """A copy of ``clf`` whose task memories are the union of ``parts``' (``None`` when a task
+    has no memory in any part)."""
+    sub = clf._spawn()
+    for label in classes:
+        have = [p.memories_[label] for p in parts if label in p.memories_]
+        if not have:
+            return None
+        sub.memories_[label] = [MemoryUnion([m[b] for m in have]) for b in range(len(have[0]))]
+    sub.classes_ = np.array(classes, dtype=object)
+    sub.path_length_ = dict(clf.path_length_)
+    sub._index_cache = None
+    return sub
+
+
 def keyframe_record(clf: MultiSDMClassifier, traj: np.ndarray, label: int) -> KeyframeRecord:
     """What ``clf``'s tracker saw at every keyframe of ``traj`` (shape (n_steps, n_features)),
     whose true task is ``clf.classes_[label]``."""
-    tracker = clf.tracker()
-    errors, motion, near, novelty, aligned, bag = [], [], [], [], [], []
-    last = 0
-    for x in traj:
-        est = tracker.update(x)
-        if est.n_keyframes > last:
-            last = est.n_keyframes
-            errors.append(est.errors)
-            motion.append(est.motion_errors)
-            near.append(est.nearest)
-            aligned.append(est.aligned)
-            bag.append(tracker._bag.copy())
-            novelty.append(tracker._novelty(1.0))
+    ev = clf.tracker().evidence(traj)
     return KeyframeRecord(
-        np.asarray(errors),
-        np.asarray(motion),
-        np.asarray(near),
-        np.asarray(novelty),
-        label,
-        np.asarray(aligned),
-        np.asarray(bag),
+        ev["errors"], ev["motion"], ev["nearest"], ev["novelty"], label, ev["aligned"], ev["bag"]
     )
 
 
@@ -143,7 +165,7 @@ def select_reading(
     trajs: list[np.ndarray],
     labels: list[str],
     groups: Sequence[Any] | None,
-    max_held_out: int = 64,
+    max_held_out: int = 40,
 ) -> tuple[str, float, float]:
     """The keyframing and direction weight whose aligned reading best classifies training
     trajectories it does not hold (their operator's, or else their own, sequences left out).

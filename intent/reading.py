@@ -20,7 +20,7 @@ try:  # numba is a declared dependency; without it the dtw warp runs as slow Pyt
 except ImportError:  # pragma: no cover - exercised only where numba is missing
     numba = None
 
-__all__ = ["Alignment", "Episodes", "MemoryIndex", "addresses"]
+__all__ = ["Alignment", "Episodes", "MemoryIndex", "MemoryUnion", "addresses"]
 
 _FAR = 1e300  # squared norm of a padding location: never among the k nearest
 
@@ -42,6 +42,27 @@ def addresses(kf: np.ndarray, direction: float, dir_scale: float) -> np.ndarray:
     return np.concatenate([kf, d], axis=1)
 
 
+class MemoryUnion:
+    """Several memories of one task and block read as one: their hard locations and learnt
+    sequences together (cross-validation reads the memories of the other folds so, without
+    learning them again; each write's neighbours were those of its own fold's memory).
+
+    Args:
+        parts: The memories, all first-order (``folds == 1``).
+    """
+
+    def __init__(self, parts: Sequence[TaskMemory]) -> None:
+        self.parts = list(parts)
+        self.folds = 1
+        self.k = self.parts[0].k
+        self.episodes = [e for m in self.parts for e in m.episodes]
+
+    def locations(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """As :meth:`TaskMemory.locations`, every part's in turn."""
+        a, v, w = zip(*(m.locations() for m in self.parts), strict=True)
+        return np.concatenate(a), np.concatenate(v), np.concatenate(w)
+
+
 class MemoryIndex:
     """Packed read-only view of the task memories of a classifier.
 
@@ -54,7 +75,7 @@ class MemoryIndex:
 
     def __init__(
         self,
-        memories: Sequence[Sequence[TaskMemory]],
+        memories: Sequence[Sequence[TaskMemory | MemoryUnion]],
         columns: Sequence[Sequence[int]],
         direction: float,
         dir_scale: float,
@@ -111,6 +132,19 @@ class MemoryIndex:
             if block_w[b] <= 0:
                 continue
             q = states[:, cols]
+            if numba is not None:
+                read = np.empty_like(q)
+                _read_knn(
+                    self.loc[b],
+                    self.loc_sq[b],
+                    self.content[b],
+                    self.live[b],
+                    np.ascontiguousarray(q),
+                    self.kmax[b],
+                    read,
+                )
+                out[:, cols] = read
+                continue
             d = self.loc_sq[b] - 2.0 * np.matmul(self.loc[b], q[:, :, None])[:, :, 0]
             k = self.kmax[b]  # d: squared distances up to |q|^2 (n_classes, max_loc)
             if k < d.shape[1]:
@@ -162,9 +196,13 @@ class MemoryIndex:
         out = np.zeros(self.n_classes)
         for b, cols in enumerate(self.columns):
             if block_w[b] > 0:
-                q = key[cols]
-                d = self.loc_sq[b] - 2.0 * (self.loc[b] @ q)  # (n_classes, max_loc)
-                out += block_w[b] ** 2 * np.maximum(d.min(axis=1) + q @ q, 0.0)
+                q = np.ascontiguousarray(key[cols])
+                if numba is not None:
+                    least = np.empty(self.n_classes)
+                    _nearest_sq(self.loc[b], self.loc_sq[b], q, least)
+                else:
+                    least = (self.loc_sq[b] - 2.0 * (self.loc[b] @ q)).min(axis=1)
+                out += block_w[b] ** 2 * np.maximum(least + q @ q, 0.0)
         return out
 
 
@@ -189,9 +227,75 @@ def _dtw_first(c: np.ndarray, first: np.ndarray, out: np.ndarray) -> None:
         out[j] = c[j] if first[j] else c[j] + out[j - 1]
 
 
+def _read_knn(
+    loc: np.ndarray,
+    loc_sq: np.ndarray,
+    content: np.ndarray,
+    live: np.ndarray,
+    q: np.ndarray,
+    k: int,
+    out: np.ndarray,
+) -> None:
+    """Algorithm 1 in every task's memory at once: ``out[c]`` is the mean content of the
+    written ones among the ``k`` locations of task ``c`` nearest to ``q[c]`` (ties: the lower
+    index first, as the SDM library), or ``q[c]`` if none is written.
+
+    Args:
+        loc: Addresses (n_classes, max_loc, width); loc_sq: their squared norms (padding: huge).
+        content: Contents, same shape as ``loc``; live: written, (n_classes, max_loc).
+        q: One address per class, (n_classes, width); out: the reads, same shape.
+    """
+    n_classes, n_loc, width = loc.shape
+    best_d = np.empty(k)
+    best_i = np.empty(k, np.int64)
+    for c in range(n_classes):
+        best_d[:] = np.inf
+        best_i[:] = -1
+        for m in range(n_loc):
+            d = loc_sq[c, m]
+            for w in range(width):
+                d -= 2.0 * loc[c, m, w] * q[c, w]
+            if d < best_d[k - 1]:
+                j = k - 1
+                while j > 0 and best_d[j - 1] > d:
+                    best_d[j] = best_d[j - 1]
+                    best_i[j] = best_i[j - 1]
+                    j -= 1
+                best_d[j] = d
+                best_i[j] = m
+        cnt = 0
+        for w in range(width):
+            out[c, w] = 0.0
+        for j in range(k):
+            m = best_i[j]
+            if m >= 0 and live[c, m]:
+                cnt += 1
+                for w in range(width):
+                    out[c, w] += content[c, m, w]
+        for w in range(width):
+            out[c, w] = out[c, w] / cnt if cnt else q[c, w]
+
+
+def _nearest_sq(loc: np.ndarray, loc_sq: np.ndarray, q: np.ndarray, out: np.ndarray) -> None:
+    """``out[c]`` = the least ``|loc[c, m]|^2 - 2 loc[c, m] . q`` over m (add ``|q|^2`` for the
+    squared distance to task c's nearest location)."""
+    n_classes, n_loc, width = loc.shape
+    for c in range(n_classes):
+        best = np.inf
+        for m in range(n_loc):
+            d = loc_sq[c, m]
+            for w in range(width):
+                d -= 2.0 * loc[c, m, w] * q[w]
+            if d < best:
+                best = d
+        out[c] = best
+
+
 if numba is not None:
     _dtw_row = numba.njit(cache=True)(_dtw_row)
     _dtw_first = numba.njit(cache=True)(_dtw_first)
+    _read_knn = numba.njit(cache=True)(_read_knn)
+    _nearest_sq = numba.njit(cache=True)(_nearest_sq)
 
 
 class Episodes:

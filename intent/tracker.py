@@ -26,6 +26,8 @@ if TYPE_CHECKING:
 
 __all__ = ["REASONS", "Estimate", "IntentTracker", "Trace"]
 
+_EVIDENCE = ("errors", "motion", "nearest", "aligned", "bag", "novelty")
+
 REASONS = ("threshold", "consecutive keyframes", "novelty gate", "unknown", "")
 """Why an estimate is not decided (:attr:`Estimate.reason`); ``""`` when it is."""
 
@@ -179,6 +181,30 @@ class IntentTracker:
         self._on_keyframe(key)
         self._est = self._estimate()
         return self._est
+
+    def evidence(self, trajectory: np.ndarray) -> dict[str, np.ndarray]:
+        """What this (fresh) tracker sees at every keyframe of ``trajectory`` (n_steps,
+        n_features), without estimates (the calibration's records).
+
+        Returns:
+            ``errors``, ``motion``, ``nearest``, ``aligned``, ``bag`` of shape (n_keyframes,
+            n_classes) and ``novelty`` (Eq. 7.2 with reference 1) of shape (n_keyframes,).
+        """
+        n = len(self.classes)
+        rows: dict[str, list[np.ndarray | float]] = {k: [] for k in _EVIDENCE}
+        for z in self.clf.scaler_.transform(np.asarray(trajectory, dtype=float)):
+            key = self._kf.push(z)
+            if key is None:
+                continue
+            self._on_keyframe(key)
+            norm = self._norm if self._norm > 0 else np.inf
+            rows["errors"].append(self._theta / norm if self._norm > 0 else np.zeros(n))
+            rows["motion"].append(self._theta_mot / norm if self._norm > 0 else np.zeros(n))
+            rows["nearest"].append(self._near)
+            rows["aligned"].append(self._aligned)
+            rows["bag"].append(self._bag)
+            rows["novelty"].append(self._novelty(1.0))
+        return {k: np.asarray(v) for k, v in rows.items()}
 
     # ------------------------------------------------------------------------------------------
 
