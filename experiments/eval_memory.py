@@ -6,11 +6,13 @@ Usage::
     telesdm eval memory --data-dir ~/.cache/telesdm/dataset --out-dir /tmp/report
     telesdm eval memory --quick                  # small sizes, a few seconds
 
-Writes a report of Tables 5.2, 5.3 and the cross-sequences (docs/memory.md); plots: telesdm[eval].
+Prints Tables 5.2, 5.3 and the cross-sequences beside the thesis' figures, writes them to
+report.md (plots: telesdm[eval]) and ends with one JSON line (docs/memory.md).
 """
 
 from __future__ import annotations
 
+import json
 import logging
 import time
 from dataclasses import dataclass, field
@@ -21,23 +23,29 @@ import numpy as np
 from numpy.typing import NDArray
 
 from telesdm.errors import ConfigError
+from telesdm.experiments.cross_sequences import averaging_entry, cross_sequences
+from telesdm.experiments.memory_plots import write_plots
+from telesdm.experiments.memory_tables import (
+    THESIS_5_2,
+    THESIS_5_3,
+    damage_table,
+    mode_table,
+)
 from telesdm.experiments.motions import (
     beckoning,
-    figure_eight,
     pa10_model,
     state_fields,
     state_vectors,
     task_motions,
 )
-from telesdm.memory.encoders import Encoder, Field
-from telesdm.memory.sequence import SequenceMemory, locate
+from telesdm.experiments.sdm_modes import LABELS, MODES, THESIS_MAX_LOCATIONS, Modes
 from telesdm.protocol.dataset import load_dataset
 
 __all__ = ["EvalMemoryConfig", "main"]
 
 log = logging.getLogger(__name__)
 
-DAMAGE_LEVELS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 15, 20, 25, 30, 40, 50, 60, 70, 80, 90, 99)
+DAMAGE_LEVELS = tuple(THESIS_5_2)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -52,6 +60,12 @@ class EvalMemoryConfig:
     )
     runs: int = field(default=10, metadata={"help": "damage seeds per level (Table 5.2: ten)"})
     predictions: int = field(default=30, metadata={"help": "predictions per run (Table 5.3: 30)"})
+    sensor_noise_rad: float = field(
+        default=1e-4, metadata={"help": "joint encoder noise of the arm in the loop, rad"}
+    )
+    cross_noise_rad: float = field(
+        default=1e-3, metadata={"help": "sensor noise of the folded-memory runs, rad"}
+    )
     seed: int = field(default=0, metadata={"help": "seed of motions and memories"})
     quick: bool = field(default=False, metadata={"help": "fewer levels and runs (a smoke test)"})
     plots: bool = field(default=True, metadata={"help": "write PNG plots (needs matplotlib)"})
@@ -61,271 +75,14 @@ class EvalMemoryConfig:
             raise ConfigError("runs", self.runs, "must be >= 1")
         if self.predictions < 2:
             raise ConfigError("predictions", self.predictions, "must be >= 2")
-
-
-# -- memories -------------------------------------------------------------------------------------
-class Modes:
-    """The three operation modes over the same fields (Sect. 5.2.1)."""
-
-    def __init__(self, fields: list[Field]) -> None:
-        self.fields = fields
-        self.cue = np.array([0.0 if f.name in ("seq_id", "i") else 1.0 for f in fields])
-        self.low = np.array([f.low for f in fields])
-        self.step = np.array([(f.high - f.low) / (f.levels - 1) for f in fields])
-        self.binary = Encoder(fields, code="binary")
-        self.sum = Encoder(fields, code="sum")
-
-    def levels(self, states: NDArray[np.float64]) -> NDArray[np.float64]:
-        """States in quantisation steps, on the grid (the arithmetic mode's space)."""
-        return np.rint((states - self.low) / self.step)
-
-    def memory(
-        self,
-        mode: str,
-        radius: float,
-        *,
-        min_active: int = 1,
-        folds: int = 1,
-        seed: int = 0,
-        fallback: str = "nearest",
-    ) -> SequenceMemory:
-        common: dict[str, Any] = dict(
-            folds=folds,
-            radius=radius,
-            min_active=min_active,
-            seed=seed,
-            fallback=fallback,
-            max_locations=50_000,
-            weights=self.cue,
-        )
-        n = len(self.fields)
-        if mode == "arithmetic":
-            return SequenceMemory(n, mode="arithmetic", **common)
-        enc = self.binary if mode == "bitwise" else self.sum
-        return SequenceMemory(n, mode="binary", encoder=enc, storage="bit", **common)
-
-    def distinct(self, states: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Drop states equal to their predecessor on the compared grid (standstill samples).
-
-        A standing arm repeats its state, and predicting an identical state is an error by
-        the thesis' definition; ``i`` is renumbered afterwards.
-        """
-        lv = self.levels(states)[:, self.cue > 0]
-        keep = np.concatenate([[True], np.any(lv[1:] != lv[:-1], axis=1)])
-        out = states[keep].copy()
-        out[:, -1] = np.arange(len(out))
-        return out
-
-    def prepare(self, mode: str, states: NDArray[np.float64]) -> NDArray[np.float64]:
-        """What a memory of ``mode`` learns: level units (arithmetic) or grid values (binary)."""
-        lv = self.levels(states)
-        return lv if mode == "arithmetic" else self.low + lv * self.step
-
-
-def _copy(mem: SequenceMemory) -> SequenceMemory:
-    return SequenceMemory.from_state_dict(*mem.state_dict())
-
-
-def _share_until_error(mem: SequenceMemory, traj: NDArray[np.float64]) -> float:
-    run = mem.complete(traj[:1], 2 * len(traj), reference=traj, start_index=0, window=5)
-    reached = len(run.states) if run.first_error is None else run.first_error
-    if run.first_error is None and run.stopped != "end":
-        reached = min(reached, len(traj) - 1)
-    return 100.0 * min(reached, len(traj) - 1) / (len(traj) - 1)
-
-
-# -- experiments -------------------------------------------------------------------------------------
-def damage_table(
-    modes: Modes, traj: NDArray[np.float64], levels: tuple[int, ...], runs: int, seed: int
-) -> dict[str, list[float]]:
-    """Table 5.2: mean share (%) until the first prediction error per damage level."""
-    x = modes.prepare("sum", traj)
-    kinds = {
-        "SDM r = 0": modes.memory("sum", 0, seed=seed),
-        "SDM r = 2": modes.memory("sum", 2, min_active=2, seed=seed),
-        "RAM": modes.memory("sum", 0, seed=seed, fallback="none"),
-    }
-    for mem in kinds.values():
-        mem.learn(x)
-    table: dict[str, list[float]] = {"locations": [float(m.n_locations) for m in kinds.values()]}
-    for name, mem in kinds.items():
-        row = []
-        for pct in levels:
-            shares = []
-            for run in range(runs if pct else 1):
-                hurt = _copy(mem)
-                hurt.damage(pct / 100, seed=seed * 1000 + run)
-                shares.append(_share_until_error(hurt, x))
-            row.append(float(np.mean(shares)))
-        table[name] = row
-    return table
-
-
-def mode_table(
-    modes: Modes,
-    tasks: dict[str, NDArray[np.float64]],
-    radii: tuple[float, float],
-    predictions: int,
-    runs: int,
-    seed: int,
-) -> list[dict[str, Any]]:
-    """Table 5.3: distances, errors and time per prediction for each mode, radius and task."""
-    rows = []
-    for radius in radii:
-        for mode in ("arithmetic", "bitwise", "sum"):
-            mem = modes.memory(mode, radius, min_active=2 if radius else 1, seed=seed)
-            data = {name: modes.prepare(mode, t) for name, t in tasks.items()}
-            for t in data.values():  # all tasks in one memory: confusion between them counts
-                mem.learn(t)
-            rng = np.random.default_rng(seed)
-            for name, x in data.items():
-                d1, d2, dm, errors, times = [], [], [], 0, []
-                for _ in range(runs):
-                    start = int(rng.integers(0, max(1, len(x) - predictions)))
-                    hist, pos = x[start : start + 1], start
-                    for _ in range(predictions):
-                        t0 = time.perf_counter()
-                        pred = mem.predict(hist)
-                        times.append(time.perf_counter() - t0)
-                        new_pos = locate(x, pred, around=pos, window=5)
-                        errors += int(new_pos <= pos and pos < len(x) - 1)
-                        a, b, c = mem.distance_profile(pred)
-                        d1.append(a)
-                        d2.append(b)
-                        dm.append(c)
-                        hist, pos = pred[None, :], new_pos
-                rows.append(
-                    {
-                        "task": name,
-                        "mode": {"sum": "sum code"}.get(mode, mode),
-                        "radius": radius,
-                        "locations": mem.n_locations,
-                        "closest": float(np.mean(d1)),
-                        "second": float(np.mean(d2)),
-                        "mean": float(np.mean(dm)),
-                        "errors": errors / runs,
-                        "ms": 1e3 * float(np.median(times)),
-                    }
-                )
-    return rows
-
-
-def cross_sequences(seed: int) -> dict[str, dict[int, dict[str, Any]]]:
-    """Sect. 5.2.3: 1-, 3-, 5-fold arithmetic memories on self-crossing motions (joint space)."""
-    motions = {"figure eight": figure_eight(), "beckoning": beckoning()}
-    scale = np.degrees(1.0) / 0.5  # rad -> 0.5 deg steps, as the other experiments
-    out: dict[str, dict[int, dict[str, Any]]] = {}
-    for name, q in motions.items():
-        x = q * scale
-        out[name] = {}
-        for folds in (1, 3, 5):
-            mem = SequenceMemory(6, folds=folds, k_active=3, seed=seed)
-            mem.learn(x)
-            cue = 5  # the same first states for every memory; a k-fold one uses the last k
-            run = mem.complete(x[:cue], 2 * len(x), reference=x, start_index=cue - 1, window=8)
-            reached = len(run.states) if run.first_error is None else run.first_error
-            out[name][folds] = {
-                "stopped": run.stopped,
-                "errors": len(run.errors),
-                "first_error_share": 100.0 * min(reached + cue - 1, len(x) - 1) / (len(x) - 1),
-                "states": run.states / scale,
-                "learnt": q,
-            }
-    return out
-
-
-# -- report ----------------------------------------------------------------------------------------------
-def _inc(a: float, b: float) -> str:
-    return "inf" if a == 0 else f"{100 * (b - a) / a:.1f}"
-
-
-def _plots(
-    out: Path,
-    levels: tuple[int, ...],
-    damage: dict[str, list[float]],
-    modes_rows: list[dict[str, Any]],
-    cross: dict[str, Any],
-) -> list[str]:
-    try:
-        import matplotlib  # optional: telesdm[eval]
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt  # optional: telesdm[eval]
-    except ImportError:
-        log.warning("matplotlib is not installed (pip install telesdm[eval]): no plots")
-        return []
-    files = []
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for name in ("SDM r = 0", "SDM r = 2", "RAM"):
-        ax.plot(levels, damage[name], marker="o", label=name)
-    ax.set_xlabel("randomly erased hard locations (%)")
-    ax.set_ylabel("trajectory until first error (%)")
-    ax.set_title("Memory damage (Table 5.2 / Fig. 5.5 analogue)")
-    ax.legend()
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(out / "damage.png", dpi=110)
-    plt.close(fig)
-    files.append("damage.png")
-
-    fig, axes = plt.subplots(1, 4, figsize=(14, 3.8))
-    labels = [f"{r['task'][:1]} {r['mode'][:5]} r{r['radius']:g}" for r in modes_rows]
-    for ax, key, title in zip(
-        axes,
-        ("closest", "mean", "errors", "ms"),
-        (
-            "distance to closest HL",
-            "mean distance to all HLs",
-            "prediction errors",
-            "ms per prediction",
-        ),
-        strict=True,
-    ):
-        ax.bar(
-            range(len(modes_rows)),
-            [r[key] for r in modes_rows],
-            color=[
-                {"arithmetic": "C0", "bitwise": "C1", "sum code": "C2"}[r["mode"]]
-                for r in modes_rows
-            ],
-        )
-        ax.set_xticks(range(len(modes_rows)), labels, rotation=90, fontsize=6)
-        ax.set_title(title, fontsize=9)
-    fig.suptitle(
-        "Operation modes (Table 5.3 / Fig. 5.8 analogue): C0 arithmetic, C1 bitwise, C2 sum code",
-        fontsize=9,
-    )
-    fig.tight_layout()
-    fig.savefig(out / "modes.png", dpi=110)
-    plt.close(fig)
-    files.append("modes.png")
-
-    fig, axes = plt.subplots(len(cross), 3, figsize=(12, 3.6 * len(cross)), squeeze=False)
-    for r, (name, by_fold) in enumerate(cross.items()):
-        for c, (folds, res) in enumerate(by_fold.items()):
-            ax = axes[r][c]
-            learnt, got = res["learnt"], res["states"]
-            a, b = np.argsort(-learnt.var(axis=0))[:2]  # the two joints that move most
-            ax.plot(learnt[:, a], learnt[:, b], color="0.7", lw=3, label="learnt")
-            if len(got):
-                ax.plot(got[:, a], got[:, b], color="C3", lw=1, label="completed")
-            ax.set_title(
-                f"{name}, {folds}-fold: {res['stopped']}, {res['errors']} errors", fontsize=9
-            )
-            ax.set_xlabel(f"j{a + 1} (rad)")
-            ax.set_ylabel(f"j{b + 1} (rad)")
-        axes[r][0].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out / "cross_sequences.png", dpi=110)
-    plt.close(fig)
-    files.append("cross_sequences.png")
-    return files
+        for name in ("sensor_noise_rad", "cross_noise_rad"):
+            if not getattr(self, name) >= 0:
+                raise ConfigError(name, getattr(self, name), "must be >= 0")
 
 
 def _tasks(cfg: EvalMemoryConfig) -> tuple[dict[str, NDArray[np.float64]], str]:
     if cfg.data_dir is None:
         return task_motions(cfg.seed), "synthetic PA10-6C motions (telesdm.experiments.motions)"
-
     trajs = load_dataset(cfg.data_dir)
     tasks: dict[str, NDArray[np.float64]] = {}
     for t in trajs:
@@ -337,8 +94,141 @@ def _tasks(cfg: EvalMemoryConfig) -> tuple[dict[str, NDArray[np.float64]], str]:
     return tasks, f"recordings in {cfg.data_dir}"
 
 
+def _inc(a: float, b: float) -> str:
+    return "inf" if a == 0 else f"{100 * (b - a) / a:.1f}"
+
+
+def _damage_lines(damage: dict[str, Any], name: str, n: int, runs: int) -> list[str]:
+    loc = damage["locations"]
+    lines = [
+        "## Memory damage (Table 5.2)",
+        "",
+        f"Sum code; trajectory `{name}` ({n} states); mean of {runs} damage seeds; the run starts at "
+        "the first state. Stage: where on the trajectory the first prediction error occurs (a jump "
+        "ahead counts as progress); predictions: correct predictions before it. p_error: share of "
+        "learnt states from which a read of SDM r = 0 errs (all / those whose location was erased).",
+        "",
+        f"Hard locations: SDM r = 0: {loc['sdm_r0']}, SDM r = 2: {loc['sdm_r2']}, RAM: {loc['ram']} "
+        "(thesis: 162, ~250, 162).",
+        "",
+        "| erased | stage r = 0 | r = 2 | RAM | predictions r = 0 | r = 2 | RAM "
+        "| thesis r = 0 | r = 2 | RAM | p_error | p_error erased |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in damage["rows"]:
+        t = THESIS_5_2.get(r["erased_pct"], (float("nan"),) * 3)
+        erased = "-" if r.get("p_error_erased") is None else f"{r['p_error_erased']:.2f}"
+        lines.append(
+            f"| {r['erased_pct']}% | {r['sdm_r0']:.2f}% | {r['sdm_r2']:.2f}% | {r['ram']:.2f}% "
+            f"| {r['sdm_r0_predictions']:.2f}% | {r['sdm_r2_predictions']:.2f}% | {r['ram_predictions']:.2f}% "
+            f"| {t[0]:.2f}% | {t[1]:.2f}% | {t[2]:.2f}% | {r.get('p_error', 0):.3f} | {erased} |"
+        )
+    return lines
+
+
+def _mode_lines(rows: list[dict[str, Any]], runs: int, preds: int, noise: float) -> list[str]:
+    lines = [
+        "## Operation modes (Table 5.3)",
+        "",
+        f"All tasks in one memory per mode and radius (N' capped at {THESIS_MAX_LOCATIONS}); {runs} runs "
+        f"of {preds} predictions from random states of each task, the arm in the loop (sensor noise "
+        f"{noise:g} rad); distances of each address read (the sensed state) to the hard locations. "
+        "Bitwise (IEEE-754) is the thesis' mode (the doubles' raw bits); bitwise (levels) the "
+        "natural binary of quantised levels. Thesis: its legible rows (r = 10), N' closest 2nd mean errors.",
+        "",
+        "| task | mode | r | N' | closest | 2nd closest | inc. % | mean to all | inc. % | active "
+        "| errors | ms/prediction | bits | thesis |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
+    ]
+    for r in rows:
+        t = THESIS_5_3.get((r["task"][:1], r["mode"])) if r["radius"] == 10 else None
+        ref = " ".join(f"{v:g}" for v in t) if t else ""
+        lines.append(
+            f"| {r['task']} | {r['label']} | {r['radius']:g} | {r['locations']} | {r['closest']:.2f} "
+            f"| {r['second']:.2f} | {_inc(r['closest'], r['second'])} | {r['mean']:.1f} "
+            f"| {_inc(r['closest'], r['mean'])} | {r['active']:.2f} | {r['errors']:.1f} | {r['ms']:.3f} "
+            f"| {r['vector_bits']} | {ref} |"
+        )
+    lines += [
+        "",
+        "Errors per run over all tasks (the ranking; thesis: bitwise worst, sum code best):",
+        "",
+    ]
+    for radius in sorted({r["radius"] for r in rows}):
+        parts = [
+            f"{LABELS[m]} {sum(r['errors'] for r in rows if r['mode'] == m and r['radius'] == radius):.1f}"
+            for m in MODES
+        ]
+        lines.append(f"- r = {radius:g}: " + ", ".join(parts))
+    return lines
+
+
+def _cross_lines(
+    cross: dict[str, Any], entry: dict[str, float], noise: float, seeds: int
+) -> list[str]:
+    lines = [
+        "## Cross-sequences (Sect. 5.2.3)",
+        "",
+        "Arithmetic, 3 nearest locations (0.5 deg units), the predictions replayed exactly; and "
+        f"Kanerva's folded memory (sum code at 0.1 deg, counters, r = 0, the folds' counters "
+        f"summed), the arm in the loop with {noise:g} rad of sensor noise, {seeds} seeds. "
+        "Reversals: turns of the most moving joint short of 80 % of its excursion (the learnt "
+        "motions have none).",
+        "",
+        "| motion | folds | arithmetic: stopped | errors | reversals | Kanerva: reversals per run "
+        "| runs stuck | runs neither stuck nor reversed | runs that took the learnt end |",
+        "|---|---:|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    for name, res in cross.items():
+        for k in (1, 3, 5):
+            a, kv = res["arithmetic"][k], res["kanerva"][k]
+            lines.append(
+                f"| {name} | {k} | {a['stopped']} | {a['errors']} | {a['reversals']} "
+                f"| {kv['reversals']:.2f} | {kv['stuck']}/{seeds} | {kv['clean']}/{seeds} "
+                f"| {kv['ends']}/{seeds} |"
+            )
+    lines += [
+        "",
+        f"Beckoning, arithmetic: at the cue's last state the nearest learnt states lie "
+        f"{entry['d_prev']:.2f} (x_t-1), {entry['d_next']:.2f} (x_t+1) and {entry['d_prev2']:.2f} "
+        "(x_t-2) steps away; the swing repeats three times (twins within 1e-15 rad) and the way "
+        "back stays within 0.46 deg of the way there, so three active locations mix both "
+        "directions wherever a mirror is as near as a twin.",
+    ]
+    return lines
+
+
+def _summary(
+    damage: dict[str, Any], mode_rows: list[dict[str, Any]], cross: dict[str, Any]
+) -> dict[str, Any]:
+    t53 = [
+        {k: (round(v, 4) if isinstance(v, float) else v) for k, v in r.items()} for r in mode_rows
+    ]
+    crossing = {
+        name: {
+            str(k): {
+                "arithmetic_stopped": res["arithmetic"][k]["stopped"],
+                "arithmetic_reversals": res["arithmetic"][k]["reversals"],
+                "kanerva_reversals": round(res["kanerva"][k]["reversals"], 3),
+                "kanerva_stuck_runs": res["kanerva"][k]["stuck"],
+                "kanerva_clean_runs": res["kanerva"][k]["clean"],
+                "kanerva_ends": res["kanerva"][k]["ends"],
+            }
+            for k in (1, 3, 5)
+        }
+        for name, res in cross.items()
+    }
+    return {
+        "table_5_2": damage["rows"],
+        "table_5_2_locations": damage["locations"],
+        "table_5_3": t53,
+        "cross_sequences": crossing,
+        "max_locations": THESIS_MAX_LOCATIONS,
+    }
+
+
 def main(cfg: EvalMemoryConfig) -> int:
-    """Run the three experiments and write ``report.md`` (and plots) into ``cfg.out_dir``."""
+    """Run the experiments, print and write ``report.md`` (and plots) into ``cfg.out_dir``."""
     t_start = time.perf_counter()
     out = Path(cfg.out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -349,81 +239,41 @@ def main(cfg: EvalMemoryConfig) -> int:
     }
     modes = Modes(state_fields(max_index=max(len(s) for s in states.values()) + 1))
     states = {name: modes.distinct(s) for name, s in states.items()}
-    levels = (0, 1, 5, 20, 50) if cfg.quick else DAMAGE_LEVELS
+    levels = (0, 1, 5, 20, 50, 99) if cfg.quick else DAMAGE_LEVELS
     runs = 2 if cfg.quick else cfg.runs
-    u_shape = states[list(states)[-1]]
-    log.info("Table 5.2 analogue on %d states", len(u_shape))
-    damage = damage_table(modes, u_shape, levels, runs, cfg.seed)
-    log.info("Table 5.3 analogue")
-    preds = 5 if cfg.quick else cfg.predictions
-    mode_rows = mode_table(
-        modes,
-        states,
-        (0.0, 10.0) if cfg.quick else (10.0, 30.0),
-        preds,
-        3 if cfg.quick else 10,
-        cfg.seed,
-    )
+    u_name = list(states)[-1]
+    log.info("Table 5.2 on %d states", len(states[u_name]))
+    arm = (model, cfg.sensor_noise_rad)
+    damage = damage_table(modes, states[u_name], levels, runs, cfg.seed, arm)
+    log.info("Table 5.3")
+    preds, mode_runs = (5, 3) if cfg.quick else (cfg.predictions, 10)
+    mode_rows = mode_table(modes, states, (10.0, 30.0), preds, mode_runs, cfg.seed, arm)
     log.info("cross-sequences")
-    cross = cross_sequences(cfg.seed)
-    files = _plots(out, levels, damage, mode_rows, cross) if cfg.plots else []
+    seeds = 1 if cfg.quick else 5
+    cross = cross_sequences(model, cfg.cross_noise_rad, seeds, cfg.seed)
+    entry = averaging_entry(beckoning())
+    files = write_plots(out, damage, mode_rows, cross) if cfg.plots else []
 
     lines = [
         "# SDM experiments (thesis Ch. 5)",
         "",
         f"Data: {source}; seed {cfg.seed}; state vector Eq. 5.2 (J, P, O compared; seq_id, i stored).",
-        f"Distances in quantisation steps (0.5 deg, 2 mm, 1 deg). Run time {time.perf_counter() - t_start:.0f} s.",
+        "Distances in quantisation steps (0.5 deg, 2 mm, 1 deg; the arithmetic mode's Euclidean "
+        "units and the sum code's bits), and in bits for the two bitwise modes.",
         "",
-        "## Memory damage (Table 5.2 analogue)",
+        *_damage_lines(damage, u_name, len(states[u_name]), runs),
         "",
-        f"Sum-code mode; trajectory `{list(states)[-1]}` ({len(u_shape)} states); mean of {runs} damage seeds. "
-        "Share of the trajectory reproduced from its first state until the first prediction error "
-        "(a prediction of a previous or identical state).",
+        *_mode_lines(mode_rows, mode_runs, preds, cfg.sensor_noise_rad),
         "",
-        f"Hard locations: SDM r = 0: {damage['locations'][0]:.0f}, SDM r = 2: {damage['locations'][1]:.0f}, RAM: {damage['locations'][2]:.0f}.",
-        "",
-        "| erased | SDM r = 0 | SDM r = 2 | RAM |",
-        "|---:|---:|---:|---:|",
-    ]
-    for k, pct in enumerate(levels):
-        lines.append(
-            f"| {pct}% | {damage['SDM r = 0'][k]:.2f}% | {damage['SDM r = 2'][k]:.2f}% | {damage['RAM'][k]:.2f}% |"
-        )
-    lines += ["", "![damage](damage.png)" if "damage.png" in files else "", ""]
-    lines += [
-        "## Operation modes (Table 5.3 analogue)",
-        "",
-        f"All tasks in one memory per mode and radius; {3 if cfg.quick else 10} runs of {preds} predictions from random states of each task; "
-        "distances of each predicted state to the hard locations (Eq. 5.5 for the mean).",
-        "",
-        "| task | mode | r | N' | closest | 2nd closest | inc. % | mean to all | inc. % | errors | ms/prediction |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
-    ]
-    for r in mode_rows:
-        lines.append(
-            f"| {r['task']} | {r['mode']} | {r['radius']:g} | {r['locations']} | {r['closest']:.2f} | {r['second']:.2f} | "
-            f"{_inc(r['closest'], r['second'])} | {r['mean']:.1f} | {_inc(r['closest'], r['mean'])} | {r['errors']:.1f} | {r['ms']:.3f} |"
-        )
-    lines += ["", "![modes](modes.png)" if "modes.png" in files else "", ""]
-    lines += [
-        "## Cross-sequences (Sect. 5.2.3)",
-        "",
-        "Arithmetic mode, joint space (0.5 deg units), 3 nearest locations active; completion from "
-        "the first 5 states (a k-fold memory uses the last k of them).",
-        "",
-        "| motion | folds | stopped | prediction errors | share until first error |",
-        "|---|---:|---|---:|---:|",
-    ]
-    for name, by_fold in cross.items():
-        for folds, res in by_fold.items():
-            lines.append(
-                f"| {name} | {folds} | {res['stopped']} | {res['errors']} | {res['first_error_share']:.1f}% |"
-            )
-    lines += [
-        "",
-        "![cross sequences](cross_sequences.png)" if "cross_sequences.png" in files else "",
+        *_cross_lines(cross, entry, cfg.cross_noise_rad, seeds),
         "",
     ]
-    (out / "report.md").write_text("\n".join(lines))
+    lines += [f"![{f[:-4]}]({f})" for f in files]
+    text = "\n".join(lines)
+    print(text)
+    (out / "report.md").write_text(text + "\n")
     log.info("wrote %s", out / "report.md")
+    summary = _summary(damage, mode_rows, cross)
+    summary["seconds"] = round(time.perf_counter() - t_start, 1)
+    print(json.dumps(summary))
     return 0

@@ -7,7 +7,8 @@ Usage::
 
 The route (55 images) is taught once; autonomous runs address the memory with their current
 image alone. Prints the route following, Tables 6.1 (one copy of each datum) and 6.2 (five
-copies) for the navigation domain beside the thesis' values, and a JSON line (docs/mobile.md).
+copies) for the navigation and the manipulation domain beside the thesis' values, and a JSON
+line (docs/mobile.md; the manipulation rows: docs/memory.md).
 """
 
 from __future__ import annotations
@@ -23,6 +24,15 @@ from typing import Literal
 import numpy as np
 
 from telesdm.errors import ConfigError
+from telesdm.experiments.memory_tables import THESIS_6_MANIPULATION, manipulation_table
+from telesdm.experiments.motions import (
+    STATE_NAMES,
+    manipulation_sequence,
+    pa10_model,
+    state_fields,
+    state_vectors,
+)
+from telesdm.experiments.sdm_modes import LABELS, Modes
 from telesdm.mobile.arena import Arena, panorama_texture
 from telesdm.mobile.navigation import ROUTE, Run, TaughtRoute, follow, path_deviation, teach
 from telesdm.mobile.view_memory import MODES, ViewSequenceMemory
@@ -73,6 +83,9 @@ class EvalNavigationConfig:
     success_radius_m: float = field(
         default=0.15, metadata={"help": "a run succeeds if it stops this close to the taught end"}
     )
+    arm_noise_rad: float = field(
+        default=1e-4, metadata={"help": "joint sensor noise of the manipulation runs, rad"}
+    )
     quick: bool = field(default=False, metadata={"help": "4 runs, 2 per table row (a smoke test)"})
 
     def __post_init__(self) -> None:
@@ -81,6 +94,8 @@ class EvalNavigationConfig:
                 raise ConfigError(name, getattr(self, name), "must be >= 1")
         if self.success_radius_m <= 0:
             raise ConfigError("success_radius_m", self.success_radius_m, "must be > 0")
+        if not self.arm_noise_rad >= 0:
+            raise ConfigError("arm_noise_rad", self.arm_noise_rad, "must be >= 0")
 
 
 def _start(
@@ -159,6 +174,35 @@ def _table(
     return rows
 
 
+def _manipulation(
+    cfg: EvalNavigationConfig, copies: int, n_runs: int
+) -> dict[str, dict[str, float]]:
+    """The manipulation domain of Tables 6.1 / 6.2: the Sect. 6.3 arm sequence (docs/memory.md)."""
+    radius = 10.0 if copies == 1 else 15.0
+    model = pa10_model()
+    modes = Modes(state_fields(max_index=511), cue=STATE_NAMES[:6])  # addressed by the joints
+    states = modes.distinct(state_vectors(manipulation_sequence(cfg.seed), model=model))
+    rows = manipulation_table(
+        modes, states, radius, copies, n_runs, cfg.table_ops, cfg.seed, (model, cfg.arm_noise_rad)
+    )
+    print(
+        f"manipulation domain (access radius: {radius:g}; {len(states)} arm configurations,"
+        f" joint cue, sensor noise {cfg.arm_noise_rad:g} rad)"
+    )
+    out: dict[str, dict[str, float]] = {}
+    for mode, r in rows.items():
+        t = THESIS_6_MANIPULATION[copies].get(mode)
+        ref = f"{t[0]:>9} {t[1]:>7} {t[2]:>10.2f} {t[3]:>5}" if t else ""
+        inc2 = 100 * (r["second"] - r["closest"]) / r["closest"] if r["closest"] else np.inf
+        inc_m = 100 * (r["mean"] - r["closest"]) / r["closest"] if r["closest"] else np.inf
+        print(
+            f"{LABELS[mode]:<19} {r['closest']:>9.2f} {r['second']:>9.2f} {inc2:>7.2f} "
+            f"{r['mean']:>10.2f} {inc_m:>8.2f} {r['errors']:>7.1f} {r['vector_bits']:>6}   {ref}"
+        )
+        out[mode] = {k: round(float(v), 3) for k, v in r.items()}
+    return out
+
+
 def main(cfg: EvalNavigationConfig) -> int:
     """Teach the route, run it autonomously, print the tables and the JSON line; returns 0."""
     t0 = time.perf_counter()
@@ -181,10 +225,10 @@ def main(cfg: EvalNavigationConfig) -> int:
             f" noise level {mem.noise_level_:.1f}, access radius {mem.radius_:.1f} (20 % above it)"
         )
         runs = _runs(cfg, arena, route, mem, n_runs, salt=1)
-        tables = {
-            f"table_6_{k}": _table(cfg, arena, route, c, n_table, cfg.table_ops)
-            for k, c in ((1, 1), (2, 5))
-        }
+        tables: dict[str, dict[str, dict[str, float]]] = {}
+        for k, c in ((1, 1), (2, 5)):
+            tables[f"table_6_{k}"] = _table(cfg, arena, route, c, n_table, cfg.table_ops)
+            tables[f"table_6_{k}_manipulation"] = _manipulation(cfg, c, n_table)
     ok = [_succeeded(cfg, r, route) for r in runs]
     deviation = [float(path_deviation(r.path, route.path).mean()) for r in runs]
     ends = [float(np.hypot(*(r.path[-1] - route.path[-1]))) for r in runs]

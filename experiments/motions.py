@@ -18,8 +18,10 @@ __all__ = [
     "STATE_NAMES",
     "beckoning",
     "figure_eight",
+    "manipulation_sequence",
     "min_jerk_path",
     "pa10_model",
+    "sense",
     "state_fields",
     "state_vectors",
     "task_motions",
@@ -44,9 +46,8 @@ STATE_NAMES = (
 Q_HOME = np.array([0.0, 0.5236, 1.5708, 0.0, 1.0472, 0.0])  # rad, the model's neutral pose
 
 
-def pa10_model():  # type: ignore[no-untyped-def]
-    """The PA10-6C :class:`~telesdm.kinematics.RobotModel` (imported lazily)."""
-
+def pa10_model() -> RobotModel:
+    """The PA10-6C :class:`~telesdm.kinematics.RobotModel`."""
     return RobotModel.pa10()
 
 
@@ -114,6 +115,26 @@ def task_motions(seed: int = 0) -> dict[str, NDArray[np.float64]]:
     }
 
 
+def manipulation_sequence(seed: int = 0) -> NDArray[np.float64]:
+    """The arm sequence of Sect. 6.3 (Fig. 6.3): reach, lower, slide, lift, retreat, (n, 6) rad.
+
+    About 190 configurations that differ on the 0.5 deg grid (Sect. 6.4.2: 190).
+    """
+    rng = np.random.default_rng(seed + 6)
+    pts = Q_HOME + np.array(
+        [
+            [0, 0, 0, 0, 0, 0],
+            [0.5, 0.3, 0.2, 0.2, 0.2, -0.3],
+            [0.5, 0.55, 0.35, 0.2, 0.1, -0.3],
+            [-0.2, 0.55, 0.35, -0.1, 0.1, 0.2],
+            [-0.2, 0.2, 0.1, -0.1, 0.4, 0.2],
+            [-0.5, -0.1, -0.2, 0.0, 0.3, 0.4],
+        ]
+    )
+    pts[1:-1] += rng.normal(0, 0.03, pts[1:-1].shape)
+    return min_jerk_path(pts, [47, 45, 57, 42, 46])
+
+
 def figure_eight(loops: int = 2, per_loop: int = 120) -> NDArray[np.float64]:
     """A joint-space figure eight (n, 6) rad: it passes its centre twice, in other directions."""
     u = np.array([1.0, 0, 0, 0.5, 0, 0.3])
@@ -146,7 +167,7 @@ def beckoning(
 
 
 def state_vectors(
-    q: NDArray[np.float64], seq_id: int = 0, model: object | None = None
+    q: NDArray[np.float64], seq_id: int = 0, model: RobotModel | None = None
 ) -> NDArray[np.float64]:
     """Eq. 5.2: ``<j1..j6, x, y, z, roll, pitch, yaw, seq_id, i>`` for each row of ``q``.
 
@@ -162,12 +183,52 @@ def state_vectors(
     model = pa10_model() if model is None else model
     out = np.empty((len(q), 14))
     for k, qk in enumerate(q):
-        pos, rot = model.fk(qk)  # type: ignore[attr-defined,union-attr]
+        pos, rot = model.fk(qk)
         roll = np.arctan2(rot[2, 1], rot[2, 2])
         pitch = np.arcsin(np.clip(-rot[2, 0], -1.0, 1.0))
         yaw = np.arctan2(rot[1, 0], rot[0, 0])
         out[k] = [*qk, *pos, roll, pitch, yaw, seq_id, k]
     out[:, 9:12] = np.unwrap(out[:, 9:12], axis=0)  # continuous angles: no jump at +-pi
+    return out
+
+
+def sense(
+    command: NDArray[np.float64],
+    current: NDArray[np.float64],
+    model: RobotModel,
+    rng: np.random.Generator,
+    noise_rad: float,
+) -> NDArray[np.float64]:
+    """The Eq. 5.2 state the arm reports after it was commanded to a predicted state.
+
+    The robot in the loop of Sect. 5.2: the arm moves to the command's joints (a command with
+    joints that are not finite or outside the limits is refused: the arm stays), its encoders
+    read them with Gaussian noise of ``noise_rad`` per joint, and P and O follow by forward
+    kinematics (the angles on the unwrapped branch nearest the command's). With no noise the
+    arm reports the command itself. ``seq_id`` and ``i`` are the current state's: a read
+    compares neither.
+
+    Args:
+        command: The predicted state, array of shape (14,).
+        current: The state the arm is in, array of shape (14,).
+        model: The PA10 :class:`~telesdm.kinematics.RobotModel`.
+        rng: Generator of the sensor noise.
+        noise_rad: Standard deviation of each joint's reading, rad (0: exact).
+
+    Returns:
+        Array of shape (14,).
+    """
+    q = command[:6]
+    if not (np.all(np.isfinite(q)) and model.within_limits(q)):
+        q = current[:6]
+    elif noise_rad == 0:
+        return np.concatenate([command[:12], current[12:]])  # a perfect arm and sensor
+    if noise_rad > 0:
+        q = model.clip(q + rng.normal(0.0, noise_rad, q.shape))
+    out = state_vectors(np.asarray(q)[None, :], model=model)[0]
+    near = command[9:12] if np.all(np.isfinite(command[9:12])) else current[9:12]
+    out[9:12] = near + np.angle(np.exp(1j * (out[9:12] - near)))
+    out[12:] = current[12:]
     return out
 
 
@@ -192,6 +253,6 @@ def state_fields(
         fields.append(
             Field(name, -2 * np.pi, 2 * np.pi, levels=int(np.ceil(720 / rot_step_deg)) + 1)
         )
-    fields.append(Field("seq_id", 0, 63, levels=64))
-    fields.append(Field("i", 0, max_index, levels=max_index + 1))
+    fields.append(Field("seq_id", 0, 63, levels=64, raw="uint32"))  # 4-byte integers (Eq. 5.2)
+    fields.append(Field("i", 0, max_index, levels=max_index + 1, raw="uint32"))
     return fields

@@ -7,18 +7,29 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from telesdm.experiments.eval_memory import EvalMemoryConfig, main
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def test_eval_memory_writes_the_report(tmp_path: Path) -> None:
+def test_eval_memory_writes_the_report(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(EvalMemoryConfig(out_dir=tmp_path, quick=True, plots=False)) == 0
     report = (tmp_path / "report.md").read_text()
     for heading in ("Memory damage (Table 5.2", "Operation modes (Table 5.3", "Cross-sequences"):
         assert heading in report
     rows = [line for line in report.splitlines() if line.startswith("| 0% |")]
     assert rows and rows[0].count("100.00%") >= 2  # undamaged r = 0 SDM and RAM reproduce it all
+    assert "bitwise (IEEE-754)" in report and "bitwise (levels)" in report  # both variants
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    undamaged = summary["table_5_2"][0]
+    assert undamaged["erased_pct"] == 0 and undamaged["sdm_r0"] == undamaged["ram"] == 100.0
+    modes = {(r["mode"], r["vector_bits"]) for r in summary["table_5_3"]}
+    assert ("bitwise", 832) in modes and ("bitwise_levels", 136) in modes  # Eq. 5.2: 832 bits
+    assert {"arithmetic", "sum"} <= {m for m, _ in modes}
+    assert summary["max_locations"] == 10_000  # Sect. 5.3.5
+    assert set(summary["cross_sequences"]) == {"figure eight", "beckoning"}
 
 
 def test_bench_memory_prints_table_and_json() -> None:

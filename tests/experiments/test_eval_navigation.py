@@ -26,6 +26,13 @@ def test_quick_run_prints_the_tables_and_the_json_line(tmp_path: Path, capsys) -
             row = summary[table][mode]
             assert row["closest"] <= row["second"] and row["closest"] < row["average"]
     assert summary["table_6_1"]["sum"]["vector_bits"] == 82024
+    for table in ("table_6_1_manipulation", "table_6_2_manipulation"):  # the arm sequence
+        rows = summary[table]
+        assert set(rows) == {"arithmetic", "bitwise", "bitwise_levels", "sum"}
+        assert rows["bitwise"]["vector_bits"] == rows["arithmetic"]["vector_bits"] == 832
+        for row in rows.values():
+            assert row["closest"] <= row["second"] <= row["mean"] and row["errors"] >= 0
+    assert "manipulation domain (access radius: 10" in out
     assert (tmp_path / "fig_6_2_routes.png").stat().st_size > 10_000
 
 
