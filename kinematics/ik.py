@@ -139,42 +139,24 @@ class GradientDescentIK(IKSolver):
         self, q0: np.ndarray, pos: np.ndarray, rot: np.ndarray, use_rot: bool, max_iters: int
     ) -> _Raw:
         cfg, model = self.config, self.model
+        head = (q0, model.q_min, model.q_max, *model.chain, pos, rot, use_rot)
+        tols = (cfg.rot_weight_m_per_rad, cfg.pos_tol_m, cfg.rot_tol_rad, max_iters)
+        raw: _Raw
         if cfg.preconditioner == "literal":
-            raw: _Raw = _descent.steepest_descent_literal(
-                q0,
-                model.q_min,
-                model.q_max,
-                *model.chain,
-                pos,
-                rot,
-                use_rot,
-                cfg.rot_weight_m_per_rad,
-                cfg.pos_tol_m,
-                cfg.rot_tol_rad,
-                max_iters,
-                cfg.literal_c,
-                self._noise(max_iters, cfg.literal_eps_rad),
-            )
+            noise = self._noise(max_iters, cfg.literal_eps_rad)
+            raw = _descent.steepest_descent_literal(*head, *tols, cfg.literal_c, noise)
         else:
+            noise = self._noise(cfg.max_perturbations if cfg.eps_rad > 0.0 else 0, cfg.eps_rad)
             raw = _descent.gradient_descent(
-                q0,
-                model.q_min,
-                model.q_max,
-                *model.chain,
-                pos,
-                rot,
-                use_rot,
-                cfg.rot_weight_m_per_rad,
-                cfg.pos_tol_m,
-                cfg.rot_tol_rad,
-                max_iters,
+                *head,
+                *tols,
                 min(cfg.settle_iters, max_iters),
                 self._precond,
                 cfg.damping,
                 cfg.damping_min,
                 cfg.damping_max,
                 cfg.stall_ratio,
-                self._noise(cfg.max_perturbations if cfg.eps_rad > 0.0 else 0, cfg.eps_rad),
+                noise,
             )
         self._noise_used += raw[4]
         return raw
