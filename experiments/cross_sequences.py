@@ -18,7 +18,7 @@ from telesdm.kinematics import RobotModel
 from telesdm.memory.encoders import Encoder, Field
 from telesdm.memory.sequence import SequenceMemory
 
-__all__ = ["averaging_entry", "cross_sequences", "reversals"]
+__all__ = ["cross_sequences", "reversals", "stuck_neighbours"]
 
 ARITH_STEP_RAD = np.radians(0.5)
 """Units of the arithmetic memory: 0.5 deg, as the other experiments."""
@@ -43,19 +43,22 @@ def reversals(learnt: NDArray[np.float64], run: NDArray[np.float64]) -> int:
     return int(np.sum(np.abs(w[turns] - centre) < reach))
 
 
-def averaging_entry(q: NDArray[np.float64], cue: int = 5) -> dict[str, float]:
-    """Why the 3-nearest arithmetic memory stops at the beckoning's slow entry.
+def stuck_neighbours(
+    q: NDArray[np.float64], state: NDArray[np.float64], n: int = 4
+) -> dict[str, list[float]]:
+    """The ``n`` learnt states nearest to ``state`` (rad) and the way each moves.
 
-    Distances (0.5 deg units) from the cue's last state to its predecessors and successor: if
-    the two predecessors are nearer than the successor, the three active locations are
-    x_t, x_{t-1}, x_{t-2}, whose successors average to x_t (a repetition).
+    Returns:
+        ``{"distances": [...], "directions": [...]}``: distances in 0.5 deg units, and the sign
+        of the most moving joint's velocity at each of them (+1 / -1).
     """
-    x = q / ARITH_STEP_RAD
-    t = cue - 1
+    j = int(np.argmax(q.var(axis=0)))
+    d = np.linalg.norm(q - state, axis=1) / ARITH_STEP_RAD
+    near = np.argsort(d)[:n]
+    vel = np.gradient(q[:, j])
     return {
-        "d_prev": float(np.linalg.norm(x[t] - x[t - 1])),
-        "d_prev2": float(np.linalg.norm(x[t] - x[t - 2])),
-        "d_next": float(np.linalg.norm(x[t] - x[t + 1])),
+        "distances": [round(float(d[k]), 2) for k in near],
+        "directions": [float(np.sign(vel[k])) for k in near],
     }
 
 

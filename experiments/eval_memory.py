@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from telesdm.errors import ConfigError
-from telesdm.experiments.cross_sequences import averaging_entry, cross_sequences
+from telesdm.experiments.cross_sequences import cross_sequences, stuck_neighbours
 from telesdm.experiments.memory_plots import write_plots
 from telesdm.experiments.memory_tables import (
     THESIS_5_2,
@@ -32,7 +32,6 @@ from telesdm.experiments.memory_tables import (
     mode_table,
 )
 from telesdm.experiments.motions import (
-    beckoning,
     pa10_model,
     state_fields,
     state_vectors,
@@ -189,11 +188,13 @@ def _cross_lines(
             )
     lines += [
         "",
-        f"Beckoning, arithmetic: at the cue's last state the nearest learnt states lie "
-        f"{entry['d_prev']:.2f} (x_t-1), {entry['d_next']:.2f} (x_t+1) and {entry['d_prev2']:.2f} "
-        "(x_t-2) steps away; the swing repeats three times (twins within 1e-15 rad) and the way "
-        "back stays within 0.46 deg of the way there, so three active locations mix both "
-        "directions wherever a mirror is as near as a twin.",
+        "Beckoning, arithmetic: where the 1-fold run stops, the four nearest learnt states lie "
+        + ", ".join(f"{d:g}" for d in entry["distances"])
+        + " steps away, moving "
+        + ", ".join("+" if v > 0 else "-" for v in entry["directions"])
+        + ": the swing repeats three times and the way back stays within 0.46 deg of the way "
+        "there, so three active locations hold successors of both directions and average to a "
+        "standstill; every fold's read mixes them alike.",
     ]
     return lines
 
@@ -251,7 +252,8 @@ def main(cfg: EvalMemoryConfig) -> int:
     log.info("cross-sequences")
     seeds = 1 if cfg.quick else 5
     cross = cross_sequences(model, cfg.cross_noise_rad, seeds, cfg.seed)
-    entry = averaging_entry(beckoning())
+    beck = cross["beckoning"]
+    entry = stuck_neighbours(beck["learnt"], beck["arithmetic"][1]["states"][-1])
     files = write_plots(out, damage, mode_rows, cross) if cfg.plots else []
 
     lines = [
