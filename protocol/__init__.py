@@ -3,13 +3,15 @@
 What travels on which key (:mod:`~telesdm.protocol.keys`, :mod:`~telesdm.protocol.messages`
 with their :mod:`~telesdm.protocol.header`, the msgpack :mod:`~telesdm.protocol.codec`), how a
 process joins the bus (:mod:`~telesdm.protocol.bus`, the only module that opens a Zenoh
-session), the two client links (:class:`RobotLink`, :class:`IntentClient`), the scene, and
-the file formats that cross process boundaries. See ``docs/protocol.md``.
+session), the lease's key (:mod:`~telesdm.protocol.lease_key`), the two client links
+(:class:`RobotLink`, :class:`IntentClient`), the scene, and the file formats that cross
+process boundaries. See ``docs/protocol.md``.
 """
 
 from telesdm.protocol.bus import DEFAULT_ENDPOINT, BusConfig, open_session
 from telesdm.protocol.codec import (
     DECODE_REASONS,
+    MAX_COMMAND_BYTES,
     MAX_MESSAGE_BYTES,
     PROTOCOL_VERSION,
     Message,
@@ -20,6 +22,7 @@ from telesdm.protocol.codec import (
 from telesdm.protocol.header import Header, Headers
 from telesdm.protocol.intent_link import IntentClient
 from telesdm.protocol.keys import N_JOINTS, Keys, now_ns
+from telesdm.protocol.lease_key import KeyExchange, LeaseKey
 from telesdm.protocol.messages import (
     MESSAGE_TYPES,
     ArmState,
@@ -38,6 +41,7 @@ from telesdm.protocol.scene import Scene
 __all__ = [
     "DECODE_REASONS",
     "DEFAULT_ENDPOINT",
+    "MAX_COMMAND_BYTES",
     "MAX_MESSAGE_BYTES",
     "MESSAGE_TYPES",
     "N_JOINTS",
@@ -52,7 +56,9 @@ __all__ = [
     "IntentClient",
     "IntentEstimate",
     "JointCommand",
+    "KeyExchange",
     "Keys",
+    "LeaseKey",
     "LeaseReply",
     "LeaseRequest",
     "LinkError",

@@ -21,6 +21,7 @@ from telesdm.errors import TelesdmError
 
 __all__ = [
     "DECODE_REASONS",
+    "MAX_COMMAND_BYTES",
     "MAX_MESSAGE_BYTES",
     "PROTOCOL_VERSION",
     "Message",
@@ -31,11 +32,16 @@ __all__ = [
     "register",
 ]
 
-PROTOCOL_VERSION = 1
-"""Bumped on any change a peer must know about. Decoders refuse other versions."""
+PROTOCOL_VERSION = 2
+"""Bumped on any change a peer must know about. Decoders refuse other versions. 2: the lease's
+key is agreed by Diffie-Hellman and tags the holder's messages (no token on the wire)."""
 
 MAX_MESSAGE_BYTES = 1 << 20
 """Largest payload any decoder accepts (1 MiB; the info reply with its URDF is the largest)."""
+
+MAX_COMMAND_BYTES = 512
+"""Largest command payload the server looks at (a command is about 70 bytes plus its client
+id): anything larger is refused before any other work."""
 
 DECODE_REASONS: tuple[str, ...] = (
     "too_large",
@@ -177,6 +183,7 @@ _SCALAR_CHECK: dict[Any, Callable[[Any], bool]] = {
     int: lambda v: isinstance(v, int) and not isinstance(v, bool),
     float: lambda v: isinstance(v, int | float) and not isinstance(v, bool),
     str: lambda v: isinstance(v, str),
+    bytes: lambda v: isinstance(v, bytes),
     bool: lambda v: isinstance(v, bool),
     "list[str]": lambda v: isinstance(v, list) and all(isinstance(x, str) for x in v),
     "dict[str, int]": lambda v: (
@@ -195,7 +202,7 @@ _SCALAR_CHECK: dict[Any, Callable[[Any], bool]] = {
     ),
     "dict[str, Any]": lambda v: isinstance(v, dict),
 }
-_TYPE_NAMES = {"int": int, "float": float, "str": str, "bool": bool}
+_TYPE_NAMES = {"int": int, "float": float, "str": str, "bytes": bytes, "bool": bool}
 
 
 def _check_scalar(sp: _FieldSpec, value: Any, size: int) -> Any:

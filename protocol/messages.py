@@ -18,6 +18,7 @@ import numpy as np
 
 from telesdm.protocol.codec import (
     DECODE_REASONS,
+    MAX_COMMAND_BYTES,
     MAX_MESSAGE_BYTES,
     PROTOCOL_VERSION,
     Message,
@@ -32,6 +33,7 @@ from telesdm.protocol.keys import N_JOINTS, Keys, now_ns
 
 __all__ = [
     "DECODE_REASONS",
+    "MAX_COMMAND_BYTES",
     "MAX_MESSAGE_BYTES",
     "MESSAGE_TYPES",
     "N_JOINTS",
@@ -67,17 +69,17 @@ MODES: tuple[str, ...] = ("idle", "teleop", "assist", "hold")
 class JointCommand(Message):
     """A joint-position target from the lease holder.
 
+    It proves nothing by itself: it travels with the tag of the lease's key (a Zenoh
+    attachment, :class:`~telesdm.protocol.lease_key.LeaseKey`), which only the holder can make.
+
     Attributes:
         client: Id of the sender; must hold the control lease.
         q: Joint targets, array of shape (6,), radians.
-        token: The lease token of the sender's :class:`LeaseReply` (it proves the lease: the
-            holder's id is public in every state, the token only ever travels to the holder).
     """
 
     TYPE: ClassVar[str] = "cmd"
     client: str
     q: np.ndarray = field(metadata=f32(N_JOINTS))
-    token: str = ""
 
 
 @dataclass(kw_only=True)
@@ -116,12 +118,14 @@ class ArmState(Message):
 class LeaseRequest(Message):
     """Ask for, renew or give back the control lease.
 
+    ``renew`` and ``release`` travel with the tag of the lease's key, like commands.
+
     Attributes:
         client: Id of the asking process (its liveliness token must exist).
         action: ``acquire``, ``renew`` or ``release``.
         duration_ms: Requested lease length; the server may shorten it.
         role: ``teleop`` or ``assist``; becomes the server's mode while the lease is held.
-        token: For ``renew`` and ``release``: the token of the lease held.
+        key: For ``acquire``: the client's ephemeral Diffie-Hellman public value (256 bytes).
     """
 
     TYPE: ClassVar[str] = "lease_req"
@@ -129,7 +133,7 @@ class LeaseRequest(Message):
     action: str
     duration_ms: int = 2000
     role: str = "teleop"
-    token: str = ""
+    key: bytes = b""
 
 
 @dataclass(kw_only=True)
@@ -141,8 +145,10 @@ class LeaseReply(Message):
         holder: Current holder, or ``""``.
         expires_ns: When the lease runs out unless renewed (0 if none).
         reason: Why a request was refused, or ``""``.
-        token: When granted: the secret the holder puts in its commands and renewals (a reply
-            goes to the asking client only).
+        lease: When granted: the lease's public id (names it; proves nothing).
+        key: When an ``acquire`` is granted: the server's ephemeral Diffie-Hellman public
+            value, from which the client derives the lease's key. A granted reply travels with
+            the tag of that key (the server derived the same key).
     """
 
     TYPE: ClassVar[str] = "lease_rep"
@@ -150,7 +156,8 @@ class LeaseReply(Message):
     holder: str = ""
     expires_ns: int = 0
     reason: str = ""
-    token: str = ""
+    lease: str = ""
+    key: bytes = b""
 
 
 @dataclass(kw_only=True)

@@ -21,6 +21,7 @@ import numpy as np
 from telesdm.errors import TelesdmError
 from telesdm.protocol.bus import new_client_id, zenoh
 from telesdm.protocol.header import Headers
+from telesdm.protocol.lease_key import KeyExchange, LeaseKey
 from telesdm.protocol.messages import (
     N_JOINTS,
     ArmState,
@@ -94,7 +95,9 @@ class RobotLink:
         self._lease_requests = Headers(robot, clock_ns=self.stamp_ns)
         self._want_lease = False
         self._holds = False
-        self._lease_token = ""
+        self._lease_id = ""
+        self._lease_key: LeaseKey | None = None  # agreed with the server, never sent
+        self._exchange: KeyExchange | None = None  # of the acquire in flight (kept for retries)
         self._expires_mono_ns = 0  # when the lease held runs out, on time.monotonic_ns
         self._duration_ms = 2000
         self._closed = threading.Event()
@@ -209,21 +212,25 @@ class RobotLink:
 
     # -- queries -----------------------------------------------------------------------------
 
-    def _query(self, key: str, payload: bytes | None, timeout_s: float) -> bytes | None:
-        replies = self.session.get(key, payload=payload, timeout=timeout_s)
+    def _query(
+        self, key: str, payload: bytes | None, timeout_s: float, tag: bytes | None = None
+    ) -> tuple[bytes, bytes | None] | None:
+        """The first reply's payload and attachment, or ``None``."""
+        replies = self.session.get(key, payload=payload, timeout=timeout_s, attachment=tag)
         for reply in replies:
             if reply.ok is not None:
-                return bytes(reply.ok.payload.to_bytes())
+                att = reply.ok.attachment
+                return reply.ok.payload.to_bytes(), att.to_bytes() if att is not None else None
         return None
 
-    def _query_retry(self, key: str, payload: bytes | None, timeout_s: float) -> bytes | None:
+    def _query_retry(self, key: str, timeout_s: float) -> bytes | None:
         # A get() with no matching queryable returns at once: retry until the deadline.
         deadline = time.monotonic() + timeout_s
         while True:
             left = deadline - time.monotonic()
-            raw = self._query(key, payload, max(left, 0.05))
-            if raw is not None or left <= 0 or self._closed.is_set():
-                return raw
+            got = self._query(key, None, max(left, 0.05))
+            if got is not None or left <= 0 or self._closed.is_set():
+                return got[0] if got is not None else None
             time.sleep(min(0.05, max(left, 0.0)))
 
     def info(self, timeout_s: float = 2.0) -> RobotInfo:
@@ -232,14 +239,14 @@ class RobotLink:
         Raises:
             LinkError: If no server answered in time.
         """
-        raw = self._query_retry(self.keys.info, None, timeout_s)
+        raw = self._query_retry(self.keys.info, timeout_s)
         if raw is None:
             raise LinkError("info", timeout_s)
         return decode(raw, RobotInfo)
 
     def health(self, timeout_s: float = 2.0) -> Health:
         """The server's counters now (figures are only in the periodic publication)."""
-        raw = self._query_retry(self.keys.health, None, timeout_s)
+        raw = self._query_retry(self.keys.health, timeout_s)
         if raw is None:
             raise LinkError("health", timeout_s)
         return decode(raw, Health)
@@ -266,72 +273,126 @@ class RobotLink:
 
     def _lease_request(
         self, action: str, duration_ms: int, timeout_s: float
-    ) -> tuple[LeaseReply, int]:
-        """The reply, and when the lease it grants runs out on this link's monotonic clock."""
+    ) -> tuple[LeaseReply, int, LeaseKey | None]:
+        """The reply, when the lease it grants runs out on this link's monotonic clock, and
+        the lease's key (``None`` unless granted).
+
+        An ``acquire`` carries this link's ephemeral public value (the same one on retries, so
+        that the repeat of a request whose reply was lost gets the same grant); ``renew`` and
+        ``release`` carry the tag of the lease's key. A grant counts only if its own tag is
+        that key's (the server derived the same key); otherwise it is refused as ``bad_mac``.
+        """
         sent_mono_ns = time.monotonic_ns()
+        exchange = key = None
+        if action == "acquire":
+            exchange = self._exchange = self._exchange or KeyExchange()
+        else:
+            key = self._lease_key
         req = LeaseRequest(
             **self._lease_requests.next(),
             client=self.client_id,
             action=action,
             duration_ms=duration_ms,
             role=self.role,
-            token=self._lease_token,
+            key=exchange.public if exchange is not None else b"",
         )
-        raw = self._query(self.keys.lease, encode(req), timeout_s)
-        if raw is None:
+        payload = encode(req)
+        got = self._query(
+            self.keys.lease, payload, timeout_s, key.tag(payload) if key is not None else None
+        )
+        if got is None:
             no_server = LeaseReply(**self._lease_requests.at(0), granted=False, reason="no_server")
-            return no_server, 0
+            return no_server, 0, None
+        raw, tag = got
         rep = decode(raw, LeaseReply)
+        if rep.granted and exchange is not None and rep.key:
+            try:
+                key = exchange.derive(
+                    rep.key,
+                    client_public=exchange.public,
+                    robot=self.robot,
+                    client=self.client_id,
+                    lease=rep.lease,
+                )
+            except ValueError:
+                key = None
+        if rep.granted and (key is None or not key.verify(raw, tag)):
+            log.warning("%s: a lease reply without the lease's tag: ignored", self.client_id)
+            rep = LeaseReply(**self._lease_requests.at(rep.seq), granted=False, reason="bad_mac")
+        if rep.granted and exchange is not None:
+            self._exchange = None  # used: the next lease gets a new key pair
         # The server's time left counts from its decision; counted here from the request (a
         # little earlier), the lease ends a little early on this side, never late.
-        return rep, sent_mono_ns + max(rep.expires_ns - rep.stamp_ns, 0)
+        expires = sent_mono_ns + max(rep.expires_ns - rep.stamp_ns, 0)
+        return rep, expires, key if rep.granted else None
 
     def acquire(self, duration_ms: int = 2000, timeout_s: float = 2.0) -> LeaseReply:
         """Ask for the control lease; while held it is renewed in the background.
 
         Retries while the server has not yet seen this link's liveliness token or does not
         answer, until ``timeout_s``. A lease held by another client is refused at once
-        (``reason == "held_by_other"``).
+        (``reason == "held_by_other"``). A link that holds the lease renews it.
         """
         self._duration_ms = int(duration_ms)
+        if self.holds_lease:
+            rep = self.renew(timeout_s)
+            if rep.granted:
+                return rep
         deadline = time.monotonic() + timeout_s
         while True:
-            rep, expires = self._lease_request("acquire", self._duration_ms, max(timeout_s, 0.1))
+            rep, expires, key = self._lease_request(
+                "acquire", self._duration_ms, max(timeout_s, 0.1)
+            )
             if rep.granted or rep.reason not in ("not_alive", "no_server"):
                 break
             if time.monotonic() >= deadline:
                 break
             time.sleep(0.02)
-        self._update_lease(rep, expires)
+        self._update_lease(rep, expires, key)
         if rep.granted:
             self._want_lease = True
             self._ensure_renewer()
         return rep
 
+    def renew(self, timeout_s: float = 1.0) -> LeaseReply:
+        """Renew the lease held now (the background renewal does it every quarter of the
+        lease's duration), or take it anew if the server no longer knows it."""
+        return self._renew_once(timeout_s)
+
     def release(self, timeout_s: float = 1.0) -> LeaseReply:
         """Give the lease back (and stop renewing)."""
         self._want_lease = False
-        rep, _ = self._lease_request("release", 0, timeout_s)
+        rep, _, _ = self._lease_request("release", 0, timeout_s)
         self._drop_lease()
         return rep
 
     @property
     def token(self) -> str:
-        """The secret of the lease held (``""`` without one); it goes into every command."""
-        return self._lease_token
+        """The public id of the lease held (``""`` without one): it names the lease and
+        proves nothing (the lease's key does, and it never leaves this process)."""
+        return self._lease_id
+
+    @property
+    def lease_key(self) -> LeaseKey | None:
+        """The key of the lease held (``None`` without one), agreed with the server by
+        Diffie-Hellman; :meth:`send` tags every command with it."""
+        return self._lease_key
 
     @property
     def holds_lease(self) -> bool:
         """Whether this link holds the lease (as of the last reply, and not expired)."""
         return self._holds and time.monotonic_ns() < self._expires_mono_ns
 
-    def _update_lease(self, rep: LeaseReply, expires_mono_ns: int) -> None:
-        self._holds = bool(rep.granted)
-        self._expires_mono_ns = expires_mono_ns if rep.granted else 0
-        self._lease_token = rep.token if rep.granted else ""
+    def _update_lease(self, rep: LeaseReply, expires_mono_ns: int, key: LeaseKey | None) -> None:
+        if rep.granted:
+            self._lease_id, self._lease_key = rep.lease, key
+            self._expires_mono_ns, self._holds = expires_mono_ns, True
+        else:
+            self._drop_lease()
 
     def _drop_lease(self) -> None:
-        self._holds, self._expires_mono_ns, self._lease_token = False, 0, ""
+        self._holds, self._expires_mono_ns = False, 0
+        self._lease_id, self._lease_key = "", None
 
     def _ensure_renewer(self) -> None:
         if self._renewer is None or not self._renewer.is_alive():
@@ -350,28 +411,28 @@ class RobotLink:
             except Exception:
                 log.exception("lease renewal failed")
 
-    def _renew_once(self, timeout_s: float) -> None:
+    def _renew_once(self, timeout_s: float) -> LeaseReply:
         """Renew the lease held (or take it anew). No reply is not a refusal: the lease, its
-        token and its expiry stand until a reply refuses it or it runs out (a loaded machine
+        key and its expiry stand until a reply refuses it or it runs out (a loaded machine
         can delay one renewal without losing the arm)."""
         held = self._holds
         if held and time.monotonic_ns() >= self._expires_mono_ns:
             held = False  # it ran out here first, so it has at the server too
             log.warning("%s: lease ran out unrenewed", self.client_id)
             self._drop_lease()
-        rep, expires = self._lease_request(
-            "renew" if held else "acquire", self._duration_ms, timeout_s
-        )
-        if held and rep.reason in ("not_holder", "bad_token") and self._want_lease:
-            self._lease_token = ""  # a new lease (e.g. after a server restart)
-            rep, expires = self._lease_request("acquire", self._duration_ms, timeout_s)
+        action = "renew" if held else "acquire"
+        rep, expires, key = self._lease_request(action, self._duration_ms, timeout_s)
+        if held and rep.reason in ("not_holder", "bad_mac") and self._want_lease:
+            self._drop_lease()  # a new lease (e.g. after a server restart)
+            rep, expires, key = self._lease_request("acquire", self._duration_ms, timeout_s)
         if not self._want_lease or (rep.reason == "no_server" and self._holds):
-            return
+            return rep
         if rep.granted and not self._holds:
             log.info("%s: lease (re)acquired", self.client_id)
         elif not rep.granted and self._holds:
             log.warning("%s: lease lost (%s)", self.client_id, rep.reason)
-        self._update_lease(rep, expires)
+        self._update_lease(rep, expires, key)
+        return rep
 
     # -- commands ----------------------------------------------------------------------------
 
@@ -388,17 +449,16 @@ class RobotLink:
         arr = np.asarray(q, dtype=np.float32).reshape(-1)
         if arr.shape != (N_JOINTS,):
             raise ValueError(f"expected {N_JOINTS} joint targets, got shape {arr.shape}")
-        cmd = JointCommand(
-            **self._commands.next(), client=self.client_id, q=arr, token=self._lease_token
-        )
-        self._pub.put(encode(cmd))
+        cmd = JointCommand(**self._commands.next(), client=self.client_id, q=arr)
+        payload, key = encode(cmd), self._lease_key
+        self._pub.put(payload, attachment=key.tag(payload) if key is not None else None)
         return cmd.seq
 
     def step(self, q: np.ndarray | Any, timeout_s: float = 1.0) -> ArmState:
         """Send ``q`` and wait for the first state that reflects it (``cmd_seq >= seq``).
 
         If the lease is taken anew while waiting (it ran out, or the server restarted), the
-        command went out with a dead token and was refused: it is sent again with the new one.
+        command went out tagged with the dead lease's key and was refused: it is sent again.
         In lockstep a refused command does not advance the simulation, so the re-send keeps
         the run deterministic.
 
@@ -406,7 +466,7 @@ class RobotLink:
             LinkError: If no such state arrives in time (command rejected, no server).
         """
         deadline = time.monotonic() + timeout_s
-        token = self._lease_token
+        lease = self._lease_id
         seq = self.send(q)
         while True:
             left = deadline - time.monotonic()
@@ -417,6 +477,6 @@ class RobotLink:
                 raise LinkError(
                     "step", timeout_s, f"(command seq {seq} not reflected{self._why()})"
                 )
-            if self._lease_token and self._lease_token != token:
-                token = self._lease_token
+            if self._lease_id and self._lease_id != lease:
+                lease = self._lease_id
                 seq = self.send(q)

@@ -15,12 +15,11 @@ import os
 import threading
 import time
 
-from telesdm.protocol import JointCommand
 from telesdm.server.config import ServerConfig
 from telesdm.server.control import ArmControl
 from telesdm.server.health import Counters, LoopStats
 from telesdm.server.reporting import Reporter
-from telesdm.server.safety import CommandFilter
+from telesdm.server.safety import CommandFilter, Screened
 from telesdm.server.sim import ArmSim
 
 __all__ = [
@@ -93,8 +92,8 @@ class Pacer:
 
     # -- the command tick (Zenoh thread) -----------------------------------------------------
 
-    def on_command(self, cmd: JointCommand) -> None:
-        """Admit and apply one decoded command, and publish the state reflecting it.
+    def on_command(self, screened: Screened) -> None:
+        """Admit and apply one screened command, and publish the state reflecting it.
 
         Runs on the thread that delivered the command, under :attr:`lock`: no hand-over to
         the loop thread between a command and its state. Admission and application happen
@@ -107,9 +106,10 @@ class Pacer:
             now = time.perf_counter()
             with self.control.leases.lock:
                 self.control.supervise(now, watchdog=False)
-                if not self.commands.admit(cmd).accepted:
+                verdict = self.commands.admit(screened)
+                if verdict.command is None:
                     return
-                self.control.apply(cmd, now)
+                self.control.apply(verdict.command, now)
             if self.cfg.lockstep:
                 self.sim.step(self.cfg.steps_per_period)
                 self.reporter.publish_state()

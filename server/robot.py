@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from telesdm.protocol import JointCommand, Keys, encode
+from telesdm.protocol import Keys, encode
 from telesdm.protocol.bus import (
     DEFAULT_ENDPOINT,
     REALTIME_TUNING,
@@ -32,7 +32,7 @@ from telesdm.server.lease import LeaseManager, answer_lease_request
 from telesdm.server.pacing import Pacer
 from telesdm.server.presence import note_presence, refuse_second_server
 from telesdm.server.reporting import Reporter
-from telesdm.server.safety import CommandFilter
+from telesdm.server.safety import CommandFilter, Screened
 from telesdm.server.sim import ArmSim
 
 __all__ = ["RobotServer"]
@@ -243,20 +243,30 @@ class RobotServer:
             self.pacer.wake.set()  # the holder left: the arm holds at once
 
     def _on_command(self, sample: zenoh.Sample) -> None:
+        # Size, tag, then decoding, before any lock: a flood costs a length check and at most
+        # one HMAC per message (the payload is not even copied when too large).
         try:
-            cmd = self.filter.decode(sample.payload.to_bytes())
-            if isinstance(cmd, JointCommand):
-                self.pacer.on_command(cmd)
+            attachment = sample.attachment
+            screened = self.filter.screen(
+                sample.payload, attachment.to_bytes() if attachment is not None else None
+            )
+            if isinstance(screened, Screened):
+                self.pacer.on_command(screened)
         except Exception:  # a callback must never die silently
             log.exception("command callback failed")
 
     def _on_lease(self, query: zenoh.Query) -> None:
         try:
             payload = query.payload.to_bytes() if query.payload is not None else b""
-            reply = answer_lease_request(
-                payload, replies=self.reporter.replies, leases=self.leases, counters=self.counters
+            attachment = query.attachment
+            reply, tag = answer_lease_request(
+                payload,
+                attachment.to_bytes() if attachment is not None else None,
+                replies=self.reporter.replies,
+                leases=self.leases,
+                counters=self.counters,
             )
-            query.reply(query.key_expr, encode(reply))
+            query.reply(query.key_expr, reply, attachment=tag)
             self.pacer.wake.set()  # the loop notices a new or departed holder at once
         except Exception:
             log.exception("lease query failed")

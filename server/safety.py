@@ -1,25 +1,35 @@
 """Command intake: every joint command is validated before it may move the arm.
 
-:class:`CommandFilter` checks, in order, that a payload decodes as a
-:class:`~telesdm.protocol.JointCommand`, names this robot, comes from the lease holder with
-its token, has a larger ``seq`` than the last accepted one and is not ``stale``; the first
-check that fails names the rejection, counted. An accepted target is clamped into the joint
-limits. The caller holds the lease's lock around :meth:`CommandFilter.admit` and applying the
-command. Details: "Command intake" in ``docs/server.md``.
+:class:`CommandFilter` first screens a payload, cheapest check first and before any costly
+work -- its size, then its tag (the lease's key: only the holder can make it), then its
+decoding as a :class:`~telesdm.protocol.JointCommand` naming this robot -- so that a flood from
+anyone but the holder costs a length check and at most one HMAC per message. It then admits
+it: from the holder of the same lease, a larger ``seq`` than the last accepted one, not
+``stale``. The first check that fails names the rejection, counted; an accepted target is
+clamped into the joint limits. Details: "Command intake" in ``docs/server.md``.
 """
 
 from __future__ import annotations
 
 import threading
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
-from telesdm.protocol import JointCommand, ProtocolError, decode
+from telesdm.protocol import MAX_COMMAND_BYTES, JointCommand, ProtocolError, decode
 from telesdm.server.health import Counters
 from telesdm.server.lease import LeaseManager
 
-__all__ = ["CommandFilter", "Counters", "Verdict"]
+__all__ = ["Buffer", "CommandFilter", "Counters", "Screened", "Verdict"]
+
+
+class Buffer(Protocol):
+    """A payload not yet copied into ``bytes`` (a Zenoh ``ZBytes``)."""
+
+    def __len__(self) -> int: ...
+
+    def to_bytes(self) -> bytes: ...
 
 
 @dataclass(frozen=True)
@@ -33,6 +43,14 @@ class Verdict:
     @property
     def accepted(self) -> bool:
         return self.command is not None
+
+
+@dataclass(frozen=True)
+class Screened:
+    """A command whose tag verified with the key of the lease ``epoch``, not yet admitted."""
+
+    command: JointCommand
+    epoch: int
 
 
 class CommandFilter:
@@ -66,34 +84,53 @@ class CommandFilter:
         self._last_seq = -1
         self._epoch = -1
 
-    def check(self, payload: bytes) -> Verdict:
-        """Decode and admit one command payload (both steps below); counts the outcome."""
-        cmd = self.decode(payload)
-        if isinstance(cmd, Verdict):
-            return cmd
+    def check(self, payload: bytes, tag: bytes | None) -> Verdict:
+        """Screen and admit one command payload (both steps below); counts the outcome."""
+        screened = self.screen(payload, tag)
+        if isinstance(screened, Verdict):
+            return screened
         with self.leases.lock:
-            return self.admit(cmd)
+            return self.admit(screened)
 
-    def decode(self, payload: bytes) -> JointCommand | Verdict:
-        """The command in ``payload``, or the rejection (counted) if it does not decode or
-        names another robot. Needs no lock."""
+    def screen(self, payload: bytes | Buffer, tag: bytes | None) -> Screened | Verdict:
+        """The command in ``payload``, if its tag is the lease's, or the rejection (counted).
+
+        In order: ``too_large`` (over ``MAX_COMMAND_BYTES``: not even copied), ``no_lease``
+        (no lease is held, or no tag, or not the tag of the lease's key: not the holder's),
+        the decoding reasons, ``wrong_robot``. Needs no lock.
+
+        Args:
+            payload: The payload as received: ``bytes``, or anything with ``len`` and
+                ``to_bytes()`` (a Zenoh ``ZBytes``), copied only once its size is known.
+            tag: The attachment (32 bytes), or ``None``.
+        """
+        if len(payload) > MAX_COMMAND_BYTES:
+            return self._reject("too_large")
+        epoch, key = self.leases.credentials
+        if key is None:
+            return self._reject("no_lease")
+        raw = payload if isinstance(payload, bytes) else payload.to_bytes()
+        if not key.verify(raw, tag):
+            return self._reject("no_lease")  # whatever it claims, not from the holder
         try:
-            cmd = decode(payload, JointCommand)
+            cmd = decode(raw, JointCommand)
         except ProtocolError as exc:
             return self._reject(exc.reason)
         if cmd.robot != self.robot:
             return self._reject("wrong_robot")
-        return cmd
+        return Screened(cmd, epoch)
 
-    def admit(self, cmd: JointCommand) -> Verdict:
-        """Check a decoded command against the lease, its order and its age; counts the outcome.
+    def admit(self, screened: Screened) -> Verdict:
+        """Check a screened command against the lease, its order and its age; counts the
+        outcome.
 
         Call it while holding ``leases.lock`` and apply an accepted command before releasing
         it: the verdict is only valid as long as the lease cannot change.
         """
+        cmd = screened.command
         with self.leases.lock, self._lock:  # re-entrant; fixes the order lease -> filter
-            if not self.leases.is_holder(cmd.client, cmd.token):
-                return self._reject("no_lease")
+            if not self.leases.is_holder(cmd.client, screened.epoch):
+                return self._reject("no_lease")  # the lease ended, or another client's id
             if self.leases.epoch != self._epoch:
                 self._epoch, self._last_seq = self.leases.epoch, -1
             if cmd.seq <= self._last_seq:

@@ -51,8 +51,10 @@ SAMPLES = [
         controller="op",
         cmd_seq=3,
     ),
-    LeaseRequest(**HEAD, client="op", action="acquire", duration_ms=500, role="assist"),
-    LeaseReply(**HEAD, granted=True, holder="op", expires_ns=5, reason=""),
+    LeaseRequest(
+        **HEAD, client="op", action="acquire", duration_ms=500, role="assist", key=b"\x07" * 256
+    ),
+    LeaseReply(**HEAD, granted=True, holder="op", expires_ns=5, lease="1a2b", key=b"\x05" * 256),
     RobotInfo(
         **HEAD,
         joint_names=list("abcdef"),
@@ -123,7 +125,9 @@ def _raw(msg: object, **changes: object) -> bytes:
     [
         (b"\xc1", None, "not_msgpack"),
         (msgpack.packb("x"), None, "bad_header"),
-        (_raw(SAMPLES[0], v=2), None, "bad_version"),
+        (_raw(SAMPLES[0], v=PROTOCOL_VERSION + 1), None, "bad_version"),
+        (_raw(SAMPLES[0], v=1), None, "bad_version"),  # a peer of the token era
+        (_raw(SAMPLES[0], token="sniffed"), None, "unknown_field"),
         (_raw(SAMPLES[0], t="nope"), None, "unknown_type"),
         (encode(SAMPLES[0]), ArmState, "wrong_type"),
         (_raw(SAMPLES[0], client=None), None, "missing_field"),

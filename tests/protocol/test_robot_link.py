@@ -94,7 +94,7 @@ def _operator(endpoint: str, lease_ms: int) -> Iterator[tuple[subprocess.Popen[b
 
 
 def test_a_renewal_without_reply_keeps_the_lease(endpoint: str) -> None:
-    """A renewal that gets no answer is not a refusal: the link keeps its lease and token."""
+    """A renewal that gets no answer is not a refusal: the link keeps its lease and key."""
     with _operator(endpoint, lease_ms=4000) as (proc, link):
         home, token = link.info().q_home, link.token
         with _frozen(proc):

@@ -12,6 +12,7 @@ from telesdm.server.control import ArmControl
 from telesdm.server.health import Counters
 from telesdm.server.lease import LeaseManager
 from telesdm.server.sim import ArmSim
+from tests.support.lease import LeaseClient
 
 
 class Clock:
@@ -40,7 +41,7 @@ def test_watchdog_holds_the_arm_and_the_next_command_resumes(sim: ArmSim) -> Non
     assert control.supervise(0.0, watchdog=True), "the first supervision is a change"
     assert control.mode == "idle" and not control.supervise(0.0, watchdog=True)
 
-    assert leases.handle("op", "acquire", 2000, "assist").granted
+    assert LeaseClient(leases, "op").acquire(2000, "assist").granted
     assert control.supervise(0.0, watchdog=True), "a new holder is a change"
     assert (control.mode, control.holder) == ("assist", "op")
     target = sim.q_home + 0.3
@@ -64,7 +65,7 @@ def test_a_lease_that_ends_holds_the_arm_and_goes_idle(sim: ArmSim) -> None:
     leases = LeaseManager(clock_ns=clock)
     leases.client_alive("op", "client")
     control = ArmControl(sim, leases, Counters(), watchdog_ms=200)
-    leases.handle("op", "acquire", 500, "teleop")
+    LeaseClient(leases, "op").acquire(500, "teleop")
     control.supervise(0.0, watchdog=False)
     control.apply(_command(Headers("pa10"), sim.q_home + 0.3), now=0.0)
     sim.step(5)

@@ -14,7 +14,7 @@ import telesdm.protocol.robot_link
 from telesdm.protocol import JointCommand, encode
 from telesdm.protocol.bus import BusConfig, open_session
 from telesdm.protocol.robot_link import RobotLink
-from telesdm.server.clock import MAX_DROP_NS, DelayFloor
+from telesdm.server.clock import MAX_DROP_NS, SMALL_DROP_NS, DelayFloor
 from telesdm.server.config import ServerConfig
 from telesdm.server.robot import RobotServer
 
@@ -85,6 +85,30 @@ def test_one_wild_stamp_moves_the_floor_a_bounded_step() -> None:
     assert abs(floor.lateness_ns(2000 * MS, 2000 * MS + 5_000 * MS)) < MS
 
 
+def test_the_holders_own_wild_stamps_do_not_lock_it_out() -> None:
+    """Even from the holder itself (only its authenticated messages reach the floor), six
+    stamps an hour ahead leave its next fifty on-time messages within the 500 ms bound; a
+    few scattered ones move the floor by a millisecond each at most."""
+    floor = DelayFloor()
+    t = 0
+    for _ in range(20):
+        t += 10 * MS
+        floor.lateness_ns(t, t - MS)
+    for _ in range(6):
+        t += 10 * MS
+        floor.lateness_ns(t, t + 3600 * 10**9)
+    late = []
+    for _ in range(50):
+        t += 10 * MS
+        late.append(floor.lateness_ns(t, t - MS))
+    assert max(late) < 250 * MS, max(late) / MS
+    for k in range(100):  # one wild stamp in every other message
+        t += 10 * MS
+        floor.lateness_ns(t, t + (3600 * 10**9 if k % 2 else -MS))
+    t += 10 * MS
+    assert floor.lateness_ns(t, t - MS) < 250 * MS + 50 * SMALL_DROP_NS
+
+
 @pytest.mark.parametrize("offset_s", [10.0, -10.0])
 def test_a_client_with_a_skewed_clock_commands_and_its_stale_command_is_refused(
     bus_pair: tuple[BusConfig, BusConfig], monkeypatch: pytest.MonkeyPatch, offset_s: float
@@ -113,9 +137,10 @@ def test_a_client_with_a_skewed_clock_commands_and_its_stale_command_is_refused(
             stamp_ns=link.stamp_ns() - 800_000_000,
             client="skewed",
             q=np.asarray(home + 0.3, np.float32),
-            token=link.token,
         )
-        session.put(server.keys.command, encode(stale))
+        payload = encode(stale)
+        assert link.lease_key is not None
+        session.put(server.keys.command, payload, attachment=link.lease_key.tag(payload))
         st = link.step(home)
         assert st.cmd_seq == 21
         np.testing.assert_allclose(st.q_cmd, home, atol=1e-6)

@@ -19,6 +19,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from telesdm.protocol import (
+    MAX_COMMAND_BYTES,
     JointCommand,
     Keys,
     LeaseReply,
@@ -134,9 +135,18 @@ other_payload = st.one_of(
 )
 
 
-def _build(rig: Rig, op: dict[str, Any]) -> tuple[bytes, str | None]:
-    """The payload and the predicted reason ("" = accepted, None = some rejection)."""
-    head = {"robot": "pa10", "stamp_ns": now_ns(), "client": "fuzzer", "token": rig.link.token}
+def _build(rig: Rig, op: dict[str, Any]) -> tuple[bytes, bytes | None, str | None]:
+    """The payload, its tag and the predicted reason ("" = accepted, None = some rejection).
+
+    The holder's payloads carry the tag of the lease's key (whatever they hold); the others
+    carry none, so that no mutation can make them acceptable."""
+    key = rig.link.lease_key
+    assert key is not None
+
+    def tagged(payload: bytes, reason: str | None) -> tuple[bytes, bytes | None, str | None]:
+        return payload, key.tag(payload), reason
+
+    head = {"robot": "pa10", "stamp_ns": now_ns(), "client": "fuzzer"}
     kind = op["kind"]
     if kind == "holder":
         seq = max(rig.last_seq + op["seq_step"], 0)
@@ -145,33 +155,33 @@ def _build(rig: Rig, op: dict[str, Any]) -> tuple[bytes, str | None]:
         stamp = head["stamp_ns"] - op["age_ms"] * 1_000_000
         payload = encode(JointCommand(**{**head, "stamp_ns": stamp}, seq=seq, q=q32))
         if not np.isfinite(q32).all():
-            return payload, "not_finite"
+            return tagged(payload, "not_finite")
         if seq <= rig.last_seq:
-            return payload, "seq_not_increasing"
+            return tagged(payload, "seq_not_increasing")
         if op["age_ms"] > 0:
-            return payload, "stale"
+            return tagged(payload, "stale")
         rig.last_seq = seq
-        return payload, ""
+        return tagged(payload, "")
     if kind == "raw":
-        return op["payload"], None
+        return op["payload"], None, None
     if kind == "array":
         n = op["n"]
-        cmd = JointCommand(**head, seq=rig.last_seq + 1, q=np.zeros(n, np.float32))
+        payload = encode(JointCommand(**head, seq=rig.last_seq + 1, q=np.zeros(n, np.float32)))
         if n == 6:
             rig.last_seq += 1
-            return encode(cmd), ""
-        return encode(cmd), "too_large" if len(encode(cmd)) > (1 << 20) else "bad_shape"
+            return tagged(payload, "")
+        return tagged(payload, "too_large" if len(payload) > MAX_COMMAND_BYTES else "bad_shape")
     if kind == "client":
         cmd = JointCommand(**{**head, "client": op["client"]}, seq=10**9, q=np.zeros(6, np.float32))
-        return encode(cmd), "no_lease"
+        return tagged(encode(cmd), "no_lease")
     if kind == "robot":
         cmd = JointCommand(**{**head, "robot": "other"}, seq=10**9, q=np.zeros(6, np.float32))
-        return encode(cmd), "wrong_robot"
-    # From a client without the lease, so that no mutation can make it acceptable.
-    intruder = {**head, "client": "intruder", "token": ""}
+        return tagged(encode(cmd), "wrong_robot")
+    # From a client without the lease's key: nothing it changes makes it acceptable.
+    intruder = {**head, "client": "intruder"}
     base = msgpack.unpackb(encode(JointCommand(**intruder, seq=1, q=np.zeros(6, np.float32))))
     base.update(op["changes"])
-    return msgpack.packb(base, use_bin_type=True), None
+    return msgpack.packb(base, use_bin_type=True), None, None
 
 
 @FUZZ_SETTINGS
@@ -179,20 +189,20 @@ def _build(rig: Rig, op: dict[str, Any]) -> tuple[bytes, str | None]:
 def test_fuzz_command_endpoint(rig: Rig, ops: list[dict[str, Any]]) -> None:
     before = rig.counters()
     built = [_build(rig, op) for op in ops]
-    for payload, _ in built:
-        rig.raw_pub.put(payload)
+    for payload, tag, _ in built:
+        rig.raw_pub.put(payload, attachment=tag)
     after = rig.wait_counted(before, len(built), ("accepted", "rejected/"))
     delta = {k: v - before.get(k, 0) for k, v in after.items() if v != before.get(k, 0)}
     counted = {k: v for k, v in delta.items() if k == "accepted" or k.startswith("rejected/")}
     assert sum(counted.values()) == len(built), (counted, ops)
     predicted: dict[str, int] = {}
-    for _, reason in built:
+    for _, _, reason in built:
         if reason is not None:
             key = "accepted" if reason == "" else f"rejected/{reason}"
             predicted[key] = predicted.get(key, 0) + 1
     for key, n in predicted.items():
         assert counted.get(key, 0) >= n, (key, counted, predicted)
-    n_unpredicted = sum(r is None for _, r in built)
+    n_unpredicted = sum(r is None for _, _, r in built)
     assert sum(counted.values()) - sum(predicted.values()) == n_unpredicted
     # Unpredicted payloads (random or mutated) must never have been accepted.
     assert counted.get("accepted", 0) == predicted.get("accepted", 0)

@@ -1,10 +1,14 @@
-"""The control lease as pure logic (fake clock): one holder, expiry, release, liveliness."""
+"""The control lease as pure logic (fake clock): one holder, expiry, release, liveliness, and
+the lease's key, the only proof of the holder."""
 
 from __future__ import annotations
 
 import pytest
 
+from telesdm.protocol import LeaseRequest, encode
+from telesdm.protocol.lease_key import MODP_2048, PUBLIC_KEY_BYTES, KeyExchange, LeaseKey
 from telesdm.server.lease import LeaseManager
+from tests.support.lease import LeaseClient
 
 
 class Clock:
@@ -32,40 +36,44 @@ def leases(clock: Clock) -> LeaseManager:
 
 
 def test_one_holder_at_a_time(leases: LeaseManager) -> None:
-    assert leases.handle("a", "acquire", 1000, "teleop").granted
-    refused = leases.handle("b", "acquire", 1000, "teleop")
+    a, b = LeaseClient(leases, "a"), LeaseClient(leases, "b")
+    assert a.acquire(1000).granted
+    refused = b.acquire(1000)
     assert not refused.granted and refused.reason == "held_by_other" and refused.holder == "a"
-    assert leases.handle("b", "renew", 1000, "teleop").reason == "held_by_other"
-    assert leases.handle("b", "release", 0, "teleop").reason == "not_holder"
+    assert b.send("renew", 1000).reason == "held_by_other"
+    assert b.send("release").reason == "not_holder"
     assert leases.holder == "a"
 
 
 def test_expiry_and_renewal(leases: LeaseManager, clock: Clock) -> None:
-    d = leases.handle("a", "acquire", 1000, "teleop")
+    a = LeaseClient(leases, "a")
+    d = a.acquire(1000)
     assert d.expires_ns == clock.ns + 1_000_000_000
     clock.advance_ms(900)
-    assert leases.handle("a", "renew", 1000, "teleop", d.token).granted
+    assert a.send("renew", 1000).granted
     clock.advance_ms(900)
     assert leases.check() == "a"
     clock.advance_ms(200)
     assert leases.check() == ""
-    assert leases.handle("a", "renew", 1000, "teleop", d.token).reason == "not_holder"
-    assert leases.handle("b", "acquire", 1000, "teleop").granted
+    assert a.send("renew", 1000).reason == "not_holder"
+    assert LeaseClient(leases, "b").acquire(1000).granted
 
 
 def test_duration_is_bounded(leases: LeaseManager, clock: Clock) -> None:
-    d = leases.handle("a", "acquire", 10**9, "teleop")
+    a = LeaseClient(leases, "a")
+    d = a.acquire(10**9)
     assert d.expires_ns == clock.ns + 5_000_000_000
-    assert leases.handle("a", "renew", -5, "teleop", d.token).expires_ns == clock.ns + 100_000_000
+    assert a.send("renew", -5).expires_ns == clock.ns + 100_000_000
 
 
 def test_release_and_epoch(leases: LeaseManager) -> None:
     e0 = leases.epoch
-    d = leases.handle("a", "acquire", 1000, "assist")
+    a = LeaseClient(leases, "a")
+    a.acquire(1000, "assist")
     assert leases.role == "assist" and leases.epoch == e0 + 1
-    leases.handle("a", "renew", 1000, "assist", d.token)
+    a.send("renew", 1000, "assist")
     assert leases.epoch == e0 + 1, "a renewal is not a new holder"
-    assert leases.handle("a", "release", 0, "assist", d.token).reason == "released"
+    assert a.send("release", role="assist").reason == "released"
     assert leases.holder == "" and leases.epoch == e0 + 2
 
 
@@ -76,7 +84,8 @@ def test_presence_is_kept_per_token(clock: Clock) -> None:
     m.client_alive("svc", "client")
     m.client_alive("svc", "intent")
     m.client_alive("svc", "intent")  # a repeated appearance is one token
-    assert m.handle("svc", "acquire", 5000, "assist").granted
+    svc = LeaseClient(m, "svc")
+    assert svc.acquire(5000, "assist").granted
     assert m.presence("svc") == {"client", "intent"}
     assert not m.client_gone("svc", "intent")
     assert m.holder == "svc" and m.presence("svc") == {"client"}
@@ -84,16 +93,17 @@ def test_presence_is_kept_per_token(clock: Clock) -> None:
     assert m.holder == "svc"
     assert m.client_gone("svc", "client")
     assert m.holder == "" and not m.presence("svc")
-    assert m.handle("svc", "acquire", 1000, "assist").reason == "not_alive"
+    assert svc.acquire(1000, "assist").reason == "not_alive"
 
 
 def test_vanished_holder_loses_lease_at_once(leases: LeaseManager) -> None:
-    leases.handle("a", "acquire", 5000, "teleop")
+    a = LeaseClient(leases, "a")
+    a.acquire(5000)
     assert not leases.client_gone("b")
     assert leases.holder == "a"
     assert leases.client_gone("a")
     assert leases.holder == ""
-    assert leases.handle("a", "acquire", 1000, "teleop").reason == "not_alive"
+    assert a.acquire(1000).reason == "not_alive"
 
 
 @pytest.mark.parametrize(
@@ -108,21 +118,82 @@ def test_vanished_holder_loses_lease_at_once(leases: LeaseManager) -> None:
 def test_bad_requests_are_refused(
     leases: LeaseManager, client: str, action: str, role: str, reason: str
 ) -> None:
-    d = leases.handle(client, action, 1000, role)
+    req = LeaseRequest(
+        robot="pa10", seq=1, stamp_ns=0, client=client, action=action, role=role,
+        key=KeyExchange().public,
+    )  # fmt: skip
+    d = leases.handle(req)
     assert not d.granted and d.reason == reason
     assert leases.holder == ""
 
 
-def test_the_lease_token_proves_the_holder(leases: LeaseManager) -> None:
-    """Anyone can name the holder (its id is in every state); only the token renews,
-    releases or re-acquires, and each new lease has a new token."""
-    d = leases.handle("a", "acquire", 1000, "teleop")
-    assert d.granted and len(d.token) >= 16
-    for action in ("renew", "release", "acquire"):
-        refused = leases.handle("a", action, 1000, "teleop", "forged")
-        assert not refused.granted and refused.reason == "bad_token" and not refused.token
-    assert leases.holder == "a" and leases.is_holder("a", d.token)
-    assert not leases.is_holder("a", "") and not leases.is_holder("b", d.token)
-    assert leases.handle("a", "release", 0, "teleop", d.token).reason == "released"
-    d2 = leases.handle("a", "acquire", 1000, "teleop")
-    assert d2.granted and d2.token != d.token
+@pytest.mark.parametrize(
+    "public",
+    [b"", bytes(PUBLIC_KEY_BYTES), (1).to_bytes(PUBLIC_KEY_BYTES, "big"),
+     (MODP_2048 - 1).to_bytes(PUBLIC_KEY_BYTES, "big"), b"\x02" * 10],
+    ids=["none", "zero", "one", "p-1", "short"],
+)  # fmt: skip
+def test_an_acquire_without_a_proper_public_value_is_refused(
+    leases: LeaseManager, public: bytes
+) -> None:
+    """0, 1 and p - 1 would make the lease's key guessable by anyone."""
+    req = LeaseRequest(robot="pa10", seq=1, stamp_ns=0, client="a", action="acquire", key=public)
+    d = leases.handle(req)
+    assert not d.granted and d.reason == "bad_key" and leases.holder == ""
+
+
+def test_the_leases_key_proves_the_holder(leases: LeaseManager) -> None:
+    """Anyone can name the holder (its id is in every state); only the lease's key renews,
+    releases or re-acquires, and each new lease has a new id and a new key."""
+    a = LeaseClient(leases, "a")
+    d = a.acquire(1000)
+    assert d.granted and len(d.lease) >= 16 and d.key is not None
+    forged = LeaseKey(bytes(32))
+    for action in ("renew", "release"):
+        refused = a.send(action, 1000, key=forged)
+        assert not refused.granted and refused.reason == "not_holder" and refused.key is None
+    refused = LeaseClient(leases, "a").acquire(1000)  # a new key pair under the holder's id
+    assert not refused.granted and refused.reason == "held_by_other" and not refused.server_key
+    assert leases.holder == "a" and leases.is_holder("a", leases.epoch)
+    assert not leases.is_holder("b", leases.epoch)
+    first = a.key
+    assert a.send("release").reason == "released"
+    d2 = a.acquire(1000)
+    assert d2.granted and d2.lease != d.lease
+    assert a.key is not None and first is not None
+    assert a.key.tag(b"x") != first.tag(b"x")
+
+
+def test_a_replayed_or_retagged_request_is_refused(leases: LeaseManager) -> None:
+    """A reader sees every renewal and release with its tag: sending one again, or its tag on
+    another request, does nothing."""
+    a = LeaseClient(leases, "a")
+    a.acquire(1000)
+    req = a.request("renew", 5000, "teleop", None)  # the bytes a reader saw
+    payload = encode(req)
+    assert a.key is not None
+    tag = a.key.tag(payload)
+    assert leases.handle(req, payload, tag).granted
+    assert leases.handle(req, payload, tag).reason == "seq_not_increasing"
+    release = a.request("release", 0, "teleop", None)
+    assert leases.handle(release, encode(release), tag).reason == "not_holder"
+    assert leases.holder == "a"
+
+
+def test_a_lost_grant_is_given_again_and_only_to_the_key_pair_that_asked(
+    leases: LeaseManager,
+) -> None:
+    """The repeat of a granted acquire (its reply was lost, or a reader sent a copy) gets the
+    same grant, which only the asker's secret turns into the lease's key."""
+    exchange = KeyExchange()
+    req = LeaseRequest(robot="pa10", seq=1, stamp_ns=0, client="a", action="acquire",
+                       duration_ms=1000, key=exchange.public)  # fmt: skip
+    first = leases.handle(req)
+    again = leases.handle(LeaseRequest(**{**req.__dict__, "seq": 2}))
+    assert first.granted and again.granted
+    assert (again.lease, again.server_key, leases.epoch) == (first.lease, first.server_key, 1)
+    assert again.expires_ns == first.expires_ns, "a repeat does not renew"
+    key = exchange.derive(
+        again.server_key, client_public=exchange.public, robot="pa10", client="a", lease=again.lease
+    )
+    assert first.key is not None and key.tag(b"x") == first.key.tag(b"x")

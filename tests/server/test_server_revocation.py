@@ -8,7 +8,7 @@ import time
 import numpy as np
 import pytest
 
-from telesdm.protocol import ArmState
+from telesdm.protocol import ArmState, LeaseRequest, encode
 from telesdm.protocol.bus import BusConfig, open_session
 from telesdm.protocol.robot_link import RobotLink
 from telesdm.server.config import ServerConfig
@@ -51,7 +51,13 @@ def test_no_command_acts_after_the_revocation_returned(
                 if how == "token_vanished":
                     assert server.leases.client_gone("op", "client")
                 else:
-                    d = server.leases.handle("op", "release", 0, "teleop", link.token)
+                    release = LeaseRequest(
+                        robot="pa10", seq=10**9, stamp_ns=link.stamp_ns(), client="op",
+                        action="release",
+                    )  # fmt: skip
+                    payload = encode(release)
+                    assert link.lease_key is not None
+                    d = server.leases.handle(release, payload, link.lease_key.tag(payload))
                     assert d.reason == "released"
                 n_before = len(states)
             time.sleep(0.1)  # the queued commands are handled now

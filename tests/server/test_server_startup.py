@@ -6,7 +6,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -92,7 +91,7 @@ def test_a_second_server_for_the_same_robot_refuses_to_start(endpoint: str) -> N
         # another robot id is another key space: that server starts
         other = start_cli("server", "--connect", endpoint, "--lockstep", "--robot", "left")
         try:
-            time.sleep(1.0)
+            wait_ready(endpoint, robot="left")  # it serves (a second, or more under load)
             assert other.poll() is None
         finally:
             assert stop_server(other) == 0

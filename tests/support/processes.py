@@ -58,16 +58,16 @@ def connect(bus: BusConfig, timeout_s: float = 20.0) -> zenoh.Session:
             time.sleep(0.1)
 
 
-def wait_ready(endpoint: str, timeout_s: float = 20.0) -> None:
-    """Block until a server answers ``info`` on ``endpoint``."""
+def wait_ready(endpoint: str, timeout_s: float = 20.0, robot: str = "pa10") -> None:
+    """Block until a server of ``robot`` answers ``info`` on ``endpoint``."""
     deadline = time.monotonic() + timeout_s
     bus = BusConfig(connect=(endpoint,))
-    with connect(bus, timeout_s) as s, RobotLink(s, client_id="probe") as link:
+    with connect(bus, timeout_s) as s, RobotLink(s, robot=robot, client_id="probe") as link:
         while time.monotonic() < deadline:
             if link.wait_for_server(1.0):
                 link.info(timeout_s=max(deadline - time.monotonic(), 0.1))
                 return
-        raise TimeoutError(f"no server on {endpoint} within {timeout_s} s")
+        raise TimeoutError(f"no server of {robot} on {endpoint} within {timeout_s} s")
 
 
 @contextlib.contextmanager
