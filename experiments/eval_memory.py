@@ -163,7 +163,7 @@ def _mode_lines(rows: list[dict[str, Any]], runs: int, preds: int, noise: float)
 
 
 def _cross_lines(
-    cross: dict[str, Any], entry: dict[str, float], noise: float, seeds: int
+    cross: dict[str, Any], entry: dict[str, list[float]], noise: float, seeds: int
 ) -> list[str]:
     lines = [
         "## Cross-sequences (Sect. 5.2.3)",
