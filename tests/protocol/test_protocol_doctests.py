@@ -9,7 +9,13 @@ import pytest
 
 
 @pytest.mark.parametrize(
-    "name", ["telesdm.protocol.header", "telesdm.protocol.messages", "telesdm.protocol.scene"]
+    "name",
+    [
+        "telesdm.protocol.header",
+        "telesdm.protocol.lease_key",
+        "telesdm.protocol.messages",
+        "telesdm.protocol.scene",
+    ],
 )
 def test_docstring_examples_run(name: str) -> None:
     failures, tests = doctest.testmod(importlib.import_module(name))
