@@ -11,11 +11,15 @@ Measures, with the server in its own process (real-time mode):
   state sequence numbers;
 * server CPU (all its threads, from /proc);
 * the baseline, in the same run: a bare Zenoh publish/subscribe echo of a message of the same
-  size between two processes (``zenoh_echo_p50_ms``), the floor under our round trip.
+  size between two processes (``zenoh_echo_p50_ms``), the floor under our round trip;
+* the round trip at 100 Hz while another process floods the command key with commands that
+  are not the holder's, small and of 1 MiB (``rtt_p99_ms_under_flood``, beside the same
+  server's no-flood figure), and the holder's commands refused as stale after six forged
+  ones stamped an hour ahead (``stale_after_forged``; ``loop_attacks.py``).
 
 Usage::
 
-    python benchmarks/bench_loop.py                 # ~40 s
+    python benchmarks/bench_loop.py                 # ~70 s
     python benchmarks/bench_loop.py --duration-s 2  # quicker, noisier
     python benchmarks/bench_loop.py --switch-interval-ms 0.5   # server and client setting
     python benchmarks/bench_loop.py --ab-switch-interval-ms 0.5  # paired A/B, ~60 s
@@ -33,21 +37,32 @@ observers: short phases alternating A, B, A, B. Its JSON line has the A and B fi
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
-import socket
-import subprocess
 import sys
 import textwrap
+import threading
 import time
-from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
+from loop_ab import main_ab
+from loop_attacks import attack_phase
+from loop_support import (
+    child,
+    command_round_trips,
+    connect,
+    count_drops,
+    cpu_seconds,
+    free_endpoint,
+    observers,
+    pct,
+    server_command,
+    stop_observers,
+    wait_line,
+)
 
-from telesdm.errors import ConfigError
-from telesdm.protocol import ArmState, decode, encode, now_ns
+from telesdm.protocol import ArmState, Health, decode, encode, now_ns
 from telesdm.protocol.bus import BusConfig, open_session, zenoh
 from telesdm.protocol.robot_link import RobotLink
 
@@ -64,94 +79,6 @@ ECHO = textwrap.dedent(
         sub.undeclare()
     """
 )
-
-OBSERVERS = textwrap.dedent(
-    """
-    import json, sys, threading
-    from telesdm.protocol.bus import BusConfig, open_session
-    from telesdm.protocol.robot_link import RobotLink
-    n, ep = int(sys.argv[1]), sys.argv[2]
-    if len(sys.argv) > 3 and float(sys.argv[3]) > 0:
-        sys.setswitchinterval(float(sys.argv[3]) * 1e-3)
-    sessions = [open_session(BusConfig(connect=(ep,))) for _ in range(n)]
-    seqs = [[] for _ in range(n)]
-    arrivals = [[] for _ in range(n)]
-    links = []
-    import time
-    for i, s in enumerate(sessions):
-        link = RobotLink(s, client_id=f"observer-{i}", role="teleop")
-        link.on_state(lambda st, i=i: (seqs[i].append(st.seq), arrivals[i].append(time.perf_counter())))
-        links.append(link)
-    print("ready", flush=True)
-    sys.stdin.readline()
-    for link in links:
-        link.close()
-    for s in sessions:
-        s.close()
-    print(json.dumps({"seqs": seqs, "arrivals": arrivals}), flush=True)
-    """
-)
-
-
-RTT_WARMUP_COMMANDS = 10
-"""Round trips of the first commands after the lease is granted are not counted (the echo
-baseline likewise skips its first 50)."""
-
-
-def free_endpoint() -> str:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
-
-
-def connect(endpoint: str, timeout_s: float = 30.0) -> zenoh.Session:
-    """A session to ``endpoint``, retried while the server is still starting (a Zenoh client
-    session does not open without a reachable peer)."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        try:
-            return open_session(BusConfig(connect=(endpoint,)))
-        except ConfigError:
-            if time.monotonic() > deadline:
-                raise
-            time.sleep(0.1)
-
-
-def cpu_seconds(pid: int) -> float:
-    """User + system CPU time of a process (all threads), seconds."""
-    with open(f"/proc/{pid}/stat") as f:
-        fields = f.read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
-@contextlib.contextmanager
-def child(code_or_cmd: list[str]) -> Iterator[subprocess.Popen[str]]:
-    proc = subprocess.Popen(
-        code_or_cmd,
-        stdin=subprocess.PIPE,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.DEVNULL,
-        text=True,
-    )
-    try:
-        yield proc
-    finally:
-        if proc.poll() is None:
-            proc.terminate()
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-
-
-def wait_line(proc: subprocess.Popen[str], word: str) -> None:
-    assert proc.stdout is not None
-    while True:
-        line = proc.stdout.readline()
-        if not line:
-            raise RuntimeError(f"child exited before printing {word!r}")
-        if line.strip() == word:
-            return
 
 
 def sample_state_payload() -> bytes:
@@ -183,8 +110,6 @@ def bench_echo(n: int) -> np.ndarray:
         wait_line(proc, "ready")
         with open_session(BusConfig(connect=(ep,))) as s:
             got: list[float] = []
-            import threading
-
             cond = threading.Condition()
 
             def on_pong(_: zenoh.Sample) -> None:
@@ -215,42 +140,6 @@ def bench_echo(n: int) -> np.ndarray:
     return np.asarray(rtts)
 
 
-def server_command(ep: str, rate_hz: float, priority: int, switch_ms: float) -> list[str]:
-    """``telesdm server`` on ``ep`` with the benchmark's settings."""
-    return [
-        sys.executable, "-m", "telesdm.cli", "server", "--listen", ep, "--rate-hz", str(rate_hz),
-        "--log-level", "WARNING", "--realtime-priority", str(priority),
-        "--switch-interval-ms", str(switch_ms),
-    ]  # fmt: skip
-
-
-def observers(n: int, ep: str, switch_ms: float) -> contextlib.AbstractContextManager[Any]:
-    """``n`` observers of ``ep`` in one process (one session each), or nothing for ``n == 0``."""
-    if not n:
-        return contextlib.nullcontext()
-    return child([sys.executable, "-c", OBSERVERS, str(n), ep, str(switch_ms)])
-
-
-def count_drops(obs: dict[str, Any], rate_hz: float) -> tuple[int, list[float]]:
-    """States lost (gaps in the sequence numbers) and arrival jitter (ms) of the observers."""
-    drops, arrival_jitter = 0, list[float]()
-    for seqs, arrivals in zip(obs["seqs"], obs["arrivals"], strict=True):
-        s = np.asarray(seqs[5:])
-        if s.size:
-            drops += int((s[-1] - s[0] + 1) - np.unique(s).size)
-        a = np.diff(np.asarray(arrivals[5:]))
-        arrival_jitter.extend(np.abs(a - 1.0 / rate_hz) * 1e3)
-    return drops, arrival_jitter
-
-
-def stop_observers(proc: subprocess.Popen[str]) -> dict[str, Any]:
-    """Stop an observer process; returns what it saw."""
-    assert proc.stdin is not None and proc.stdout is not None
-    proc.stdin.write("stop\n")
-    proc.stdin.flush()
-    return dict(json.loads(proc.stdout.readline()))
-
-
 def run_phase(
     rate_hz: float,
     duration_s: float,
@@ -273,29 +162,11 @@ def run_phase(
             if obs_proc is not None:
                 wait_line(obs_proc, "ready")
             time.sleep(0.5)
-            rtts: list[float] = []
-            wakes: list[float] = []
+            rtts = wakes = np.zeros(0)
             cpu0, wall0 = cpu_seconds(server.pid), time.perf_counter()
             if command:
                 assert link.acquire(duration_ms=2000).granted
-                period = 1.0 / rate_hz
-                next_t = time.perf_counter()
-                end = next_t + duration_s
-                k = 0
-                while time.perf_counter() < end:
-                    q = info.q_home + 0.05 * np.sin(2 * np.pi * 0.5 * k * period)
-                    t0 = time.perf_counter()
-                    seq = link.send(q)
-                    st = link.wait_state(cmd_seq=seq, timeout_s=0.5)
-                    if st is not None and k >= RTT_WARMUP_COMMANDS:
-                        rtts.append((time.perf_counter() - t0) * 1e3)
-                    k += 1
-                    next_t += period
-                    delay = next_t - time.perf_counter()
-                    if delay > 0:
-                        time.sleep(delay)
-                        # The floor under the tail: how late this idle client itself wakes.
-                        wakes.append((time.perf_counter() - next_t) * 1e3)
+                rtts, wakes = command_round_trips(link, info.q_home, duration_s, rate_hz)
                 link.release()
             else:
                 time.sleep(duration_s)
@@ -306,8 +177,8 @@ def run_phase(
                 out["drops"] = drops
                 out["arrival_jitter_ms"] = np.asarray(arrival_jitter)
         # Publish jitter from the server's own stamps: sample one observer's view (here: link).
-        out["rtt_ms"] = np.asarray(rtts)
-        out["wake_ms"] = np.asarray(wakes)
+        out["rtt_ms"] = rtts
+        out["wake_ms"] = wakes
         out["cpu_percent"] = 100 * (cpu1 - cpu0) / (wall1 - wall0)
         out["health"] = health.counters
         link.close()
@@ -332,8 +203,6 @@ def stamp_jitter(
             seqs.append(st.seq)
 
         def on_health(sample: zenoh.Sample) -> None:
-            from telesdm.protocol import Health
-
             figures.update(decode(sample.payload.to_bytes(), Health).figures)
 
         link = RobotLink(session, client_id="jitter")
@@ -354,123 +223,6 @@ def stamp_jitter(
     consecutive = np.diff(sq) == 1
     dt = np.diff(st)[consecutive] * 1e-6
     return np.abs(dt - 1e3 / rate_hz), figures
-
-
-def pct(a: np.ndarray, q: float) -> float:
-    return float(np.percentile(a, q)) if a.size else float("nan")
-
-
-AB_WARMUP_COMMANDS = 1
-"""Round trips not counted at the start of each A/B block (the first after a switch)."""
-
-
-def ab_round_trips(
-    switch_ms: float, n_blocks: int, block: int, n_observers: int, priority: int
-) -> dict[str, np.ndarray]:
-    """Round trips (ms) at 100 Hz of two servers side by side, A (interpreter's switch
-    interval) and B (``switch_ms``), from one client alternating blocks of ``block`` commands
-    between them and switching its own interval with them."""
-    settings = {"A": 0.0, "B": switch_ms}
-    default_s = sys.getswitchinterval()
-    eps = {name: free_endpoint() for name in settings}
-    rtts: dict[str, list[float]] = {name: [] for name in settings}
-    with contextlib.ExitStack() as stack:
-        links, infos = {}, {}
-        for name, ms in settings.items():
-            stack.enter_context(child(server_command(eps[name], 100, priority, ms)))
-        for name, ms in settings.items():
-            session = stack.enter_context(connect(eps[name]))
-            link = stack.enter_context(RobotLink(session, client_id=f"bench-{name}"))
-            if not link.wait_for_server(30.0):
-                raise RuntimeError("server did not come up")
-            links[name], infos[name] = link, link.info(timeout_s=10.0)
-            obs = stack.enter_context(observers(n_observers, eps[name], ms))
-            if obs is not None:
-                wait_line(obs, "ready")
-        for link in links.values():
-            assert link.acquire(duration_ms=2000).granted
-        time.sleep(0.5)
-        period = 0.01
-        next_t = time.perf_counter()
-        k = 0
-        for b in range(n_blocks):
-            name = "AB"[b % 2]
-            sys.setswitchinterval(settings[name] * 1e-3 or default_s)
-            link, home = links[name], infos[name].q_home
-            for i in range(block):
-                q = home + 0.05 * np.sin(2 * np.pi * 0.5 * k * period)
-                t0 = time.perf_counter()
-                st = link.wait_state(cmd_seq=link.send(q), timeout_s=0.5)
-                if st is not None and i >= AB_WARMUP_COMMANDS:
-                    rtts[name].append((time.perf_counter() - t0) * 1e3)
-                k += 1
-                next_t += period
-                delay = next_t - time.perf_counter()
-                if delay > 0:
-                    time.sleep(delay)
-        sys.setswitchinterval(default_s)
-        for link in links.values():
-            link.release()
-    return {name: np.asarray(v) for name, v in rtts.items()}
-
-
-def main_ab(args: argparse.Namespace) -> int:
-    """The paired A/B of the switch interval (see the module docstring)."""
-    x, prio, n_obs = args.ab_switch_interval_ms, args.realtime_priority, args.observers
-    load0 = os.getloadavg()[0]
-    rtt1 = ab_round_trips(x, args.ab_blocks, args.ab_block, 1, prio)
-    rttn = ab_round_trips(x, args.ab_blocks, args.ab_block, n_obs, prio)
-    drops: dict[str, list[int]] = {"A": [], "B": []}
-    jitter: dict[str, list[float]] = {"A": [], "B": []}
-    for _ in range(args.ab_drop_pairs):
-        for name, ms in (("A", 0.0), ("B", x)):
-            phase = run_phase(1000, args.duration_s, n_obs, command=False, priority=prio,
-                              switch_ms=ms)  # fmt: skip
-            drops[name].append(phase["drops"])
-            jitter[name].extend(phase["arrival_jitter_ms"])
-    load = os.getloadavg()[0]
-    print(f"load average {load0:.2f} -> {load:.2f} on {os.cpu_count()} CPUs; "
-          f"A: switch interval {sys.getswitchinterval() * 1e3:g} ms (default), B: {x:g} ms")  # fmt: skip
-    print(f"{'phase':<34} {'A p50/p90/p99':>22} {'B p50/p90/p99':>22} {'> 5 ms A/B':>11} "
-          f"{'n A/B':>10}")  # fmt: skip
-    for label, r in (
-        ("100 Hz rtt ms, 1 observer", rtt1),
-        (f"100 Hz rtt ms, {n_obs} observers", rttn),
-    ):
-        a, b = r["A"], r["B"]
-        print(f"{label:<34} {pct(a, 50):6.3f}/{pct(a, 90):6.3f}/{pct(a, 99):<8.3f}"
-              f" {pct(b, 50):6.3f}/{pct(b, 90):6.3f}/{pct(b, 99):<8.3f}"
-              f" {int((a > 5).sum()):>5}/{int((b > 5).sum()):<5} {a.size:>4}/{b.size:<4}")  # fmt: skip
-    ja, jb = np.asarray(jitter["A"]), np.asarray(jitter["B"])
-    print(f"{f'1 kHz arrival jitter ms, {n_obs} obs':<34} {pct(ja, 50):7.3f}/{pct(ja, 99):<8.3f} "
-          f"{pct(jb, 50):7.3f}/{pct(jb, 99):<8.3f}")  # fmt: skip
-    print(f"{f'1 kHz drops, {n_obs} observers':<34} {drops['A']!s:>16} {drops['B']!s:>16}")
-    result = {
-        "switch_interval_ms_b": x,
-        "rtt_p50_ms_100hz_a": round(pct(rtt1["A"], 50), 4),
-        "rtt_p50_ms_100hz_b": round(pct(rtt1["B"], 50), 4),
-        "rtt_p99_ms_100hz_a": round(pct(rtt1["A"], 99), 4),
-        "rtt_p99_ms_100hz_b": round(pct(rtt1["B"], 99), 4),
-        "rtt_p99_ms_100hz_b_over_a": round(pct(rtt1["B"], 99) / pct(rtt1["A"], 99), 3),
-        "rtt_p90_ms_100hz_a": round(pct(rtt1["A"], 90), 4),
-        "rtt_p90_ms_100hz_b": round(pct(rtt1["B"], 90), 4),
-        "rtt_over_5ms_100hz_a": int((rtt1["A"] > 5).sum()),
-        "rtt_over_5ms_100hz_b": int((rtt1["B"] > 5).sum()),
-        "rtt_p50_ms_100hz_10_observers_a": round(pct(rttn["A"], 50), 4),
-        "rtt_p50_ms_100hz_10_observers_b": round(pct(rttn["B"], 50), 4),
-        "rtt_p99_ms_100hz_10_observers_a": round(pct(rttn["A"], 99), 4),
-        "rtt_p99_ms_100hz_10_observers_b": round(pct(rttn["B"], 99), 4),
-        "rtt_over_5ms_100hz_10_observers_a": int((rttn["A"] > 5).sum()),
-        "rtt_over_5ms_100hz_10_observers_b": int((rttn["B"] > 5).sum()),
-        "drops_10_observers_1khz_a": sum(drops["A"]),
-        "drops_10_observers_1khz_b": sum(drops["B"]),
-        "arrival_jitter_p99_ms_1khz_10_observers_a": round(pct(ja, 99), 4),
-        "arrival_jitter_p99_ms_1khz_10_observers_b": round(pct(jb, 99), 4),
-        "n_rtt_100hz_each": int(min(rtt1["A"].size, rtt1["B"].size)),
-        "load_avg_1min": round(load, 2),
-    }
-    print(json.dumps(result))
-    return 0
 
 
 def main() -> int:
@@ -499,12 +251,41 @@ def main() -> int:
     ap.add_argument("--ab-blocks", type=int, default=300, help="A/B: blocks per phase")
     ap.add_argument("--ab-block", type=int, default=5, help="A/B: commands per block")
     ap.add_argument("--ab-drop-pairs", type=int, default=2, help="A/B: 1 kHz drop phase pairs")
+    ap.add_argument(
+        "--only-attacks", action="store_true", help="run only the flood and forged-stamp phase"
+    )
     args = ap.parse_args()
     if args.ab_switch_interval_ms > 0:
-        return main_ab(args)
+        return main_ab(args, run_phase)
     d, prio, sw = args.duration_s, args.realtime_priority, args.switch_interval_ms
     if sw > 0:
         sys.setswitchinterval(sw * 1e-3)
+
+    attacks = attack_phase(d, prio, sw)
+    attack_rows = [
+        ("100 Hz, no flood (baseline)", attacks["rtt_ms_no_flood"]),
+        (f"flood {attacks['flood_rate'] / 1e3:.0f} k/s small", attacks["rtt_ms_flood"]),
+        (f"flood {attacks['big_flood_rate']:.0f}/s of 1 MiB", attacks["rtt_ms_big_flood"]),
+    ]
+    attack_result = {
+        "rtt_p50_ms_no_flood": round(pct(attacks["rtt_ms_no_flood"], 50), 4),
+        "rtt_p99_ms_no_flood": round(pct(attacks["rtt_ms_no_flood"], 99), 4),
+        "rtt_p50_ms_under_flood": round(pct(attacks["rtt_ms_flood"], 50), 4),
+        "rtt_p99_ms_under_flood": round(pct(attacks["rtt_ms_flood"], 99), 4),
+        "rtt_p50_ms_under_big_flood": round(pct(attacks["rtt_ms_big_flood"], 50), 4),
+        "rtt_p99_ms_under_big_flood": round(pct(attacks["rtt_ms_big_flood"], 99), 4),
+        "flood_msgs_per_s": round(attacks["flood_rate"]),
+        "big_flood_msgs_per_s": round(attacks["big_flood_rate"]),
+        "stale_after_forged": attacks["stale_after_forged"],
+    }
+    print(f"{'phase':<26} {'figure':<28} {'p50':>8} {'p99':>8}")
+    for name, rtt in attack_rows:
+        print(f"{name:<26} {'holder rtt p50/p99 ms':<28} {pct(rtt, 50):8.3f} {pct(rtt, 99):8.3f}")
+    print(f"{'forged stamps':<26} holder's commands stale after six: {attacks['stale_after_forged']}"
+          f"; rejected during the phase: {attacks['rejected']}")  # fmt: skip
+    if args.only_attacks:
+        print(json.dumps({**attack_result, "load_avg_1min": round(os.getloadavg()[0], 2)}))
+        return 0
 
     echo = bench_echo(args.n_echo)
     p100_1 = run_phase(100, d, 1, command=True, priority=prio, switch_ms=sw)
@@ -554,6 +335,7 @@ def main() -> int:
         "server_cpu_percent_100hz": round(p100_1["cpu_percent"], 1),
         "server_cpu_percent_1khz": round(p1k_1["cpu_percent"], 1),
         "n_rtt_100hz": int(p100_1["rtt_ms"].size),
+        **attack_result,
         "realtime_priority": prio,
         "switch_interval_ms": sw or round(sys.getswitchinterval() * 1e3, 3),
         "load_avg_1min": round(load, 2),

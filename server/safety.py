@@ -148,5 +148,13 @@ class CommandFilter:
         return Verdict(cmd, clamped=clamped)
 
     def _reject(self, reason: str) -> Verdict:
-        self.counters.add(f"rejected/{reason}")
-        return Verdict(None, reason)
+        verdict = _REJECTIONS.get(reason)
+        if verdict is None:  # made once per reason: a flood's rejections allocate nothing
+            verdict = _REJECTIONS[reason] = Verdict(None, reason)
+            _COUNTER_NAMES[reason] = f"rejected/{reason}"
+        self.counters.add(_COUNTER_NAMES[reason])
+        return verdict
+
+
+_REJECTIONS: dict[str, Verdict] = {}
+_COUNTER_NAMES: dict[str, str] = {}

@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -80,3 +81,33 @@ def server_process(endpoint: str, *flags: str) -> Iterator[subprocess.Popen[byte
     finally:
         rc = stop_server(proc)
     assert rc == 0, f"server exited with {rc}"
+
+
+ZENOH_FILES = Path(__file__).resolve().parents[2] / "docker" / "zenoh"
+"""The Zenoh files the repository ships (``docker/zenoh/``)."""
+
+
+def filled_copy(src: Path, dst: Path, replace: dict[str, str]) -> Path:
+    """A copy of a shipped Zenoh file with its placeholder paths and credentials filled in."""
+    text = src.read_text()
+    for old, new in replace.items():
+        assert old in text, f"{src.name} no longer contains {old!r}"
+        text = text.replace(old, new)
+    dst.write_text(text)
+    return dst
+
+
+def start_router(endpoint: str, config: Path) -> subprocess.Popen[bytes]:
+    """``telesdm router`` on ``endpoint`` with a ``zenohd`` file; returns once it accepts."""
+    proc = start_cli("router", "--listen", endpoint, "--zenoh-config", str(config))
+    host, port = endpoint.split("/", 1)[1].rsplit(":", 1)
+    deadline = time.monotonic() + 20.0
+    while time.monotonic() < deadline:
+        assert proc.poll() is None, f"the router exited with {proc.returncode}"
+        try:
+            socket.create_connection((host, int(port)), timeout=0.2).close()
+            return proc
+        except OSError:
+            time.sleep(0.05)
+    stop_process(proc)
+    raise TimeoutError(f"no router on {endpoint}")
