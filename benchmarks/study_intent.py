@@ -40,6 +40,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "no-direction": {"direction": 0.0},
     "anchored": {"open_begin": False},
     "slope": {"warp": "slope"},
+    "hm": {"commit_precision": None},
 }
 """Ablation rows: hyperparameters that differ from the default classifier."""
 

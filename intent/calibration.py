@@ -36,9 +36,9 @@ class Calibration:
         gamma: How the aligned and bag costs grow with evidence: they count ``n ** gamma``
             times for ``n`` keyframes seen (0, 0.5 or 1, by log loss).
         eps, eps_motion, eps_nearest: Floors inside the logarithms.
-        error_ref, motion_ref, aligned_ref, bag_ref: The median of the true task's error,
-            motion error, aligned cost and bag cost on held-out keyframes (the scale of "a
-            known motion").
+        error_ref, motion_ref, aligned_ref, bag_ref, nearest_ref: The median of the true
+            task's error, motion error, aligned cost, bag cost and nearest-location distance on
+            held-out keyframes (the scale of "a known motion").
         commit_threshold: The smallest probability, from ``commit_precision`` on (a commit
             is never less sure than the precision asked of it), from which on every higher
             threshold's commits on the held-out trajectories (with the novelty gate and the
@@ -52,6 +52,10 @@ class Calibration:
             the held-out keyframes; no commit while the motion is less like the label's memory.
         novelty_threshold: ``xi`` of Eq. 7.2: 3 x the 95th percentile of the novelty over all
             held-out keyframes of known tasks.
+        novelty_typical: The 95th percentile of the novelty over all held-out keyframes: the
+            calibrated rule's logits are multiplied by ``min(1, novelty_typical / novelty)``,
+            so a motion less like every memory than held-out training motions were reads as
+            less certain (:meth:`temper`).
         cv_brier, cv_log_loss, cv_commit_precision, cv_decided: How well it did on the
             held-out data (``cv_decided``: the share of held-out trajectories committed).
         n_trajectories: Held-out trajectories it was fitted on.
@@ -71,11 +75,13 @@ class Calibration:
     error_ref: float = 1.0
     motion_ref: float = 1.0
     aligned_ref: float = 1.0
+    nearest_ref: float = 1.0
     bag_ref: float = 1.0
     commit_threshold: float = 0.95
     commit_error_max: float = math.inf
     commit_nearest_max: float = math.inf
     novelty_threshold: float = math.inf
+    novelty_typical: float = math.inf
     cv_brier: float = math.nan
     cv_log_loss: float = math.nan
     cv_commit_precision: float = math.nan
@@ -110,6 +116,12 @@ class Calibration:
             ]
         )
 
+    def temper(self, novelty: np.ndarray | float) -> np.ndarray:
+        """The factor on the calibrated logits, ``min(1, novelty_typical / novelty)``, of the
+        shape of ``novelty``."""
+        nov = np.asarray(novelty, dtype=float)
+        return np.minimum(1.0, self.novelty_typical / np.maximum(nov, 1e-300))
+
     def weights(self) -> np.ndarray:
         """The evidence weights in :meth:`evidence` order, shape (5,)."""
         return np.array([getattr(self, k) for k in _SLOTS])
@@ -123,6 +135,7 @@ class Calibration:
         bag: np.ndarray | None = None,
         n_keyframes: np.ndarray | float = 1.0,
         decision: str = "calibrated",
+        novelty: np.ndarray | float | None = None,
     ) -> np.ndarray:
         """Log-probabilities up to a constant, shape (..., n_classes), of a decision rule:
         ``calibrated``: ``-beta log(E + eps) - beta_motion log(E_motion + eps_motion) -
@@ -142,7 +155,11 @@ class Calibration:
             zero if bag is None else bag,
             n_keyframes,
         )
-        return _combine(self.weights(), feats)
+        out = _combine(self.weights(), feats)
+        if novelty is not None:
+            t = self.temper(novelty)
+            out = out * (t[..., None] if np.ndim(t) else t)
+        return out
 
     def typical(self, errors: np.ndarray, nearest: np.ndarray, top: np.ndarray) -> np.ndarray:
         """The novelty gate of the commit rule: is the top task's motion as well explained as
@@ -189,7 +206,7 @@ class KeyframeRecord:
         errors: Weighted mean error per task, array of shape (n_keyframes, n_classes).
         motion: Weighted mean motion error per task, same shape.
         nearest: Squared distance to each task's closest hard location, same shape.
-        novelty: Raw Eq. 7.2 quantity with ``aligned_ref = 1``, shape (n_keyframes,).
+        novelty: Raw Eq. 7.2 quantity with ``nearest_ref = 1``, shape (n_keyframes,).
         label: Index of the true task.
         aligned: Mean aligned cost per task, same shape as ``errors``.
         bag: Mean nearest-keyframe cost per task, same shape.
@@ -310,7 +327,7 @@ def _fit_weights(
 def fit_calibration(
     records: list[KeyframeRecord],
     *,
-    commit_precision: float,
+    commit_precision: float | None,
     commit_keyframes: int,
     min_keyframes: int,
     commit_floor: float = 0.5,
@@ -322,7 +339,10 @@ def fit_calibration(
     usable = [r for r in records if len(r.errors)]
     if not usable:
         return Calibration()
-    cal, loss = _fit_logits(_reference_scales(usable), usable, (0.0, 0.5))
+    base = _reference_scales(usable)
+    pooled_nov = np.concatenate([r.novelty for r in usable]) / base.nearest_ref
+    base = replace(base, novelty_typical=_positive(float(np.quantile(pooled_nov, 0.95))))
+    cal, loss = _fit_logits(base, usable, (0.0, 0.5))
     E = np.concatenate([r.errors for r in usable])
     N = np.concatenate([r.nearest for r in usable])
     labels = np.concatenate([np.full(len(r.errors), r.label) for r in usable])
@@ -365,7 +385,7 @@ def fit_calibration(
     )
     # Unknown-task threshold xi of Eq. 7.2.
     values = [
-        r.novelty[min_keyframes:] / cal.aligned_ref
+        r.novelty[min_keyframes:] / cal.nearest_ref
         for r in usable
         if len(r.novelty) > min_keyframes
     ]
@@ -404,6 +424,7 @@ def _reference_scales(records: list[KeyframeRecord]) -> Calibration:
         error_ref=refs["errors"],
         motion_ref=refs["motion"],
         aligned_ref=refs["aligned"],
+        nearest_ref=refs["nearest"],
         bag_ref=refs["bag"],
     )
 
@@ -429,21 +450,25 @@ def _fit_logits(
     labels = np.concatenate([np.full(len(i), r.label) for r, i in zip(records, rows, strict=True)])
     n_kf = np.concatenate([i + 1 for i in rows])
     weight = np.concatenate([np.full(len(i), 1.0 / len(i)) for i in rows])
+    nov = np.concatenate([r.novelty[i] for r, i in zip(records, rows, strict=True)])
+    temper = base.temper(nov / base.nearest_ref)[None, :, None]  # (1, rows, 1)
     best: tuple[float, Calibration] | None = None
     for gamma in gammas:
         cal = replace(base, gamma=gamma)
-        feats = cal.evidence(*(cat[k] for k in _ARRAYS), n_kf)
-        w, loss = _fit_weights(feats, labels, weight, np.ones(len(_SLOTS), bool))
+        feats = cal.evidence(
+            cat["errors"], cat["motion"], cat["nearest"], cat["aligned"], cat["bag"], n_kf
+        )
+        w, loss = _fit_weights(feats * temper, labels, weight, np.ones(len(_SLOTS), bool))
         if best is None or loss < best[0]:
-            best = (loss, replace(cal, **dict(zip(_SLOTS, map(float, w), strict=True))))
+            b = [float(v) for v in w]
+            best = (loss, replace(cal, beta=b[0], beta_motion=b[1], beta_nearest=b[2]))
+            best = (loss, replace(best[1], beta_aligned=b[3], beta_bag=b[4]))
     assert best is not None
     loss, cal = best
     if single:
-        temps = {
-            name: max(1e-3, float(_fit_weights(feats, labels, weight, _SLOTS_OF[name])[0][i]))
-            for name, i in (("theta_beta", 0), ("nearest_beta", 2))
-        }
-        cal = replace(cal, **temps)
+        theta = float(_fit_weights(feats, labels, weight, _SLOTS_OF["theta_beta"])[0][0])
+        near = float(_fit_weights(feats, labels, weight, _SLOTS_OF["nearest_beta"])[0][2])
+        cal = replace(cal, theta_beta=max(1e-3, theta), nearest_beta=max(1e-3, near))
     if not cal.weights().any():
         cal = replace(cal, beta_aligned=1e-3)  # no evidence helped: still a strict argmin
     return cal, loss
@@ -452,7 +477,8 @@ def _fit_logits(
 def _proba(cal: Calibration, r: KeyframeRecord, decision: str) -> np.ndarray:
     """The probabilities ``cal`` gives at every keyframe of ``r``, (n_keyframes, n_classes)."""
     n = np.arange(1, len(r.errors) + 1)
-    return _softmax(cal.logits(r.errors, r.motion, r.nearest, r.aligned, r.bag, n, decision))
+    nov = r.novelty / cal.nearest_ref
+    return _softmax(cal.logits(r.errors, r.motion, r.nearest, r.aligned, r.bag, n, decision, nov))
 
 
 _SLOTS_OF = {
@@ -465,7 +491,7 @@ def _commit_threshold(
     cal: Calibration,
     records: list[KeyframeRecord],
     probas: list[np.ndarray],
-    precision: float,
+    precision: float | None,
     n_stable: int,
     min_kf: int,
     floor: float,
@@ -495,9 +521,12 @@ def _commit_threshold(
     decided = first >= 0
     n_dec = decided.sum(axis=0)
     prec = np.where(n_dec > 0, right.sum(axis=0) / np.maximum(n_dec, 1), 0.0)
-    good = (n_dec == 0) | (prec >= precision) | (grid < precision)
-    bad = np.flatnonzero(~good)
-    k = max(int(bad[-1]) + 1 if len(bad) else 0, int(np.searchsorted(grid, precision)))
+    if precision is not None:
+        good = (n_dec == 0) | (prec >= precision) | (grid < precision)
+        bad = np.flatnonzero(~good)
+        k = max(int(bad[-1]) + 1 if len(bad) else 0, int(np.searchsorted(grid, precision)))
+    else:
+        k = len(grid)
     if k < len(grid) and n_dec[k] >= 0.5 * len(records):
         return float(grid[k]), float(prec[k]), float(n_dec[k] / len(records)), "precision"
     acc = np.where(decided, right, final[:, None]).mean(axis=0)

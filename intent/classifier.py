@@ -44,7 +44,9 @@ class MultiSDMClassifier:
         blocks: Modality blocks, ``name -> columns`` (``None``: one block of every column);
             :data:`~telesdm.intent.arm.ARM_BLOCKS` is the arm's layout.
         weights: Block weights, ``name -> weight`` (default 1 each; Sect. 8.2.3).
-        commit_precision: Precision the commit rule must reach on held-out training data.
+        commit_precision: Precision the commit rule must reach on held-out training data
+            (``None``: no precision asked, the threshold of best harmonic mean of accuracy
+            and 1 - earliness, the early-classification literature's criterion).
         commit_keyframes: Consecutive keyframes above the threshold before committing.
         commit_min_keyframes: Keyframes that must have been seen before a commit may fire
             (minimum evidence; ``2 * horizon`` is the evidence the unknown decision needs).
@@ -100,7 +102,7 @@ class MultiSDMClassifier:
         k_active: int | None = 4,
         blocks: Mapping[str, Sequence[int]] | None = None,
         weights: Mapping[str, float] | None = None,
-        commit_precision: float = 0.99,
+        commit_precision: float | None = 0.99,
         commit_keyframes: int = 2,
         commit_min_keyframes: int = 0,
         commit_typicality: float = 1.0,

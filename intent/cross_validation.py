@@ -11,13 +11,14 @@ the :class:`~telesdm.intent.calibration.Calibration`. Nothing here sees test dat
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
 from telesdm.intent.calibration import Calibration, KeyframeRecord, fit_calibration
 from telesdm.intent.features import Keyframer
 from telesdm.intent.reading import Alignment, Episodes, MemoryUnion, addresses
+from telesdm.intent.task_memory import TaskMemory
 
 if TYPE_CHECKING:
     from telesdm.intent.classifier import MultiSDMClassifier
@@ -144,7 +145,8 @@ def _union(
         have = [p.memories_[label] for p in parts if label in p.memories_]
         if not have:
             return None
-        sub.memories_[label] = [MemoryUnion([m[b] for m in have]) for b in range(len(have[0]))]
+        union = [MemoryUnion([m[b] for m in have]) for b in range(len(have[0]))]
+        sub.memories_[label] = cast(list[TaskMemory], union)  # read-only: the index reads it
     sub.classes_ = np.array(classes, dtype=object)
     sub.path_length_ = dict(clf.path_length_)
     sub._index_cache = None

@@ -184,6 +184,7 @@ class MemoryIndex:
         out = np.zeros((self.n_classes, h, self.n_features))
         for c, mems in enumerate(self.memories):
             for mem, cols, w in zip(mems, self.columns, block_w, strict=True):
+                assert isinstance(mem, TaskMemory)  # unions are first-order: never here
                 if w > 0:
                     out[c][:, cols] = mem.predict_ahead(history[:, cols], h)
                 else:

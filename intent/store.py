@@ -150,7 +150,9 @@ def _read(path: str | os.PathLike[str]) -> tuple[MultiSDMClassifier, dict[str, A
         clf.alpha_ = float(meta["alpha"])
         clf.calibration_ = Calibration.from_meta(meta["calibration"])
         if meta["version"] == 1:  # no aligned reading: the v1 logits, no unknown flag
-            clf.calibration_ = replace(clf.calibration_, novelty_threshold=math.inf)
+            clf.calibration_ = replace(
+                clf.calibration_, novelty_threshold=math.inf, novelty_typical=math.inf
+            )
         clf.classes_ = np.array(meta["classes"], dtype=object)
         clf.memories_ = {}
         clf._lengths = {}

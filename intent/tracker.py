@@ -137,7 +137,7 @@ class IntentTracker:
         n = len(self.classes)
         self._aligned = np.zeros(n)
         self._bag = np.zeros(n)
-        self._best_sums: list[float] = []  # cumulative aligned cost of the best task
+        self._nearest_seen: list[float] = []  # distance to the closest location of any task
         self._theta = np.zeros(n)  # Eq. 7.1 numerator per class (absolute error)
         self._theta_mot = np.zeros(n)  # the same for the error of the predicted motion
         self._pred_origin = np.zeros((n, clf.n_features_in_))
@@ -215,8 +215,8 @@ class IntentTracker:
         clf = self.clf
         address = np.concatenate([key, (key - prev) * (clf.direction_ / clf.dir_scale_)])
         self._aligned, self._bag = self._align.push(address)
-        self._best_sums.append(float(self._aligned.min()) * (j + 1))
         self._near = self._index.nearest(key, self._block_w)
+        self._nearest_seen.append(float(self._near.min()))
         h = clf.horizon
         # Algorithm 2: at every h-th keyframe (the trigger) each SDM predicts the next h by
         # iterating its read; the i-th step is read when keyframe trigger + i arrives (the same
@@ -252,11 +252,12 @@ class IntentTracker:
         cal = clf.calibration_
         n = len(self.classes)
         n_kf = len(self._history)
+        novelty = self._novelty(cal.nearest_ref)
         if self._history:
             errors = self._theta / self._norm if self._norm > 0 else np.zeros(n)
             motion = self._theta_mot / self._norm if self._norm > 0 else np.zeros(n)
             logits = cal.logits(
-                errors, motion, self._near, self._aligned, self._bag, n_kf, clf.decision
+                errors, motion, self._near, self._aligned, self._bag, n_kf, clf.decision, novelty
             )
             logits -= logits.max()
             proba = np.exp(logits)
@@ -272,7 +273,6 @@ class IntentTracker:
         k = int(np.argmax(proba))
         label = self.classes[k]
         conf = float(proba[k])
-        novelty = self._novelty(cal.aligned_ref)
         above = novelty > cal.novelty_threshold and n_kf >= 2 * clf.horizon
         if n_kf != self._novel_kf:  # count consecutive keyframes above xi
             self._novel_kf = n_kf
@@ -324,20 +324,17 @@ class IntentTracker:
         )
 
     def _novelty(self, ref: float) -> float:
-        """Eq. 7.2, ``theta * delta``: the best task's mean aligned cost over its reference
-        (``theta``) times its tendency, the cost of the last ``h`` keyframes over the mean
-        (``delta``, clipped to [0.5, 2])."""
-        sums = self._best_sums
-        if not sums:
+        """Eq. 7.2, ``theta * delta``: the squared distance of the keyframe to the closest hard
+        location of any task over its reference (``theta``: an address far from everything the
+        memories hold is new, Sect. 5.2), times its tendency, the mean over the last ``h``
+        keyframes over the mean over all (``delta``, clipped to [0.5, 2])."""
+        seen = self._nearest_seen
+        if not seen:
             return 0.0
-        n, h = len(sums), self.clf.horizon
-        mean = sums[-1] / n
-        if mean <= 0:
-            return 0.0
-        delta = 1.0
-        if n > h:
-            delta = float(np.clip((sums[-1] - sums[-1 - h]) / h / mean, 0.5, 2.0))
-        return float(mean / ref * delta)
+        h = self.clf.horizon
+        mean = float(np.mean(seen))
+        delta = float(np.clip(np.mean(seen[-h:]) / mean, 0.5, 2.0)) if mean > 0 else 1.0
+        return float(seen[-1] / ref * delta)
 
 
 def _with_samples(est: Estimate, n: int) -> Estimate:
