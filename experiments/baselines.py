@@ -10,6 +10,7 @@ of accuracy and 1 - earliness) and ``beta`` (minimum log loss) by leave-one-out 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -53,7 +54,7 @@ class NearestPrefix:
         self.X_ = [self._prep(x) for x in X]
         self.y_ = np.asarray(y)
         self.classes_ = np.array(sorted(set(self.y_)))
-        loo = [[self._distances(_prefix(x, f), skip=i) for f in FRACTIONS] for i, x in enumerate(X)]
+        loo = [self.distance_curve(x, skip=i) for i, x in enumerate(X)]
         self.tau_ = self._choose_tau([[self.decide(d) for d in row] for row in loo])
         self.beta_ = self._choose_beta(loo)
         return self
@@ -148,13 +149,7 @@ class NearestDTW(NearestPrefix):
     """
 
     def _distances(self, prefix: np.ndarray, skip: int | None = None) -> np.ndarray:
-        try:
-            from dtaidistance import dtw_ndim  # optional: telesdm[eval] or [bench]
-        except ImportError as exc:
-            raise ConfigError(
-                "baseline", "dtw", "1-NN DTW needs dtaidistance: pip install 'telesdm[eval]'"
-            ) from exc
-
+        dtw_ndim = _dtw_ndim()
         q = self._prep(prefix) if prefix.shape[1] == self.mean_.shape[0] else prefix
         out = np.empty(len(self.X_))
         for i, s in enumerate(self.X_):
@@ -163,6 +158,41 @@ class NearestDTW(NearestPrefix):
                 continue
             out[i] = dtw_ndim.distance_fast(q, s, psi=(0, 0, 0, len(s)))
         return out
+
+    def distance_curve(self, x: np.ndarray, skip: int | None = None) -> list[np.ndarray]:
+        """What :meth:`NearestPrefix.distance_curve` gives, all prefixes in one call of the
+        compiled kernel. The training series are padded to one length by repeating their last
+        sample: an open end in the padding costs at least as much as one at the series' end,
+        so the distances are those of the open end at each series' own length."""
+        if not hasattr(self, "padded_"):  # the kernel's open end must not pass a series' end
+            longest = max(len(s) for s in self.X_)
+            self.padded_ = [
+                np.ascontiguousarray(np.concatenate([s, np.repeat(s[-1:], longest - len(s), 0)]))
+                for s in self.X_
+            ]
+        queries = [self._prep(_prefix(x, f)) for f in FRACTIONS]
+        series = queries + self.padded_
+        n = len(queries)
+        m = _dtw_ndim().distance_matrix_fast(
+            series,
+            block=((0, n), (n, len(series))),
+            psi=(0, 0, 0, len(self.padded_[0])),
+            parallel=False,
+        )
+        d = np.array(m[:n, n:], dtype=float)  # (n_fractions, n_train)
+        if skip is not None:
+            d[:, skip] = np.inf
+        return list(d)
+
+
+def _dtw_ndim() -> Any:
+    try:
+        from dtaidistance import dtw_ndim  # optional: telesdm[eval] or [bench]
+    except ImportError as exc:
+        raise ConfigError(
+            "baseline", "dtw", "1-NN DTW needs dtaidistance: pip install 'telesdm[eval]'"
+        ) from exc
+    return dtw_ndim
 
 
 class NearestEuclid(NearestPrefix):

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from telesdm.experiments import benchmark_runs, eval_intention, suite
+from telesdm.experiments.baselines import FRACTIONS, NearestDTW, _prefix
 from telesdm.experiments.benchmarks import Run, evaluate, summary
 from telesdm.experiments.eval_intention import EvalIntentionConfig
 from telesdm.experiments.synthetic import SCALE_OPERATORS, scale_demos, synthetic_demos
@@ -144,3 +145,19 @@ def test_eval_intention_quick_json_has_every_benchmark_figure(
     assert set(line["experiment_F"]) == {"one->two", "two->one"}
     assert line["success_rate"] == {"one": 1.0, "two": 1.0}
     assert "## Experiment F" in out and "## Benchmarks" in out
+
+
+def test_dtw_distance_curve_in_one_kernel_call_equals_one_call_per_prefix() -> None:
+    """The batched open-end DTW (training series padded to one length) gives exactly the
+    per-pair open-end distances, on series of unequal lengths."""
+    demos = scale_demos(5, seed=3)
+    train = [d for d in demos if d.operator in "ABC"]
+    b = NearestDTW().fit([d.x for d in train], [d.task for d in train])
+    assert len({len(s) for s in b.X_}) > 3  # unequal lengths
+    for d in [d for d in demos if d.operator == "D"]:
+        batched = np.array(b.distance_curve(d.x, skip=2))
+        single = np.array([b._distances(_prefix(d.x, f), skip=2) for f in FRACTIONS])
+        assert np.array_equal(np.isinf(batched), np.isinf(single))
+        finite = np.isfinite(single)
+        np.testing.assert_allclose(batched[finite], single[finite], rtol=1e-12)
+        assert np.isinf(batched[:, 2]).all()
