@@ -4,12 +4,10 @@ Usage::
 
     telesdm eval intention                      # the recorded data set (telesdm record)
     telesdm eval intention --synthetic          # the synthetic stand-in (no recordings needed)
-    telesdm eval intention --no-basic-motions --noise-runs 3
     telesdm eval intention --quick --plots out/    # < 5 min: small recorded sets, no studies
-    telesdm eval intention --benchmarks public scale
+    telesdm eval intention --benchmarks populations scale --noise-runs 3
 
-Prints Tables 7.2-7.5, Fig. 7.11 and the baselines, the benchmarks (operator kinds, experiment
-F, public human motion, many tasks, scale) each beside its baselines, then a JSON line.
+Prints Tables 7.2-7.5, Fig. 7.11, then the benchmarks, each beside its baselines, and a JSON line.
 """
 
 from __future__ import annotations

@@ -4,8 +4,7 @@ Usage::
 
     telesdm record                          # 200 runs into ~/.cache/telesdm/dataset
     telesdm record --runs-skilled 2 --runs-unskilled 1 --tasks top_object bottom_object
-    telesdm record --population hesitant --out data/hesitant     # 5 subjects x 5 runs per task
-    telesdm record --scene protocol/data/scene_many.toml --out data/many
+    telesdm record --population hesitant --scene protocol/data/scene_many.toml --out data/h
 
 Scripted operators (A skilled, B-E unskilled), or the subjects of one operator population,
 perform the scene's tasks through the full pipeline against an embedded lockstep server.
