@@ -24,6 +24,7 @@ from telesdm.protocol.bus import (
     open_session,
     zenoh,
 )
+from telesdm.protocol.lease_key import TAG_BYTES
 from telesdm.protocol.scene import Scene
 from telesdm.server.config import ServerConfig
 from telesdm.server.control import ArmControl
@@ -244,12 +245,9 @@ class RobotServer:
 
     def _on_command(self, sample: zenoh.Sample) -> None:
         # Size, tag, then decoding, before any lock: a flood costs a length check and at most
-        # one HMAC per message (the payload is not even copied when too large).
+        # one HMAC per message (payload and attachment are not even copied when too large).
         try:
-            attachment = sample.attachment
-            screened = self.filter.screen(
-                sample.payload, attachment.to_bytes() if attachment is not None else None
-            )
+            screened = self.filter.screen(sample.payload, sample.attachment)
             if isinstance(screened, Screened):
                 self.pacer.on_command(screened)
         except Exception:  # a callback must never die silently
@@ -258,10 +256,10 @@ class RobotServer:
     def _on_lease(self, query: zenoh.Query) -> None:
         try:
             payload = query.payload.to_bytes() if query.payload is not None else b""
-            attachment = query.attachment
+            att = query.attachment
             reply, tag = answer_lease_request(
                 payload,
-                attachment.to_bytes() if attachment is not None else None,
+                att.to_bytes() if att is not None and len(att) == TAG_BYTES else None,
                 replies=self.reporter.replies,
                 leases=self.leases,
                 counters=self.counters,

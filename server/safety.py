@@ -18,6 +18,7 @@ from typing import Protocol
 import numpy as np
 
 from telesdm.protocol import MAX_COMMAND_BYTES, JointCommand, ProtocolError, decode
+from telesdm.protocol.lease_key import TAG_BYTES
 from telesdm.server.health import Counters
 from telesdm.server.lease import LeaseManager
 
@@ -84,7 +85,7 @@ class CommandFilter:
         self._last_seq = -1
         self._epoch = -1
 
-    def check(self, payload: bytes, tag: bytes | None) -> Verdict:
+    def check(self, payload: bytes | Buffer, tag: bytes | Buffer | None) -> Verdict:
         """Screen and admit one command payload (both steps below); counts the outcome."""
         screened = self.screen(payload, tag)
         if isinstance(screened, Verdict):
@@ -92,7 +93,7 @@ class CommandFilter:
         with self.leases.lock:
             return self.admit(screened)
 
-    def screen(self, payload: bytes | Buffer, tag: bytes | None) -> Screened | Verdict:
+    def screen(self, payload: bytes | Buffer, tag: bytes | Buffer | None) -> Screened | Verdict:
         """The command in ``payload``, if its tag is the lease's, or the rejection (counted).
 
         In order: ``too_large`` (over ``MAX_COMMAND_BYTES``: not even copied), ``no_lease``
@@ -102,15 +103,16 @@ class CommandFilter:
         Args:
             payload: The payload as received: ``bytes``, or anything with ``len`` and
                 ``to_bytes()`` (a Zenoh ``ZBytes``), copied only once its size is known.
-            tag: The attachment (32 bytes), or ``None``.
+            tag: The attachment (32 bytes), or ``None``; likewise copied only if its size
+                is a tag's.
         """
         if len(payload) > MAX_COMMAND_BYTES:
             return self._reject("too_large")
         epoch, key = self.leases.credentials
-        if key is None:
-            return self._reject("no_lease")
+        if key is None or tag is None or len(tag) != TAG_BYTES:
+            return self._reject("no_lease")  # no lease, or not tagged: not from the holder
         raw = payload if isinstance(payload, bytes) else payload.to_bytes()
-        if not key.verify(raw, tag):
+        if not key.verify(raw, tag if isinstance(tag, bytes) else tag.to_bytes()):
             return self._reject("no_lease")  # whatever it claims, not from the holder
         try:
             cmd = decode(raw, JointCommand)

@@ -66,9 +66,12 @@ def test_what_is_not_the_holders_is_refused_before_it_is_decoded(
     verdict = flt.screen(big, op.key.tag(big.raw))  # even tagged by the holder
     assert isinstance(verdict, Verdict) and verdict.reason == "too_large"
     assert not big.copied, "a payload too large to be a command was copied"
+    huge_tag = Payload(bytes(1 << 20))
+    assert flt.check(other.command(seq=2000)[0], huge_tag).reason == "no_lease"
+    assert not huge_tag.copied, "an attachment too large to be a tag was copied"
     assert decoded == [], f"{len(decoded)} forged payloads were decoded"
     assert flt.check(*op.command(seq=1)).accepted and decoded == [1]
-    assert flt.counters.rejected() == {"no_lease": 1000, "too_large": 1}
+    assert flt.counters.rejected() == {"no_lease": 1001, "too_large": 1}
 
 
 def test_the_holder_steps_through_a_flood(
