@@ -9,6 +9,7 @@ of accuracy and 1 - earliness) and ``beta`` (minimum log loss) by leave-one-out 
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Sequence
 from typing import Any
 
@@ -192,6 +193,8 @@ def _dtw_ndim() -> Any:
         raise ConfigError(
             "baseline", "dtw", "1-NN DTW needs dtaidistance: pip install 'telesdm[eval]'"
         ) from exc
+    # Its matrix kernel logs two INFO lines per call: thousands per evaluation.
+    logging.getLogger("be.kuleuven.dtai.distance").setLevel(logging.WARNING)
     return dtw_ndim
 
 
