@@ -154,14 +154,23 @@ class Sniffer:
         payload = msgpack.packb(forged, use_bin_type=True)
         tags = self._guessed_tags(payload)
         for tag in tags:
-            self.session.put(self.keys.command, payload, attachment=tag)
+            self._put(payload, tag)
         return len(tags)
 
     def replay(self) -> int:
         """Send every command it saw again, byte for byte with its attachment."""
         for _, raw, attachment in list(self.commands):
-            self.session.put(self.keys.command, raw, attachment=attachment)
+            self._put(raw, attachment)
         return len(self.commands)
+
+    def _put(self, payload: bytes, attachment: bytes | None) -> None:
+        # BLOCK: none of its messages is dropped on a loaded machine (each must be counted).
+        self.session.put(
+            self.keys.command,
+            payload,
+            attachment=attachment,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
 
     def lease_request(self, action: str, duration_ms: int = 10_000) -> list[dict[str, Any]]:
         """A ``renew`` or ``release`` in the holder's name (its id, a higher ``seq``, and any
