@@ -15,6 +15,7 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import pinocchio as pin
 
 from telesdm.client.devices.base import quat_to_matrix
 from telesdm.errors import TelesdmError
@@ -24,7 +25,15 @@ from telesdm.protocol.scene import Scene
 if TYPE_CHECKING:
     from telesdm.client.teleop import TeleopLoop
 
-__all__ = ["CLEARANCE_M", "go_home", "move_to", "plan_home", "tool_clear"]
+__all__ = [
+    "CLEARANCE_M",
+    "at_home",
+    "go_home",
+    "links_clear",
+    "move_to",
+    "plan_home",
+    "tool_clear",
+]
 
 log = logging.getLogger(__name__)
 
@@ -34,11 +43,21 @@ CLEARANCE_M = 0.03
 TOOL_POINTS_M = (0.0, 0.08, 0.16)
 """Points checked along the tool axis, metres back from the tip (the tip, the tool, the wrist)."""
 
+LINK_RADIUS_M = 0.06
+"""The arm's links are checked as capsules of this radius around the line of its joints, m."""
+
 HOME_SPEED_RAD_S = 0.5
 """Speed of the fastest joint on a planned way home, rad/s."""
 
-LIFTS_M = (0.15, 0.3, 0.45)
-"""Heights of the via points tried above the backed-off tool when the direct move collides, m."""
+VIAS_M = tuple(
+    sorted(
+        ((dr, 0.0, dz) for dr in (0.0, -0.15, 0.15, -0.3) for dz in (0.15, 0.0, -0.15, 0.3, -0.3)),
+        key=lambda v: abs(v[0]) + abs(v[2]),
+    )
+)[1:]
+"""Via points tried when the direct move home collides, nearest first: offsets from the
+backed-off tool, m, as (outwards from the base horizontally, sideways, up) -- up or down, back
+towards the base or away from it, or both."""
 
 
 def tool_clear(scene: Scene, pos: np.ndarray, rot: np.ndarray, clearance_m: float) -> bool:
@@ -58,13 +77,66 @@ def tool_clear(scene: Scene, pos: np.ndarray, rot: np.ndarray, clearance_m: floa
     return True
 
 
-def _segment_clear(model: Any, scene: Scene, qa: np.ndarray, qb: np.ndarray, margin: float) -> bool:
-    """Whether the straight joint-space move ``qa`` -> ``qb`` keeps the tool clear (sampled
-    every 0.02 rad of the largest joint's travel)."""
+def _away(scene: Scene, pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
+    """The unit direction that backs the tool tip at ``pos`` off: away from the centre of an
+    object it touches (or nearly: within 3 cm of its surface), else back along the tool."""
+    for obj in scene.objects:
+        out = pos - np.asarray(obj.center)
+        dist = float(np.linalg.norm(out))
+        if 1e-9 < dist < obj.radius + 0.03:
+            return out / dist
+    return -np.asarray(rot)[:, 2]
+
+
+def links_clear(model: Any, scene: Scene, q: np.ndarray, clearance_m: float) -> bool:
+    """Whether the arm's links at ``q`` (capsules of :data:`LINK_RADIUS_M` along the line of its
+    joints, from the shoulder to the wrist) keep ``clearance_m`` from the scene's objects."""
+    return bool(_link_gaps(model, scene, np.asarray(q, float)[None]).min() >= clearance_m)
+
+
+def _link_gaps(model: Any, scene: Scene, qs: np.ndarray) -> np.ndarray:
+    """The smallest gap between the links and each object for each of ``qs`` (m, n_joints):
+    array of shape (m,), metres (negative: inside)."""
+    data = model.pin_model.createData()
+    joints = np.empty((len(qs), model.pin_model.njoints - 2, 3))  # (m, n_links + 1, 3) m
+    for k, q in enumerate(qs):
+        pin.forwardKinematics(model.pin_model, data, q)
+        for j in range(2, model.pin_model.njoints):
+            joints[k, j - 2] = data.oMi[j].translation
+    t = np.linspace(0.0, 1.0, 9)[None, None, :, None]
+    pts = joints[:, :-1, None, :] + t * (joints[:, 1:, None, :] - joints[:, :-1, None, :])
+    pts = pts.reshape(len(qs), -1, 3)  # (m, n_points, 3): 9 points on every link
+    centres = np.asarray([o.center for o in scene.objects])  # (n_objects, 3)
+    radii = np.asarray([o.radius for o in scene.objects])  # (n_objects,)
+    dist = np.linalg.norm(pts[:, :, None, :] - centres[None, None], axis=-1)  # (m, p, o)
+    return (dist - radii - LINK_RADIUS_M).min(axis=(1, 2))
+
+
+def _segment_clear(
+    model: Any,
+    scene: Scene,
+    qa: np.ndarray,
+    qb: np.ndarray,
+    margin: float,
+    leaving: bool = False,
+) -> bool:
+    """Whether the straight joint-space move ``qa`` -> ``qb`` keeps the tool and the links
+    clear (sampled every 0.02 rad of the largest joint's travel). With ``leaving`` the move may
+    start in contact (the arm rests on what it touched) if it moves the links away from it until
+    they are clear, and stays clear from there."""
     n = max(2, int(np.ceil(np.max(np.abs(qb - qa)) / 0.02)) + 1)
     qs = qa + np.linspace(0.0, 1.0, n)[:, None] * (qb - qa)  # (n, n_joints) rad
     pos, rot = model.fk_batch(qs)  # (n, 3), (n, 3, 3)
-    return all(tool_clear(scene, p, r, margin) for p, r in zip(pos, rot, strict=True))
+    gaps = _link_gaps(model, scene, qs)  # (n,) m
+    clear = [
+        bool(g >= margin) and tool_clear(scene, p, r, margin)
+        for p, r, g in zip(pos, rot, gaps, strict=True)
+    ]
+    if leaving and True in clear:
+        k = clear.index(True)
+        away = bool(np.all(np.diff(gaps[: k + 1]) >= -1e-4))  # never closer on the way out
+        return away and all(clear[k:])
+    return all(clear)
 
 
 def plan_home(
@@ -77,10 +149,11 @@ def plan_home(
 ) -> list[np.ndarray]:
     """Joint waypoints from ``q_start`` to ``q_home``, each straight in joint space.
 
-    First the tool backs off ``retract_m`` along its own axis (out of an object it touches);
-    then, if the direct joint move home would bring the tool within ``clearance_m`` of the
-    scene, a via point above the backed-off tool (:data:`LIFTS_M`) whose two moves are clear.
-    If none is, the direct move is kept and a warning says so.
+    First the tool backs off ``retract_m`` (out of an object it touches: away from the object's
+    centre, else back along its own axis); then, if the direct joint move home would bring the
+    tool within ``clearance_m`` of the scene, a via point (:data:`VIAS_M`: above the backed-off
+    tool, towards the base, or both) whose two moves are clear. If none is, the direct move is
+    kept and a warning says so.
 
     Returns:
         The waypoints, each of shape (n_joints,), rad; the last is ``q_home``.
@@ -91,18 +164,23 @@ def plan_home(
     way: list[np.ndarray] = []
     q_from = q_start
     if retract_m > 0:
-        res = ik.solve(pos - retract_m * rot[:, 2], rot, q_init=q_start)
+        back = pos + retract_m * _away(scene, pos, rot)
+        res = ik.solve(back, rot, q_init=q_start)
         if res.pos_err_m < 0.01:
             way.append(np.asarray(res.q, float))
-            q_from, pos = way[-1], pos - retract_m * rot[:, 2]
-    if _segment_clear(model, scene, q_from, q_home, clearance_m):
+            q_from, pos = way[-1], back
+    if _segment_clear(model, scene, q_from, q_home, clearance_m, leaving=True):
         return [*way, q_home]
-    for lift in LIFTS_M:
-        res = ik.solve(pos + np.array([0.0, 0.0, lift]), rot, q_init=q_from)
+    outward = np.array([pos[0], pos[1], 0.0]) / max(float(np.hypot(pos[0], pos[1])), 1e-9)
+    side = np.cross([0.0, 0.0, 1.0], outward)
+    for dr, ds, dz in VIAS_M:
+        offset = dr * outward + ds * side + np.array([0.0, 0.0, dz])
+        res = ik.solve(pos + offset, rot, q_init=q_from)
         q_via = np.asarray(res.q, float)
-        if res.pos_err_m < 0.01 and all(
-            _segment_clear(model, scene, a, b, clearance_m)
-            for a, b in ((q_from, q_via), (q_via, q_home))
+        if (
+            res.pos_err_m < 0.01
+            and _segment_clear(model, scene, q_from, q_via, clearance_m, leaving=True)
+            and _segment_clear(model, scene, q_via, q_home, clearance_m)
         ):
             return [*way, q_via, q_home]
     log.warning("no clear way home found: moving straight (the tool may brush the scene)")
@@ -227,5 +305,11 @@ def go_home(
         st = move_to(
             loop, q_home, tol_rad=5e-3, lockstep=lockstep, via=via, speed_rad_s=HOME_SPEED_RAD_S
         )
-    log.info("arm at home")
+    if at_home(st, q_home):
+        log.info("arm at home")
     return st
+
+
+def at_home(st: ArmState | None, q_home: np.ndarray, tol_rad: float = 0.02) -> bool:
+    """Whether the state's joints are within ``tol_rad`` of ``q_home`` on every joint."""
+    return st is not None and float(np.max(np.abs(np.asarray(st.q) - q_home))) <= tol_rad

@@ -222,7 +222,13 @@ class Viewer:
         pos = np.asarray(st.tool_pos, float) if st is not None else np.zeros(3)
         quat = np.asarray(st.tool_quat, float) if st is not None else np.array([1.0, 0, 0, 0])
         self.gizmo = self.server.scene.add_transform_controls(
-            "/stylus", scale=0.3, line_width=4.0, position=pos, wxyz=quat, disable_rotations=True
+            "/stylus",
+            scale=0.3,
+            line_width=4.0,
+            position=pos,
+            wxyz=quat,
+            disable_rotations=True,
+            depth_test=False,  # drawn over the arm: always there to take
         )
         self.gizmo.on_update(self.on_gizmo)
         self.server.on_client_disconnect(self._on_disconnect)

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from telesdm.client.homing import go_home
+from telesdm.client.homing import at_home, go_home
 from telesdm.protocol import AssistReply
 from telesdm.protocol.intent_link import IntentClient
 
@@ -133,11 +133,16 @@ class ViewerControl:
             v.stylus.set_enabled(False)  # the gizmo sends nothing while the arm moves home
             if not self._take_lease():
                 return
-            st = go_home(loop, v.info.q_home, lockstep=False, scene=v.scene)
+            q_home = np.asarray(v.info.q_home, float)
+            st = go_home(loop, q_home, lockstep=False, scene=v.scene)
             if st is None:
                 self.message = "*Home*: another client holds the lease"
                 return
             v.stylus.place(np.asarray(st.tool_pos, float), np.asarray(st.tool_quat, float))
+            if not at_home(st, q_home):
+                far = float(np.max(np.abs(np.asarray(st.q) - q_home)))
+                self.message = f"*Home*: stopped {far:.2f} rad short of home (blocked?)"
+                return
             rep = v.intent.reset(timeout_s=2.0)  # a new trajectory starts here, for sure
             self.message = "*Home*: at home" + ("" if rep is not None else " (no service)")
         except Exception as exc:  # shown in the panel; the viewer keeps running

@@ -26,9 +26,13 @@ __all__ = ["SceneView", "ToolTrail", "force_arrow_m", "frame_camera", "task_mark
 MARK_M = 0.08
 """Length of the arrow showing each task's approach (its label sits at its start), m."""
 
-VIEW = (-0.75, 0.45, 0.55)
-"""Where the first camera looks from, relative to the work cell's centre (front, robot's left,
-above: both sides of the left object, and the bottom object past the arm's base, are seen)."""
+VIEW = (-0.65, 0.2, 0.85)
+"""Where the first camera looks from, relative to the work cell's centre: behind the arm, on
+its left, above -- the way the arm looks, so the robot's left is the screen's left, and both
+the front and the left side of the left object are seen."""
+
+FOV_DEG = 55.0
+"""The first camera's vertical field of view, degrees."""
 
 
 def force_arrow_m(force_n: float, scale_m_per_n: float, max_m: float) -> float:
@@ -94,8 +98,9 @@ def frame_camera(server: viser.ViserServer, scene: Scene, base_m: float = 0.4) -
     centre = (lo + hi) / 2
     radius = float(np.linalg.norm(hi - lo) / 2)
     view = np.asarray(VIEW, float) / np.linalg.norm(VIEW)
-    fov = float(server.initial_camera.fov)
+    fov = np.radians(FOV_DEG)
     dist = radius / np.sin(fov / 2) * 0.8
+    server.initial_camera.fov = float(fov)
     server.initial_camera.up = (0.0, 0.0, 1.0)
     server.initial_camera.look_at = tuple(float(v) for v in centre)
     server.initial_camera.position = tuple(float(v) for v in centre + dist * view)

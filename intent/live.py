@@ -49,6 +49,11 @@ LEAD_MARGIN = 0.01
 MAX_LABEL_CHARS = 64
 """The longest task name a ``learn`` request may give."""
 
+STALE_AFTER_RESET_S = 5.0
+"""After a ``reset``, states stamped before the request (a service that lags behind the state
+stream still has them queued) are not part of the new trajectory -- if stamped at most this
+long before it (beyond, the clocks of the two machines disagree: the states are taken)."""
+
 
 def leading_task(est: Estimate, classes: Sequence[str]) -> str:
     """The one rule for "the current best task": the most probable task of ``est`` if it
@@ -189,6 +194,7 @@ class Segmenter:
         self.q_home: np.ndarray | None = None
         self._samples: list[np.ndarray] = []
         self.previous = np.zeros((0, 0))
+        self._after_ns = 0
         self.reset()
 
     @property
@@ -196,8 +202,11 @@ class Segmenter:
         """The arm has left home by more than ``2 * home_rad`` during this trajectory."""
         return self._left_home
 
-    def reset(self) -> None:
-        """Start a new trajectory, tracked with :attr:`clf`, from the next state on."""
+    def reset(self, after_ns: int = 0) -> None:
+        """Start a new trajectory, tracked with :attr:`clf`, from the next state on -- the next
+        stamped at or after ``after_ns`` (ns, the states' clock) if one is given (see
+        :data:`STALE_AFTER_RESET_S`)."""
+        self._after_ns = int(after_ns)
         if self._samples:
             self.previous = self.trajectory()
         self._tracker: IntentTracker = self.clf.tracker()
@@ -225,6 +234,9 @@ class Segmenter:
         Returns:
             The estimate after it.
         """
+        if 0 < self._after_ns - st.stamp_ns < STALE_AFTER_RESET_S * 1e9:
+            return self.estimate  # queued before the reset: the old trajectory's
+        self._after_ns = 0
         q = np.asarray(st.q, dtype=float)
         if self.q_home is None:
             self.q_home = q.copy()
@@ -346,16 +358,16 @@ class LiveIntent:
         if req.action == "accept":
             return self._accept(req.client, req.task)
         if req.action == "reset":
-            return self._reset(req.client)
+            return self._reset(req.client, req.stamp_ns)
         if req.action == "learn":
             return self._learn(req.task)
         return Reply("failed", detail=f"unknown action {req.action!r}")
 
-    def _reset(self, client: str) -> Reply:
+    def _reset(self, client: str, stamp_ns: int) -> Reply:
         with self._lock:
             if self._runner.busy:
                 return Reply("failed", self._runner.task, detail="a completion runs: cancel it")
-            self._seg.reset()
+            self._seg.reset(after_ns=stamp_ns)
         log.info("new attempt (asked by %s): the estimate starts again where the arm is", client)
         return Reply("idle", detail="new attempt: the estimate starts again here")
 

@@ -37,6 +37,7 @@ from telesdm.protocol import (
     ProtocolError,
     decode,
     encode,
+    now_ns,
 )
 from telesdm.protocol.bus import DEFAULT_ENDPOINT, BusConfig, open_session, zenoh
 from telesdm.protocol.robot_link import RobotLink
@@ -48,6 +49,9 @@ log = logging.getLogger(__name__)
 
 WAIT_LOG_PERIOD_S = 10.0
 """How often the service says that no state came from the robot server yet."""
+
+LAG_WARN_S = 1.0
+"""A warning says so when the service tracks states older than this, seconds."""
 
 INFO_RETRY_S = 2.0
 """How often the service asks a silent server for its ``info`` (not a busy retry)."""
@@ -94,6 +98,9 @@ class IntentService:
         self._have_info = False  # the server answered ``info`` (scene, home pose)
         self._where = ""  # the endpoints, for log lines
         self._offered = ""  # the task offered in the last published estimate (for the log)
+        self.lag_s = 0.0
+        """Age of the last state tracked (its server stamp to now), seconds."""
+        self._next_lag_log = 0.0
         self.link: Any = None
         self.completion: CompletionRunner | None = None
         self.live: LiveIntent | None = None
@@ -263,6 +270,12 @@ class IntentService:
     def _on_state(self, st: ArmState) -> None:
         if self.live is not None:
             self.live.observe(st)
+            self.lag_s = max(0.0, (now_ns() - st.stamp_ns) * 1e-9)
+            if self.lag_s > LAG_WARN_S and time.monotonic() >= self._next_lag_log:
+                self._next_lag_log = time.monotonic() + WAIT_LOG_PERIOD_S
+                log.warning(
+                    "%.1f s behind the robot's state stream (the machine is loaded?)", self.lag_s
+                )
 
     def _message(self) -> IntentEstimate:
         assert self.live is not None

@@ -4,11 +4,11 @@ One robot server (real time) and the viewer on one in-process Zenoh session.
 ``test_viewer_in_browser`` (one page) plays the intention service: it publishes estimates on
 ``Keys.intent`` and answers the ``Keys.assist`` queryable, recording what the accept button
 sends. It drags the gizmo with the mouse (projecting its handle through the browser's camera),
-checks the arm moved in the server's state, and takes a screenshot: into the test's tmp_path, or
-with ``TELESDM_UPDATE_SCREENSHOT=1`` into docs/img/viewer.png (the one README and
-docs/client.md use). ``test_two_tabs_one_driver`` opens two tabs of one browser (two viser
-clients) and checks who drives: the first to drag, then the one that presses *Take control*,
-and nobody once the driving tab closed.
+checks the arm moved in the server's state, and takes a screenshot into the test's tmp_path
+(README's picture comes from the real demo: ``test_browser_person.py``).
+``test_two_tabs_one_driver`` opens two tabs of one browser (two viser clients) and checks who
+drives: the first to drag, then the one that presses *Take control*, and nobody once the
+driving tab closed.
 """
 
 from __future__ import annotations
@@ -243,7 +243,7 @@ def test_viewer_in_browser(tmp_path: Path) -> None:
     viewer = None
     intent = None
     demo_dir = tmp_path / "demos"
-    shot = SCREENSHOT if UPDATE_SCREENSHOT else tmp_path / "viewer.png"
+    shot = tmp_path / "viewer.png"
     with robot(lockstep=False) as (session, _server):
         try:
             viewer = Viewer(session, ViewerConfig(port=free_port(), demo_dir=demo_dir))
@@ -291,8 +291,7 @@ def test_viewer_in_browser(tmp_path: Path) -> None:
                 assert req.action == "accept" and req.task == viewer.scene.task_names[0]
                 page.get_by_text("running").first.wait_for(timeout=30_000)
 
-                # Screenshot (for README with TELESDM_UPDATE_SCREENSHOT=1; close the
-                # software-rendering notice first).
+                # Screenshot (close the software-rendering notice first).
                 notice = page.locator("div", has_text="Software WebGL rendering detected")
                 try:
                     notice.locator("button").last.click(timeout=5_000)
@@ -413,7 +412,8 @@ def test_two_tabs_one_driver(tmp_path: Path) -> None:
 
     # Two tabs render in software on a shared machine: a lighter stream (10 Hz) keeps them
     # (and their panels) up to date.
-    cfg = ViewerConfig(port=free_port(), demo_dir=tmp_path / "demos", update_hz=10.0)
+    # The lease stays while nobody drags (release_s=0): this test is about who drives.
+    cfg = ViewerConfig(port=free_port(), demo_dir=tmp_path / "demos", update_hz=10.0, release_s=0.0)
     with (
         robot(lockstep=False) as (session, _server),
         Viewer(session, cfg) as viewer,

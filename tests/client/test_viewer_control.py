@@ -11,7 +11,6 @@ import doctest
 import itertools
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
@@ -20,7 +19,7 @@ import numpy as np
 import pytest
 
 import telesdm.client.viewer_control
-from telesdm.client.homing import _segment_clear, plan_home, tool_clear
+from telesdm.client.homing import _segment_clear, links_clear, plan_home, tool_clear
 from telesdm.client.viewer import Viewer, ViewerConfig
 from telesdm.client.viewer_control import who_drives
 from telesdm.client.viewer_panel import latency_text
@@ -31,29 +30,9 @@ from telesdm.kinematics import GradientDescentIK, RobotModel
 from telesdm.protocol.bus import BusConfig, open_session
 from telesdm.protocol.robot_link import RobotLink
 from telesdm.protocol.scene import Scene
+from tests.client.test_client_viewer import _Event, _Target, _wait
 from tests.support import free_port
 from tests.support.client import robot
-
-
-@dataclass
-class _Target:
-    position: np.ndarray
-    wxyz: np.ndarray
-
-
-@dataclass
-class _Event:
-    client_id: int
-    target: _Target
-
-
-def _wait(cond: Any, timeout_s: float = 10.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if cond():
-            return True
-        time.sleep(0.05)
-    return False
 
 
 def test_docstring_examples_run() -> None:
@@ -148,19 +127,26 @@ def planner() -> SimpleNamespace:
     return SimpleNamespace(model=model, ik=GradientDescentIK(model))
 
 
+@pytest.mark.parametrize("tool", ["along the approach", "down"])
 @pytest.mark.parametrize("task", Scene.load().task_names)
 def test_the_way_home_from_each_touch_keeps_the_tool_clear(
-    planner: SimpleNamespace, task: str
+    planner: SimpleNamespace, task: str, tool: str
 ) -> None:
-    """From the arm touching each task's object, every move after backing off keeps the tool
-    3 cm from the scene, and the way ends at home."""
+    """From the arm touching each task's object -- the tool pointing into it (a scripted
+    operator), or straight down as the translation-only gizmo leaves it (a person) -- every
+    move after backing off keeps the tool 3 cm from the scene, and the way ends at home."""
     scene, model = Scene.load(), planner.model
     point, inwards = scene.touch_point(task)
-    z = inwards / np.linalg.norm(inwards)  # the tool points into the object
-    x = np.cross([0.0, 0.0, 1.0], z) if abs(z[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
-    x /= np.linalg.norm(x)
-    rot = np.column_stack([x, np.cross(z, x), z])
+    if tool == "down":
+        rot = model.fk(model.q_home)[1]
+    else:
+        z = inwards / np.linalg.norm(inwards)  # the tool points into the object
+        x = np.cross([0.0, 0.0, 1.0], z) if abs(z[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+        x /= np.linalg.norm(x)
+        rot = np.column_stack([x, np.cross(z, x), z])
     res = planner.ik.solve(point, rot, q_init=model.q_home)
+    if res.pos_err_m > 0.01:
+        res = planner.ik.solve(point, None, q_init=model.q_home)  # position only, as the loop
     assert res.pos_err_m < 0.01, task
     way = plan_home(planner, scene, res.q, model.q_home)  # type: ignore[arg-type]
     np.testing.assert_array_equal(way[-1], model.q_home)
@@ -169,6 +155,20 @@ def test_the_way_home_from_each_touch_keeps_the_tool_clear(
     assert tool_clear(scene, pos, rot_back, 0.0)
     for a, b in itertools.pairwise(way):
         assert _segment_clear(model, scene, a, b, 0.03), task
+
+
+def test_the_way_home_goes_round_an_object_the_forearm_lies_on(planner: SimpleNamespace) -> None:
+    """Where a person's drag left the arm once: stretched up, its forearm on the top object.
+    Straight home the elbow would sweep the forearm through it (the arm stuck there); the
+    plan leans back first."""
+    scene, model = Scene.load(), planner.model
+    q = np.array([0.0, 0.524, 0.429, 0.0, 1.047, 0.0])
+    assert not links_clear(model, scene, q, 0.0)
+    assert not _segment_clear(model, scene, q, model.q_home, 0.03, leaving=True)
+    way = plan_home(planner, scene, q, model.q_home)  # type: ignore[arg-type]
+    assert len(way) == 3  # backed off, a via point, home
+    assert _segment_clear(model, scene, way[0], way[1], 0.03, leaving=True)
+    assert _segment_clear(model, scene, way[1], way[2], 0.03)
 
 
 def test_the_tool_check_sees_the_table() -> None:
@@ -209,7 +209,7 @@ def test_home_brings_the_arm_home_and_starts_a_new_trajectory(
     viewer, _session, svc = rig
     q_home = np.asarray(viewer.info.q_home, float)
     _drag(viewer, np.array([0.0, 0.15, -0.1]), steps=15)
-    assert _wait(lambda: np.abs(np.asarray(viewer.link.state().q) - q_home).max() > 0.1)
+    assert _wait(lambda: np.abs(np.asarray(viewer.link.state().q) - q_home).max() > 0.1, 10.0)
     assert svc.live is not None and len(svc.live.trajectory()) > 10
     assert viewer.control.home()
     assert not viewer.control.home()  # one Home at a time
@@ -218,7 +218,7 @@ def test_home_brings_the_arm_home_and_starts_a_new_trajectory(
     assert viewer.control.message == "*Home*: at home", viewer.control.message
     st = viewer.link.state()
     assert np.abs(np.asarray(st.q) - q_home).max() < 0.01
-    assert _wait(lambda: len(svc.live.trajectory()) < 200)  # reset: a new trajectory, at home
+    assert _wait(lambda: len(svc.live.trajectory()) < 200, 10.0)  # reset: a new trajectory, at home
     pose = viewer.stylus.pose
     assert pose is not None and np.linalg.norm(pose[0] - np.asarray(st.tool_pos)) < 0.01
 
@@ -229,7 +229,7 @@ def test_new_attempt_resets_the_estimate_where_the_arm_is(
     viewer, _session, svc = rig
     _drag(viewer, np.array([0.1, 0.0, 0.0]))
     assert svc.live is not None
-    assert _wait(lambda: len(svc.live.trajectory()) > 20)
+    assert _wait(lambda: len(svc.live.trajectory()) > 20, 10.0)
     rep = viewer.control.new_attempt()
     assert rep is not None and rep.state == "idle", rep
     assert "new attempt" in viewer.control.message
@@ -241,19 +241,19 @@ def test_an_idle_tab_gives_the_lease_up_and_another_operator_can_drive(
 ) -> None:
     viewer, session, _svc = rig
     _drag(viewer, np.array([0.0, 0.0, 0.05]))
-    assert _wait(lambda: viewer.link.state().controller == viewer.client_id)
+    assert _wait(lambda: viewer.link.state().controller == viewer.client_id, 10.0)
     assert _wait(lambda: viewer.link.state().controller == "", 10.0), "the lease was kept"
     assert viewer.driver == 1  # the tab still drives: its next drag takes the free lease
     with RobotLink(session, client_id="operator-7") as op:
         assert op.acquire(2000, timeout_s=2.0).granted
-        assert _wait(lambda: viewer.link.state().controller == "operator-7")
+        assert _wait(lambda: viewer.link.state().controller == "operator-7", 10.0)
         assert "operator-7 drives the arm" in viewer.panel.tab_text(1)
         _drag(viewer, np.array([0.0, 0.05, 0.0]))  # the tab's drag leaves the operator alone
         time.sleep(0.5)
         assert viewer.link.state().controller == "operator-7"
         op.release()
     _drag(viewer, np.array([0.0, -0.05, 0.0]))
-    assert _wait(lambda: viewer.link.state().controller == viewer.client_id), "not retaken"
+    assert _wait(lambda: viewer.link.state().controller == viewer.client_id, 10.0), "not retaken"
 
 
 def test_the_rotation_rings_are_off_until_asked_for(

@@ -378,3 +378,23 @@ def test_learn_names_the_current_trajectory_or_the_one_before(
     again = live.request(_request("learn", task="task_1"))
     assert again.detail.startswith("learning more of 'task_1'")
     assert again.learn is not None and len(again.learn) == len(traj) + 40  # the one before
+
+
+def test_states_queued_before_a_reset_stay_out_of_the_new_trajectory(
+    synthetic_classifier: MultiSDMClassifier,
+) -> None:
+    """A service that lags behind the state stream still has older states queued when the
+    reset arrives: those stamped before the request (up to 5 s: beyond, the machines' clocks
+    disagree) are not the new attempt's."""
+    live = LiveIntent(synthetic_classifier, _runner(), home_rad=HOME_RAD)
+    t = 1_000_000_000_000
+    req = replace(_request("reset"), stamp_ns=t)
+    live.observe(replace(_state(HOME + 1.0), stamp_ns=t - 2_000_000_000))
+    assert live.request(req).state == "idle"
+    live.observe(replace(_state(HOME + 1.0), stamp_ns=t - 1_000_000_000))  # queued: skipped
+    assert len(live.trajectory()) == 0
+    live.observe(replace(_state(HOME + 1.0), stamp_ns=t + 1))
+    assert len(live.trajectory()) == 1
+    live.request(req)
+    live.observe(replace(_state(HOME + 1.0), stamp_ns=t - 6_000_000_000))  # another clock
+    assert len(live.trajectory()) == 1
