@@ -14,8 +14,8 @@ cross-validated reading and calibration. Baseline in the same run: one 1-NN DTW 
 prefix against the same training set (what a DTW early classifier pays per new sample). Every
 fit runs in a process that has fitted once before (numba's kernels loaded). Prints tables, then
 one JSON line with ``update_p50_ms``, ``update_p99_ms``, ``fit_s`` and, per scale N,
-``fit_s_N``, ``update_p99_ms_N``, ``update_p50_ms_N``, ``update_cpu_p99_ms_N`` and
-``dtw_query_p50_ms_N``.
+``fit_s_N``, ``fit_cpu_s_N`` (process CPU time: what survives a loaded machine),
+``update_p99_ms_N``, ``update_p50_ms_N``, ``update_cpu_p99_ms_N`` and ``dtw_query_p50_ms_N``.
 """
 
 from __future__ import annotations
@@ -78,26 +78,31 @@ def _dtw_query_ms(X: list[np.ndarray], y: list[str], queries: list[np.ndarray]) 
 def scale_series(scales: tuple[int, ...] = SCALES) -> dict[str, float]:
     """Fit and update cost on synthetic tasks x 6 demonstrations x 100 samples per scale."""
     out: dict[str, float] = {}
-    print(f"\n{'tasks':>6}{'fit s':>9}{'update p50':>12}{'p99':>9}{'cpu p99':>9}{'DTW query':>11}")
+    print(
+        f"\n{'tasks':>6}{'fit s':>9}{'fit cpu s':>11}{'update p50':>12}{'p99':>9}{'cpu p99':>9}"
+        f"{'DTW query':>11}"
+    )
     for n in scales:
         X, y = make_tasks(6, n_tasks=n, seed=0)
         X = _resampled(X)
         Xt, _ = make_tasks(1, n_tasks=n, seed=1)
         Xt = _resampled(Xt)[:30]
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         clf = MultiSDMClassifier(seed=0).fit(X, list(y))
-        fit_s = time.perf_counter() - t0
+        fit_s, fit_cpu = time.perf_counter() - t0, time.process_time() - c0
         wall, cpu = _track_times(clf, Xt)
         d50 = _dtw_query_ms(X, list(y), Xt[:3])
         row = {
             f"fit_s_{n}": fit_s,
+            f"fit_cpu_s_{n}": fit_cpu,
             f"update_p50_ms_{n}": float(np.percentile(wall, 50)),
             f"update_p99_ms_{n}": float(np.percentile(wall, 99)),
             f"update_cpu_p99_ms_{n}": float(np.percentile(cpu, 99)),
             f"dtw_query_p50_ms_{n}": d50,
         }
         print(
-            f"{n:>6}{fit_s:>9.2f}{row[f'update_p50_ms_{n}']:>12.3f}{row[f'update_p99_ms_{n}']:>9.3f}"
+            f"{n:>6}{fit_s:>9.2f}{fit_cpu:>11.2f}{row[f'update_p50_ms_{n}']:>12.3f}"
+            f"{row[f'update_p99_ms_{n}']:>9.3f}"
             f"{row[f'update_cpu_p99_ms_{n}']:>9.3f}{d50:>11.2f}",
             flush=True,
         )

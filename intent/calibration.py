@@ -42,10 +42,10 @@ class Calibration:
         commit_threshold: The smallest probability, from ``commit_precision`` on (a commit
             is never less sure than the precision asked of it), from which on every higher
             threshold's commits on the held-out trajectories (with the novelty gate and the
-            minimum evidence) are right with at least ``commit_precision`` on at least half
-            of them; where none is, the one of highest harmonic mean of accuracy and 1 -
-            earliness (``commit_mode``). The probabilities of a held-out trajectory come from
-            weights fitted on the other half of them.
+            minimum evidence) are right with at least ``commit_precision`` (0.999 if none
+            is); with ``commit_precision=None`` the one of highest harmonic mean of accuracy
+            and 1 - earliness (``commit_mode``). The probabilities of a held-out trajectory
+            come from weights fitted on the other half of them.
         commit_mode: ``"precision"`` or ``"harmonic mean"``: which rule chose the threshold.
         commit_error_max, commit_nearest_max: The novelty gate: the ``typicality`` quantile
             (default the maximum) of the true task's error and nearest-location distance over
@@ -501,9 +501,9 @@ def _commit_threshold(
 
     ``"precision"``: the smallest threshold from ``max(floor, precision)`` from which on every
     higher threshold's commits reach ``precision`` (a lucky low threshold alone is not
-    enough) while committing on at least half of the trajectories. Where no threshold does,
-    ``"harmonic mean"``: the one of highest harmonic mean of the commit's accuracy and 1 -
-    earliness (a trajectory never committed counts its last label, at earliness 1).
+    enough); 0.999 if none does. ``precision=None``, ``"harmonic mean"``: the threshold of
+    highest harmonic mean of the commit's accuracy and 1 - earliness (a trajectory never
+    committed counts its last label, at earliness 1).
     """
     grid = np.linspace(floor, 0.999, 120)
     first = np.full((len(records), len(grid)), -1)
@@ -525,9 +525,8 @@ def _commit_threshold(
         good = (n_dec == 0) | (prec >= precision) | (grid < precision)
         bad = np.flatnonzero(~good)
         k = max(int(bad[-1]) + 1 if len(bad) else 0, int(np.searchsorted(grid, precision)))
-    else:
-        k = len(grid)
-    if k < len(grid) and n_dec[k] >= 0.5 * len(records):
+        if k >= len(grid) or n_dec[k] == 0:  # none is enough: the highest, as precise as it is
+            return 0.999, float(prec[-1]), float(n_dec[-1] / len(records)), "precision"
         return float(grid[k]), float(prec[k]), float(n_dec[k] / len(records)), "precision"
     acc = np.where(decided, right, final[:, None]).mean(axis=0)
     earl = np.where(decided, (first + 1) / length[:, None], 1.0).mean(axis=0)

@@ -130,3 +130,15 @@ def test_bad_reading_parameters_are_refused(data) -> None:
     for bad in ({"decision": "vote"}, {"keyframing": "space"}, {"warp": "fold"}, {"direction": -1}):
         with pytest.raises(IntentInputError):
             MultiSDMClassifier(**bad).fit(X, y)
+
+
+def test_the_commit_objective(clf, data) -> None:
+    """By default the threshold is chosen for precision (never below it); without a precision
+    asked, for the best held-out harmonic mean of accuracy and 1 - earliness."""
+    X, y, _, _ = data
+    cal = clf.calibration_
+    assert cal.commit_mode == "precision" and cal.commit_threshold >= clf.commit_precision
+    assert cal.cv_commit_precision >= clf.commit_precision
+    hm = MultiSDMClassifier(seed=0, keyframing="path", commit_precision=None).fit(X, y)
+    assert hm.calibration_.commit_mode == "harmonic mean"
+    assert 0.5 <= hm.calibration_.commit_threshold <= 0.999
