@@ -54,8 +54,15 @@ class Panel:
             )
             self.control_md = gui.add_markdown("")
         self.take.on_click(lambda ev: viewer.take_control(getattr(ev, "client_id", None)))
-        self.home.on_click(lambda ev: viewer.control.home())
-        self.again.on_click(lambda ev: viewer.control.new_attempt())
+
+        def home(_: object) -> None:  # the reply shows in the control line
+            viewer.control.home()
+
+        def new_attempt(_: object) -> None:
+            viewer.control.new_attempt()
+
+        self.home.on_click(home)
+        self.again.on_click(new_attempt)
         self.rotate.on_update(lambda ev: viewer.set_rotation(bool(self.rotate.value)))
         self.home.disabled = not viewer.gizmo_drives
         self.rotate.disabled = not viewer.gizmo_drives

@@ -102,8 +102,9 @@ def frame_camera(server: viser.ViserServer, scene: Scene, base_m: float = 0.4) -
     dist = radius / np.sin(fov / 2) * 0.8
     server.initial_camera.fov = float(fov)
     server.initial_camera.up = (0.0, 0.0, 1.0)
-    server.initial_camera.look_at = tuple(float(v) for v in centre)
-    server.initial_camera.position = tuple(float(v) for v in centre + dist * view)
+    eye = centre + dist * view
+    server.initial_camera.look_at = (float(centre[0]), float(centre[1]), float(centre[2]))
+    server.initial_camera.position = (float(eye[0]), float(eye[1]), float(eye[2]))
 
 
 class ToolTrail:

@@ -193,6 +193,7 @@ class Segmenter:
         self.max_samples = int(max_samples)
         self.q_home: np.ndarray | None = None
         self._samples: list[np.ndarray] = []
+        self._last: ArmState | None = None  # the last state taken
         self.previous = np.zeros((0, 0))
         self._after_ns = 0
         self.reset()
@@ -210,7 +211,8 @@ class Segmenter:
         if self._samples:
             self.previous = self.trajectory()
         self._tracker: IntentTracker = self.clf.tracker()
-        self._samples: list[np.ndarray] = []
+        self._samples = []
+        self._last = None
         self.estimate: Estimate = self._tracker.estimate
         self._left_home = False
         self.completed = False
@@ -223,6 +225,18 @@ class Segmenter:
     def trajectory(self) -> np.ndarray:
         """The features since the trajectory began, array of shape (n_steps, n_features)."""
         return np.asarray(self._samples)
+
+    def _repeats(self, st: ArmState) -> bool:
+        """``st`` is the last state again, bit for bit (same command, joints and speeds): what a
+        lockstep server publishes while no command comes (no time passed for the arm). It adds
+        nothing to the motion, so it is not a sample: a trajectory's length is the arm's time."""
+        last = self._last
+        return (
+            last is not None
+            and st.cmd_seq == last.cmd_seq
+            and np.array_equal(st.q, last.q)
+            and np.array_equal(st.dq, last.dq)
+        )
 
     def push(self, st: ArmState, assisting: bool = False) -> Estimate:
         """Take one state (a new trajectory first if it ends the current one).
@@ -237,6 +251,9 @@ class Segmenter:
         if 0 < self._after_ns - st.stamp_ns < STALE_AFTER_RESET_S * 1e9:
             return self.estimate  # queued before the reset: the old trajectory's
         self._after_ns = 0
+        if self._repeats(st):
+            return self.estimate  # a lockstep server's heartbeat: no time passed for the arm
+        self._last = st
         q = np.asarray(st.q, dtype=float)
         if self.q_home is None:
             self.q_home = q.copy()

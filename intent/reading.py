@@ -18,7 +18,7 @@ from telesdm.intent.task_memory import TaskMemory
 try:  # numba is a declared dependency; without it the dtw warp runs as slow Python
     import numba
 except ImportError:  # pragma: no cover - exercised only where numba is missing
-    numba = None
+    numba = None  # type: ignore[assignment]
 
 __all__ = ["Alignment", "Episodes", "MemoryIndex", "MemoryUnion", "addresses"]
 

@@ -255,9 +255,25 @@ def test_no_new_trajectory_while_a_completion_runs(
     synthetic_classifier: MultiSDMClassifier,
 ) -> None:
     seg = Segmenter(synthetic_classifier, home_rad=HOME_RAD, max_samples=3)
-    for q in (HOME, HOME + 1.0, HOME + 1.0, HOME):
+    for q in (HOME, HOME + 1.0, HOME + 0.9, HOME):
         seg.push(_state(q), assisting=True)
     assert len(seg.trajectory()) == 4  # neither home nor the bound cut a completion
+
+
+def test_a_lockstep_heartbeat_is_not_a_sample(
+    synthetic_classifier: MultiSDMClassifier,
+) -> None:
+    """A lockstep server republishes the last state while no command comes: the arm's time
+    did not pass, so the trajectory does not grow (a pause of the script is not a pause of the
+    motion); the next command's state is taken."""
+    seg = Segmenter(synthetic_classifier, home_rad=HOME_RAD)
+    moving = np.full(6, 0.1)
+    seg.push(_state(HOME + 0.2, moving, seq=0))
+    for seq in range(1, 6):
+        seg.push(_state(HOME + 0.2, moving, seq=seq))  # the same state under a new header
+    assert len(seg.trajectory()) == 1
+    seg.push(_state(HOME + 0.21, moving, seq=6))
+    assert len(seg.trajectory()) == 2
 
 
 def test_the_server_home_pose_is_used_for_the_home_rule(
