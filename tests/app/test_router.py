@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import shutil
-import socket
 import subprocess
 import sys
 import time
@@ -24,7 +23,7 @@ from telesdm.protocol import ArmState
 from telesdm.protocol.bus import BusConfig
 from telesdm.protocol.robot_link import RobotLink
 from tests.support import free_port
-from tests.support.processes import connect, start_cli, stop_process
+from tests.support.processes import connect, filled_copy, start_cli, start_router, stop_process
 from tests.support.tls import intrude, make_cert
 
 ZENOH_FILES = Path(__file__).resolve().parents[2] / "docker" / "zenoh"
@@ -33,30 +32,9 @@ CLIENT_JSON5 = ZENOH_FILES / "client.json5"
 needs_openssl = pytest.mark.skipif(shutil.which("openssl") is None, reason="needs the openssl CLI")
 
 
-def _secure_copy(src: Path, dst: Path, replace: dict[str, str]) -> Path:
-    """A copy of a shipped Zenoh file with its placeholder paths and credentials filled in."""
-    text = src.read_text()
-    for old, new in replace.items():
-        assert old in text, f"{src.name} no longer contains {old!r}"
-        text = text.replace(old, new)
-    dst.write_text(text)
-    return dst
-
-
 def _start_router(endpoint: str, config: Path = ROUTER_JSON5) -> subprocess.Popen[bytes]:
-    """``telesdm router`` on ``endpoint`` with a ``zenohd`` file; returns once it accepts."""
-    proc = start_cli("router", "--listen", endpoint, "--zenoh-config", str(config))
-    host, port = endpoint.split("/", 1)[1].rsplit(":", 1)
-    deadline = time.monotonic() + 20.0
-    while time.monotonic() < deadline:
-        assert proc.poll() is None, f"the router exited with {proc.returncode}"
-        try:
-            socket.create_connection((host, int(port)), timeout=0.2).close()
-            return proc
-        except OSError:
-            time.sleep(0.05)
-    stop_process(proc)
-    raise TimeoutError(f"no router on {endpoint}")
+    """``telesdm router`` on ``endpoint`` (the plain file unless told); returns once it accepts."""
+    return start_router(endpoint, config)
 
 
 def _drive_until(
@@ -141,7 +119,7 @@ def test_the_secure_deployment_files_gate_the_arm_through_a_router(tmp_path: Pat
     key, cert, ca = make_cert(tmp_path)
     users = tmp_path / "users.txt"
     users.write_text("robot:robot-pw\noperator:operator-pw\n")
-    router_cfg = _secure_copy(
+    router_cfg = filled_copy(
         ZENOH_FILES / "router-secure.json5",
         tmp_path / "router.json5",
         {
@@ -152,7 +130,7 @@ def test_the_secure_deployment_files_gate_the_arm_through_a_router(tmp_path: Pat
     )
 
     def machine(user: str, password: str) -> Path:
-        return _secure_copy(
+        return filled_copy(
             ZENOH_FILES / "client-secure.json5",
             tmp_path / f"{user}-{password}.json5",
             {
