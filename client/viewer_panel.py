@@ -14,7 +14,7 @@ from telesdm.protocol import ArmState
 if TYPE_CHECKING:
     from telesdm.client.viewer import Viewer
 
-__all__ = ["NEW_TASK", "Panel", "latency_text"]
+__all__ = ["NEW_TASK", "REASON_WORDS", "Panel", "latency_text", "undecided_text"]
 
 log = logging.getLogger(__name__)
 
@@ -24,6 +24,27 @@ P_HELP = (
     "*p*: how likely each task is, from how well its memory predicts the motion so far. "
     "When one task is sure enough, the service offers to finish it."
 )
+
+
+REASON_WORDS = {
+    "threshold": "no task is likely enough yet",
+    "consecutive keyframes": "the leading task has not led for long enough yet",
+    "novelty gate": "the motion is less like the leading task than its demonstrations were",
+    "unknown": "the motion is like none of the learnt tasks",
+}
+"""An estimate's ``reason`` (why it is not decided, ``docs/intention.md``) in words."""
+
+
+def undecided_text(reason: str) -> str:
+    """The panel's words for an estimate not decided for ``reason`` (``""``: none given).
+
+    Example:
+        >>> undecided_text("threshold")
+        'not decided: no task is likely enough yet'
+        >>> undecided_text("a reason of a newer service")
+        'not decided: a reason of a newer service'
+    """
+    return f"not decided: {REASON_WORDS.get(reason, reason)}" if reason else "not decided"
 
 
 def latency_text(p50_ms: float) -> str:
@@ -219,6 +240,8 @@ class Panel:
         extra = [c for c in est.classes if c not in self.bars]
         label = est.label or "— (no task leads yet)"
         flag = " · **offer**" if est.offer else (" · unknown motion" if est.unknown else "")
+        if not est.decided and est.reason:  # an older service gives no reason
+            flag = f" · {undecided_text(est.reason)}"
         more = f"  \nalso learnt: {', '.join(extra)}" if extra else ""
         self.intent_md.content = (
             f"**intention** {label} · confidence {est.confidence:.2f} · "

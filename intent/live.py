@@ -1,15 +1,17 @@
 """The live intention without a bus: trajectories cut from the arm's states, and the offer.
 
-:class:`Segmenter` cuts the state stream into trajectories (a new one when the arm is back home
-at rest, or on a ``reset`` request) and tracks the current one. :class:`LiveIntent` adds the
-accept/cancel/status/reset/learn state machine around a completion runner, with one rule for
-"is offered" (:func:`offer_of`) and one for "the task named" (:func:`leading_task`). Both are
-plain classes; :mod:`telesdm.intent.service` is the Zenoh adapter around them.
+:class:`Segmenter` cuts the state stream into trajectories (a new one, with a new id, when the
+arm is back home at rest, or on a ``reset`` request) and tracks the current one.
+:class:`LiveIntent` adds the accept/cancel/status/reset/learn state machine around a completion
+runner, with one rule for "is offered" (:func:`offer_of`) and one for "the task named"
+(:func:`leading_task`). Both are plain classes; :mod:`telesdm.intent.service` is the Zenoh
+adapter around them.
 """
 
 from __future__ import annotations
 
 import logging
+import secrets
 import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -123,12 +125,14 @@ class Snapshot:
         classes: The tasks of its columns (the current trajectory's memory's).
         offer: Whether its task is offered (:func:`offer_of`).
         label: The task it names (:func:`leading_task`; the offered one when ``offer``).
+        trajectory: The id of the trajectory it is about (:attr:`Segmenter.trajectory_id`).
     """
 
     estimate: Estimate
     classes: list[str]
     offer: bool
     label: str = ""
+    trajectory: str = ""
 
 
 @dataclass(frozen=True)
@@ -169,9 +173,13 @@ class Segmenter:
         modalities: The columns it takes from each state.
         home_rad: Home radius, rad (largest per-joint deviation from the home pose).
         max_samples: The longest trajectory kept.
+        id_prefix: What every trajectory id starts with (default: 8 random hex digits, so
+            that ids stay unique across restarts of the service).
 
     Attributes:
         clf: The memory the next trajectory's tracker uses.
+        trajectory_id: The current trajectory's id, ``<id_prefix>-<n>`` with ``n`` counting
+            the trajectories from 1: a new one with every new trajectory.
         q_home: The home pose, shape (n_joints,), rad; the first state's until :meth:`set_home`.
         estimate: The current trajectory's latest estimate.
         completed: A completion ended during this trajectory (no offer until the next).
@@ -185,9 +193,13 @@ class Segmenter:
         modalities: Sequence[str] = ("joints",),
         home_rad: float = 0.05,
         max_samples: int = MAX_TRAJECTORY_SAMPLES,
+        id_prefix: str | None = None,
     ) -> None:
         check_memory(clf, modalities)
         self.clf = clf
+        self.id_prefix = secrets.token_hex(4) if id_prefix is None else str(id_prefix)
+        self._n_trajectories = 0
+        self.trajectory_id = ""
         self.modalities = tuple(modalities)
         self.home_rad = float(home_rad)
         self.max_samples = int(max_samples)
@@ -204,10 +216,12 @@ class Segmenter:
         return self._left_home
 
     def reset(self, after_ns: int = 0) -> None:
-        """Start a new trajectory, tracked with :attr:`clf`, from the next state on -- the next
-        stamped at or after ``after_ns`` (ns, the states' clock) if one is given (see
-        :data:`STALE_AFTER_RESET_S`)."""
+        """Start a new trajectory, with a new :attr:`trajectory_id`, tracked with :attr:`clf`,
+        from the next state on -- the next stamped at or after ``after_ns`` (ns, the states'
+        clock) if one is given (see :data:`STALE_AFTER_RESET_S`)."""
         self._after_ns = int(after_ns)
+        self._n_trajectories += 1
+        self.trajectory_id = f"{self.id_prefix}-{self._n_trajectories}"
         if self._samples:
             self.previous = self.trajectory()
         self._tracker: IntentTracker = self.clf.tracker()
@@ -285,7 +299,7 @@ class LiveIntent:
     Args:
         clf: A fitted memory (see :class:`Segmenter`).
         runner: Runs an accepted completion (:class:`Runner`).
-        modalities, home_rad, max_samples: As :class:`Segmenter`.
+        modalities, home_rad, max_samples, id_prefix: As :class:`Segmenter`.
     """
 
     def __init__(
@@ -296,10 +310,11 @@ class LiveIntent:
         modalities: Sequence[str] = ("joints",),
         home_rad: float = 0.05,
         max_samples: int = MAX_TRAJECTORY_SAMPLES,
+        id_prefix: str | None = None,
     ) -> None:
         self._runner = runner
         self._lock = threading.RLock()
-        self._seg = Segmenter(clf, modalities, home_rad, max_samples)
+        self._seg = Segmenter(clf, modalities, home_rad, max_samples, id_prefix)
         self._accepted_by = ""  # the client whose accept started the current (or last) run
 
     @property
@@ -358,7 +373,7 @@ class LiveIntent:
             est, classes = self._seg.estimate, self._seg.classes
             offer = self.offered()
             label = offer if offer is not None else leading_task(est, classes)
-            return Snapshot(est, classes, offer is not None, label)
+            return Snapshot(est, classes, offer is not None, label, self._seg.trajectory_id)
 
     def request(self, req: AssistRequest) -> Reply:
         """Answer an ``accept``, ``cancel``, ``status``, ``reset`` or ``learn`` request.

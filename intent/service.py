@@ -293,6 +293,9 @@ class IntentService:
             unknown=est.unknown,
             novelty=min(est.novelty, 1e6),
             offer=snap.offer,
+            trajectory=snap.trajectory,  # a new id with every new trajectory
+            keyframes=est.n_keyframes,
+            reason=est.reason,  # "" exactly when decided
         )
 
     def _publish_loop(self) -> None:

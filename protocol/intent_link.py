@@ -38,7 +38,9 @@ class IntentClient:
         client_id: Name used in accept/cancel requests (default: a fresh ``intent-client-…`` id).
 
     Attributes:
-        latest: The newest estimate received by subscription, or ``None``.
+        latest: The newest estimate received by subscription, or ``None``; like every
+            estimate here it names its trajectory (``trajectory``, a new id for each new
+            motion), its ``keyframes`` and, when not ``decided``, the ``reason``.
         status: The newest completion status (``assist/status``), or ``None``.
 
     Example::

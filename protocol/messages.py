@@ -199,6 +199,13 @@ class IntentEstimate(Message):
         unknown: The motion is unlike every learnt task.
         novelty: Higher = less like any learnt task.
         offer: Completion of ``label`` is offered now.
+        trajectory: Which motion the estimate is about: a new id whenever the service starts a
+            new trajectory (the arm back home at rest, a ``reset`` request, the length bound),
+            unique across restarts of the service (``<random prefix>-<count>``); ``""`` from
+            a service older than the field.
+        keyframes: Keyframes the tracker has read in this trajectory (grows with the motion).
+        reason: ``""`` when ``decided``; else why not: ``threshold``, ``consecutive
+            keyframes``, ``novelty gate`` or ``unknown`` (``docs/intention.md``).
     """
 
     TYPE: ClassVar[str] = "intent"
@@ -212,6 +219,9 @@ class IntentEstimate(Message):
     unknown: bool = False
     novelty: float = 0.0
     offer: bool = False
+    trajectory: str = ""
+    keyframes: int = 0
+    reason: str = ""
 
 
 @dataclass(kw_only=True)

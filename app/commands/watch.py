@@ -6,9 +6,9 @@ Usage::
     telesdm watch --once --json                          # the current estimate, one JSON line
     telesdm watch --history 50                           # the 50 latest, oldest first
 
-Each line names the leading task (``-`` while none leads), its probability, the progress, the
-flags (decided, offer, unknown) and every task's probability; ``--json`` prints one JSON object
-per estimate instead (``docs/intention.md``).
+A line: the leading task (``-``: none leads), its probability, the progress, the flags (decided,
+offer, unknown; else why not decided), keyframes read, the trajectory id, every task's
+probability; ``--json``: one JSON object per estimate (``docs/intention.md``).
 """
 
 from __future__ import annotations
@@ -66,7 +66,8 @@ class WatchConfig:
 
 def estimate_json(est: IntentEstimate) -> dict[str, Any]:
     """An estimate as a JSON-ready dict: the header, the leading task (``""``: none leads),
-    its confidence, the progress, the flags and ``proba`` / ``belief`` by task."""
+    its confidence, the progress, the flags, the trajectory id, the keyframe count, why it is
+    not decided (``""``: it is) and ``proba`` / ``belief`` by task."""
     return {
         "robot": est.robot,
         "seq": est.seq,
@@ -78,14 +79,17 @@ def estimate_json(est: IntentEstimate) -> dict[str, Any]:
         "offer": bool(est.offer),
         "unknown": bool(est.unknown),
         "novelty": round(float(est.novelty), 4),
+        "trajectory": est.trajectory,
+        "keyframes": int(est.keyframes),
+        "reason": est.reason,
         "proba": {c: round(float(p), 4) for c, p in zip(est.classes, est.proba, strict=True)},
         "belief": {c: round(float(b), 4) for c, b in zip(est.classes, est.belief, strict=True)},
     }
 
 
 class EstimatePrinter:
-    """Print estimates as lines: when the task or a flag changes, and otherwise at most every
-    ``interval_s`` (``None``: only on a change; 0: every estimate).
+    """Print estimates as lines: when the task, a flag, the reason or the trajectory changes,
+    and otherwise at most every ``interval_s`` (``None``: only on a change; 0: every estimate).
 
     Args:
         t0: The time lines count from (``time.monotonic()``), seconds.
@@ -105,12 +109,19 @@ class EstimatePrinter:
         self.interval_s = interval_s
         self.as_json = as_json
         self.out = out
-        self.last: tuple[str, bool, bool, bool] | None = None
+        self.last: tuple[str, bool, bool, bool, str, str] | None = None
         self._t_last = -float("inf")
         self._lock = threading.Lock()
 
     def __call__(self, est: IntentEstimate) -> None:
-        key = (est.label, bool(est.decided), bool(est.offer), bool(est.unknown))
+        key = (
+            est.label,
+            bool(est.decided),
+            bool(est.offer),
+            bool(est.unknown),
+            est.reason,
+            est.trajectory,
+        )
         now = time.monotonic()
         with self._lock:
             due = self.interval_s is not None and now - self._t_last >= self.interval_s
@@ -132,10 +143,13 @@ class EstimatePrinter:
             )
             if on
         )
+        if not est.decided and est.reason:
+            flags = f"{flags} not decided ({est.reason})".lstrip()
         bars = "  ".join(f"{c}={p:.2f}" for c, p in zip(est.classes, est.proba, strict=True))
         return (
             f"[{t_s:6.2f} s] {est.label or '-':<18} "
-            f"conf {est.confidence:.2f} progress {est.progress:.0%} {flags:<15} | {bars}"
+            f"conf {est.confidence:.2f} progress {est.progress:.0%} {flags:<15} | "
+            f"kf {est.keyframes} traj {est.trajectory or '-'} | {bars}"
         )
 
 

@@ -27,6 +27,9 @@ def _est(proba: list[float], **flags: bool) -> SimpleNamespace:
         decided=flags.get("decided", False),
         offer=flags.get("offer", False),
         unknown=flags.get("unknown", False),
+        trajectory="ab12-1",
+        keyframes=0,
+        reason="" if flags.get("decided", False) else "threshold",
     )
 
 

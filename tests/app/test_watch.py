@@ -16,6 +16,7 @@ import threading
 from collections.abc import Iterator
 from pathlib import Path
 from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
 import pytest
@@ -62,6 +63,8 @@ def test_once_json_prints_the_current_estimate(service: str, synthetic_classifie
     leads = ranked[0][1] - ranked[1][1] >= 0.01
     assert est["label"] == (ranked[0][0] if leads else "")  # live.leading_task's rule
     assert not est["offer"]
+    assert est["trajectory"] and isinstance(est["keyframes"], int)
+    assert (est["reason"] == "") == est["decided"]
 
 
 def test_history_prints_the_latest_oldest_first(service: str) -> None:
@@ -102,7 +105,8 @@ def test_no_service_is_one_line_and_exit_1() -> None:
     assert "Traceback" not in proc.stderr
 
 
-def _est(label: str, **flags: bool) -> SimpleNamespace:
+def _est(label: str, reason: str = "threshold", trajectory: str = "ab12-1", **flags: bool) -> Any:
+    decided = flags.get("decided", False)
     return SimpleNamespace(
         robot="pa10",
         seq=1,
@@ -114,9 +118,12 @@ def _est(label: str, **flags: bool) -> SimpleNamespace:
         confidence=0.7,
         progress=0.25,
         novelty=0.1,
-        decided=flags.get("decided", False),
+        decided=decided,
         offer=flags.get("offer", False),
         unknown=flags.get("unknown", False),
+        trajectory=trajectory,
+        keyframes=4,
+        reason="" if decided else reason,
     )
 
 
@@ -130,12 +137,32 @@ def test_the_printer_prints_changes_and_at_most_every_interval() -> None:
     lines = out.getvalue().splitlines()
     assert len(lines) == 3
     assert "decided offer" in lines[1] and "a=0.70  b=0.30" in lines[1]
+    assert "not decided (threshold)" in lines[0] and "kf 4 traj ab12-1" in lines[0]
+    assert "not decided" not in lines[1]
     every = io.StringIO()
     printer = EstimatePrinter(t0=0.0, interval_s=0.0, as_json=True, out=every)
     printer(_est("a"))
     printer(_est("a"))
     rows = [json.loads(line) for line in every.getvalue().splitlines()]
     assert len(rows) == 2 and rows[0]["proba"] == {"a": 0.7, "b": 0.3}
+    assert (rows[0]["trajectory"], rows[0]["keyframes"], rows[0]["reason"]) == (
+        "ab12-1",
+        4,
+        "threshold",
+    )
+
+
+def test_the_printer_prints_a_new_reason_and_a_new_trajectory() -> None:
+    out = io.StringIO()
+    printer = EstimatePrinter(t0=0.0, interval_s=None, out=out)
+    printer(_est("a"))
+    printer(_est("a", reason="consecutive keyframes"))  # the same task, another reason
+    printer(_est("a", reason="consecutive keyframes"))  # no change: not printed
+    printer(_est("a", reason="consecutive keyframes", trajectory="ab12-2"))  # a new motion
+    lines = out.getvalue().splitlines()
+    assert len(lines) == 3
+    assert "not decided (consecutive keyframes)" in lines[1] and "traj ab12-1" in lines[1]
+    assert "traj ab12-2" in lines[2]
 
 
 @pytest.mark.parametrize(

@@ -14,6 +14,7 @@ import telesdm.client.rate_loop
 import telesdm.client.reconnect
 import telesdm.client.stats
 import telesdm.client.takeover
+import telesdm.client.viewer_panel
 import telesdm.client.viewer_scene
 
 
@@ -27,6 +28,7 @@ import telesdm.client.viewer_scene
         telesdm.client.reconnect,
         telesdm.client.stats,
         telesdm.client.takeover,
+        telesdm.client.viewer_panel,
         telesdm.client.viewer_scene,
     ],
     ids=lambda m: m.__name__,

@@ -18,6 +18,7 @@ from telesdm.client.teleop import TeleopLoop
 from telesdm.client.viewer import Viewer, ViewerConfig
 from telesdm.client.viewer_scene import ToolTrail
 from telesdm.errors import ConfigError, TelesdmError
+from telesdm.intent.tracker import REASONS
 from telesdm.protocol import Keys
 from telesdm.protocol.dataset import load_dataset
 from telesdm.protocol.robot_link import RobotLink
@@ -240,3 +241,10 @@ def test_the_recorder_skips_a_state_it_already_has() -> None:
         time.sleep(0.01)
         rec.add(link.step(q), None)
         assert rec.n_samples == 2
+
+
+def test_the_panel_has_words_for_every_reason_not_to_decide() -> None:
+    """Each reason the tracker gives (``IntentEstimate.reason``) reads as words in the panel."""
+    assert set(viewer_panel.REASON_WORDS) == set(REASONS) - {""}
+    for reason, words in viewer_panel.REASON_WORDS.items():
+        assert viewer_panel.undecided_text(reason) == f"not decided: {words}"

@@ -23,6 +23,7 @@ from telesdm.intent.classifier import MultiSDMClassifier
 from telesdm.intent.config import IntentConfig
 from telesdm.intent.learning import learnt_copy
 from telesdm.intent.live import LiveIntent, Reply, Segmenter, leading_task, offer_of
+from telesdm.intent.tracker import REASONS
 from telesdm.protocol import ArmState, AssistRequest
 
 RATE_HZ = 50.0  # the synthetic trajectories' sampling rate
@@ -298,6 +299,54 @@ def test_a_trajectory_that_never_comes_home_is_bounded(
         assert len(live.trajectory()) <= 50
     assert len(live.trajectory()) == 50  # a new one every 50 states: 400 ends a full one
     assert live.q_home is not None  # the first state, taken under the lock
+
+
+def test_every_new_trajectory_has_a_new_id(synthetic_classifier: MultiSDMClassifier) -> None:
+    """Back home at rest, a ``reset`` and the length bound each start a trajectory with a new
+    id; a heartbeat does not. Without a given prefix each segmenter (each run of the service)
+    draws its own, so ids do not repeat across restarts."""
+    seg = Segmenter(synthetic_classifier, home_rad=HOME_RAD, max_samples=5, id_prefix="svc")
+    assert seg.trajectory_id == "svc-1"
+    seg.push(_state(HOME))
+    seg.push(_state(HOME + 2.5 * HOME_RAD, seq=1))
+    seg.push(_state(HOME + 2.5 * HOME_RAD, seq=1))  # a heartbeat: not a sample, the same id
+    assert seg.trajectory_id == "svc-1" and len(seg.trajectory()) == 2
+    seg.push(_state(HOME, seq=2))  # home at rest after leaving it
+    assert seg.trajectory_id == "svc-2" and len(seg.trajectory()) == 1
+    seg.reset()  # a new attempt
+    assert seg.trajectory_id == "svc-3"
+    away = np.full(6, 1.0)
+    for i in range(6):  # never home: the sixth state ends the bound of 5
+        seg.push(_state(away + 1e-3 * i, dq=np.full(6, 0.1), seq=3 + i))
+    assert seg.trajectory_id == "svc-4" and len(seg.trajectory()) == 1
+    prefixes = {Segmenter(synthetic_classifier).id_prefix for _ in range(20)}
+    assert len(prefixes) == 20 and all(len(p) == 8 for p in prefixes)
+
+
+def test_the_snapshot_says_its_trajectory_keyframes_and_why_not_decided(
+    synthetic_classifier: MultiSDMClassifier, unseen: tuple[np.ndarray, str]
+) -> None:
+    traj, task = unseen
+    live = LiveIntent(synthetic_classifier, _runner(), home_rad=HOME_RAD, id_prefix="t")
+    first = live.snapshot()
+    assert (first.trajectory, first.estimate.n_keyframes) == ("t-1", 0)
+    assert first.estimate.reason == "threshold"  # all tasks equally likely
+    keyframes, reasons = [], []
+    for st in _states(traj):
+        live.observe(st)
+        snap = live.snapshot()
+        est = snap.estimate
+        assert snap.trajectory == "t-1"
+        assert est.reason in REASONS and (est.reason == "") == est.decided, est
+        keyframes.append(est.n_keyframes)
+        reasons.append(est.reason)
+    assert keyframes == sorted(keyframes) and keyframes[-1] > keyframes[0] >= 0
+    assert "threshold" in reasons and "" in reasons  # undecided at first, decided on task
+    assert live.snapshot().estimate.label == task
+    assert live.request(_request("reset")).state == "idle"
+    after = live.snapshot()
+    assert (after.trajectory, after.estimate.n_keyframes) == ("t-2", 0)
+    assert after.estimate.reason == "threshold" and not after.estimate.decided
 
 
 # ---------------------------------------------------------------------------------- memories

@@ -194,7 +194,31 @@ def test_service_estimates_offer_and_completes(bus_pair, tmp_path, trained) -> N
         assert np.max(np.abs(st.q - trigger[-1])) < 0.2  # ended near the task's goal
         assert not rig.svc.link.holds_lease  # control handed back
         _check_streamed_path(rig, v_max=np.asarray(rig.link.info().v_max) * 0.3)
+        _check_trajectory_fields(rig)
     assert (tmp_path / "memory.tsdm").exists()  # the confirmed trajectory was learnt and saved
+
+
+def _check_trajectory_fields(rig: Rig) -> None:
+    """Every estimate names its trajectory, its keyframe count and, when not decided, why;
+    one motion is one trajectory whose count grows, and a new attempt is a new one."""
+    driven = list(rig.estimates)
+    assert {e.trajectory for e in driven} == {driven[0].trajectory} != {""}  # never home
+    counts = [e.keyframes for e in driven]
+    assert counts == sorted(counts) and counts[-1] > counts[0], counts
+    assert all((e.reason == "") == e.decided for e in driven)
+    assert {e.reason for e in driven if not e.decided} >= {"threshold"}
+    assert any(e.decided for e in driven)
+    n = len(rig.estimates)
+    assert _ask(rig, "reset", seq=4).state == "idle"
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline and rig.estimates[-1].trajectory == driven[0].trajectory:
+        time.sleep(0.02)
+    new = rig.estimates[-1]
+    assert new.trajectory not in ("", driven[0].trajectory) and len(rig.estimates) > n
+    assert new.trajectory.split("-")[0] == driven[0].trajectory.split("-")[0]  # this service's
+    # Counted again from where the arm is (its state, taken once: the lockstep server only
+    # repeats it), and not decided on one keyframe.
+    assert new.keyframes <= 1 < counts[-1] and not new.decided and new.reason != "", new
 
 
 def _check_streamed_path(rig: Rig, v_max: np.ndarray) -> None:

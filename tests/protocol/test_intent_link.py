@@ -39,6 +39,10 @@ def test_estimates_history_and_offer_replies(
         assert [e.seq for e in history] == sorted(e.seq for e in history)
         current = intent.current()
         assert current is not None and current.seq >= history[-1].seq
+        # The arm stays home: one trajectory, named by the subscription and the queries alike.
+        assert {e.trajectory for e in [intent.latest, *history, current]} == {current.trajectory}
+        assert current.trajectory and current.keyframes >= 0
+        assert not current.decided and current.reason == "threshold"
         refused = intent.accept()
         assert refused is not None and refused.state == "failed" and "offered" in refused.detail
         idle = intent.cancel()

@@ -31,9 +31,24 @@ from telesdm.protocol import (
     decode,
     encode,
 )
+from telesdm.protocol.mobile import N_BEAMS, N_SLICES, BaseState, EdgeSlices, LaserScan, RoomBelief
 
 V6 = np.arange(6, dtype=np.float32) * 0.1
 HEAD = {"robot": "pa10", "seq": 7, "stamp_ns": 1_700_000_000_000_000_000}
+MOBILE_SAMPLES = [  # the mobile base's (protocol/mobile.py)
+    BaseState(**HEAD, x_m=2.0, y_m=3.4, heading_deg=90.0, room="Office 1", day=1000),
+    LaserScan(**HEAD, ranges=np.linspace(0.1, 30, N_BEAMS).astype(np.float32), heading_deg=1.5),
+    EdgeSlices(**HEAD, counts=np.arange(N_SLICES, dtype=np.float32), heading_deg=1.5),
+    RoomBelief(
+        **HEAD,
+        scan_seq=7,
+        rooms=["Lab 1", "Office 1"],
+        belief=np.array([0.25, 0.75], np.float32),
+        theta=np.array([3.0, 1.0], np.float32),
+        best="Office 1",
+        confidence=0.5,
+    ),
+]
 SAMPLES = [
     JointCommand(**HEAD, client="op", q=V6),
     ArmState(
@@ -78,9 +93,13 @@ SAMPLES = [
         unknown=False,
         novelty=0.1,
         offer=True,
+        trajectory="3f9a1c2b-7",
+        keyframes=12,
+        reason="",
     ),
     AssistRequest(**HEAD, client="viewer", action="accept", task="top_object"),
     AssistReply(**HEAD, state="running", task="top_object", success=False, detail="x"),
+    *MOBILE_SAMPLES,
     Health(**HEAD, source="server", counters={"accepted": 3}, figures={"jitter": 0.5}),
 ]
 
@@ -108,6 +127,50 @@ def test_header_and_compact_arrays() -> None:
     assert (raw["r"], raw["s"], raw["ns"]) == ("pa10", 7, HEAD["stamp_ns"])
     assert raw["q"] == V6.astype("<f4").tobytes()
     assert len(encode(SAMPLES[0])) < 80
+
+
+UNDECIDED = IntentEstimate(
+    **HEAD,
+    classes=["a", "b"],
+    proba=np.array([0.5, 0.5], np.float32),
+    belief=np.array([0.5, 0.5], np.float32),
+    trajectory="3f9a1c2b-8",
+    keyframes=3,
+    reason="consecutive keyframes",
+)
+
+
+def test_an_estimate_says_its_trajectory_keyframes_and_why_it_is_not_decided() -> None:
+    out = decode(encode(UNDECIDED), IntentEstimate)
+    assert (out.trajectory, out.keyframes, out.reason, out.decided) == (
+        "3f9a1c2b-8",
+        3,
+        "consecutive keyframes",
+        False,
+    )
+
+
+def test_an_estimate_of_a_service_older_than_its_trajectory_fields_decodes() -> None:
+    """A version-2 service from before ``trajectory``, ``keyframes`` and ``reason`` sends
+    none of them: the estimate decodes with their defaults."""
+    old = _raw(UNDECIDED, trajectory=None, keyframes=None, reason=None)
+    assert not {"trajectory", "keyframes", "reason"} & set(msgpack.unpackb(old))
+    out = decode(old, IntentEstimate)
+    assert (out.trajectory, out.keyframes, out.reason) == ("", 0, "")
+    assert out.classes == ["a", "b"]
+
+
+@pytest.mark.parametrize(
+    "changes", [{"trajectory": 7}, {"keyframes": "3"}, {"keyframes": True}, {"reason": None}]
+)
+def test_an_estimates_trajectory_fields_of_the_wrong_type_are_refused(
+    changes: dict[str, object],
+) -> None:
+    d = msgpack.unpackb(encode(UNDECIDED))
+    d.update(changes)
+    with pytest.raises(ProtocolError) as info:
+        decode(msgpack.packb(d, use_bin_type=True), IntentEstimate)
+    assert info.value.reason == "bad_field" and next(iter(changes)) in info.value.detail
 
 
 def _raw(msg: object, **changes: object) -> bytes:
