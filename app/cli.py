@@ -1,29 +1,12 @@
 """The ``telesdm`` command line: one entry point, one subcommand per process or job.
 
-Usage::
-
-    telesdm demo                          # server + intention service + browser viewer
-    telesdm demo --headless --task top_object
-    telesdm server --listen tcp/127.0.0.1:7447
-    telesdm client --device browser --connect tcp/127.0.0.1:7447
-    telesdm operator --task bottom_object --skill unskilled --connect tcp/127.0.0.1:7447
-    telesdm intent --connect tcp/127.0.0.1:7447
-    telesdm watch --once --json             # the current estimate of the intention service
-    telesdm router --listen tcp/0.0.0.0:7447  # the hub of a deployment across machines
-    telesdm record --out data/recordings
-    telesdm eval memory | telesdm eval intention
-    telesdm bench --name ik -- --n 1000     # flags after -- go to the benchmark script
-
-Every subcommand's settings are a typed dataclass (see :mod:`telesdm.config`). They come, in
-increasing precedence, from the dataclass defaults, from the table named after the subcommand in
-the TOML file given by ``--config`` (plus a shared ``[bus]`` table), and from the flags. The
-subcommands that join a bus (``server``, ``client``, ``operator``, ``intent``, ``watch``,
-``demo``) have a ``bus`` field and share the Zenoh flags ``--robot``, ``--connect``,
-``--listen``, ``--zenoh-config``, ``--mode`` and ``--connect-timeout-s``
-(:class:`telesdm.protocol.bus.BusConfig`); ``router`` takes only endpoints and a Zenoh file;
-``record``, ``bench`` and ``eval`` take none.
-Mains are pure: ``main(cfg)`` takes the built configuration and returns an exit code;
-parsing happens only here.
+``telesdm --help`` lists them; the README shows each in use. Every subcommand's settings are a
+typed dataclass (:mod:`telesdm.config`), taken, in increasing precedence, from its defaults, the
+table named after the subcommand in the ``--config`` TOML file (plus a shared ``[bus]`` table)
+and the flags. The subcommands that join a bus (``server``, ``client``, ``operator``,
+``intent``, ``watch``, ``demo``) share the Zenoh flags of
+:class:`telesdm.protocol.bus.BusConfig`. Mains are pure: ``main(cfg)`` takes the built
+configuration and returns an exit code; parsing happens only here.
 """
 
 from __future__ import annotations
@@ -88,6 +71,11 @@ COMMANDS: dict[str, Command] = {
         "telesdm.commands.intent",
         "run the live intention service",
         "telesdm.intent.config:IntentConfig",
+    ),
+    "localise": Command(
+        "telesdm.commands.localise",
+        "the mobile base's room localiser (Ch. 8)",
+        "telesdm.server.mobile_config:LocaliseConfig",
     ),
     "watch": Command(
         "telesdm.commands.watch", "follow the live estimates of a robot", "WatchConfig"
@@ -206,6 +194,7 @@ _DEFAULT_SIDE = {
     "client": "connect",
     "operator": "connect",
     "intent": "connect",
+    "localise": "connect",
     "watch": "connect",
 }
 """The side on which a bus subcommand uses ``tcp/127.0.0.1:7447`` when given no endpoint and

@@ -7,8 +7,7 @@ Usage::
 
 The route (55 images) is taught once; autonomous runs address the memory with their current
 image alone. Prints the route following, Tables 6.1 (one copy of each datum) and 6.2 (five
-copies) for the navigation and the manipulation domain beside the thesis' values, and a JSON
-line (docs/mobile.md; the manipulation rows: docs/memory.md).
+copies) for both domains beside the thesis' values, and a JSON line (docs/mobile.md).
 """
 
 from __future__ import annotations

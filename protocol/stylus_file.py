@@ -1,31 +1,12 @@
 """The stylus file format: a recorded stylus motion in one ``.npz`` file.
 
-=========  ==================  ===========================================================
-key        array               meaning
-=========  ==================  ===========================================================
-``t``      (n,) float64        seconds since the start, strictly increasing
-``pos``    (n, 3) float64      stylus tip position in the device frame, metres
-``quat``   (n, 4) float64      stylus orientation, quaternion (w, x, y, z)
-``buttons``(n,) int64          button bit mask (1 = enable/deadman, 2 = clutch)
-``meta``   () str              a JSON object: ``task``, ``operator``, ``skill`` (and more)
-=========  ==================  ===========================================================
-
-Written by :func:`save_stylus` (and by ``telesdm operator --save-stylus F.npz``, the scripted
-operator's motion), read by :func:`load_stylus` and replayed by
-``telesdm operator --device replay --file F.npz``.
-
-Example:
-    >>> import numpy as np, tempfile, pathlib
-    >>> rec = StylusRecording(t=np.arange(3) * 0.01, pos=np.zeros((3, 3)),
-    ...                       quat=np.tile([1.0, 0, 0, 0], (3, 1)), buttons=np.ones(3, int),
-    ...                       meta={"task": "top_object"})
-    >>> path = pathlib.Path(tempfile.mkdtemp()) / "s.npz"
-    >>> save_stylus(path, rec); load_stylus(path).meta["task"]
-    'top_object'
+Arrays ``t`` (s), ``pos`` (m, device frame), ``quat`` (w, x, y, z), ``buttons`` (1 enable,
+2 clutch) and ``meta`` (a JSON object: task, operator, skill); the table is in docs/client.md.
 """
 
 from __future__ import annotations
 
+import io
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from telesdm.errors import TelesdmError
+from telesdm.files import atomic_write_bytes
 from telesdm.protocol.dataset import NPZ_ERRORS
 
 __all__ = ["StylusFileError", "StylusRecording", "load_stylus", "save_stylus"]
@@ -88,19 +70,32 @@ class StylusRecording:
 
 
 def save_stylus(path: str | Path, rec: StylusRecording) -> Path:
-    """Write ``rec`` to ``path`` (``.npz``, uncompressed); returns the path."""
+    """Write ``rec`` to ``path`` (``.npz``, uncompressed) atomically; returns the path.
+
+    A kill during the write leaves the file as it was (or absent), never half written.
+
+    Example:
+        >>> import numpy as np, tempfile, pathlib
+        >>> rec = StylusRecording(t=np.arange(3) * 0.01, pos=np.zeros((3, 3)),
+        ...                       quat=np.tile([1.0, 0, 0, 0], (3, 1)), buttons=np.ones(3, int),
+        ...                       meta={"task": "top_object"})
+        >>> path = pathlib.Path(tempfile.mkdtemp()) / "s.npz"
+        >>> save_stylus(path, rec); load_stylus(path).meta["task"]
+        'top_object'
+    """
     path = Path(path)
     rec.validate(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("wb") as f:
-        np.savez(
-            f,
-            t=rec.t,
-            pos=rec.pos,
-            quat=rec.quat,
-            buttons=rec.buttons,
-            meta=np.array(json.dumps(rec.meta)),
-        )
+    buf = io.BytesIO()
+    np.savez(
+        buf,
+        t=rec.t,
+        pos=rec.pos,
+        quat=rec.quat,
+        buttons=rec.buttons,
+        meta=np.array(json.dumps(rec.meta)),
+    )
+    atomic_write_bytes(path, buf.getvalue())
     return path
 
 

@@ -2,8 +2,7 @@
 
 Usage::
 
-    telesdm intent --connect tcp/127.0.0.1:7447
-    telesdm intent --memory ~/.cache/telesdm/intent/memory.tsdm --publish-hz 20
+    telesdm intent --connect tcp/127.0.0.1:7447 --publish-hz 20
     telesdm intent --train-only --data data/rec --memory intent/data/memory.tsdm
 
 It follows the robot's state, publishes the estimate on telesdm/<robot>/intent, offers to
