@@ -2,9 +2,11 @@
 
 :class:`LeaseLink` makes a fresh ephemeral key pair for each lease, derives the lease's key
 from the server's reply (and checks that the reply carries its tag), tags its renewals and
-releases with it, and renews every quarter of the lease's duration on its own thread. A
-renewal that gets no reply is not a refusal. :class:`~telesdm.protocol.robot_link.RobotLink`
-holds one and tags its commands with :attr:`LeaseLink.key`. Rules: ``docs/protocol.md``.
+releases with it, and renews on its own thread a tenth of the lease's duration after the last
+granted request, waiting for a late reply as long as the lease lasts. No reply is not a refusal,
+and a lease that ran out here is renewed with its key before anything else (the server's ends a
+little later). :class:`~telesdm.protocol.robot_link.RobotLink` holds one and tags its commands
+with :attr:`LeaseLink.key`. Rules: ``docs/protocol.md``; under load: ``docs/server.md``.
 """
 
 from __future__ import annotations
@@ -20,9 +22,19 @@ from telesdm.protocol.keys import Keys
 from telesdm.protocol.lease_key import KeyExchange, LeaseKey
 from telesdm.protocol.messages import LeaseReply, LeaseRequest, decode, encode
 
-__all__ = ["LeaseLink", "first_reply"]
+__all__ = ["RENEW_EVERY", "LeaseLink", "first_reply"]
 
 log = logging.getLogger(__name__)
+
+RENEW_EVERY = 0.1
+"""A renewal goes out this fraction of the lease's duration after the last granted request was
+sent (every 0.2 s of a 2 s lease): nine tenths of the lease are left for it to be sent, answered
+and the answer read by a starved process or server (round trips of 0.75 s and thread wake-ups
+0.6 s late were measured at a load of 17 on two cores)."""
+
+RETRY_FRACTION = 0.05
+"""A renewal that got no reply is tried again this fraction of the lease's duration after it
+was sent (0.1 s for a 2 s lease), not a whole renewal period later."""
 
 
 def first_reply(
@@ -78,9 +90,14 @@ class LeaseLink:
         self.key: LeaseKey | None = None
         self._exchange: KeyExchange | None = None  # of the acquire in flight (kept for retries)
         self._expires_mono_ns = 0  # when the lease held runs out, on time.monotonic_ns
+        self._granted_mono_ns = 0  # when the request of the last grant was sent
+        self._tried_mono_ns = 0  # when the last renewal was sent
         self._duration_ms = 2000
         self._renewer: threading.Thread | None = None
         self._one_at_a_time = threading.Lock()  # requests go out and are answered in seq order
+        self.stats: dict[str, int] = {}
+        """The background renewals: ``renewals`` sent, ``unanswered`` (no reply while the
+        lease lasted), ``slowest_ms`` (the longest round trip of an answered one)."""
 
     def close(self) -> None:
         """Release the lease (if held) and stop renewing."""
@@ -167,9 +184,9 @@ class LeaseLink:
         (``reason == "held_by_other"``). A link that holds the lease renews it.
         """
         self._duration_ms = int(duration_ms)
-        if self.holds:
+        if self._holds:  # held (or run out here only): renewed with its key, never replaced
             rep = self.renew(timeout_s)
-            if rep.granted:
+            if rep.granted or self._holds:  # granted, or no reply: the lease stands
                 return rep
         deadline = time.monotonic() + timeout_s
         while True:
@@ -188,7 +205,7 @@ class LeaseLink:
         return rep
 
     def renew(self, timeout_s: float = 1.0) -> LeaseReply:
-        """Renew the lease held now (the background renewal does it every quarter of the
+        """Renew the lease held now (the background renewal does it every tenth of the
         lease's duration), or take it anew if the server no longer knows it."""
         return self._renew_once(timeout_s)
 
@@ -208,12 +225,17 @@ class LeaseLink:
         if rep.granted:
             self.lease_id, self.key = rep.lease, key
             self._expires_mono_ns, self._holds = expires_mono_ns, True
+            self._granted_mono_ns = expires_mono_ns - self._length_ns(rep)
         else:
             self._drop_lease()
 
     def _drop_lease(self) -> None:
         self._holds, self._expires_mono_ns = False, 0
         self.lease_id, self.key = "", None
+
+    @staticmethod
+    def _length_ns(rep: LeaseReply) -> int:
+        return max(rep.expires_ns - rep.stamp_ns, 0)
 
     def _ensure_renewer(self) -> None:
         if self._renewer is None or not self._renewer.is_alive():
@@ -224,27 +246,56 @@ class LeaseLink:
 
     def _renew_loop(self) -> None:
         while not self._closed.is_set() and self._want_lease:
-            interval = max(self._duration_ms / 4000.0, 0.02)
-            if self._closed.wait(interval) or not self._want_lease:
+            due_s, wait_s = self._next_renewal()
+            if due_s > 0 and (self._closed.wait(due_s) or not self._want_lease):
                 return
             try:
-                self._renew_once(timeout_s=interval)
+                self._tried_mono_ns = sent_ns = time.monotonic_ns()
+                rep = self._renew_once(timeout_s=wait_s)
+                self._count_renewal(rep, (time.monotonic_ns() - sent_ns) / 1e6)
             except Exception:
                 log.exception("lease renewal failed")
+                self._closed.wait(RETRY_FRACTION * self._duration_ms / 1000.0)
+
+    def _count_renewal(self, rep: LeaseReply, round_trip_ms: float) -> None:
+        stats = self.stats
+        stats["renewals"] = stats.get("renewals", 0) + 1
+        if rep.reason == "no_server":
+            stats["unanswered"] = stats.get("unanswered", 0) + 1
+        else:
+            stats["slowest_ms"] = max(stats.get("slowest_ms", 0), round(round_trip_ms))
+
+    def _next_renewal(self) -> tuple[float, float]:
+        """Seconds until the next renewal is due, and how long it may wait for its reply.
+
+        Due :data:`RENEW_EVERY` of the duration after the last granted request was sent, but
+        not sooner than :data:`RETRY_FRACTION` after the last try; it waits for its reply
+        while the lease lasts here (at least a renewal period): a reply that comes late, from
+        a starved server or to a starved client, still counts.
+        """
+        period_ns = max(int(self._duration_ms * 1e6 * RENEW_EVERY), 20_000_000)
+        retry_ns = max(int(self._duration_ms * 1e6 * RETRY_FRACTION), 20_000_000)
+        now = time.monotonic_ns()
+        if self._holds:
+            due = max(self._granted_mono_ns + period_ns, self._tried_mono_ns + retry_ns)
+        else:  # wanted, not held: try to take it again every period
+            due = self._tried_mono_ns + period_ns
+        wait_ns = max(period_ns, self._expires_mono_ns - max(now, due))
+        return (due - now) / 1e9, wait_ns / 1e9
 
     def _renew_once(self, timeout_s: float) -> LeaseReply:
         """Renew the lease held (or take it anew). No reply is not a refusal: the lease, its
-        key and its expiry stand until a reply refuses it or it runs out (a loaded machine
-        can delay one renewal without losing the arm)."""
+        key and its expiry stand until a reply refuses it (a loaded machine can delay
+        renewals without losing the arm). A lease that ran out here is renewed with its key
+        too: this side counts its time from the request, the server from its decision, so the
+        server may well still hold it for us; only its refusal makes the link acquire anew."""
         held = self._holds
         if held and time.monotonic_ns() >= self._expires_mono_ns:
-            held = False  # it ran out here first, so it has at the server too
-            log.warning("%s: lease ran out unrenewed", self.client_id)
-            self._drop_lease()
+            log.warning("%s: lease ran out here before a renewal was answered", self.client_id)
         action = "renew" if held else "acquire"
         rep, expires, key = self._lease_request(action, self._duration_ms, timeout_s)
         if held and rep.reason in ("not_holder", "bad_mac") and self._want_lease:
-            self._drop_lease()  # a new lease (e.g. after a server restart)
+            self._drop_lease()  # a new lease (it ended at the server, or the server restarted)
             rep, expires, key = self._lease_request("acquire", self._duration_ms, timeout_s)
         if not self._want_lease or (rep.reason == "no_server" and self._holds):
             return rep

@@ -257,7 +257,7 @@ class RobotLink:
         return self._lease.acquire(duration_ms, timeout_s)
 
     def renew(self, timeout_s: float = 1.0) -> LeaseReply:
-        """Renew the lease held now (the background renewal does it every quarter of the
+        """Renew the lease held now (the background renewal does it every tenth of the
         lease's duration), or take it anew if the server no longer knows it."""
         return self._lease.renew(timeout_s)
 
@@ -281,6 +281,11 @@ class RobotLink:
     def holds_lease(self) -> bool:
         """Whether this link holds the lease (as of the last reply, and not expired)."""
         return self._lease.holds
+
+    @property
+    def lease_stats(self) -> dict[str, int]:
+        """The background renewals so far: ``renewals``, ``unanswered``, ``slowest_ms``."""
+        return dict(self._lease.stats)
 
     # -- commands ----------------------------------------------------------------------------
 
