@@ -28,13 +28,27 @@ from telesdm.client.devices.base import (
 from telesdm.client.devices.inverse_mapping import MappingInverse
 from telesdm.client.devices.operators import ScriptedOperator, ToolPath, minimum_jerk
 from telesdm.client.devices.populations import PopulationOperator, profile_of
+from telesdm.errors import ConfigError
 from telesdm.kinematics import MappingConfig, StylusMapping
 from telesdm.protocol.stylus_file import StylusRecording
 
 if TYPE_CHECKING:
     from telesdm.protocol.scene import Scene
 
-__all__ = ["ScriptedConfig", "ScriptedDevice", "default_mapping_factory"]
+__all__ = [
+    "MAX_STEP_S",
+    "PROGRESS_M",
+    "ScriptedConfig",
+    "ScriptedDevice",
+    "default_mapping_factory",
+]
+
+MAX_STEP_S = 0.1
+"""Against the clock, one read advances the script by at most this much, seconds (a read that
+comes late does not skip a stretch of the motion)."""
+
+PROGRESS_M = 0.001
+"""A state whose tool is this much closer to the script's pose than any before is progress."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -66,8 +80,23 @@ class ScriptedConfig(DeviceConfig):
     )
     clutch_s: float = field(default=0.4, metadata={"help": "duration of one clutch stroke"})
     hold_end: bool = field(default=False, metadata={"help": "keep the last pose at the end"})
+    follow_m: float = field(
+        default=0.04,
+        metadata={
+            "help": "realtime: the script waits while the arm's tool is farther than this from"
+            " the pose the script commands (0: the wall clock alone)"
+        },
+    )
+    follow_states: int = field(
+        default=100,
+        metadata={"help": "... but no longer than this many states without the arm coming closer"},
+    )
 
     def __post_init__(self) -> None:
+        if self.follow_m < 0:
+            raise ConfigError("follow_m", self.follow_m, "must be >= 0")
+        if self.follow_states < 1:
+            raise ConfigError("follow_states", self.follow_states, "must be >= 1")
         if self.population:
             profile_of(self.population)  # refuses an unknown one, naming the known ones
 
@@ -90,9 +119,12 @@ class ScriptedDevice(StylusDevice):
         scene: The scene the operator plans in: give the server's
             (``Scene.from_dict(link.info().scene)``); default :meth:`Scene.load`, the
             thesis scene. Ignored with ``operator``.
+        clock_s: The clock a real-time device plays against, seconds (monotonic).
 
     Attributes:
         n_clutches: Clutch strokes in the current plan.
+        waited_s: Against the clock: how long the script has waited for the arm, seconds.
+        waits: Reads at which the script waited for the arm.
     """
 
     name: ClassVar[str] = "scripted"
@@ -104,8 +136,10 @@ class ScriptedDevice(StylusDevice):
         operator: ScriptedOperator | PopulationOperator | None = None,
         mapping_factory: Callable[[], Any] | None = None,
         scene: Scene | None = None,
+        clock_s: Callable[[], float] = time.monotonic,
     ) -> None:
         super().__init__(config)
+        self._clock_s = clock_s
         self.cfg: ScriptedConfig = self.config  # type: ignore[assignment]
         self.operator = operator
         self.scene = scene
@@ -113,13 +147,54 @@ class ScriptedDevice(StylusDevice):
         self.path: ToolPath | None = None
         self.stylus: StylusRecording | None = None
         self.n_clutches = 0
+        self.waited_s = 0.0
+        self.waits = 0
         self._tool: tuple[np.ndarray, np.ndarray] | None = None
+        self._tool_at: np.ndarray | None = None  # (n_samples, 3) the tool pose each commands, m
         self._i = 0
-        self._t0 = 0.0
+        self._t_script_s = 0.0  # against the clock: how far the script has played, s
+        self._last_read_s: float | None = None
+        self._closest_m = float("inf")  # the closest it came since it last followed, m
+        self._no_progress = 0  # states since it last came closer (or followed)
 
     def observe(self, tool_pos: np.ndarray, tool_rot: np.ndarray) -> None:
-        """Remember the arm's tool pose; the plan starts from the first one seen."""
+        """Remember the arm's tool pose (every new state); the plan starts from the first one
+        seen, and against the clock the script follows it."""
         self._tool = (np.asarray(tool_pos, float).copy(), np.asarray(tool_rot, float).copy())
+        lag_m = self.lag_m
+        if lag_m <= self.cfg.follow_m or lag_m < self._closest_m - PROGRESS_M:
+            self._closest_m, self._no_progress = lag_m, 0
+        else:
+            self._no_progress += 1
+
+    @property
+    def tool_target(self) -> np.ndarray | None:
+        """Where the script leads the arm's tool now: the tool position of the sample played
+        last, world frame, shape (3,), m (``None`` before the plan or after its end)."""
+        if self._tool_at is None or self._i >= len(self._tool_at):
+            return None
+        return self._tool_at[self._i]
+
+    @property
+    def lag_m(self) -> float:
+        """How far the arm's tool (as last observed) is from :attr:`tool_target`, metres (0
+        before the plan or after its end)."""
+        target = self.tool_target
+        if self._tool is None or target is None:
+            return 0.0
+        return float(np.linalg.norm(self._tool[0] - target))
+
+    @property
+    def waiting(self) -> bool:
+        """Against the clock: whether the script waits for the arm now (it lags by more than
+        ``follow_m`` and has come closer within the last ``follow_states`` states)."""
+        cfg = self.cfg
+        return (
+            cfg.realtime
+            and cfg.follow_m > 0
+            and self.lag_m > cfg.follow_m
+            and self._no_progress < cfg.follow_states
+        )
 
     @property
     def finished(self) -> bool:
@@ -145,18 +220,20 @@ class ScriptedDevice(StylusDevice):
                 scene=self.scene,
             )
         self.path, self.stylus, self._i, self.n_clutches = None, None, 0, 0
+        self._tool_at, self._closest_m, self._no_progress = None, np.inf, 0
+        self.waited_s, self.waits = 0.0, 0
 
     def _read(self) -> StylusSample | None:
         if self.stylus is None:
             if self._tool is None:
                 return None  # not seen the arm yet: nothing to plan from
             self.plan(*self._tool)
-            self._t0 = time.monotonic()
+            self._t_script_s, self._last_read_s = 0.0, None
         rec = self.stylus
         assert rec is not None
         if self.cfg.realtime:
-            elapsed = float(rec.t[0]) + time.monotonic() - self._t0
-            self._i = int(np.searchsorted(rec.t, elapsed, side="right")) - 1
+            elapsed = float(rec.t[0]) + self._advance(self._clock_s())
+            self._i = max(int(np.searchsorted(rec.t, elapsed, side="right")) - 1, 0)
             if elapsed > float(rec.t[-1]) + self.cfg.dt_s:
                 self._i = len(rec)
         i = self._i
@@ -171,6 +248,19 @@ class ScriptedDevice(StylusDevice):
             quat=rec.quat[i].copy(),
             buttons=int(rec.buttons[i]),
         )
+
+    def _advance(self, now_s: float) -> float:
+        """Against the clock: the script's time after a read at ``now_s`` (monotonic, s). It
+        moves on by the time since the last read (at most :data:`MAX_STEP_S`) unless the
+        script :attr:`waiting` for the arm."""
+        step_s = 0.0 if self._last_read_s is None else min(now_s - self._last_read_s, MAX_STEP_S)
+        self._last_read_s = now_s
+        if self.waiting:
+            self.waited_s += step_s
+            self.waits += 1
+        else:
+            self._t_script_s += step_s
+        return self._t_script_s
 
     def _send_feedback(self, force: np.ndarray) -> None:
         # A scripted hand is stiff: it does not yield to the force (the force is logged by
@@ -200,6 +290,7 @@ class ScriptedDevice(StylusDevice):
             self.mapping_factory, path.pos[0], quat_to_matrix(path.quat[0]), np.zeros(3), s_rot0
         )
         ts: list[float] = []
+        tools: list[np.ndarray] = []  # the tool pose each sample commands (held while clutched)
         ps: list[np.ndarray] = []
         qs: list[np.ndarray] = []
         bs: list[int] = []
@@ -228,12 +319,14 @@ class ScriptedDevice(StylusDevice):
                     ps.append(last_p + s[j] * (goal - last_p))
                     qs.append(last_q)
                     bs.append(BUTTON_ENABLE | BUTTON_CLUTCH)
+                    tools.append(path.pos[k - 1])
                 # Re-engage where the stroke ended: that sample maps to the frozen tool pose.
                 shift += cfg.dt_s
                 ts.append(path.t[k - 1] + shift)
                 ps.append(ps[-1])
                 qs.append(last_q)
                 bs.append(BUTTON_ENABLE)
+                tools.append(path.pos[k - 1])
                 inv = inv.reanchored(path.pos[k - 1], ps[-1])
                 self.n_clutches += 1
                 sp = inv.stylus_pos_for(path.pos[k])
@@ -241,7 +334,10 @@ class ScriptedDevice(StylusDevice):
             ps.append(sp)
             qs.append(matrix_to_quat(inv.stylus_rot_for(quat_to_matrix(path.quat[k]))))
             bs.append(BUTTON_ENABLE)
+            tools.append(path.pos[k])
         self.path = path
+        self._tool_at = np.asarray(tools)
+        self._closest_m, self._no_progress = np.inf, 0
         self.stylus = StylusRecording(
             t=np.asarray(ts),
             pos=np.asarray(ps),
