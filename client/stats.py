@@ -1,4 +1,4 @@
-"""What a teleop loop did: its counters, IK times, and the command -> state latency.
+"""What a teleop loop did: its counters, IK times, tick gaps, and the command -> state latency.
 
 The latency of a command is the time from sending it to the first state whose ``controller`` is
 this client and whose ``cmd_seq`` is the command's; states of another client's commands, which
@@ -13,7 +13,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["CommandLatency", "TeleopStats"]
+__all__ = ["LATE_PERIODS", "CommandLatency", "TeleopStats"]
+
+LATE_PERIODS = 2.0
+"""A tick that begins more than this many control periods after the one before is late."""
 
 
 @dataclass
@@ -24,9 +27,13 @@ class TeleopStats:
         counters: ``ticks``, ``sent``, ``no_sample``, ``invalid_sample``, ``deadman``,
             ``clutched``, ``ik_position_only`` (full pose out of reach: position tracked),
             ``ik_rejected``, ``no_lease``, ``reconnects``, ``takeover_tries`` (cancel +
-            acquire sent), ``takeovers`` (lease taken back).
+            acquire sent), ``takeovers`` (lease taken back); overload: ``late_ticks`` (a tick
+            began more than :data:`LATE_PERIODS` periods after the one before),
+            ``overruns`` (a tick's work took longer than its period).
         latency_ms: Recent command -> state latencies, milliseconds.
         ik_ms: Recent IK solve times, milliseconds.
+        tick_gap_ms: Recent times from one tick's start to the next one's, milliseconds.
+        max_tick_gap_ms: The longest of them since the start, milliseconds.
         last_invalid: Reason the last invalid sample was ignored.
         connected: States are arriving.
     """
@@ -34,11 +41,30 @@ class TeleopStats:
     counters: dict[str, int] = field(default_factory=dict)
     latency_ms: deque[float] = field(default_factory=lambda: deque(maxlen=1000))
     ik_ms: deque[float] = field(default_factory=lambda: deque(maxlen=1000))
+    tick_gap_ms: deque[float] = field(default_factory=lambda: deque(maxlen=1000))
+    max_tick_gap_ms: float = 0.0
     last_invalid: str = ""
     connected: bool = False
 
-    def count(self, name: str) -> None:
-        self.counters[name] = self.counters.get(name, 0) + 1
+    def count(self, name: str, n: int = 1) -> None:
+        self.counters[name] = self.counters.get(name, 0) + n
+
+    def overload(self) -> str:
+        """One line on how overloaded the loop was (``""`` if no tick was late or overran).
+
+        >>> stats = TeleopStats(counters={"ticks": 200, "late_ticks": 12, "overruns": 3})
+        >>> stats.max_tick_gap_ms = 180.0
+        >>> stats.overload()
+        'overloaded: 12 of 200 ticks late, 3 overruns, longest gap 180 ms'
+        """
+        late, over = self.counters.get("late_ticks", 0), self.counters.get("overruns", 0)
+        if not late and not over:
+            return ""
+        ticks = self.counters.get("ticks", 0)
+        return (
+            f"overloaded: {late} of {ticks} ticks late, {over} overruns, "
+            f"longest gap {self.max_tick_gap_ms:.0f} ms"
+        )
 
     def latency_p50_ms(self) -> float:
         """Median of the recent latencies (NaN before the first)."""

@@ -22,7 +22,7 @@ from telesdm.client.feedback import ForceFeedback
 from telesdm.client.ik_fallback import FallbackIK
 from telesdm.client.rate_loop import RateLoop
 from telesdm.client.reconnect import RestartDetector
-from telesdm.client.stats import CommandLatency, TeleopStats
+from telesdm.client.stats import LATE_PERIODS, CommandLatency, TeleopStats
 from telesdm.client.takeover import Action, TakeoverPolicy
 from telesdm.client.teleop_config import TeleopConfig
 from telesdm.errors import TelesdmError
@@ -31,9 +31,12 @@ from telesdm.protocol import ArmState
 from telesdm.protocol.intent_link import IntentClient
 from telesdm.protocol.robot_link import RobotLink
 
-__all__ = ["ServerNotFoundError", "TeleopConfig", "TeleopLoop", "TeleopStats"]
+__all__ = ["OVERLOAD_LOG_S", "ServerNotFoundError", "TeleopConfig", "TeleopLoop", "TeleopStats"]
 
 log = logging.getLogger(__name__)
+
+OVERLOAD_LOG_S = 5.0
+"""An overloaded loop (late ticks) says so at most this often, seconds."""
 
 
 class ServerNotFoundError(TelesdmError, ConnectionError):
@@ -102,6 +105,10 @@ class TeleopLoop:
         self._anchored = False
         self._invalid_logged = 0.0
         self._clock = RateLoop(self.tick, cfg.rate_hz, name="teleop", on_error=self._died)
+        self._last_tick_s: float | None = None  # when the last tick began (monotonic, s)
+        self._overload_logged_s = time.monotonic()
+        self._logged_late = self._logged_ticks = 0
+        self._window_gap_ms = 0.0
         self._intent: IntentClient | None = None
         link.on_state(self._on_state)
 
@@ -138,6 +145,7 @@ class TeleopLoop:
         self.tool_cmd = None
         self.last_sample = None
         self.device_stopped = False
+        self._last_tick_s = None
         if self.last_state is not None:
             self._ik.restart(np.asarray(self.last_state.q, float))
             self.device.observe(
@@ -156,6 +164,7 @@ class TeleopLoop:
             ServerNotFoundError: No robot server within ``timeout_s``.
         """
         _ = self.intent
+        self._last_tick_s = None  # the first tick after this is not late
         if not self.link.wait_for_server(timeout_s):
             raise ServerNotFoundError(self.link.robot, timeout_s)
         granted = False
@@ -256,9 +265,51 @@ class TeleopLoop:
     def tick(self, lockstep: bool = False) -> ArmState | None:
         """One control period: read, map, solve, send. Returns the state (lockstep) or None.
 
+        Against the clock (not ``lockstep``) it also measures overload: a tick that begins
+        late or whose work outlasts its period is counted (:class:`TeleopStats`), and a
+        warning says so at most every :data:`OVERLOAD_LOG_S`; the loop goes on.
+
         Args:
             lockstep: Wait for the state reflecting the command (a lockstep server).
         """
+        if lockstep:
+            return self._tick(lockstep)
+        t0 = time.monotonic()
+        self._clock_tick(t0)
+        try:
+            return self._tick(lockstep)
+        finally:
+            if time.monotonic() - t0 > 1.0 / self.cfg.rate_hz:
+                self.stats.count("overruns")
+
+    def _clock_tick(self, now_s: float) -> None:
+        """Count a tick that began late, and say so now and then."""
+        stats, period_s = self.stats, 1.0 / self.cfg.rate_hz
+        if self._last_tick_s is not None:
+            gap_ms = (now_s - self._last_tick_s) * 1e3
+            stats.tick_gap_ms.append(gap_ms)
+            stats.max_tick_gap_ms = max(stats.max_tick_gap_ms, gap_ms)
+            self._window_gap_ms = max(self._window_gap_ms, gap_ms)
+            if gap_ms > LATE_PERIODS * period_s * 1e3:
+                stats.count("late_ticks")
+        self._last_tick_s = now_s
+        if now_s - self._overload_logged_s >= OVERLOAD_LOG_S:
+            late = stats.counters.get("late_ticks", 0)
+            ticks = stats.counters.get("ticks", 0)
+            if late > self._logged_late:
+                log.warning(
+                    "teleop loop overloaded: %d of %d ticks late (more than %.0f ms apart) in "
+                    "the last %.0f s, longest gap %.0f ms; it goes on",
+                    late - self._logged_late,
+                    ticks - self._logged_ticks,
+                    LATE_PERIODS * period_s * 1e3,
+                    now_s - self._overload_logged_s,
+                    self._window_gap_ms,
+                )
+            self._overload_logged_s, self._logged_late, self._logged_ticks = now_s, late, ticks
+            self._window_gap_ms = 0.0
+
+    def _tick(self, lockstep: bool) -> ArmState | None:
         self.stats.count("ticks")
         st = self.link.state()
         if st is not None and self._restarts.is_new(st.seq):

@@ -151,13 +151,30 @@ def main(cfg: OperatorConfig) -> int:
             save_stylus(cfg.save_stylus, device.stylus)
             log.info("stylus motion written to %s", cfg.save_stylus)
         lat = loop.stats.latency_p50_ms()
+        load = _overload(loop, device)
         if done and st is not None:
             print(
-                f"task {task} done: touched {st.touched} from {st.side}; latency p50 {lat:.2f} ms"
+                f"task {task} done: touched {st.touched} from {st.side}; "
+                f"latency p50 {lat:.2f} ms{load}"
             )
             return 0
-        print(f"task {task or '?'} not done; counters {loop.stats.counters}")
+        print(f"task {task or '?'} not done; counters {loop.stats.counters}{load}")
         return 1
+
+
+def _overload(loop: TeleopLoop, device: object) -> str:
+    """``"; overloaded: ..."`` when the loop was late or overran (and how long a scripted
+    operator waited for the arm), else ``""``."""
+    line = loop.stats.overload()
+    if isinstance(device, ScriptedDevice) and device.waited_s > 0:
+        line = f"{line or 'overloaded'}; the operator waited {device.waited_s:.1f} s for the arm"
+    lease = loop.link.lease_stats
+    if line and lease.get("renewals"):
+        line += (
+            f"; lease renewals {lease['renewals']}, slowest answered in "
+            f"{lease.get('slowest_ms', 0)} ms, {lease.get('unanswered', 0)} unanswered"
+        )
+    return f"; {line}" if line else ""
 
 
 def _assisted(
