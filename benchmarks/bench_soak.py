@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from loop_support import free_endpoint, free_port, stop_child, wait_line
 
 from telesdm.protocol import Health, Keys, decode
 from telesdm.protocol.bus import BusConfig, open_session
@@ -104,14 +105,6 @@ BROWSER = textwrap.dedent(
 )
 
 
-def free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def rss_mb(pid: int) -> float:
     """Resident set size of a process and all its descendants, MB (0 once it is gone)."""
     total = 0.0
@@ -149,31 +142,7 @@ def process(argv: list[str], log: Path, stdin: bool = False) -> Iterator[subproc
         try:
             yield proc
         finally:
-            if proc.poll() is None:
-                proc.terminate()
-                try:
-                    proc.wait(timeout=15)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-
-
-def wait_line(proc: subprocess.Popen[str], word: str, timeout_s: float = 180.0) -> None:
-    assert proc.stdout is not None
-    done = threading.Event()
-    found: list[bool] = []
-
-    def read() -> None:
-        assert proc.stdout is not None
-        for line in proc.stdout:
-            if line.strip() == word:
-                found.append(True)
-                break
-        done.set()
-
-    threading.Thread(target=read, daemon=True).start()
-    done.wait(timeout_s)
-    if not found:
-        raise RuntimeError(f"{proc.args[:4]} did not print {word!r} within {timeout_s:g} s")
+            stop_child(proc, timeout_s=15)
 
 
 def wait_for(what: str, check: Any, timeout_s: float = 600.0) -> None:
@@ -232,7 +201,7 @@ def main() -> int:
     browser = not args.no_browser and shutil.which(CHROMIUM) is not None
     logs = args.logs or Path(tempfile.mkdtemp(prefix="telesdm-soak-"))
     logs.mkdir(parents=True, exist_ok=True)
-    ep = f"tcp/127.0.0.1:{free_port()}"
+    ep = free_endpoint()
     http = free_port()
     tasks = Scene.load().task_names
     memory = ["--memory", str(args.memory)] if args.memory else []
@@ -263,7 +232,7 @@ def main() -> int:
                 stdin=True,
             )
         )
-        wait_line(observers, "ready")
+        wait_line(observers, "ready", timeout_s=180)
         observed_from = time.monotonic()
         procs = {"server": server, "intent": intent, "client": client, "observers": observers}
         if browser:

@@ -10,6 +10,7 @@ import socket
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 from collections.abc import Iterator
 from typing import Any
@@ -53,10 +54,15 @@ RTT_WARMUP_COMMANDS = 10
 baseline likewise skips its first 50)."""
 
 
-def free_endpoint() -> str:
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on right now."""
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+        return int(s.getsockname()[1])
+
+
+def free_endpoint() -> str:
+    return f"tcp/127.0.0.1:{free_port()}"
 
 
 def connect(endpoint: str, timeout_s: float = 30.0) -> zenoh.Session:
@@ -91,15 +97,43 @@ def child(code_or_cmd: list[str]) -> Iterator[subprocess.Popen[str]]:
     try:
         yield proc
     finally:
-        if proc.poll() is None:
-            proc.terminate()
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+        stop_child(proc)
 
 
-def wait_line(proc: subprocess.Popen[str], word: str) -> None:
+def stop_child(proc: subprocess.Popen[str], timeout_s: float = 10.0) -> None:
+    """Terminate a child that still runs; kill it if it has not exited after ``timeout_s``."""
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+
+
+def wait_line(proc: subprocess.Popen[str], word: str, timeout_s: float | None = None) -> None:
+    """Read the child's output until a line is ``word``; raises if it exits first or (with
+    ``timeout_s``) if the line has not come by then."""
+    if timeout_s is None:
+        _read_until(proc, word)
+        return
+    failed: list[BaseException] = []
+
+    def read() -> None:
+        try:
+            _read_until(proc, word)
+        except BaseException as exc:
+            failed.append(exc)
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    reader.join(timeout_s)
+    if failed:
+        raise failed[0]
+    if reader.is_alive():
+        raise RuntimeError(f"{proc.args!r:.80} did not print {word!r} within {timeout_s:g} s")
+
+
+def _read_until(proc: subprocess.Popen[str], word: str) -> None:
     assert proc.stdout is not None
     while True:
         line = proc.stdout.readline()
