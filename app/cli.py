@@ -4,7 +4,7 @@
 typed dataclass (:mod:`telesdm.config`), taken, in increasing precedence, from its defaults, the
 table named after the subcommand in the ``--config`` TOML file (plus a shared ``[bus]`` table)
 and the flags. The subcommands that join a bus (``server``, ``client``, ``operator``,
-``intent``, ``watch``, ``demo``) share the Zenoh flags of
+``intent``, ``localise``, ``watch``, ``demo``) share the Zenoh flags of
 :class:`telesdm.protocol.bus.BusConfig`. Mains are pure: ``main(cfg)`` takes the built
 configuration and returns an exit code; parsing happens only here.
 """

@@ -21,6 +21,7 @@ __all__ = [
     "Decor",
     "Item",
     "Room",
+    "place_of",
     "room_names",
 ]
 
@@ -401,3 +402,30 @@ SIMILAR_ROOMS: tuple[str, ...] = (
 def room_names() -> list[str]:
     """The 18 room names, sorted (the order of ``classes_``)."""
     return sorted(r.name for r in ROOMS)
+
+
+HALLWAY_REACH_M = 1.0
+"""How far along the corridor from a hallway's capture point the base is still at it (its
+training visits lie within 0.6 m)."""
+
+
+def place_of(x_m: float, y_m: float, rooms: tuple[Room, ...] = ROOMS) -> str:
+    """The place of Table 8.1 at ``(x_m, y_m)``: the side room it lies in, the hallway point
+    within :data:`HALLWAY_REACH_M` along the corridor, or ``""`` (between places).
+
+    >>> place_of(2.2, 0.3), place_of(6.0, 0.0)
+    ('Hallway 1', '')
+    """
+    if abs(y_m) <= CORRIDOR_HALF_WIDTH_M:
+        halls = [r for r in rooms if r.side == "C"]
+        best = min(halls, key=lambda r: abs(r.capture_xy_m[0] - x_m), default=None)
+        if best is not None and abs(best.capture_xy_m[0] - x_m) <= HALLWAY_REACH_M:
+            return best.name
+        return ""
+    for r in rooms:
+        if r.side == "C" or not r.x0_m <= x_m <= r.x0_m + r.width_m:
+            continue
+        v = y_m - CORRIDOR_HALF_WIDTH_M if r.side == "N" else -CORRIDOR_HALF_WIDTH_M - y_m
+        if 0.0 <= v <= r.depth_m:
+            return r.name
+    return ""

@@ -19,7 +19,15 @@ from telesdm.mobile.layout import room_names
 from telesdm.mobile.sensors import Laser360, OmniCamera, align_scan, edge_slices
 from telesdm.mobile.world import OfficeWorld, Pose
 
-__all__ = ["Sensing", "Visit", "collect", "modality_blocks"]
+__all__ = [
+    "Capture",
+    "Sensing",
+    "Visit",
+    "capture",
+    "collect",
+    "crossmodal_vector",
+    "modality_blocks",
+]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -74,6 +82,42 @@ class Visit:
     pose: Pose
     heading_deg: float
     x: NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Capture:
+    """What the base senses at one pose, as its sensors give it (the live side publishes it).
+
+    Attributes:
+        ranges: Laser ranges in the robot frame, metres, shape (n_beams,).
+        heading_deg: The heading the robot believes it has (compass).
+        slices: Edge pixels per slice, aligned to the compass direction 0, shape (n_slices,).
+    """
+
+    ranges: NDArray[np.float64]
+    heading_deg: float
+    slices: NDArray[np.float64]
+
+
+def capture(
+    world: OfficeWorld, sensing: Sensing, pose: Pose, rng: np.random.Generator | None
+) -> Capture:
+    """Put the robot at ``pose``, take a scan and a panorama, and count the edge slices."""
+    world.place(pose)
+    ranges, _ = sensing.laser.scan(world.client, pose, rng)
+    pano = sensing.camera.panorama(world.client, pose, world.lighting, rng)
+    noise = rng.normal(0.0, sensing.compass_noise_deg) if rng is not None else 0.0
+    heading = float(pose.heading_deg + noise)
+    slices = edge_slices(pano, heading, tau_deg=sensing.tau_deg, threshold=sensing.edge_threshold)
+    return Capture(ranges, heading, slices)
+
+
+def crossmodal_vector(
+    sensing: Sensing, ranges: NDArray[np.float64], heading_deg: float, slices: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """Eq. 8.4's vector from a raw scan, its compass heading and the aligned edge slices."""
+    laser = align_scan(np.asarray(ranges, np.float64), sensing.laser.angles_deg, heading_deg)
+    return np.concatenate([laser, np.asarray(slices, np.float64)])
 
 
 def sense(world: OfficeWorld, sensing: Sensing, room: str, day: int, visit: int = 0) -> Visit:

@@ -329,6 +329,23 @@ class OfficeWorld:
         pos = (hinge + 0.08, y + s * room.door_width_m / 2, 0.0)
         self.client.resetBasePositionAndOrientation(leaf, pos, _quat(90))
 
+    def set_door(self, name: str, open_: bool) -> None:
+        """Open or close the door of room ``name`` (a room without a door leaf: nothing)."""
+        for room, leaf in self._doors:
+            if room.name == name:
+                self._place_door(room, leaf, open_)
+
+    def place(self, pose: Pose) -> None:
+        """Put the robot at ``pose`` (no collision check: the live tour drives it so)."""
+        self.client.resetBasePositionAndOrientation(
+            self.robot, (pose.x_m, pose.y_m, 0.0), _quat(pose.heading_deg)
+        )
+
+    def clear_people(self) -> None:
+        """Take every person (box) off the floor."""
+        for body in self._people:
+            self.client.resetBasePositionAndOrientation(body, PARKED, _quat(0))
+
     def door_open(self, name: str) -> bool:
         """Whether the door of room ``name`` stands open today (False for a room without one)."""
         for room, leaf in self._doors:

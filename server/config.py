@@ -11,6 +11,7 @@ from typing import Literal
 
 from telesdm.errors import ConfigError
 from telesdm.protocol.bus import BusConfig
+from telesdm.server.mobile_config import OFFICE_SCENE, OfficeConfig
 
 __all__ = ["DEFAULT_Q_HOME", "ServerConfig"]
 
@@ -44,7 +45,11 @@ class ServerConfig:
             "(its clock offset cancels; 0: no check)"
         },
     )
-    scene: Path | None = field(default=None, metadata={"help": "scene TOML (default: thesis)"})
+    scene: Path | None = field(
+        default=None,
+        metadata={"help": "scene TOML (default: thesis); 'office': the mobile base's office floor"},
+    )
+    office: OfficeConfig = field(default_factory=OfficeConfig)
     urdf: Path | None = field(default=None, metadata={"help": "robot URDF (default: PA10-6C)"})
     q_home: tuple[float, ...] = field(
         default=DEFAULT_Q_HOME, metadata={"help": "start joint configuration, rad"}
@@ -83,9 +88,16 @@ class ServerConfig:
             raise ConfigError("health_period_s", self.health_period_s, "must be > 0")
         for name in ("scene", "urdf"):  # found at start-up, not as a traceback later
             path = getattr(self, name)
+            if name == "scene" and self.office_scene:
+                continue
             if path is not None and not path.is_file():
                 reason = "not a file" if path.exists() else "no such file"
                 raise ConfigError(name, str(path), reason)
+
+    @property
+    def office_scene(self) -> bool:
+        """Whether ``--scene office`` runs the mobile base (:mod:`telesdm.server.mobile_base`)."""
+        return self.scene is not None and str(self.scene) == OFFICE_SCENE
 
     @property
     def steps_per_period(self) -> int:

@@ -6,6 +6,7 @@ Usage::
     telesdm server --listen tcp/0.0.0.0:7447 --rate-hz 1000
     telesdm server --lockstep                        # one control period per command (tests)
     telesdm server --zenoh-config robot.json5        # a copy of docker/zenoh/client*.json5
+    telesdm server --scene office --robot base       # the mobile base's tour (docs/mobile.md)
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import threading
 from typing import Any
 
 from telesdm.server.config import ServerConfig
+from telesdm.server.mobile_base import MobileBaseServer
 from telesdm.server.robot import RobotServer
 
 __all__ = ["ServerConfig", "main"]
@@ -30,7 +32,9 @@ def main(cfg: ServerConfig) -> int:
     The signal handlers only set the stop flag (no exception raised into a waiting thread), so
     the shutdown is always the same clean :meth:`RobotServer.stop`.
     """
-    server = RobotServer(cfg)
+    server: RobotServer | MobileBaseServer = (
+        MobileBaseServer(cfg) if cfg.office_scene else RobotServer(cfg)
+    )
     signals: list[int] = []
     saved: dict[int, Any] = {}
 
