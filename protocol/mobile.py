@@ -41,8 +41,8 @@ def beam_angles_deg() -> np.ndarray:
     +90 to +270 deg (counter-clockwise from the robot's heading).
 
     >>> a = beam_angles_deg()
-    >>> a[0], a[360], a[361], a[-1]
-    (-90.0, 90.0, 90.0, 270.0)
+    >>> [float(a[k]) for k in (0, 360, 361, 721)]
+    [-90.0, 90.0, 90.0, 270.0]
     """
     half = np.arange(N_BEAMS // 2) * 0.5
     return np.concatenate([half - 90.0, half + 90.0])

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import doctest
+import importlib
 import itertools
 from pathlib import Path
 
@@ -16,6 +18,14 @@ from telesdm.mobile.tour import Tour
 from telesdm.mobile.visits import Sensing
 
 N_FEATURES = 722 + 36
+
+
+@pytest.mark.parametrize(
+    "name", ["telesdm.protocol.mobile", "telesdm.mobile.layout", "telesdm.mobile.tour"]
+)
+def test_docstring_examples_run(name: str) -> None:
+    failures, tests = doctest.testmod(importlib.import_module(name))
+    assert tests > 0 and failures == 0
 
 
 def test_every_capture_point_is_its_own_place_and_the_corridor_between_them_is_none() -> None:
