@@ -109,12 +109,15 @@ class LaserScan(Message):
         heading_deg: The heading the robot believes it has (its compass) at the capture: the
             offset that aligns the scan with the compass direction 0 (Eq. 8.1).
         max_range_m: The range reported when a beam hits nothing.
+        mount_m: Where the scanners sit on the robot's axis: the front one at ``+mount_m``
+            (beams 0..360), the back one at ``-mount_m``; each beam starts at its scanner.
     """
 
     TYPE: ClassVar[str] = "scan"
     ranges: np.ndarray = field(metadata=f32(N_BEAMS))
     heading_deg: float
     max_range_m: float = 30.0
+    mount_m: float = 0.32
 
 
 @dataclass(kw_only=True)

@@ -222,6 +222,7 @@ class MobileBaseServer:
             ranges=cap.ranges.astype(np.float32),
             heading_deg=cap.heading_deg,
             max_range_m=self.sensing.laser.max_range_m,
+            mount_m=self.sensing.laser.mount_m,
         )
         state = BaseState(
             **head,

@@ -5,6 +5,7 @@ Usage::
     telesdm client --device browser --connect tcp/127.0.0.1:7447     # drag the gizmo
     telesdm client --device haptic --connect tcp/127.0.0.1:7447       # a PHANToM / Touch
     telesdm client --no-drive --port 8081                             # watch only
+    telesdm client --scene office --robot base      # the mobile base: scan and room belief
 
 Prints the viewer's URL; ``scripted`` and ``replay`` run in ``telesdm operator`` (docs/client.md).
 """
@@ -18,6 +19,7 @@ from contextlib import ExitStack
 from telesdm.client.devices import make_device
 from telesdm.client.teleop import TeleopConfig, TeleopLoop
 from telesdm.client.viewer import Viewer, ViewerConfig
+from telesdm.client.viewer_mobile import MobileViewer
 from telesdm.commands.client_config import HEADLESS_DEVICES, ClientConfig
 from telesdm.protocol.bus import DEFAULT_ENDPOINT, new_client_id, open_session
 from telesdm.protocol.robot_link import RobotLink
@@ -35,6 +37,8 @@ def main(cfg: ClientConfig) -> int:
     """
 
     bus = cfg.bus.or_default(connect=(DEFAULT_ENDPOINT,))
+    if cfg.scene == "office":
+        return _watch_office(cfg)
     browser = cfg.device == "browser"
     vcfg = ViewerConfig(
         robot=bus.robot,
@@ -63,4 +67,16 @@ def main(cfg: ClientConfig) -> int:
         stack.callback(viewer.close)
         print(f"viewer: {viewer.url}", flush=True)
         stop.wait(cfg.duration_s if cfg.duration_s > 0 else None)
+    return 0
+
+
+def _watch_office(cfg: ClientConfig) -> int:
+    """The mobile base's page (:class:`MobileViewer`) until interrupted or ``duration_s``."""
+    bus = cfg.bus.or_default(connect=(DEFAULT_ENDPOINT,))
+    with (
+        open_session(bus) as session,
+        MobileViewer(session, bus.robot, host=cfg.host, port=cfg.port) as viewer,
+    ):
+        print(f"viewer: {viewer.url}", flush=True)
+        threading.Event().wait(cfg.duration_s if cfg.duration_s > 0 else None)
     return 0

@@ -7,6 +7,7 @@ Importing it loads the device registry but not the viewer (viser), so the CLI bu
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 from telesdm.client.devices import available_devices
 from telesdm.errors import ConfigError
@@ -33,6 +34,10 @@ class ClientConfig:
     rate_hz: float = field(default=100.0, metadata={"help": "control rate"})
     duration_s: float = field(default=0.0, metadata={"help": "stop after this long (0: never)"})
     server_timeout_s: float = field(default=10.0, metadata={"help": "wait for the server"})
+    scene: Literal["arm", "office"] = field(
+        default="arm",
+        metadata={"help": "office: watch the mobile base (scan, room belief), drive nothing"},
+    )
 
     def __post_init__(self) -> None:
         if self.device in HEADLESS_DEVICES:
@@ -47,6 +52,8 @@ class ClientConfig:
             raise ConfigError("device", self.device, f"choose from {choices}")
         if not self.drive and self.device != "browser":
             raise ConfigError("device", self.device, "--no-drive only watches: leave --device out")
+        if self.scene == "office" and self.device != "browser":
+            raise ConfigError("device", self.device, "--scene office only watches the base")
         if not 0 <= self.port <= 65535:
             raise ConfigError("port", self.port, "must be in 0..65535 (0: any free port)")
         for name in ("rate_hz", "server_timeout_s"):
