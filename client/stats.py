@@ -26,10 +26,11 @@ class TeleopStats:
     Attributes:
         counters: ``ticks``, ``sent``, ``no_sample``, ``invalid_sample``, ``deadman``,
             ``clutched``, ``ik_position_only`` (full pose out of reach: position tracked),
-            ``ik_rejected``, ``no_lease``, ``reconnects``, ``takeover_tries`` (cancel +
-            acquire sent), ``takeovers`` (lease taken back); overload: ``late_ticks`` (a tick
-            began more than :data:`LATE_PERIODS` periods after the one before),
-            ``overruns`` (a tick's work took longer than its period).
+            ``ik_rejected``, ``no_lease``, ``reconnects``, ``state_gaps`` (a silence of the
+            states that was no restart: the same server, the lease held), ``takeover_tries``
+            (cancel + acquire sent), ``takeovers`` (lease taken back); overload:
+            ``late_ticks`` (a tick began more than :data:`LATE_PERIODS` periods after the one
+            before), ``overruns`` (a tick's work took longer than its period).
         latency_ms: Recent command -> state latencies, milliseconds.
         ik_ms: Recent IK solve times, milliseconds.
         tick_gap_ms: Recent times from one tick's start to the next one's, milliseconds.

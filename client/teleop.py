@@ -106,6 +106,7 @@ class TeleopLoop:
         self._invalid_logged = 0.0
         self._clock = RateLoop(self.tick, cfg.rate_hz, name="teleop", on_error=self._died)
         self._last_tick_s: float | None = None  # when the last tick began (monotonic, s)
+        self._lease_of_state = ""  # the lease held when the last state was accepted
         self._overload_logged_s = time.monotonic()
         self._logged_late = self._logged_ticks = 0
         self._window_gap_ms = 0.0
@@ -250,16 +251,36 @@ class TeleopLoop:
 
     def _accept_state(self, st: ArmState) -> None:
         if self._restarts.accept(st.seq, time.monotonic()):
-            log.info("robot server back (state seq %d): re-anchoring", st.seq)
-            self.stats.count("reconnects")
-            self._anchored = False
-            self.q_cmd = None
+            if self._still_ours(st):
+                self.stats.count("state_gaps")  # a starved client: the same server, our lease
+                log.info("no state for a while (state seq %d), still the lease held", st.seq)
+            else:
+                log.info("robot server back (state seq %d): re-anchoring", st.seq)
+                self.stats.count("reconnects")
+                self._anchored = False
+                self.q_cmd = None
         if self._ik.q_warm is None or not self._anchored:
             self._ik.restart(np.asarray(st.q, float))
         self.takeover.observe(st.controller, st.mode)
         self.last_state = st
+        self._lease_of_state = self.link.token
         self.stats.connected = True
         self.device.observe(np.asarray(st.tool_pos, float), quat_to_matrix(st.tool_quat))
+
+    def _still_ours(self, st: ArmState) -> bool:
+        """Whether a state after a silence comes from the server of the last state: its counter
+        went on, and it names this client the controller under the lease held then (a new
+        server knows no lease until this link takes one, with a new id). A loaded machine's
+        silence is no restart: re-anchoring there would shift the mapping by the arm's lag."""
+        last = self.last_state
+        token = self.link.token
+        return (
+            last is not None
+            and st.seq > last.seq
+            and bool(token)
+            and token == self._lease_of_state
+            and st.controller == self.link.client_id
+        )
 
     # -- one tick ----------------------------------------------------------------------------
     def tick(self, lockstep: bool = False) -> ArmState | None:
