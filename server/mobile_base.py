@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from telesdm.errors import ConfigError
-from telesdm.mobile.layout import ROOMS, place_of
+from telesdm.mobile.layout import ROOMS, Room, place_of
 from telesdm.mobile.tour import Tour
 from telesdm.mobile.visits import Sensing, capture
 from telesdm.mobile.world import OfficeWorld
@@ -33,7 +33,7 @@ __all__ = ["MobileBaseServer", "tour_rooms"]
 log = logging.getLogger(__name__)
 
 
-def tour_rooms(names: tuple[str, ...]) -> list[Any]:
+def tour_rooms(names: tuple[str, ...]) -> list[Room]:
     """The rooms of a tour: ``names`` in order, or (empty) all 18 from west to east.
 
     Raises:
