@@ -2,7 +2,7 @@
 
 :class:`OfficeConfig` is ``telesdm server --scene office``'s ``--office-*`` flags;
 :class:`LocaliseConfig` is ``telesdm localise``'s. Importing this module loads neither pybullet
-nor the office, so the CLI can build ``--help`` from it.
+nor the office (only the floor plan's data), so the CLI can build ``--help`` from it.
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Literal
 
 from telesdm.errors import ConfigError
+from telesdm.mobile.layout import room_names
 from telesdm.protocol.bus import BusConfig
 
 __all__ = ["OFFICE_SCENE", "LocaliseConfig", "OfficeConfig"]
@@ -20,9 +21,12 @@ OFFICE_SCENE = "office"
 """The ``--scene`` value that runs the mobile base on the office floor instead of the arm."""
 
 
-def _check_rooms(rooms: tuple[str, ...]) -> None:
+def _check_rooms(field_name: str, rooms: tuple[str, ...]) -> None:
     if len(set(rooms)) != len(rooms):
-        raise ConfigError("rooms", rooms, "a room is named twice")
+        raise ConfigError(field_name, rooms, "a room is named twice")
+    for name in rooms:
+        if name not in room_names():
+            raise ConfigError(field_name, name, f"not a room of the office; have {room_names()}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -47,7 +51,7 @@ class OfficeConfig:
     )
 
     def __post_init__(self) -> None:
-        _check_rooms(self.rooms)
+        _check_rooms("office.rooms", self.rooms)
         for name in ("rate_hz", "speed_m_s", "turn_deg_s", "time_scale"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"office.{name}", getattr(self, name), "must be > 0")
@@ -90,7 +94,7 @@ class LocaliseConfig:
     train_only: bool = field(default=False, metadata={"help": "train, write --localiser and exit"})
 
     def __post_init__(self) -> None:
-        _check_rooms(self.rooms)
+        _check_rooms("rooms", self.rooms)
         if self.train_days < 0:
             raise ConfigError("train_days", self.train_days, "must be >= 0")
         if not self.vision_weight >= 0:

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from telesdm.cli import parse
 from telesdm.mobile.layout import HALLWAY_REACH_M, ROOMS, SIMILAR_ROOMS
 from telesdm.mobile.localiser_file import TrainedRooms, save_localiser, train_rooms
 from telesdm.mobile.visits import Sensing
@@ -172,3 +173,20 @@ def test_a_corrupt_localiser_file_is_refused_by_name(tmp_path: Path) -> None:
     assert out.returncode == 1
     assert f"{bad}: checksum mismatch" in out.stderr, out.stderr[-2000:]
     assert bad.read_bytes() == bytes(raw)  # refused, not replaced by a retrained one
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["server", "--scene", "office", "--office-rooms", "Nowhere"], "office.rooms='Nowhere'"),
+        (["server", "--scene", "office", "--office-rate-hz", "0"], "office.rate_hz=0.0"),
+        (["localise", "--rooms", "Lab 1", "Lab 1"], "a room is named twice"),
+        (["localise", "--train-only"], "--train-only needs a file"),
+    ],
+)
+def test_the_mobile_flags_are_checked_when_parsed(
+    argv: list[str], message: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(SystemExit):
+        parse(argv)
+    assert message in capsys.readouterr().err
