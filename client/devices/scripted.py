@@ -43,9 +43,9 @@ __all__ = [
     "default_mapping_factory",
 ]
 
-MAX_STEP_S = 0.1
+MAX_STEP_S = 0.05
 """Against the clock, one read advances the script by at most this much, seconds (a read that
-comes late does not skip a stretch of the motion)."""
+comes late does not skip a stretch of the motion: the arm would cut it short)."""
 
 PROGRESS_M = 0.001
 """A state whose tool is this much closer to the script's pose than any before is progress."""
@@ -81,7 +81,7 @@ class ScriptedConfig(DeviceConfig):
     clutch_s: float = field(default=0.4, metadata={"help": "duration of one clutch stroke"})
     hold_end: bool = field(default=False, metadata={"help": "keep the last pose at the end"})
     follow_m: float = field(
-        default=0.04,
+        default=0.015,
         metadata={
             "help": "realtime: the script waits while the arm's tool is farther than this from"
             " the pose the script commands (0: the wall clock alone)"

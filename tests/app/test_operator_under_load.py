@@ -1,9 +1,11 @@
 """``telesdm operator`` against ``telesdm server`` on a machine loaded by the test (issue 12).
 
-Four busy processes (more than the two cores) run from the moment the operator takes the lease
-until it exits. The scripted operator must touch its object from the required side, the lease
-held throughout (every state names it the controller, and it never ran out or was taken anew),
-and the teleop loop must report its overload rather than fail.
+Four busy processes run from the moment the operator takes the lease until it exits; the server
+and the operator run at nice 10, so that the hog starves them whatever else the machine does
+(at nice 0 a fair scheduler serves the two sleepy processes well enough beside four hogs alone).
+The scripted operator must touch its object from the required side, the lease held throughout
+(every state names it the controller; it never ran out nor was taken anew), and the teleop
+loop must report its overload rather than fail. Before issue 12 the script ran out first.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ pytestmark = pytest.mark.slow
 
 TASK = "top_object"
 HOG_PROCESSES = 4
+NICE = 10  # of the server and the operator
 
 
 class StateLog:
@@ -54,7 +57,7 @@ def test_the_scripted_operator_completes_its_task_on_a_loaded_machine(
     endpoint: str, tmp_path: Path
 ) -> None:
     task = Scene.load().task(TASK)
-    server = start_server(endpoint, log=tmp_path / "server.log")
+    server = start_server(endpoint, log=tmp_path / "server.log", nice=NICE)
     operator: subprocess.Popen[bytes] | None = None
     op_log = tmp_path / "operator.log"
     try:
@@ -67,7 +70,7 @@ def test_the_scripted_operator_completes_its_task_on_a_loaded_machine(
             observer.on_state(seen)
             operator = start_cli(
                 "operator", "--task", TASK, "--skill", "unskilled", "--connect", endpoint,
-                "--timeout-s", "300", log=op_log,
+                "--timeout-s", "300", log=op_log, nice=NICE,
             )  # fmt: skip
             assert seen.operator.wait(180.0), "the operator never took the lease"
             with cpu_hog(HOG_PROCESSES):
@@ -98,5 +101,7 @@ def test_the_scripted_operator_completes_its_task_on_a_loaded_machine(
         f"none of the {len(states)} states observed touches {task.object} from {task.side}"
     )
     touch = touches[0]
+    wrong = {side for _, obj, side in states[:touch] if obj == task.object}
+    assert not wrong, f"{task.object} was touched from {wrong} before {task.side}: the arm strayed"
     gaps = [i for i, (controller, _, _) in enumerate(states[:touch]) if controller != holder]
     assert not gaps, f"states {gaps[:5]} (of {touch}) name {states[gaps[0]][0]!r}, not {holder!r}"

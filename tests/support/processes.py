@@ -17,17 +17,21 @@ from telesdm.protocol.bus import BusConfig, open_session, zenoh
 from telesdm.protocol.robot_link import RobotLink
 
 
-def start_cli(*argv: str, log: Path | None = None) -> subprocess.Popen[bytes]:
-    """Start ``telesdm <argv>`` in a subprocess; returns at once."""
+def start_cli(*argv: str, log: Path | None = None, nice: int = 0) -> subprocess.Popen[bytes]:
+    """Start ``telesdm <argv>`` in a subprocess (``nice``: its niceness); returns at once."""
     cmd = [sys.executable, "-m", "telesdm.cli", *argv]
+    if nice:
+        cmd = ["nice", "-n", str(nice), *cmd]  # nice execs: the pid is the CLI's
     out = open(log, "wb") if log is not None else subprocess.DEVNULL
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     return subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, env=env)
 
 
-def start_server(listen: str, *flags: str, log: Path | None = None) -> subprocess.Popen[bytes]:
+def start_server(
+    listen: str, *flags: str, log: Path | None = None, nice: int = 0
+) -> subprocess.Popen[bytes]:
     """Start ``telesdm server --listen <listen> <flags>``; returns at once."""
-    return start_cli("server", "--listen", listen, *flags, log=log)
+    return start_cli("server", "--listen", listen, *flags, log=log, nice=nice)
 
 
 def stop_process(proc: subprocess.Popen[bytes], sig: int = signal.SIGTERM) -> int:
