@@ -2,8 +2,8 @@
 
 :class:`MobileViewer` follows ``telesdm/<robot>/base/`` (:mod:`telesdm.protocol.mobile`) and
 draws, in a viser page, the base as a box with its heading, its trail, the latest laser scan
-as points in the world (each beam from its scanner, at the pose of the scan's ``seq``) and a
-panel with the room belief of Eq. 8.5: the best room, its confidence, the true room the
+as points in the world (each beam from its scanner, at the pose of the scan's ``seq``; the
+last few in grey) and a panel with the room belief of Eq. 8.5: the best room, its confidence, the true room the
 simulator reports and a bar per room. Callbacks only decode and keep the newest message; a
 refresh thread draws at ``refresh_hz``. It watches only: the base drives its own tour.
 """
@@ -36,6 +36,10 @@ log = logging.getLogger(__name__)
 BASE_SIZE_M = (0.42, 0.42, 1.0)
 SCAN_HEIGHT_M = 0.3
 TRAIL = 600
+MAP_SCANS = 30
+"""Earlier scans kept, in grey, under the newest: the walls the base has seen lately."""
+SCAN_RGB = (230, 30, 30)
+MAP_RGB = (150, 150, 150)
 
 
 def scan_points(scan: LaserScan, pose: BaseState) -> np.ndarray:
@@ -119,12 +123,17 @@ class MobileViewer:
         self._dirty = False
         self.drawn = 0
         self._trail: deque[tuple[float, float]] = deque(maxlen=TRAIL)
+        self._map: deque[np.ndarray] = deque(maxlen=MAP_SCANS)
+        self._last_scan_seq = -1
         scene = self.server.scene
         scene.add_grid("/floor", width=44.0, height=20.0, position=(20.0, 0.0, 0.0))
         self.base = scene.add_box("/base", color=(60, 60, 70), dimensions=BASE_SIZE_M)
         self.heading = scene.add_frame("/base/heading", axes_length=0.6, axes_radius=0.02)
+        self.map = scene.add_point_cloud(
+            "/map", np.zeros((1, 3), np.float32), MAP_RGB, point_size=0.06
+        )
         self.scan = scene.add_point_cloud(
-            "/scan", np.zeros((1, 3), np.float32), (230, 40, 40), point_size=0.06
+            "/scan", np.zeros((1, 3), np.float32), SCAN_RGB, point_size=0.12
         )
         self.trail = scene.add_point_cloud(
             "/trail", np.zeros((1, 3), np.float32), (60, 120, 220), point_size=0.04
@@ -132,6 +141,7 @@ class MobileViewer:
         self.panel = self.server.gui.add_markdown(belief_markdown(None, ""))
         self.server.initial_camera.position = (20.0, -14.0, 22.0)
         self.server.initial_camera.look_at = (20.0, 0.0, 0.0)
+        self.server.on_client_connect(self._frame_client)
         self._subs = [
             session.declare_subscriber(self.keys.state, self._on_state),
             session.declare_subscriber(self.keys.scan, self._on_scan),
@@ -170,6 +180,15 @@ class MobileViewer:
                 self._belief, self._dirty = msg, True
 
     # -- drawing --------------------------------------------------------------------------------
+    def _frame_client(self, client: Any) -> None:
+        """Point a new tab's camera at the base, from behind and above (the floor is 40 m)."""
+        with self._lock:
+            state = self._states[-1] if self._states else None
+        x, y = (state.x_m, state.y_m) if state is not None else (20.0, 0.0)
+        client.camera.up_direction = (0.0, 0.0, 1.0)
+        client.camera.position = (x - 4.0, y - 7.0, 9.0)
+        client.camera.look_at = (x, y, 0.0)
+
     def _refresh(self) -> None:
         while not self._stop.wait(self._period_s):
             try:
@@ -199,11 +218,16 @@ class MobileViewer:
             self.base.wxyz = wxyz
             self.trail.points = trail
             self.trail.colors = np.tile(np.array([60, 120, 220], np.uint8), (len(trail), 1))
-            if scan is not None:
+            if scan is not None and scan.seq != self._last_scan_seq:
+                self._last_scan_seq = scan.seq
                 pts = scan_points(scan, by_seq.get(scan.seq, state))
                 if len(pts):
                     self.scan.points = pts
-                    self.scan.colors = np.tile(np.array([230, 40, 40], np.uint8), (len(pts), 1))
+                    self.scan.colors = np.tile(np.array(SCAN_RGB, np.uint8), (len(pts), 1))
+                    self._map.append(pts)
+                    seen = np.concatenate(self._map)
+                    self.map.points = seen
+                    self.map.colors = np.tile(np.array(MAP_RGB, np.uint8), (len(seen), 1))
             self.panel.content = belief_markdown(belief, truth)
         self.drawn += 1
         return True
