@@ -80,11 +80,15 @@ def leading_task(est: Estimate, classes: Sequence[str]) -> str:
     return str(classes[int(np.argmax(proba))]) if first - second >= LEAD_MARGIN else ""
 
 
-def offer_of(est: Estimate, completed: bool, assisting: bool) -> str | None:
+def offer_of(
+    est: Estimate, completed: bool, assisting: bool, left_home: bool = True
+) -> str | None:
     """The one rule for "is offered": the task of ``est`` if it is decided on a known task,
-    no completion runs (``assisting``) and none has ended since the trajectory began
-    (``completed``); otherwise ``None``."""
-    if est.decided and not est.unknown and not completed and not assisting:
+    the motion is under way (``left_home``: an arm still at its start pose has nothing the
+    memory could complete, and its remembered motion would stop there), no completion runs
+    (``assisting``) and none has ended since the trajectory began (``completed``); otherwise
+    ``None``."""
+    if est.decided and not est.unknown and left_home and not completed and not assisting:
         return est.label
     return None
 
@@ -365,7 +369,8 @@ class LiveIntent:
     def offered(self) -> str | None:
         """The task offered now, or ``None`` (:func:`offer_of` of the current estimate)."""
         with self._lock:
-            return offer_of(self._seg.estimate, self._seg.completed, self._runner.busy)
+            seg = self._seg
+            return offer_of(seg.estimate, seg.completed, self._runner.busy, seg.left_home)
 
     def snapshot(self) -> Snapshot:
         """The current estimate, whether it is offered and the task it names."""

@@ -115,9 +115,28 @@ class TaskMemory:
         return [e for e in out if len(e)]
 
     def complete(self, history: np.ndarray, max_steps: int) -> np.ndarray:
-        """Keyframes from the state after ``history`` to the learnt end, (n, n_features)."""
+        """Keyframes from the state after ``history`` to the learnt end, (n, n_features).
+
+        Algorithm 1: the memory's predictions iterated from ``history``. Where they do not
+        reach a learnt end within ``max_steps`` (from a state no learnt sequence passes
+        through, e.g. one barely away from the start that every task shares, the read
+        averages sequences and wanders), the rest of the learnt sequence that passes closest
+        to the last keyframe is taken instead (:meth:`remembered_rest`): a completion ends
+        where a demonstration of the task ended.
+        """
         completion = self._mem.complete(history[-self.folds :], max_steps)
-        return np.asarray(completion.states, dtype=float)
+        if completion.stopped == "end" or not self.episodes:
+            return np.asarray(completion.states, dtype=float)
+        return self.remembered_rest(history[-1])
+
+    def remembered_rest(self, z: np.ndarray) -> np.ndarray:
+        """The keyframes after the point of a learnt sequence closest to ``z``, to its end,
+        shape (n, n_features) (its last keyframe alone if that point is the end)."""
+        z = np.asarray(z, dtype=float)
+        dists = [np.linalg.norm(ep - z, axis=1) for ep in self.episodes]
+        best = int(np.argmin([d.min() for d in dists]))
+        ep, i = self.episodes[best], int(np.argmin(dists[best]))
+        return ep[i + 1 :].copy() if i + 1 < len(ep) else ep[-1:].copy()
 
     def state_dict(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         """Arrays and JSON-able metadata that :meth:`from_state_dict` restores."""

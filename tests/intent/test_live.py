@@ -117,25 +117,27 @@ def _go_home(live: LiveIntent, q_from: np.ndarray, n: int = 40) -> None:
 
 
 @pytest.mark.parametrize(
-    ("decided", "unknown", "completed", "assisting", "offered"),
+    ("decided", "unknown", "completed", "assisting", "left_home", "offered"),
     [
-        (True, False, False, False, True),
-        (False, False, False, False, False),
-        (True, True, False, False, False),
-        (True, False, True, False, False),
-        (True, False, False, True, False),
+        (True, False, False, False, True, True),
+        (False, False, False, False, True, False),
+        (True, True, False, False, True, False),
+        (True, False, True, False, True, False),
+        (True, False, False, True, True, False),
+        (True, False, False, False, False, False),
     ],
 )
-def test_offer_only_when_decided_known_not_completed_not_assisting(
+def test_offer_only_when_decided_known_under_way_not_completed_not_assisting(
     synthetic_classifier: MultiSDMClassifier,
     decided: bool,
     unknown: bool,
     completed: bool,
     assisting: bool,
+    left_home: bool,
     offered: bool,
 ) -> None:
     est = replace(synthetic_classifier.tracker().estimate, decided=decided, unknown=unknown)
-    got = offer_of(est, completed=completed, assisting=assisting)
+    got = offer_of(est, completed=completed, assisting=assisting, left_home=left_home)
     assert got == (est.label if offered else None)
 
 
