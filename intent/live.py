@@ -80,9 +80,7 @@ def leading_task(est: Estimate, classes: Sequence[str]) -> str:
     return str(classes[int(np.argmax(proba))]) if first - second >= LEAD_MARGIN else ""
 
 
-def offer_of(
-    est: Estimate, completed: bool, assisting: bool, left_home: bool = True
-) -> str | None:
+def offer_of(est: Estimate, completed: bool, assisting: bool, left_home: bool = True) -> str | None:
     """The one rule for "is offered": the task of ``est`` if it is decided on a known task,
     the motion is under way (``left_home``: an arm still at its start pose has nothing the
     memory could complete, and its remembered motion would stop there), no completion runs
