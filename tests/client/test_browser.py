@@ -261,8 +261,11 @@ def test_viewer_in_browser(tmp_path: Path) -> None:
                 _aim_camera(client, tool0)
                 time.sleep(2.0)
                 # The robot renders: the canvas is far from blank.
-                canvas = page.locator("canvas").first
-                std, colours = _canvas_stats(canvas.screenshot(timeout=60_000))
+                # (A page shot clipped to the canvas: an element shot waits for the canvas,
+                # redrawn every frame, to be "stable", which a loaded machine can take seconds.)
+                box = page.locator("canvas").first.bounding_box(timeout=60_000)
+                assert box is not None, "no canvas on the page"
+                std, colours = _canvas_stats(page.screenshot(clip=box, timeout=60_000))
                 assert std > 10 and colours > 50, (std, colours)
 
                 # Drag the gizmo's first axis arrow with the mouse.

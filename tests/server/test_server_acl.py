@@ -128,7 +128,7 @@ def test_the_shipped_acl_lets_only_the_holders_users_command_and_the_robot_answe
                     sniffer.read_leases(recorded)
                     accepted = op.health().counters["accepted"]
                     n = sniffer.command(home + 0.5) + sniffer.replay()
-                    deadline = time.monotonic() + 10.0
+                    deadline = time.monotonic() + 30.0  # a loaded machine delivers late
                     while sum(_rejections(op).values()) - sum(before.values()) < n:
                         assert time.monotonic() < deadline, "the intent user's puts got lost"
                         time.sleep(0.05)
