@@ -3,8 +3,9 @@
 :func:`fit_calibration` fits the constants of :class:`Calibration` from per-keyframe records
 of held-out training trajectories (:class:`KeyframeRecord`, made by
 :mod:`telesdm.intent.cross_validation`): the reference scales, the weights of the evidence in
-the logits (a conditional-logit regression by Newton's method), the novelty gate and threshold
-of the commit rule, and the unknown-task threshold. Everything is fitted on training data only.
+the logits (a conditional-logit regression by Newton's method), the novelty gate, threshold
+and reach gate of the commit rule, and the unknown-task threshold. Everything is fitted on
+training data only.
 """
 
 from __future__ import annotations
@@ -50,6 +51,14 @@ class Calibration:
         commit_error_max, commit_nearest_max: The novelty gate: the ``typicality`` quantile
             (default the maximum) of the true task's error and nearest-location distance over
             the held-out keyframes; no commit while the motion is less like the label's memory.
+        commit_reach: The reach gate: no commit before the motion's distance to the closest
+            end of the label's learnt sequences is at most this share of its distance at the
+            first keyframe. The smallest of a grid (0.1 .. 1, or no gate) at which the held-out
+            commits still meet issue 13's decision targets -- at least 95 % of the trajectories
+            decided without the gate still decided, the median decision at most 40 % into the
+            trajectory (or no later than without the gate), no less precise: the delay a
+            decision can afford, spent on caution against motions that head for one task's
+            end and turn to another (an operator the memory never saw).
         novelty_threshold: ``xi`` of Eq. 7.2: 3 x the 95th percentile of the novelty over all
             held-out keyframes of known tasks.
         novelty_typical: The 95th percentile of the novelty over all held-out keyframes: the
@@ -80,6 +89,7 @@ class Calibration:
     commit_threshold: float = 0.95
     commit_error_max: float = math.inf
     commit_nearest_max: float = math.inf
+    commit_reach: float = math.inf
     novelty_threshold: float = math.inf
     novelty_typical: float = math.inf
     cv_brier: float = math.nan
@@ -210,6 +220,8 @@ class KeyframeRecord:
         label: Index of the true task.
         aligned: Mean aligned cost per task, same shape as ``errors``.
         bag: Mean nearest-keyframe cost per task, same shape.
+        remaining: Per task, the distance still to go to its closest learnt end over that at
+            the first keyframe, same shape (``None``: not recorded, no reach gate).
     """
 
     errors: np.ndarray
@@ -219,6 +231,7 @@ class KeyframeRecord:
     label: int
     aligned: np.ndarray
     bag: np.ndarray
+    remaining: np.ndarray | None = None
 
 
 def _combine(w: np.ndarray, feats: np.ndarray) -> np.ndarray:
@@ -383,6 +396,9 @@ def fit_calibration(
     threshold, precision, decided, mode = _commit_threshold(
         cal, usable, held, commit_precision, commit_keyframes, commit_min_keyframes, commit_floor
     )
+    reach, precision, decided = _commit_reach(
+        cal, usable, held, threshold, commit_keyframes, commit_min_keyframes, (precision, decided)
+    )
     # Unknown-task threshold xi of Eq. 7.2.
     values = [
         r.novelty[min_keyframes:] / cal.nearest_ref
@@ -394,6 +410,7 @@ def fit_calibration(
     return replace(
         cal,
         commit_threshold=threshold,
+        commit_reach=reach,
         novelty_threshold=xi,
         cv_brier=brier,
         cv_log_loss=float(loss),
@@ -533,6 +550,48 @@ def _commit_threshold(
     hm = np.where(acc + 1 - earl > 0, 2 * acc * (1 - earl) / np.maximum(acc + 1 - earl, 1e-12), 0)
     k = int(len(grid) - 1 - np.argmax(hm[::-1]))  # the highest of the best
     return float(grid[k]), float(prec[k]), float(n_dec[k] / len(records)), "harmonic mean"
+
+
+REACH_GRID = tuple(np.round(np.arange(0.1, 1.0001, 0.05), 2))
+"""The reach gates :func:`_commit_reach` chooses from (beside no gate)."""
+
+
+def _commit_reach(
+    cal: Calibration,
+    records: list[KeyframeRecord],
+    probas: list[np.ndarray],
+    threshold: float,
+    n_stable: int,
+    min_kf: int,
+    ungated: tuple[float, float],
+) -> tuple[float, float, float]:
+    """The reach gate (:attr:`Calibration.commit_reach`) on held-out trajectories at the
+    commit ``threshold``: ``(reach, precision of its commits, share committed)``; ``ungated``
+    is the precision and share without the gate (returned with ``inf`` when none qualifies)."""
+    if any(r.remaining is None for r in records) or not records:
+        return math.inf, *ungated
+
+    def commits(reach: float) -> tuple[float, float, float]:
+        n_dec, n_right, early = 0, 0, []
+        for p, r in zip(probas, records, strict=True):
+            top = np.argmax(p, axis=1)
+            assert r.remaining is not None
+            gate = cal.typical(r.errors, r.nearest, top)
+            gate &= r.remaining[np.arange(len(top)), top] <= reach
+            j = commit_index(p, threshold, n_stable, gate, min_kf)
+            if j is not None:
+                n_dec += 1
+                n_right += int(top[j] == r.label)
+                early.append((j + 1) / len(p))
+        prec = n_right / n_dec if n_dec else 0.0
+        return prec, n_dec / len(records), float(np.median(early)) if early else 1.0
+
+    prec0, dec0, early0 = commits(math.inf)
+    for reach in REACH_GRID:
+        prec, dec, early = commits(float(reach))
+        if dec > 0 and dec >= 0.95 * dec0 and early <= max(0.4, early0) and prec >= prec0:
+            return float(reach), prec, dec
+    return math.inf, prec0, dec0
 
 
 def _positive(v: float) -> float:

@@ -158,7 +158,14 @@ def keyframe_record(clf: MultiSDMClassifier, traj: np.ndarray, label: int) -> Ke
     whose true task is ``clf.classes_[label]``."""
     ev = clf.tracker().evidence(traj)
     return KeyframeRecord(
-        ev["errors"], ev["motion"], ev["nearest"], ev["novelty"], label, ev["aligned"], ev["bag"]
+        ev["errors"],
+        ev["motion"],
+        ev["nearest"],
+        ev["novelty"],
+        label,
+        ev["aligned"],
+        ev["bag"],
+        ev["remaining"],
     )
 
 

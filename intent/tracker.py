@@ -19,14 +19,14 @@ import numpy as np
 
 from telesdm.intent.errors import IntentInputError
 from telesdm.intent.features import Keyframer
-from telesdm.intent.reading import Alignment
+from telesdm.intent.reading import Alignment, Episodes
 
 if TYPE_CHECKING:
     from telesdm.intent.classifier import MultiSDMClassifier
 
 __all__ = ["REASONS", "Estimate", "IntentTracker", "Trace"]
 
-_EVIDENCE = ("errors", "motion", "nearest", "aligned", "bag", "novelty")
+_EVIDENCE = ("errors", "motion", "nearest", "aligned", "bag", "novelty", "remaining")
 
 REASONS = ("threshold", "consecutive keyframes", "novelty gate", "unknown", "")
 """Why an estimate is not decided (:attr:`Estimate.reason`); ``""`` when it is."""
@@ -47,7 +47,9 @@ class Estimate:
         confidence: ``proba`` of ``label``.
         decided: Confident enough to offer completion: ``proba[label] >= commit_threshold``
             for ``commit_keyframes`` keyframes in a row, from the ``commit_min_keyframes``-th
-            keyframe on, while the motion is typical of the label's memory (the novelty gate,
+            keyframe on, once the distance to the closest end of the label's learnt
+            sequences is at most ``commit_reach`` times what it was at the first keyframe
+            (the reach gate, ``remaining``), while the motion is typical of the label's memory (the novelty gate,
             :class:`~telesdm.intent.calibration.Calibration`) and never while ``unknown``;
             once decided it stays decided while the label holds.
         novelty: Eq. 7.2 quantity; higher = less like any learnt task.
@@ -56,12 +58,15 @@ class Estimate:
         n_samples: Samples seen.
         n_keyframes: Keyframes seen.
         aligned: Mean cost of the aligned reading per task (:class:`Alignment`), (n_classes,).
+        remaining: Per task, the distance to the closest end of its learnt sequences over
+            that distance at the first keyframe (1 at the start, 0 at a learnt end), the
+            quantity of the reach gate, (n_classes,).
         reason: Why it is not decided, one of :data:`REASONS`: ``"unknown"`` (the motion is
             unlike every task), ``"threshold"`` (``confidence`` below the commit threshold),
             ``"novelty gate"`` (the label's memory explains the motion less well than it
             explained every held-out training motion), ``"consecutive keyframes"`` (above the
-            threshold, but not yet for ``commit_keyframes`` keyframes in a row, or fewer than
-            ``commit_min_keyframes`` seen); ``""`` when decided.
+            threshold, but not yet for ``commit_keyframes`` keyframes in a row, fewer than
+            ``commit_min_keyframes`` seen, or not yet past the reach gate); ``""`` when decided.
     """
 
     proba: np.ndarray
@@ -79,6 +84,7 @@ class Estimate:
     n_keyframes: int
     aligned: np.ndarray = field(default_factory=lambda: np.zeros(0))
     reason: str = "threshold"
+    remaining: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 @dataclass
@@ -138,6 +144,9 @@ class IntentTracker:
         self._aligned = np.zeros(n)
         self._bag = np.zeros(n)
         self._nearest_seen: list[float] = []  # distance to the closest location of any task
+        self._ends, self._end_class = _episode_ends(self._index.episodes, clf.n_features_in_)
+        self._end_dist0 = np.zeros(0)  # distance of the first keyframe to each task's ends
+        self._remaining = np.ones(n)  # the share of that distance still to go, per task
         self._theta = np.zeros(n)  # Eq. 7.1 numerator per class (absolute error)
         self._theta_mot = np.zeros(n)  # the same for the error of the predicted motion
         self._pred_origin = np.zeros((n, clf.n_features_in_))
@@ -204,6 +213,7 @@ class IntentTracker:
             rows["aligned"].append(self._aligned)
             rows["bag"].append(self._bag)
             rows["novelty"].append(self._novelty(1.0))
+            rows["remaining"].append(self._remaining)
         return {k: np.asarray(v) for k, v in rows.items()}
 
     # ------------------------------------------------------------------------------------------
@@ -217,6 +227,7 @@ class IntentTracker:
         self._aligned, self._bag = self._align.push(address)
         self._near = self._index.nearest(key, self._block_w)
         self._nearest_seen.append(float(self._near.min()))
+        self._remaining = self._still_to_go(key)
         h = clf.horizon
         # Algorithm 2: at every h-th keyframe (the trigger) each SDM predicts the next h by
         # iterating its read; the i-th step is read when keyframe trigger + i arrives (the same
@@ -243,6 +254,17 @@ class IntentTracker:
             self._next_origin = (
                 self._steps[0] if h == 1 else self._index.predict(self._repeat(key), self._block_w)
             )
+
+    def _still_to_go(self, key: np.ndarray) -> np.ndarray:
+        """Per task, the distance of ``key`` to the closest end of the task's learnt sequences
+        over that of the first keyframe (1 at the start, 0 at a learnt end), (n_classes,)."""
+        n = len(self.classes)
+        d = np.sqrt(np.sum(((self._ends - key) * self._err_w) ** 2, axis=1))
+        per = np.full(n, np.inf)
+        np.minimum.at(per, self._end_class, d)
+        if not len(self._end_dist0):
+            self._end_dist0 = np.maximum(per, 1e-12)
+        return np.where(np.isfinite(per), per / self._end_dist0, 1.0)
 
     def _repeat(self, key: np.ndarray) -> np.ndarray:
         return np.repeat(key[None], len(self.classes), axis=0)
@@ -280,7 +302,7 @@ class IntentTracker:
         unknown = bool(above and self._novel_run >= 2)
         # Commit rule with a latch.
         typical = bool(cal.typical(errors[None], self._near[None], np.array([k]))[0])
-        evidence = n_kf >= clf.commit_min_keyframes
+        evidence = n_kf >= clf.commit_min_keyframes and bool(self._remaining[k] <= cal.commit_reach)
         above_t = conf >= cal.commit_threshold
         if above_t and typical and evidence and not unknown:
             prev = self._est.label if hasattr(self, "_est") else None
@@ -321,6 +343,7 @@ class IntentTracker:
             n_keyframes=n_kf,
             aligned=self._aligned.copy(),
             reason=reason,
+            remaining=self._remaining.copy(),
         )
 
     def _novelty(self, ref: float) -> float:
@@ -335,6 +358,14 @@ class IntentTracker:
         mean = float(np.mean(seen))
         delta = float(np.clip(np.mean(seen[-h:]) / mean, 0.5, 2.0)) if mean > 0 else 1.0
         return float(seen[-1] / ref * delta)
+
+
+def _episode_ends(episodes: Episodes, n_features: int) -> tuple[np.ndarray, np.ndarray]:
+    """The last keyframe of every learnt sequence, (n_episodes, n_features), and its task."""
+    if not len(episodes.refs):
+        return np.zeros((0, n_features)), np.zeros(0, dtype=int)
+    last = np.append(episodes.ref_episode[1:] != episodes.ref_episode[:-1], True)
+    return episodes.refs[last, :n_features], episodes.ref_class[last]
 
 
 def _with_samples(est: Estimate, n: int) -> Estimate:

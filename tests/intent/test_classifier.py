@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -9,7 +11,7 @@ from hypothesis import strategies as st
 
 from telesdm.errors import NotFittedError
 from telesdm.experiments.synthetic import make_tasks, task_goals
-from telesdm.intent.calibration import commit_index
+from telesdm.intent.calibration import KeyframeRecord, commit_index, fit_calibration
 from telesdm.intent.classifier import MultiSDMClassifier
 from telesdm.intent.cross_validation import fold_of
 from telesdm.intent.errors import IntentInputError, UnknownTaskError
@@ -278,3 +280,62 @@ def test_temperatures_are_fitted_on_held_out_runs(data) -> None:
     two = MultiSDMClassifier(seed=0).fit(X, y, groups=groups).calibration_
     assert two.n_trajectories == len(X) and two.cv_log_loss < np.log(len(set(y)))
     assert (fold_of(list(map(str, y)), groups, 4, 0) == np.array(groups)).all()
+
+
+def test_remaining_distance_runs_from_the_start_to_a_learnt_end(clf, data) -> None:
+    """The reach gate's quantity is 1 at the first keyframe and about 0 at the end of a
+    trajectory the memory learnt (its own end is one of the learnt ends)."""
+    X, y, _, _ = data
+    ev = clf.tracker().evidence(X[0])
+    k = list(clf.classes_).index(y[0])
+    np.testing.assert_allclose(ev["remaining"][0], 1.0)
+    assert ev["remaining"][-1, k] < 0.05
+    assert ev["remaining"].shape == ev["errors"].shape
+
+
+def test_no_commit_before_the_reach_gate(data) -> None:
+    """With a reach gate, a commit waits until the label's learnt ends are that near; without
+    one (``inf``, the default) the same trajectories commit earlier or as early."""
+    X, y, Xt, _ = data
+    clf = MultiSDMClassifier(seed=0).fit(X, y)
+    assert 0.1 <= clf.calibration_.commit_reach <= 1.0 or np.isinf(clf.calibration_.commit_reach)
+    first: dict[float, list[int]] = {}
+    for reach in (np.inf, 0.3):
+        clf.calibration_ = replace(clf.calibration_, commit_reach=reach)
+        first[reach] = []
+        for x in Xt:
+            tracker = clf.tracker()
+            prev = tracker.estimate
+            at = len(x)
+            for i, row in enumerate(x):
+                est = tracker.update(row)
+                if est.decided and not prev.decided:
+                    assert est.remaining[list(clf.classes_).index(est.label)] <= reach
+                    at = min(at, i)
+                if not est.decided and est.reason == "consecutive keyframes":
+                    assert est.confidence >= clf.calibration_.commit_threshold
+                prev = est
+            first[reach].append(at)
+    assert all(a <= b for a, b in zip(first[np.inf], first[0.3], strict=True))
+    assert sum(first[np.inf]) < sum(first[0.3])  # the gate held some commits back
+
+
+def test_the_reach_gate_is_chosen_for_the_decision_targets() -> None:
+    """On held-out records the gate is the most cautious one that keeps the decisions (95 % of
+    them), the median decision before 40 % of the run and the precision: here the records are
+    sure from the first keyframe, and their learnt end comes nearer linearly."""
+    n_kf, records = 40, []
+    for label in (0, 1) * 10:
+        e = np.ones((n_kf, 2))
+        e[:, label] = 1e-3  # the true task explains the motion far better from the start
+        remaining = np.repeat(np.linspace(1.0, 0.0, n_kf)[:, None], 2, axis=1)
+        z = np.zeros((n_kf, 2))
+        records.append(KeyframeRecord(e, e, e, np.ones(n_kf), label, z, z, remaining))
+    cal = fit_calibration(records, commit_precision=0.95, commit_keyframes=2, min_keyframes=0)
+    # Keyframe j has 1 - j / 39 still to go and a commit there (two in a row) comes at
+    # (j + 1) / 40 of the run: the latest at most 40 % is j = 15, which needs keyframe 14 past
+    # the gate, 1 - 14 / 39 = 0.64: the gate 0.65 of the grid.
+    assert cal.commit_reach == pytest.approx(0.65)
+    no_record = [replace(r, remaining=None) for r in records]
+    loose = fit_calibration(no_record, commit_precision=0.95, commit_keyframes=2, min_keyframes=0)
+    assert np.isinf(loose.commit_reach)
