@@ -571,17 +571,27 @@ def _commit_reach(
     if any(r.remaining is None for r in records) or not records:
         return math.inf, *ungated
 
+    n = max(1, int(n_stable))
+    fire, far = [], []  # per record: where the gateless rule fires; the window's farthest reach
+    for p, r in zip(probas, records, strict=True):
+        top = np.argmax(p, axis=1)
+        assert r.remaining is not None
+        level = _commit_levels(p, n, cal.typical(r.errors, r.nearest, top), min_kf)
+        rem = r.remaining[np.arange(len(top)), top]
+        wmax = np.full(len(top), np.inf)
+        if len(top) >= n:
+            wmax[n - 1 :] = np.lib.stride_tricks.sliding_window_view(rem, n).max(axis=1)
+        fire.append(level >= threshold)
+        far.append(wmax)
+
     def commits(reach: float) -> tuple[float, float, float]:
         n_dec, n_right, early = 0, 0, []
-        for p, r in zip(probas, records, strict=True):
-            top = np.argmax(p, axis=1)
-            assert r.remaining is not None
-            gate = cal.typical(r.errors, r.nearest, top)
-            gate &= r.remaining[np.arange(len(top)), top] <= reach
-            j = commit_index(p, threshold, n_stable, gate, min_kf)
-            if j is not None:
+        for p, r, f, w in zip(probas, records, fire, far, strict=True):
+            hit = np.flatnonzero(f & (w <= reach)) if math.isfinite(reach) else np.flatnonzero(f)
+            if len(hit):
+                j = int(hit[0])
                 n_dec += 1
-                n_right += int(top[j] == r.label)
+                n_right += int(np.argmax(p[j]) == r.label)
                 early.append((j + 1) / len(p))
         prec = n_right / n_dec if n_dec else 0.0
         return prec, n_dec / len(records), float(np.median(early)) if early else 1.0
