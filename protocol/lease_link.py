@@ -97,7 +97,8 @@ class LeaseLink:
         self._one_at_a_time = threading.Lock()  # requests go out and are answered in seq order
         self.stats: dict[str, int] = {}
         """The background renewals: ``renewals`` sent, ``unanswered`` (no reply while the
-        lease lasted), ``slowest_ms`` (the longest round trip of an answered one)."""
+        lease lasted), ``slowest_ms`` (the longest round trip of an answered one),
+        ``ran_out_here`` (renewals sent after the lease had run out on this side's clock)."""
 
     def close(self) -> None:
         """Release the lease (if held) and stop renewing."""
@@ -292,6 +293,7 @@ class LeaseLink:
         held = self._holds
         if held and time.monotonic_ns() >= self._expires_mono_ns:
             log.warning("%s: lease ran out here before a renewal was answered", self.client_id)
+            self.stats["ran_out_here"] = self.stats.get("ran_out_here", 0) + 1
         action = "renew" if held else "acquire"
         rep, expires, key = self._lease_request(action, self._duration_ms, timeout_s)
         if held and rep.reason in ("not_holder", "bad_mac") and self._want_lease:

@@ -284,7 +284,8 @@ class RobotLink:
 
     @property
     def lease_stats(self) -> dict[str, int]:
-        """The background renewals so far: ``renewals``, ``unanswered``, ``slowest_ms``."""
+        """The background renewals so far: ``renewals``, ``unanswered``, ``slowest_ms``,
+        ``ran_out_here`` (:attr:`LeaseLink.stats`)."""
         return dict(self._lease.stats)
 
     # -- commands ----------------------------------------------------------------------------

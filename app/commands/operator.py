@@ -172,7 +172,8 @@ def _overload(loop: TeleopLoop, device: object) -> str:
     if line and lease.get("renewals"):
         line += (
             f"; lease renewals {lease['renewals']}, slowest answered in "
-            f"{lease.get('slowest_ms', 0)} ms, {lease.get('unanswered', 0)} unanswered"
+            f"{lease.get('slowest_ms', 0)} ms, {lease.get('unanswered', 0)} unanswered, "
+            f"{lease.get('ran_out_here', 0)} after it ran out here"
         )
     return f"; {line}" if line else ""
 
