@@ -49,9 +49,12 @@ class Estimate:
             for ``commit_keyframes`` keyframes in a row, from the ``commit_min_keyframes``-th
             keyframe on, once the distance to the closest end of the label's learnt
             sequences is at most ``commit_reach`` times what it was at the first keyframe
-            (the reach gate, ``remaining``), while the motion is typical of the label's memory (the novelty gate,
+            (the reach gate, ``remaining``; after the commit it is withheld while the
+            motion is farther from those ends than at the commit and nearer to another
+            task's, a re-target), while the motion is typical of the label's memory (the novelty gate,
             :class:`~telesdm.intent.calibration.Calibration`) and never while ``unknown``;
-            once decided it stays decided while the label holds.
+            once decided it stays decided while the label holds (and the motion does not turn
+            away).
         novelty: Eq. 7.2 quantity; higher = less like any learnt task.
         unknown: ``novelty`` exceeds the calibrated threshold.
         progress: Path length so far over the learnt path length of ``label``, 0..1.
@@ -66,7 +69,7 @@ class Estimate:
             ``"novelty gate"`` (the label's memory explains the motion less well than it
             explained every held-out training motion), ``"consecutive keyframes"`` (above the
             threshold, but not yet for ``commit_keyframes`` keyframes in a row, fewer than
-            ``commit_min_keyframes`` seen, or not yet past the reach gate); ``""`` when decided.
+            ``commit_min_keyframes`` seen, or not past the reach gate); ``""`` when decided.
     """
 
     proba: np.ndarray
@@ -161,6 +164,8 @@ class IntentTracker:
         self._n = 0
         self._stable = 0
         self._committed: str | None = None
+        self._at_commit = (1.0, 1.0)  # remaining of the label and least of the others then
+        self._turned = False  # the motion turned from the committed label's ends to another's
         self._est = self._estimate()
 
     @property
@@ -266,6 +271,15 @@ class IntentTracker:
             self._end_dist0 = np.maximum(per, 1e-12)
         return np.where(np.isfinite(per), per / self._end_dist0, 1.0)
 
+    def _turned_away(self, k: int) -> bool:
+        """Whether the commit to task ``k`` is withheld: the motion went farther from ``k``'s
+        learnt ends than it was at the commit while it came nearer to another task's (a
+        re-target), until it is back as near to ``k``'s ends as at the commit."""
+        rem, others = float(self._remaining[k]), _others_nearest(self._remaining, k)
+        if self._turned:
+            return rem > self._at_commit[0]
+        return rem > self._at_commit[0] and others < self._at_commit[1]
+
     def _repeat(self, key: np.ndarray) -> np.ndarray:
         return np.repeat(key[None], len(self.classes), axis=0)
 
@@ -313,7 +327,11 @@ class IntentTracker:
             self._committed = None
         if self._committed is None and self._stable >= clf.commit_keyframes and not unknown:
             self._committed = label
-        decided = self._committed is not None
+            self._at_commit = (float(self._remaining[k]), _others_nearest(self._remaining, k))
+            self._turned = False
+        elif self._committed is not None:
+            self._turned = self._turned_away(k)
+        decided = self._committed is not None and not self._turned
         reason = (
             ""
             if decided
@@ -366,6 +384,12 @@ def _episode_ends(episodes: Episodes, n_features: int) -> tuple[np.ndarray, np.n
         return np.zeros((0, n_features)), np.zeros(0, dtype=int)
     last = np.append(episodes.ref_episode[1:] != episodes.ref_episode[:-1], True)
     return episodes.refs[last, :n_features], episodes.ref_class[last]
+
+
+def _others_nearest(remaining: np.ndarray, k: int) -> float:
+    """The least ``remaining`` of the tasks other than ``k`` (``inf`` with one task)."""
+    others = np.delete(remaining, k)
+    return float(others.min()) if len(others) else np.inf
 
 
 def _with_samples(est: Estimate, n: int) -> Estimate:

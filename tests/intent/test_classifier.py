@@ -339,3 +339,31 @@ def test_the_reach_gate_is_chosen_for_the_decision_targets() -> None:
     no_record = [replace(r, remaining=None) for r in records]
     loose = fit_calibration(no_record, commit_precision=0.95, commit_keyframes=2, min_keyframes=0)
     assert np.isinf(loose.commit_reach)
+
+
+def test_a_commit_is_withheld_when_the_motion_turns_to_another_task(clf, data) -> None:
+    """A re-target -- most of the way to one task, then across to another's path: while the
+    motion goes farther from the committed label's learnt ends than at the commit and nearer
+    to another task's, the commit is withheld (the service stops offering it)."""
+    _, _, Xt, yt = data
+    classes = list(clf.classes_)
+    withheld = 0
+    for i, j in [(i, j) for i in range(len(Xt)) for j in range(len(Xt)) if yt[i] != yt[j]][:12]:
+        a, b = Xt[i], Xt[j]
+        m, m2 = int(0.6 * len(a)), int(0.6 * len(b))
+        bridge = np.linspace(a[m - 1], b[m2], 40)
+        tracker = clf.tracker()
+        prev, at = tracker.estimate, None
+        for row in np.concatenate([a[:m], bridge, b[m2:]]):
+            est = tracker.update(row)
+            k = classes.index(est.label)
+            others = float(np.delete(est.remaining, k).min())
+            if est.label != prev.label:
+                at = None
+            if est.decided and at is None:  # a commit to this label
+                at = (float(est.remaining[k]), others)
+            if est.decided:
+                assert not (est.remaining[k] > at[0] and others < at[1])
+            withheld += prev.decided and not est.decided and est.label == prev.label
+            prev = est
+    assert withheld >= 1
