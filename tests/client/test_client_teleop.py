@@ -37,7 +37,12 @@ def _browser_loop(link: RobotLink, dev: StylusDevice, **cfg: object) -> TeleopLo
 
 def test_scripted_operators_touch_every_task_from_its_side() -> None:
     scene = Scene.load()
-    with robot(lockstep=True, watchdog_ms=1e6) as (session, _server), RobotLink(session) as link:
+    # No age check (as `telesdm record`): at load a command can arrive late and be refused as
+    # stale, and the lockstep step then waits in vain; ages are not what is tested here.
+    with (
+        robot(lockstep=True, watchdog_ms=1e6, max_command_age_ms=0) as (session, _server),
+        RobotLink(session) as link,
+    ):
         loop = TeleopLoop(link, ScriptedDevice(ScriptedConfig()))
         loop.begin()
         home = np.asarray(link.info().q_home, float)

@@ -75,7 +75,9 @@ def _frame_with_z(z: np.ndarray) -> np.ndarray:
 def arm() -> Iterator[Arm]:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     with (
-        server_process(endpoint, "--lockstep"),
+        # No age check: on a loaded machine a command can arrive 0.5 s later than the fastest
+        # and be refused as stale (the step then waits in vain); ages are not tested here.
+        server_process(endpoint, "--lockstep", "--max-command-age-ms", "0"),
         open_session(BusConfig(connect=(endpoint,))) as session,
         RobotLink(session, client_id="toucher") as link,
     ):
