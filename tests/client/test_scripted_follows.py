@@ -11,13 +11,22 @@ from telesdm.kinematics import RobotModel
 READ_S = 0.01  # the loop's period
 
 
-def _play(dev: ScriptedDevice, arm_speed_m_s: float, max_reads: int = 200_000) -> tuple[int, float]:
-    """Read ``dev`` every 10 ms of a simulated clock while an arm follows its target at up to
+class Clock:
+    """A clock the test moves on itself, seconds."""
+
+    def __init__(self) -> None:
+        self.now_s = 0.0
+
+    def __call__(self) -> float:
+        return self.now_s
+
+
+def _play(dev: ClockedDevice, arm_speed_m_s: float, max_reads: int = 200_000) -> tuple[int, float]:
+    """Read ``dev`` every 10 ms of its clock while an arm follows its target at up to
     ``arm_speed_m_s``; returns the reads until it stopped and the largest lag seen, m."""
     model = RobotModel.pa10()
     tool, rot = model.fk(model.q_home)
-    clock = [0.0]
-    dev._clock_s = lambda: clock[0]
+    clock = dev.clock
     worst = 0.0
     with dev:
         dev.observe(tool, rot)
@@ -32,13 +41,21 @@ def _play(dev: ScriptedDevice, arm_speed_m_s: float, max_reads: int = 200_000) -
                 tool = tool + (step / dist * move if dist > 0 else 0.0)
                 dev.observe(tool, rot)
                 worst = max(worst, dev.lag_m)
-            clock[0] += READ_S
+            clock.now_s += READ_S
     raise AssertionError(f"still playing after {max_reads} reads")
 
 
-def _device(**kw: object) -> ScriptedDevice:
+class ClockedDevice(ScriptedDevice):
+    """A real-time scripted device on a :class:`Clock` of the test's."""
+
+    def __init__(self, cfg: ScriptedConfig) -> None:
+        self.clock = Clock()
+        super().__init__(cfg, clock_s=self.clock)
+
+
+def _device(**kw: object) -> ClockedDevice:
     cfg = ScriptedConfig(task="top_object", skill="unskilled", seed=0, realtime=True, **kw)  # type: ignore[arg-type]
-    return ScriptedDevice(cfg)
+    return ClockedDevice(cfg)
 
 
 def test_the_script_waits_for_a_slow_arm_and_ends_only_when_the_arm_followed_it() -> None:
