@@ -51,7 +51,8 @@ class TeleopStats:
         self.counters[name] = self.counters.get(name, 0) + n
 
     def overload(self) -> str:
-        """One line on how overloaded the loop was (``""`` if no tick was late or overran).
+        """One line on how overloaded the loop was (``""`` while at most one tick in a hundred
+        was late and at most one in a hundred overran: a first plan, a hiccup).
 
         >>> stats = TeleopStats(counters={"ticks": 200, "late_ticks": 12, "overruns": 3})
         >>> stats.max_tick_gap_ms = 180.0
@@ -59,9 +60,9 @@ class TeleopStats:
         'overloaded: 12 of 200 ticks late, 3 overruns, longest gap 180 ms'
         """
         late, over = self.counters.get("late_ticks", 0), self.counters.get("overruns", 0)
-        if not late and not over:
-            return ""
         ticks = self.counters.get("ticks", 0)
+        if max(late, over) <= max(1, ticks // 100):
+            return ""
         return (
             f"overloaded: {late} of {ticks} ticks late, {over} overruns, "
             f"longest gap {self.max_tick_gap_ms:.0f} ms"

@@ -163,11 +163,13 @@ def main(cfg: OperatorConfig) -> int:
 
 
 def _overload(loop: TeleopLoop, device: object) -> str:
-    """``"; overloaded: ..."`` when the loop was late or overran (and how long a scripted
-    operator waited for the arm), else ``""``."""
+    """``"; overloaded: ..."`` when the loop was late or overran (:meth:`TeleopStats.overload`),
+    with how long a scripted operator waited for the arm and how the renewals fared, else
+    ``""`` (or only the wait, when it was half a second or more)."""
     line = loop.stats.overload()
-    if isinstance(device, ScriptedDevice) and device.waited_s > 0:
-        line = f"{line or 'overloaded'}; the operator waited {device.waited_s:.1f} s for the arm"
+    if isinstance(device, ScriptedDevice) and (line or device.waited_s >= 0.5):
+        waited = f"the operator waited {device.waited_s:.1f} s for the arm"
+        line = f"{line}; {waited}" if line else waited
     lease = loop.link.lease_stats
     if line and lease.get("renewals"):
         line += (
