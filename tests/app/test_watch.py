@@ -13,6 +13,7 @@ import re
 import subprocess
 import sys
 import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from types import SimpleNamespace
@@ -25,7 +26,8 @@ from telesdm.commands.watch import EstimatePrinter, WatchConfig
 from telesdm.errors import ConfigError
 from telesdm.intent.config import IntentConfig
 from telesdm.intent.service import IntentService
-from telesdm.protocol.bus import BusConfig
+from telesdm.protocol.bus import BusConfig, open_session
+from telesdm.protocol.intent_link import IntentClient
 from tests.support import free_port
 from tests.support.client import robot
 
@@ -67,7 +69,17 @@ def test_once_json_prints_the_current_estimate(service: str, synthetic_classifie
     assert (est["reason"] == "") == est["decided"]
 
 
+def _published(ep: str, n: int, timeout_s: float = 30.0) -> None:
+    """Wait until the service has published ``n`` estimates (its history holds them)."""
+    deadline = time.monotonic() + timeout_s
+    with open_session(BusConfig(connect=(ep,))) as session, IntentClient(session) as client:
+        while len(client.history(n)) < n:
+            assert time.monotonic() < deadline, f"fewer than {n} estimates in {timeout_s} s"
+            time.sleep(0.05)
+
+
 def test_history_prints_the_latest_oldest_first(service: str) -> None:
+    _published(service, 5)  # a service that has just started has fewer
     proc = _watch(service, "--history", "5", "--json")
     assert proc.returncode == 0, proc.stderr[-2000:]
     seqs = [json.loads(line)["seq"] for line in proc.stdout.splitlines()]

@@ -130,7 +130,11 @@ def test_the_shipped_acl_lets_only_the_holders_users_command_and_the_robot_answe
                     n = sniffer.command(home + 0.5) + sniffer.replay()
                     deadline = time.monotonic() + 30.0  # a loaded machine delivers late
                     while sum(_rejections(op).values()) - sum(before.values()) < n:
-                        assert time.monotonic() < deadline, "the intent user's puts got lost"
+                        assert time.monotonic() < deadline, (
+                            f"the intent user's puts got lost: {n} sent, rejections "
+                            f"{before} -> {_rejections(op)}, accepted {accepted} -> "
+                            f"{op.health().counters['accepted']}"
+                        )
                         time.sleep(0.05)
                     assert op.health().counters["accepted"] == accepted
                     for action in ("renew", "release"):
