@@ -15,7 +15,8 @@ from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
-from telesdm.intent.calibration import Calibration, KeyframeRecord, fit_calibration
+from telesdm.intent.calibration import Calibration, KeyframeRecord
+from telesdm.intent.calibration_fit import fit_calibration
 from telesdm.intent.features import Keyframer
 from telesdm.intent.reading import Alignment, Episodes, MemoryUnion, addresses
 from telesdm.intent.task_memory import TaskMemory

@@ -11,7 +11,8 @@ from hypothesis import strategies as st
 
 from telesdm.errors import NotFittedError
 from telesdm.experiments.synthetic import make_tasks, task_goals
-from telesdm.intent.calibration import KeyframeRecord, commit_index, fit_calibration
+from telesdm.intent.calibration import KeyframeRecord, commit_index
+from telesdm.intent.calibration_fit import fit_calibration
 from telesdm.intent.classifier import MultiSDMClassifier
 from telesdm.intent.cross_validation import fold_of
 from telesdm.intent.errors import IntentInputError, UnknownTaskError
