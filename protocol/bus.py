@@ -17,7 +17,7 @@ import secrets
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import zenoh
 
@@ -27,6 +27,7 @@ __all__ = [
     "DEFAULT_ENDPOINT",
     "REALTIME_TUNING",
     "BusConfig",
+    "BusScope",
     "make_zenoh_config",
     "open_session",
     "query_payloads",
@@ -204,6 +205,50 @@ def open_session(cfg: BusConfig, overrides: Mapping[str, str] | None = None) -> 
         "zenoh session %s open (connect=%s listen=%s)", session.info.zid(), cfg.connect, cfg.listen
     )
     return session
+
+
+class BusScope:
+    """A service's place on the bus: its session and the entities it declared there.
+
+    The session is either lent by the caller (never closed here) or opened by :meth:`open`
+    (closed by :meth:`close`). :meth:`close` undeclares the entities newest first, ignoring
+    those already gone with their session; it is safe twice and on a half-started service.
+
+    Example::
+
+        scope = BusScope(None)
+        session = scope.open(BusConfig(listen=("tcp/127.0.0.1:7447",)))
+        scope.add(session.declare_publisher("telesdm/pa10/state"))
+        scope.close()
+    """
+
+    def __init__(self, session: zenoh.Session | None = None) -> None:
+        self.session = session
+        self._owned = False
+        self._entities: list[Any] = []
+
+    def open(self, cfg: BusConfig, overrides: Mapping[str, str] | None = None) -> zenoh.Session:
+        """The lent session, or a new one opened with :func:`open_session` (and owned)."""
+        if self.session is None:
+            self.session = open_session(cfg, overrides)
+            self._owned = True
+        return self.session
+
+    def add(self, *entities: Any) -> None:
+        """Remember declared entities (publishers, subscribers, queryables, tokens)."""
+        self._entities.extend(entities)
+
+    def close(self) -> None:
+        """Undeclare every entity, newest first; close the session if :meth:`open` opened it."""
+        for ent in reversed(self._entities):
+            try:
+                ent.undeclare()
+            except Exception:  # already closed with its session
+                pass
+        self._entities = []
+        if self._owned and self.session is not None:
+            self.session.close()
+            self.session, self._owned = None, False
 
 
 _RUST_LOCATION = re.compile(r"\s+at \S+\.rs:\d+\.?")

@@ -14,6 +14,7 @@ from typing import ClassVar
 import numpy as np
 
 from telesdm.protocol.codec import Message, f32, register
+from telesdm.protocol.keys import Keys
 
 __all__ = [
     "MOBILE_MESSAGE_TYPES",
@@ -67,17 +68,18 @@ class MobileKeys:
     """
 
     def __init__(self, robot: str) -> None:
+        self._robot_keys = Keys(robot)
         self.robot = robot
-        self.base = f"telesdm/{robot}/base"
+        self.base = f"{self._robot_keys.base}/base"
         self.state = f"{self.base}/state"
         self.scan = f"{self.base}/scan"
         self.edges = f"{self.base}/edges"
         self.belief = f"{self.base}/belief"
-        self.alive_all = f"telesdm/{robot}/alive/**"
+        self.alive_all = self._robot_keys.alive_all
 
     def alive(self, role: str, ident: str) -> str:
         """Liveliness token key of one process, e.g. ``telesdm/office/alive/base/b-1a2b``."""
-        return f"telesdm/{self.robot}/alive/{role}/{ident}"
+        return self._robot_keys.alive(role, ident)
 
 
 @dataclass(kw_only=True)

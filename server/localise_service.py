@@ -31,7 +31,7 @@ from telesdm.mobile.localiser_file import (
 from telesdm.mobile.visits import Sensing, crossmodal_vector
 from telesdm.mobile.world import OfficeWorld
 from telesdm.protocol import Headers, decode, encode
-from telesdm.protocol.bus import DEFAULT_ENDPOINT, new_client_id, open_session, zenoh
+from telesdm.protocol.bus import DEFAULT_ENDPOINT, BusScope, new_client_id, zenoh
 from telesdm.protocol.mobile import EdgeSlices, LaserScan, MobileKeys, RoomBelief
 from telesdm.server.mobile_config import LocaliseConfig
 
@@ -137,9 +137,7 @@ class LocaliseService:
         self._ready: tuple[LaserScan, EdgeSlices] | None = None
         self._wake = threading.Event()
         self._stop = threading.Event()
-        self._session = session
-        self._own_session = session is None
-        self._entities: list[Any] = []
+        self._bus = BusScope(session)
         self._pub: Any = None
         self._thread: threading.Thread | None = None
 
@@ -158,16 +156,14 @@ class LocaliseService:
         """Declare the subscribers, the belief publisher and the token; start the worker."""
         if self._thread is not None:
             return self
-        if self._session is None:
-            self._session = open_session(self.cfg.bus.or_default(connect=(DEFAULT_ENDPOINT,)))
-        s, k = self._session, self.keys
+        s, k = self._bus.open(self.cfg.bus.or_default(connect=(DEFAULT_ENDPOINT,))), self.keys
         self._pub = s.declare_publisher(k.belief)
-        self._entities = [
+        self._bus.add(
             self._pub,
             s.declare_subscriber(k.scan, self._on_scan),
             s.declare_subscriber(k.edges, self._on_edges),
             s.liveliness().declare_token(k.alive("localise", self.ident)),
-        ]
+        )
         self._stop.clear()
         self._thread = threading.Thread(target=self._work, name="localise", daemon=True)
         self._thread.start()
@@ -197,15 +193,7 @@ class LocaliseService:
         if self._thread is not None:
             self._thread.join(timeout=5.0)
             self._thread = None
-        for ent in reversed(self._entities):
-            try:
-                ent.undeclare()
-            except Exception:  # already closed with its session
-                pass
-        self._entities = []
-        if self._own_session and self._session is not None:
-            self._session.close()
-            self._session = None
+        self._bus.close()
         log.info(
             "room localiser %s stopped: %d beliefs, %d captures dropped, %d refused",
             self.ident,

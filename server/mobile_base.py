@@ -24,7 +24,7 @@ from telesdm.mobile.tour import Tour
 from telesdm.mobile.visits import Sensing, capture
 from telesdm.mobile.world import OfficeWorld
 from telesdm.protocol import Headers, encode
-from telesdm.protocol.bus import DEFAULT_ENDPOINT, new_client_id, open_session, zenoh
+from telesdm.protocol.bus import DEFAULT_ENDPOINT, BusScope, new_client_id, zenoh
 from telesdm.protocol.mobile import BaseState, EdgeSlices, LaserScan, MobileKeys
 from telesdm.server.config import ServerConfig
 
@@ -79,9 +79,7 @@ class MobileBaseServer:
         self.overruns = 0
         self.failed = False
         self._stop = threading.Event()
-        self._session = session
-        self._own_session = session is None
-        self._entities: list[Any] = []
+        self._bus = BusScope(session)
         self._pubs: dict[str, Any] = {}
         self._thread: threading.Thread | None = None
 
@@ -106,20 +104,17 @@ class MobileBaseServer:
         """Declare the publishers and the liveliness token; run the tour in a thread."""
         if self.running:
             return self
-        if self._session is None:
-            self._session = open_session(self.cfg.bus.or_default(listen=(DEFAULT_ENDPOINT,)))
+        s, k = self._bus.open(self.cfg.bus.or_default(listen=(DEFAULT_ENDPOINT,))), self.keys
         try:
             self._refuse_second_base()
-            s, k = self._session, self.keys
             self._pubs = {
                 "state": s.declare_publisher(k.state),
                 "scan": s.declare_publisher(k.scan),
                 "edges": s.declare_publisher(k.edges),
             }
-            self._entities = [
-                *self._pubs.values(),
-                s.liveliness().declare_token(k.alive("base", self.server_id)),
-            ]
+            self._bus.add(
+                *self._pubs.values(), s.liveliness().declare_token(k.alive("base", self.server_id))
+            )
         except BaseException:
             self._close_bus()
             raise
@@ -140,8 +135,8 @@ class MobileBaseServer:
         return self
 
     def _refuse_second_base(self) -> None:
-        assert self._session is not None
-        replies = self._session.liveliness().get(self.keys.alive("base", "*"), timeout=2.0)
+        assert self._bus.session is not None
+        replies = self._bus.session.liveliness().get(self.keys.alive("base", "*"), timeout=2.0)
         others = [str(r.ok.key_expr).rsplit("/", 1)[-1] for r in replies if r.ok is not None]
         if others:
             raise ConfigError(
@@ -175,15 +170,8 @@ class MobileBaseServer:
         )
 
     def _close_bus(self) -> None:
-        for ent in reversed(self._entities):
-            try:
-                ent.undeclare()
-            except Exception:  # already closed with its session
-                pass
-        self._entities, self._pubs = [], {}
-        if self._own_session and self._session is not None:
-            self._session.close()
-            self._session = None
+        self._bus.close()
+        self._pubs = {}
 
     # -- the tour ----------------------------------------------------------------------------
     def _run(self) -> None:

@@ -12,7 +12,6 @@ import logging
 import sys
 import threading
 from types import TracebackType
-from typing import Any
 
 import numpy as np
 
@@ -20,8 +19,8 @@ from telesdm.protocol import Keys, encode
 from telesdm.protocol.bus import (
     DEFAULT_ENDPOINT,
     REALTIME_TUNING,
+    BusScope,
     new_client_id,
-    open_session,
     zenoh,
 )
 from telesdm.protocol.lease_key import TAG_BYTES
@@ -94,9 +93,7 @@ class RobotServer:
             counters=self.counters,
             stats=self.stats,
         )
-        self._session = session
-        self._own_session = session is None
-        self._entities: list[Any] = []
+        self._bus = BusScope(session)
         self._thread: threading.Thread | None = None
         self._saved_switch_interval_s: float | None = None
 
@@ -132,19 +129,15 @@ class RobotServer:
         """Declare the Zenoh entities and run the loop in a background thread."""
         if self.running:
             return self
-        if self._session is None:
+        if self._bus.session is None:
             # No endpoint and no Zenoh file: listen on the default (a file's endpoints stay).
             bus = self.cfg.bus.or_default(listen=(DEFAULT_ENDPOINT,))
-            tuning = REALTIME_TUNING if bus.zenoh_config is None else None
-            self._session = open_session(bus, tuning)
+            self._bus.open(bus, REALTIME_TUNING if bus.zenoh_config is None else None)
         try:
             self.check_bus()
             self._declare()
         except BaseException:  # ConfigError, or Ctrl-C during start: leave nothing open
-            self._undeclare()
-            if self._own_session and self._session is not None:
-                self._session.close()
-                self._session = None
+            self._bus.close()
             raise
         if self.cfg.switch_interval_ms > 0:
             self._saved_switch_interval_s = sys.getswitchinterval()
@@ -169,14 +162,14 @@ class RobotServer:
         :meth:`start` calls it; with a session given, it can be called earlier (the demo does,
         before its first run records for minutes).
         """
-        if self._session is None:
+        if self._bus.session is None:
             return  # start() opens the session and checks then
         bus = self.cfg.bus
         joining = bool(bus.connect) or bus.zenoh_config is not None
-        refuse_second_server(self._session, self.keys, joining=joining)
+        refuse_second_server(self._bus.session, self.keys, joining=joining)
 
     def _declare(self) -> None:
-        s, k = self._session, self.keys
+        s, k = self._bus.session, self.keys
         assert s is not None
         congestion = (
             zenoh.CongestionControl.BLOCK
@@ -188,7 +181,7 @@ class RobotServer:
         )
         health_pub = s.declare_publisher(k.health)
         self.reporter.bind(state_pub, health_pub)
-        self._entities = [
+        self._bus.add(
             state_pub,
             health_pub,
             s.liveliness().declare_subscriber(k.alive_all, self._on_alive, history=True),
@@ -197,7 +190,7 @@ class RobotServer:
             s.declare_queryable(k.info, self._on_info),
             s.declare_queryable(k.health, self._on_health_query),
             s.liveliness().declare_token(k.alive("server", self.server_id)),
-        ]
+        )
 
     def serve_forever(self) -> None:
         """Start (if needed) and block until :meth:`stop` is called or the loop dies."""
@@ -218,24 +211,13 @@ class RobotServer:
         if self._thread is not None:
             self._thread.join(timeout=5.0)
             self._thread = None
-        self._undeclare()
-        if self._own_session and self._session is not None:
-            self._session.close()
-            self._session = None
+        self._bus.close()
         with self.pacer.lock:
             self.sim.close()
         if self._saved_switch_interval_s is not None:
             sys.setswitchinterval(self._saved_switch_interval_s)
             self._saved_switch_interval_s = None
         log.info("robot server %s stopped: %s", self.server_id, self.counters.snapshot())
-
-    def _undeclare(self) -> None:
-        for ent in reversed(self._entities):
-            try:
-                ent.undeclare()
-            except Exception:  # already closed with its session
-                pass
-        self._entities = []
 
     # -- Zenoh callbacks (Zenoh threads) -----------------------------------------------------
 
