@@ -30,9 +30,17 @@ def test_only_the_telesdm_namespace_is_installed() -> None:
     assert not (ROOT / "telesdm").exists(), "a top-level telesdm/ folder shadows the package"
 
 
-def test_package_data_is_declared() -> None:
-    data = SETUPTOOLS["package-data"]
-    assert "data/*" in data["telesdm.kinematics"]
+def test_every_data_file_is_shipped() -> None:
+    """Each file of a ``data/`` folder is matched by the package-data of a listed package."""
+    data, listed = SETUPTOOLS["package-data"], set(SETUPTOOLS["packages"])
+    for pkg, folder in SETUPTOOLS["package-dir"].items():
+        for path in (ROOT / folder / "data").glob("*"):
+            if path.name == "README.md":
+                continue
+            name = f"{pkg}.data"
+            assert name in listed, f"{name} ({path.parent}) is not in [tool.setuptools].packages"
+            patterns = data.get(name, [])
+            assert any(path.match(pat) for pat in patterns), f"{path} is not in {name}'s data"
     assert (ROOT / "kinematics" / "data" / "pa10_6c.urdf").is_file()
     assert (ROOT / "protocol" / "data" / "scene.toml").is_file()
 
