@@ -27,6 +27,7 @@ from telesdm.experiments.baselines import harmonic_mean as hm_of
 from telesdm.experiments.benchmark_runs import run_benchmarks
 from telesdm.experiments.benchmarks import Run, as_trace, score_baseline, score_run, track
 from telesdm.experiments.benchmarks import summary as bench_summary
+from telesdm.experiments.novelty import unknown_benchmarks
 from telesdm.experiments.scoring import (
     EXPERIMENTS,
     PREFIXES,
@@ -42,7 +43,7 @@ from telesdm.experiments.studies import (
     plots,
     unknown_table,
 )
-from telesdm.experiments.suite import GROUPS
+from telesdm.experiments.suite import GROUPS, arm_fit
 from telesdm.experiments.synthetic import synthetic_demos
 from telesdm.intent.arm import (
     Demo,
@@ -84,7 +85,8 @@ class EvalIntentionConfig:
         default=GROUPS,
         metadata={
             "help": "benchmark groups beyond Table 7.1 (recorded in the cache on first use;"
-            " many_tasks takes ~15 min to record): " + ", ".join(GROUPS)
+            " many_tasks takes ~15 min to record; unknown: the novelty AUROC of a task left"
+            " out, on the arm and the public sets): " + ", ".join(GROUPS)
         },
     )
     quick: bool = field(
@@ -366,6 +368,20 @@ def main(cfg: EvalIntentionConfig) -> int:
         first={"table_7_1": bench_summary(thesis_runs)},
     )
     bm = bench["benchmarks"].get("public:BasicMotions")
+    unknown_auroc: dict[str, dict[str, float]] = {}
+    if "unknown" in cfg.benchmarks:  # experiment D's split: a task left out in turn
+        feats = results["D"][0]["features"]
+        cols = list(range(sum(len(c) for c in blocks_for(feats).values())))
+        arm = tuple(
+            [Demo(d.x[:, cols], d.task, d.operator, d.skilled) for d in (demos[i] for i in idx)]
+            for idx in sp["D"][0]
+        )
+        unknown_auroc = {
+            name: {k: round(v, 4) for k, v in f.items()}
+            for name, f in unknown_benchmarks(
+                (arm[0], arm[1]), arm_fit(feats, cfg.seed), cfg.seed, cfg.basic_motions
+            ).items()
+        }
 
     summary = {
         **{e: round(success[e], 4) for e in EXPERIMENTS},
@@ -398,6 +414,7 @@ def main(cfg: EvalIntentionConfig) -> int:
             }
         ),
         **bench,
+        "unknown_auroc": unknown_auroc,
         "data": source,
         "features": {e: "/".join(v) for e, v in chosen.items()},
         "seconds": round(time.perf_counter() - t0, 1),

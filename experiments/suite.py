@@ -34,8 +34,9 @@ __all__ = [
     "split_by_kind",
 ]
 
-GROUPS = ("populations", "cross_population", "public", "many_tasks", "scale")
-"""The benchmark groups ``--benchmarks`` chooses from."""
+GROUPS = ("populations", "cross_population", "public", "many_tasks", "scale", "unknown")
+"""The benchmark groups ``--benchmarks`` chooses from (``unknown``: the novelty AUROC of
+:mod:`telesdm.experiments.novelty`, each task left out in turn)."""
 
 PUBLIC_KEYFRAMES = (40, 160, 400, 1000)
 """Keyframe densities a public set's fit chooses from by cross-validated log loss."""
