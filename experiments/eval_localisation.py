@@ -17,6 +17,7 @@ import importlib.util
 import json
 import logging
 import time
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,7 +28,13 @@ from numpy.typing import NDArray
 
 from telesdm.errors import ConfigError
 from telesdm.mobile.layout import ROOMS, SIMILAR_ROOMS, Room
-from telesdm.mobile.localisation import CUES, MultiSDMLocaliser, NearestNeighbourRooms
+from telesdm.mobile.localisation import (
+    CUES,
+    Combine,
+    MultiSDMLocaliser,
+    NearestNeighbourRooms,
+    balanced_vision_weight,
+)
 from telesdm.mobile.visits import Sensing, collect, modality_blocks
 from telesdm.mobile.world import OfficeWorld
 
@@ -37,6 +44,7 @@ log = logging.getLogger(__name__)
 
 THESIS = {"laser": 12, "vision": 12, "crossmodal": 14}  # Fig. 8.6, of 18
 TEST_DAY0 = 1000
+COMBINES: tuple[Combine, ...] = ("beliefs", "vector")  # ties on validation go to the first
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -48,12 +56,16 @@ class EvalLocalisationConfig:
     )
     seed: int = field(default=0, metadata={"help": "seed of the office (furniture, days, noise)"})
     test_seeds: int = field(default=5, metadata={"help": "test days, one visit of every room each"})
-    radii: tuple[float, ...] = field(
-        default=(0.0, 1.0, 1.5),
-        metadata={"help": "SDM radii to choose from (units: median within-room distance)"},
+    radius: float = field(
+        default=1.2,
+        metadata={
+            "help": "SDM radius in units of the noise level (mean distance between two visits"
+            " of one room); Sect. 6.2 sets it 20%% above the noise"
+        },
     )
     vision_weights: tuple[float, ...] = field(
-        default=(6.5, 20.0, 60.0), metadata={"help": "vision weights to choose from"}
+        default=(20.0, 10.0, 40.0),
+        metadata={"help": "vision weights to choose from (first: 20, balanced by length)"},
     )
     sweep_weights: tuple[float, ...] = field(
         default=(1.0, 6.5, 20.0, 60.0, 200.0),
@@ -66,33 +78,46 @@ class EvalLocalisationConfig:
     def __post_init__(self) -> None:
         if self.test_seeds < 1:
             raise ConfigError("test_seeds", self.test_seeds, "must be >= 1")
-        if not self.radii or min(self.radii) < 0:
-            raise ConfigError("radii", self.radii, "need at least one radius >= 0")
+        if not self.radius >= 0:
+            raise ConfigError("radius", self.radius, "must be >= 0")
         if not self.vision_weights or min(self.vision_weights) < 0:
             raise ConfigError(
                 "vision_weights", self.vision_weights, "need at least one weight >= 0"
             )
 
 
-def _sdm(blocks: dict[str, slice], radius: float, weight: float, seed: int) -> MultiSDMLocaliser:
-    return MultiSDMLocaliser(blocks, vision_weight=weight, radius=radius, seed=seed)
+def _sdm(
+    blocks: dict[str, slice], radius: float, weight: float, seed: int, combine: Combine = "vector"
+) -> MultiSDMLocaliser:
+    return MultiSDMLocaliser(
+        blocks, vision_weight=weight, radius=radius, seed=seed, combine=combine
+    )
 
 
 def leave_one_day_out(
-    make: Callable[[], Any], X: NDArray, y: NDArray, days: NDArray, cue: str = "crossmodal"
-) -> float:
+    make: Callable[[], Any],
+    X: NDArray,
+    y: NDArray,
+    days: NDArray,
+    cue: str = "crossmodal",
+    combines: tuple[Combine, ...] = ("vector",),
+) -> dict[Combine, float]:
     """Rooms found per ``n_rooms`` visits when each training day is predicted by a model of
-    the other days (a day holding a room seen on no other day is skipped)."""
-    right = held_out = 0
+    the other days (a day holding a room seen on no other day is skipped), for each crossmodal
+    rule in ``combines`` (one fit per day serves them all)."""
+    right = dict.fromkeys(combines, 0)
+    held_out = 0
     n_rooms = len(np.unique(y))
     for d in np.unique(days):
         train, held = days != d, days == d
         if len(np.unique(y[train])) < n_rooms:
             continue
         model = make().fit(X[train], y[train])
-        right += int((model.predict(X[held], cue) == y[held]).sum())
+        for c in combines:
+            model.combine = c
+            right[c] += int((model.predict(X[held], cue) == y[held]).sum())
         held_out += int(held.sum())
-    return n_rooms * right / max(1, held_out)
+    return {c: n_rooms * right[c] / max(1, held_out) for c in combines}
 
 
 def _per_day(model: Any, X: NDArray, y: NDArray, days: NDArray, cue: str) -> list[int]:
@@ -103,19 +128,19 @@ def _per_day(model: Any, X: NDArray, y: NDArray, days: NDArray, cue: str) -> lis
 def _tune(
     cfg: EvalLocalisationConfig, blocks: dict[str, slice], X: NDArray, y: NDArray, days: NDArray
 ) -> tuple[dict, dict]:
-    """Validation scores of every (radius, weight) for the SDM and every weight for NN."""
-    sdm_val = {
-        (r, w): leave_one_day_out(functools.partial(_sdm, blocks, r, w, cfg.seed), X, y, days)
-        for r in cfg.radii
-        for w in cfg.vision_weights
-    }
-    nn_val = {
-        w: leave_one_day_out(
-            functools.partial(NearestNeighbourRooms, blocks, vision_weight=w), X, y, days
+    """Validation scores of every (rule, weight) for the SDM and for the Manhattan NN."""
+    sdm_val: dict[tuple[Combine, float], float] = {}
+    nn_val: dict[tuple[Combine, float], float] = {}
+    for w in cfg.vision_weights:
+        make_sdm = functools.partial(_sdm, blocks, cfg.radius, w, cfg.seed)
+        make_nn = functools.partial(
+            NearestNeighbourRooms, blocks, vision_weight=w, metric="manhattan"
         )
-        for w in cfg.vision_weights
-    }
-    return sdm_val, nn_val
+        for val, make in ((sdm_val, make_sdm), (nn_val, make_nn)):
+            for c, score in leave_one_day_out(make, X, y, days, combines=COMBINES).items():
+                val[(c, w)] = score
+    order = [(c, w) for w in cfg.vision_weights for c in COMBINES]
+    return {k: sdm_val[k] for k in order}, {k: nn_val[k] for k in order}
 
 
 def _best(scores: dict) -> Any:
@@ -125,7 +150,14 @@ def _best(scores: dict) -> Any:
 
 def _row(label: str, counts: list[int], thesis: int | str = "") -> str:
     cells = " ".join(f"{c:5d}" for c in counts)
-    return f"{label:<30} {cells}   {np.mean(counts):5.1f}   {thesis}"
+    return f"{label:<34} {cells}   {np.mean(counts):5.1f}   {thesis}"
+
+
+def _misses(model: Any, X: NDArray, y: NDArray, cue: str) -> dict[str, int]:
+    """Wrong answers as ``"true -> taken for"``: count, most frequent first."""
+    pred = model.predict(X, cue)
+    pairs = Counter(f"{a} -> {b}" for a, b in zip(y, pred, strict=True) if a != b)
+    return dict(pairs.most_common())
 
 
 def main(cfg: EvalLocalisationConfig) -> int:
@@ -154,50 +186,78 @@ def main(cfg: EvalLocalisationConfig) -> int:
         f"# Crossmodal localisation: {n_rooms} rooms, {len(y)} training visits (Table 8.1), {n_test} test days of {n_rooms} visits (seed {cfg.seed})"
     )
 
+    balanced = balanced_vision_weight(blocks)
     if cfg.quick:
-        radius, weight, nn_weight = 1.0, 20.0, 20.0
+        combine, weight = COMBINES[0], balanced
+        nn_combine, nn_weight = combine, weight
         sdm_val: dict = {}
     else:
         sdm_val, nn_val = _tune(cfg, blocks, X, y, days)
-        radius, weight = _best(sdm_val)
-        nn_weight = _best(nn_val)
-        print(f"\n## Validation: leave-one-day-out on the training visits, rooms of {n_rooms}")
-        print("SDM radius \\ vision weight " + " ".join(f"{w:>6g}" for w in cfg.vision_weights))
-        for r in cfg.radii:
-            print(f"{r:<27g} " + " ".join(f"{sdm_val[(r, w)]:>6.1f}" for w in cfg.vision_weights))
+        combine, weight = _best(sdm_val)
+        nn_combine, nn_weight = _best(nn_val)
         print(
-            f"{'NN (euclidean)':<27} " + " ".join(f"{nn_val[w]:>6.1f}" for w in cfg.vision_weights)
+            f"\n## Validation: leave-one-day-out on the training visits, rooms of {n_rooms}"
+            f" (SDM radius {cfg.radius:g} x noise)"
         )
+        print(f"{'rule / vision weight':<27} " + " ".join(f"{w:>6g}" for w in cfg.vision_weights))
+        for label, val in (("SDM", sdm_val), ("NN (manhattan)", nn_val)):
+            for c in COMBINES:
+                print(
+                    f"{label + ' ' + c:<27} "
+                    + " ".join(f"{val[(c, w)]:>6.1f}" for w in cfg.vision_weights)
+                )
         print(
-            f"chosen: SDM radius {radius:g} and vision weight {weight:g}; NN vision weight {nn_weight:g}"
-            + (" (radius 0: every visit its own hard location)" if radius == 0 else "")
+            f"chosen: SDM {combine} at vision weight {weight:g}; NN {nn_combine} at {nn_weight:g}"
+            " (ties go to beliefs and to the first weight)"
         )
 
-    sdm = _sdm(blocks, radius, weight, cfg.seed).fit(X, y)
-    nn = NearestNeighbourRooms(blocks, vision_weight=nn_weight).fit(X, y)
-    nn_l1 = NearestNeighbourRooms(blocks, vision_weight=nn_weight, metric="manhattan").fit(X, y)
+    other: Combine = "vector" if combine == "beliefs" else "beliefs"
+    sdm = _sdm(blocks, cfg.radius, weight, cfg.seed, combine).fit(X, y)
+    ram = _sdm(blocks, 0.0, weight, cfg.seed, combine).fit(X, y)
+    nn = NearestNeighbourRooms(blocks, vision_weight=nn_weight, combine=nn_combine).fit(X, y)
+    nn_l1 = NearestNeighbourRooms(
+        blocks, vision_weight=nn_weight, combine=nn_combine, metric="manhattan"
+    ).fit(X, y)
     counts = {f"sdm_{c}": _per_day(sdm, Xt, yt, tdays, c) for c in CUES}
     counts |= {f"nn_{c}": _per_day(nn, Xt, yt, tdays, c) for c in CUES}
-    counts["nn_l1_crossmodal"] = _per_day(nn_l1, Xt, yt, tdays, "crossmodal")
+    counts |= {f"nn_l1_{c}": _per_day(nn_l1, Xt, yt, tdays, c) for c in CUES}
+    counts["ram_crossmodal"] = _per_day(ram, Xt, yt, tdays, "crossmodal")
+    sdm.combine = other
+    counts["sdm_other"] = _per_day(sdm, Xt, yt, tdays, "crossmodal")
+    sdm.combine = combine
 
     print(
         f"\n## Fig. 8.6: rooms localised correctly, of {n_rooms}, per test day (day {TEST_DAY0}..)"
     )
     print(
-        f"{'':<30} "
+        f"{'':<34} "
         + " ".join(f"d{d - TEST_DAY0:<4d}" for d in np.unique(tdays))
         + "    mean   thesis (of 18)"
     )
     for c in CUES:
-        print(
-            _row(f"SDM {c}" + (" only" if c != "crossmodal" else ""), counts[f"sdm_{c}"], THESIS[c])
-        )
-    for c in CUES:
-        print(_row(f"NN (euclidean) {c}", counts[f"nn_{c}"]))
-    print(_row("NN (manhattan) crossmodal", counts["nn_l1_crossmodal"]))
+        label = f"SDM {c}" + (" only" if c != "crossmodal" else f" ({combine})")
+        print(_row(label, counts[f"sdm_{c}"], THESIS[c]))
+    print(_row(f"SDM crossmodal ({other})", counts["sdm_other"]))
+    print(_row("SDM radius 0 crossmodal (= L1 NN)", counts["ram_crossmodal"]))
+    for name, key in (("euclidean", "nn"), ("manhattan", "nn_l1")):
+        for c in CUES:
+            print(_row(f"NN ({name}) {c}", counts[f"{key}_{c}"]))
     print(f"chance: 1 room of {n_rooms} per day")
+    print(
+        f"SDM: {np.mean([len(m.rows) for m in sdm.memories_]):.1f} hard locations per room,"
+        f" radius {sdm.radius_:.0f} = {cfg.radius:g} x noise {sdm.noise_:.0f}"
+    )
+    wins = _paired(sdm, Xt, yt)
+    print(
+        "crossmodal right where vision alone is wrong: {cross_not_vision}, the reverse:"
+        " {vision_not_cross}; right where the laser alone is wrong: {cross_not_laser}, the"
+        " reverse: {laser_not_cross}".format(**wins)
+    )
+    misses = {c: _misses(sdm, Xt, yt, c) for c in CUES}
+    for c in CUES:
+        print(f"misses, {c}: " + (", ".join(f"{k} x{v}" for k, v in misses[c].items()) or "none"))
 
-    sweep = _weight_table(cfg, blocks, (X, y, days), (Xt, yt, tdays), radius, sdm_val)
+    sweep = _weight_table(cfg, blocks, (X, y, days), (Xt, yt, tdays), combine, sdm_val)
     per_room = _room_table(sdm, Xt, yt)
     if cfg.out_dir is not None:
         _figures(cfg.out_dir, per_room, rooms)
@@ -210,12 +270,22 @@ def main(cfg: EvalLocalisationConfig) -> int:
         "nn_laser_rooms": round(float(np.mean(counts["nn_laser"])), 2),
         "nn_vision_rooms": round(float(np.mean(counts["nn_vision"])), 2),
         "nn_manhattan_rooms": round(float(np.mean(counts["nn_l1_crossmodal"])), 2),
+        "nn_manhattan_laser_rooms": round(float(np.mean(counts["nn_l1_laser"])), 2),
+        "nn_manhattan_vision_rooms": round(float(np.mean(counts["nn_l1_vision"])), 2),
+        "radius0_rooms": round(float(np.mean(counts["ram_crossmodal"])), 2),
+        f"crossmodal_{other}_rooms": round(float(np.mean(counts["sdm_other"])), 2),
         "n_rooms": n_rooms,
         "test_days": n_test,
-        "crossmodal_per_day": counts["sdm_crossmodal"],
-        "radius": radius,
+        "per_day": {k: counts[k] for k in ("sdm_laser", "sdm_vision", "sdm_crossmodal")},
+        "radius": cfg.radius,
+        "noise_level": round(sdm.noise_, 1),
+        "locations_per_room": round(float(np.mean([len(m.rows) for m in sdm.memories_])), 2),
+        "combine": combine,
         "vision_weight": weight,
+        "nn_combine": nn_combine,
         "nn_vision_weight": nn_weight,
+        "paired": wins,
+        "misses": misses,
         "weight_sweep": sweep,
         "thesis": THESIS,
         "seconds": round(time.perf_counter() - t0, 1),
@@ -224,40 +294,57 @@ def main(cfg: EvalLocalisationConfig) -> int:
     return 0
 
 
+def _paired(sdm: MultiSDMLocaliser, Xt: NDArray, yt: NDArray) -> dict[str, int]:
+    """Visits one cue gets right and the other wrong (can a combination win at all?)."""
+    ok = {c: sdm.predict(Xt, c) == yt for c in CUES}
+    cross = ok["crossmodal"]
+    return {
+        "cross_not_vision": int((cross & ~ok["vision"]).sum()),
+        "vision_not_cross": int((ok["vision"] & ~cross).sum()),
+        "cross_not_laser": int((cross & ~ok["laser"]).sum()),
+        "laser_not_cross": int((ok["laser"] & ~cross).sum()),
+        "both_unimodal_wrong": int((~ok["laser"] & ~ok["vision"]).sum()),
+    }
+
+
 def _weight_table(
     cfg: EvalLocalisationConfig,
     blocks: dict[str, slice],
     train: tuple[NDArray, NDArray, NDArray],
     test: tuple[NDArray, NDArray, NDArray],
-    radius: float,
+    combine: Combine,
     sdm_val: dict,
-) -> dict[str, float]:
-    """Crossmodal rooms against the vision weight, at the chosen radius (Sect. 8.3.4)."""
+) -> dict[str, dict[str, float]]:
+    """Crossmodal rooms against the vision weight for both rules (Sect. 8.3.4)."""
     X, y, days = train
     Xt, yt, tdays = test
     print(
-        f"\n## Modality weighting (Sect. 8.2.3, 8.3.4): crossmodal rooms of {len(np.unique(y))} at radius {radius:g}"
+        f"\n## Modality weighting (Sect. 8.2.3, 8.3.4): crossmodal rooms of {len(np.unique(y))}"
+        f" at radius {cfg.radius:g} x noise, validation / test mean (chosen rule: {combine})"
     )
     print(
-        "laser 722 dims, vision 36: at weight 1 the laser portion outweighs vision ~20x by length"
+        "laser 722 dims, vision 36: at weight 1 the laser portion outweighs vision ~20x by length;"
+        " the beliefs rule uses the weight only in the memory's distances (allocation, radius)"
     )
-    print(f"{'vision weight':<22} {'validation':>10} {'test mean':>10}")
-    out: dict[str, float] = {}
+    print(f"{'vision weight':<22} " + " ".join(f"{c:>15}" for c in COMBINES))
+    out: dict[str, dict[str, float]] = {}
     for w in (0.0, *cfg.sweep_weights):
-        model = _sdm(blocks, radius, w, cfg.seed).fit(X, y)
+        model = _sdm(blocks, cfg.radius, w, cfg.seed).fit(X, y)
         cue = "laser" if w == 0 else "crossmodal"
-        on_test = float(np.mean(_per_day(model, Xt, yt, tdays, cue)))
+        on_test: dict[str, float] = {}
+        for c in COMBINES:
+            model.combine = c
+            on_test[c] = float(np.mean(_per_day(model, Xt, yt, tdays, cue)))
         if cfg.quick:
-            val = float("nan")
-        elif (radius, w) in sdm_val:
-            val = sdm_val[(radius, w)]
+            val = dict.fromkeys(COMBINES, float("nan"))
+        elif all((c, w) in sdm_val for c in COMBINES):
+            val = {c: sdm_val[(c, w)] for c in COMBINES}
         else:
-            val = leave_one_day_out(
-                functools.partial(_sdm, blocks, radius, w, cfg.seed), X, y, days, cue
-            )
+            make = functools.partial(_sdm, blocks, cfg.radius, w, cfg.seed)
+            val = leave_one_day_out(make, X, y, days, cue, COMBINES)  # type: ignore[assignment]
         label = "0 (laser only)" if w == 0 else f"{w:g}" + (" (thesis)" if w == 60 else "")
-        print(f"{label:<22} {val:>10.1f} {on_test:>10.1f}")
-        out[f"{w:g}"] = round(on_test, 2)
+        print(f"{label:<22} " + " ".join(f"{val[c]:>7.1f} {on_test[c]:>7.1f}" for c in COMBINES))
+        out[f"{w:g}"] = {c: round(on_test[c], 2) for c in COMBINES}
     return out
 
 

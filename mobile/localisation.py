@@ -1,13 +1,12 @@
 """Crossmodal room localisation by a multi-SDM (Sect. 8.2): one memory per room.
 
 Every room's SDM learns the crossmodal vectors of Eq. 8.4 (laser ranges, then omni edge slices)
-of its training visits: an arithmetic-mode memory (Sect. 5.2.1.2) with dynamic allocation whose
-hard locations hold the running mean of what was written within their radius. A trigger is
-read by every SDM with a partial cue (Sect. 8.2.3): the laser portion only, the vision portion
-only, or both with modality weights. Each SDM's error theta is the distance from the trigger to
-what it recalls (Algorithm 1) -- or, with ``theta="location"``, to its closest hard location;
-the smallest error wins and the beliefs are Eq. 8.5. :class:`NearestNeighbourRooms` is the
-baseline on the same features and weights.
+of its training visits. A trigger is read by every SDM with a partial cue (Sect. 8.2.3): the
+laser portion, the vision portion, or both with modality weights; theta is the distance to what
+an SDM recalls (Algorithm 1) and the beliefs are Eq. 8.5 (``combine="beliefs"``: the crossmodal
+belief is the mean of the two unimodal ones). The radius comes from the data's noise (Sect. 6.2:
+the mean distance between visits of one place). :class:`NearestNeighbourRooms` is the baseline
+on the same features, weights and rule.
 """
 
 from __future__ import annotations
@@ -23,10 +22,19 @@ from telesdm.memory.encoders import Encoder, Field
 from telesdm.memory.sdm import SDM
 from telesdm.memory.spaces import BinarySpace, RealSpace
 
-__all__ = ["CUES", "MultiSDMLocaliser", "NearestNeighbourRooms", "belief", "cue_weights"]
+__all__ = [
+    "CUES",
+    "MultiSDMLocaliser",
+    "NearestNeighbourRooms",
+    "balanced_vision_weight",
+    "belief",
+    "cue_weights",
+    "noise_level",
+]
 
 Cue = Literal["laser", "vision", "crossmodal"]
 CUES: tuple[Cue, ...] = ("laser", "vision", "crossmodal")
+Combine = Literal["vector", "beliefs"]
 
 
 def belief(theta: ArrayLike) -> NDArray[np.float64]:
@@ -47,6 +55,20 @@ def belief(theta: ArrayLike) -> NDArray[np.float64]:
     den = num.sum(axis=-1, keepdims=True)
     uniform = np.full_like(t, 1.0 / t.shape[-1])
     return np.divide(num, den, out=uniform, where=den > 0)
+
+
+def balanced_vision_weight(blocks: Mapping[str, slice]) -> float:
+    """The vision weight at which neither modality dominates by length.
+
+    Each modality is scaled to unit spread, so a portion's share of the squared distance grows
+    with its number of dimensions; weighting vision by ``n_laser / n_vision`` (722 / 36 = 20.06)
+    gives both portions the same total spread (the thesis' "20 times", Sect. 8.2.3).
+
+    >>> balanced_vision_weight({"laser": slice(0, 722), "vision": slice(722, 758)})
+    20.055555555555557
+    """
+    n = {k: sl.stop - sl.start for k, sl in blocks.items()}
+    return n["laser"] / n["vision"]
 
 
 def cue_weights(
@@ -90,13 +112,21 @@ def cue_weights(
 
 
 class _RoomModel:
-    """What both localisers share: the classes, the per-modality scale and the cue weights."""
+    """What both localisers share: the classes, the per-modality scale, the cue weights and
+    the crossmodal rule: ``"vector"`` reads the weighted crossmodal vector (Sect. 8.2.3),
+    ``"beliefs"`` averages the Eq. 8.5 beliefs of the two unimodal cues (each modality's
+    errors normalised by their own sum, so neither dominates by length or unit)."""
 
-    def __init__(self, blocks: Mapping[str, slice], vision_weight: float) -> None:
+    def __init__(
+        self, blocks: Mapping[str, slice], vision_weight: float, combine: Combine = "vector"
+    ) -> None:
         if not vision_weight >= 0:
             raise ConfigError("vision_weight", vision_weight, "must be >= 0")
+        if combine not in ("vector", "beliefs"):
+            raise ConfigError("combine", combine, "expected vector or beliefs")
         self.blocks = dict(blocks)
         self.vision_weight = float(vision_weight)
+        self.combine = combine
 
     def _fit_scale(self, X: ArrayLike, y: ArrayLike) -> tuple[NDArray[np.float64], NDArray]:
         X = np.asarray(X, dtype=np.float64)
@@ -136,7 +166,13 @@ class _RoomModel:
         raise NotImplementedError
 
     def predict_proba(self, X: ArrayLike, cue: Cue = "crossmodal") -> NDArray[np.float64]:
-        """Beliefs (Eq. 8.5), shape (n_visits, n_rooms), columns in ``classes_`` order."""
+        """Beliefs (Eq. 8.5), shape (n_visits, n_rooms), columns in ``classes_`` order.
+
+        With ``combine="beliefs"`` the crossmodal cue's beliefs are the mean of the laser
+        cue's and the vision cue's.
+        """
+        if cue == "crossmodal" and self.combine == "beliefs":
+            return (belief(self.theta(X, "laser")) + belief(self.theta(X, "vision"))) / 2
         return belief(self.theta(X, cue))
 
     def predict(self, X: ArrayLike, cue: Cue = "crossmodal") -> NDArray:
@@ -155,14 +191,16 @@ class MultiSDMLocaliser(_RoomModel):
     Args:
         blocks: Where the modalities lie in the vector (``laser``, ``vision``).
         vision_weight: Weight of the vision portion per dimension (laser: 1); the vectors are
-            first scaled to unit spread per modality.
+            first scaled to unit spread per modality (:func:`balanced_vision_weight`: 20).
+        combine: The crossmodal rule, ``"vector"`` or ``"beliefs"`` (see ``_RoomModel``).
         mode: ``"sum"``: every dimension in sum code (Sect. 5.2.1.3) with
             ``levels_per_std`` levels per unit of spread, Hamming distance (the L1 distance of
             the levels), Kanerva counters (a recall is the per-dimension median of the active
             visits); ``"arithmetic"``: real vectors, Euclidean distance, running means.
-        radius: Activation and allocation radius, in units of the median distance between
-            two training visits of one room (0: every visit its own location, and a recall is
-            the nearest visit).
+        radius: Activation and allocation radius in units of the noise level ``noise_``: the
+            mean distance between two training visits of one room (the vectors of one place,
+            Sect. 6.2, which sets the radius 20 % above it: the default 1.2). 0: every visit
+            its own location and a recall is the nearest visit -- an L1 nearest neighbour.
         min_active: F of the dynamic allocation (Eq. 3.11).
         theta: ``"recall"`` (distance to the recalled vector) or ``"location"`` (to the
             closest hard location, Sect. 8.2.4 read literally).
@@ -175,14 +213,15 @@ class MultiSDMLocaliser(_RoomModel):
         blocks: Mapping[str, slice],
         *,
         vision_weight: float = 20.0,
+        combine: Combine = "vector",
         mode: Literal["sum", "arithmetic"] = "sum",
-        radius: float = 1.0,
+        radius: float = 1.2,
         min_active: int = 1,
         theta: Literal["recall", "location"] = "recall",
         levels_per_std: int = 10,
         seed: int = 0,
     ) -> None:
-        super().__init__(blocks, vision_weight)
+        super().__init__(blocks, vision_weight, combine)
         if mode not in ("sum", "arithmetic"):
             raise ConfigError("mode", mode, "expected sum or arithmetic")
         if not radius >= 0:
@@ -230,8 +269,8 @@ class MultiSDMLocaliser(_RoomModel):
         w = self._address_weights("crossmodal")
         width = codes.shape[1]
         space = RealSpace(width) if self.encoder_ is None else BinarySpace(width)
-        self.unit_ = _median_within_distance(space, codes, y, w)
-        self.radius_ = self.radius * self.unit_
+        self.noise_ = noise_level(space, codes, y, w)
+        self.radius_ = self.radius * self.noise_
         self.memories_: list[SDM] = []
         for k, c in enumerate(self.classes_):
             mem = SDM(
@@ -274,7 +313,7 @@ class NearestNeighbourRooms(_RoomModel):
     """The baseline: the room of the nearest training visit, on the same features and weights.
 
     Its ``theta`` is the distance to each room's nearest visit, so its beliefs follow Eq. 8.5
-    too. ``metric="manhattan"`` is the distance the sum-code SDM measures (its Hamming
+    too, and ``combine`` is the SDM's crossmodal rule. ``metric="manhattan"`` is the distance the sum-code SDM measures (its Hamming
     distance is the L1 distance of the levels); ``"euclidean"`` the usual one.
     """
 
@@ -283,9 +322,10 @@ class NearestNeighbourRooms(_RoomModel):
         blocks: Mapping[str, slice],
         *,
         vision_weight: float = 20.0,
+        combine: Combine = "vector",
         metric: Literal["euclidean", "manhattan"] = "euclidean",
     ) -> None:
-        super().__init__(blocks, vision_weight)
+        super().__init__(blocks, vision_weight, combine)
         if metric not in ("euclidean", "manhattan"):
             raise ConfigError("metric", metric, "expected euclidean or manhattan")
         self.metric = metric
@@ -306,14 +346,18 @@ class NearestNeighbourRooms(_RoomModel):
         return np.stack([d[:, self.y_ == c].min(axis=1) for c in self.classes_], axis=1)
 
 
-def _median_within_distance(
+def noise_level(
     space: BinarySpace | RealSpace, codes: NDArray, y: NDArray, w: NDArray[np.float64]
 ) -> float:
-    """Median weighted distance between two visits of the same room (the radius' unit)."""
+    """Mean weighted distance between two visits of the same room (the radius' unit).
+
+    Sect. 6.2 sets the access radius from the mean distance between vectors taken at one
+    place; here a place is a room's capture point, seen on different days.
+    """
     masks = space.weight_masks(w)
     d: list[float] = []
     for c in np.unique(y):
         rows = np.stack([space.to_row(code) for code in codes[y == c]])
         for i in range(len(rows) - 1):
             d.extend(space.distances(rows[i + 1 :], rows[i], masks))  # type: ignore[arg-type]
-    return float(np.median(d)) if d else 1.0
+    return float(np.mean(d)) if d else 1.0

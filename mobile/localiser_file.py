@@ -39,8 +39,8 @@ class TrainedRooms:
         y: Their rooms, shape (n_visits,).
         office_seed: The office they were taken in (the live base must run the same seed).
         vision_weight: Weight of the vision portion (Sect. 8.2.3).
-        radius: SDM radius in units of the median within-room distance (0: every visit its
-            own hard location).
+        radius: SDM radius in units of the noise level, the mean distance between two
+            visits of one room (0: every visit its own hard location).
     """
 
     X: NDArray[np.float64]

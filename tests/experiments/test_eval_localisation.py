@@ -22,6 +22,8 @@ def test_quick_run_prints_the_tables_and_the_json_line(tmp_path: Path, capsys) -
     for key in ("crossmodal_rooms", "laser_rooms", "vision_rooms", "nn_rooms"):
         assert 0 <= summary[key] <= summary["n_rooms"]
     assert summary["crossmodal_rooms"] > 2  # chance is one room of eight
+    assert summary["combine"] in ("beliefs", "vector") and summary["locations_per_room"] >= 1
+    assert sum(summary["per_day"]["sdm_crossmodal"]) == 2 * summary["crossmodal_rooms"]
     assert (tmp_path / "fig_8_6_beliefs.png").stat().st_size > 10_000
     assert (tmp_path / "floor_plan.png").stat().st_size > 10_000
 
@@ -29,5 +31,5 @@ def test_quick_run_prints_the_tables_and_the_json_line(tmp_path: Path, capsys) -
 def test_bad_settings_are_config_errors() -> None:
     with pytest.raises(ConfigError, match="test_seeds"):
         EvalLocalisationConfig(test_seeds=0)
-    with pytest.raises(ConfigError, match="radii"):
-        EvalLocalisationConfig(radii=(-1.0,))
+    with pytest.raises(ConfigError, match="radius"):
+        EvalLocalisationConfig(radius=-1.0)

@@ -10,6 +10,7 @@ from telesdm.mobile.layout import SIMILAR_ROOMS
 from telesdm.mobile.localisation import (
     MultiSDMLocaliser,
     NearestNeighbourRooms,
+    balanced_vision_weight,
     belief,
     cue_weights,
 )
@@ -62,6 +63,34 @@ def test_classes_and_probabilities_follow_scikit_learn(mode: str) -> None:
     Xt, yt = _toy(1)
     assert clf.score(Xt, yt, "vision") >= 0.9
     assert clf.score(Xt, yt, "laser") <= 0.8  # noise alone cannot tell them apart
+
+
+def test_the_beliefs_rule_is_the_mean_of_the_unimodal_beliefs_and_ignores_the_weight() -> None:
+    X, y = _toy(0)
+    Xt, _ = _toy(1)
+    vec = NearestNeighbourRooms(BLOCKS, vision_weight=5.0, metric="manhattan").fit(X, y)
+    expected = (belief(vec.theta(Xt, "laser")) + belief(vec.theta(Xt, "vision"))) / 2
+    assert not np.allclose(vec.predict_proba(Xt), expected)  # the vector rule differs
+    for weight in (5.0, 500.0):  # Eq. 8.5 normalises each modality by its own errors
+        bel = NearestNeighbourRooms(
+            BLOCKS, vision_weight=weight, combine="beliefs", metric="manhattan"
+        ).fit(X, y)
+        np.testing.assert_allclose(bel.predict_proba(Xt), expected)
+    assert balanced_vision_weight(BLOCKS) == 2.0
+
+
+def test_the_radius_is_set_from_the_noise_of_one_place() -> None:
+    """Radius 0 keeps every visit (an L1 nearest neighbour); 1.2 x the mean distance between
+    two visits of one room merges them into fewer prototypes (Sect. 6.2)."""
+    X, y = _toy(0)
+    ram = MultiSDMLocaliser(BLOCKS, radius=0.0).fit(X, y)
+    sdm = MultiSDMLocaliser(BLOCKS, radius=1.2).fit(X, y)
+    assert sdm.noise_ == pytest.approx(ram.noise_) and sdm.noise_ > 0
+    assert sdm.radius_ == pytest.approx(1.2 * sdm.noise_)
+    assert [len(m.rows) for m in ram.memories_] == [8, 8]
+    assert max(len(m.rows) for m in sdm.memories_) < 8
+    nn = NearestNeighbourRooms(BLOCKS, vision_weight=20.0, metric="manhattan").fit(X, y)
+    np.testing.assert_array_equal(ram.predict(X), nn.predict(X))  # radius 0 is the L1 NN
 
 
 def test_the_sdm_localiser_beats_chance_and_nearest_neighbour_on_a_small_office() -> None:
