@@ -6,8 +6,11 @@ Usage::
     telesdm eval localisation --out-dir /tmp/loc    # and the PNGs; --quick: 8 rooms, seconds
 
 Prints the rooms found per test day (laser, vision, crossmodal; NN on the same features), the
-vision weight's effect, the rooms one by one and a JSON line (docs/mobile.md). Radius and weight
-are chosen by leave-one-day-out on the training visits; test days are only ever predicted.
+vision weight's effect, the rooms one by one and a JSON line (docs/mobile.md). The crossmodal
+reading is the evidence rule (each partial cue's error weighted by the mean over the variance of
+its leave-one-day-out margin on the training visits); the vector and beliefs rules, their rule and
+vision weight chosen by leave-one-day-out, are printed beside it. Test days are only ever
+predicted.
 """
 
 from __future__ import annotations
@@ -92,6 +95,17 @@ def _sdm(
     return MultiSDMLocaliser(
         blocks, vision_weight=weight, radius=radius, seed=seed, combine=combine
     )
+
+
+def _evidence_line(label: str, model: Any) -> str:
+    m = model.validation_margins_
+    w = model.evidence_
+    ratio = w["vision"] / w["laser"] if w["laser"] > 0 else float("inf")
+    parts = [
+        f"{k} margin {np.mean(m[k]):.0f} +- {np.std(m[k]):.0f} (right {np.mean(m[k] > 0):.0%})"
+        for k in ("laser", "vision")
+    ]
+    return f"{label}: " + ", ".join(parts) + f" -> w_vision / w_laser = {ratio:.2f}"
 
 
 def leave_one_day_out(
@@ -201,10 +215,10 @@ def main(cfg: EvalLocalisationConfig) -> int:
         )
         print(f"{'rule / vision weight':<27} " + " ".join(f"{w:>6g}" for w in cfg.vision_weights))
         for label, val in (("SDM", sdm_val), ("NN (manhattan)", nn_val)):
-            for c in COMBINES:
+            for rule in COMBINES:
                 print(
-                    f"{label + ' ' + c:<27} "
-                    + " ".join(f"{val[(c, w)]:>6.1f}" for w in cfg.vision_weights)
+                    f"{label + ' ' + rule:<27} "
+                    + " ".join(f"{val[(rule, w)]:>6.1f}" for w in cfg.vision_weights)
                 )
         print(
             f"chosen: SDM {combine} at vision weight {weight:g}; NN {nn_combine} at {nn_weight:g}"
@@ -212,19 +226,29 @@ def main(cfg: EvalLocalisationConfig) -> int:
         )
 
     other: Combine = "vector" if combine == "beliefs" else "beliefs"
-    sdm = _sdm(blocks, cfg.radius, weight, cfg.seed, combine).fit(X, y)
-    ram = _sdm(blocks, 0.0, weight, cfg.seed, combine).fit(X, y)
-    nn = NearestNeighbourRooms(blocks, vision_weight=nn_weight, combine=nn_combine).fit(X, y)
+    # the crossmodal reading: the evidence rule, one memory read with the three cues; the
+    # memory's own distances (allocation, radius) weight vision by length (balanced)
+    sdm = _sdm(blocks, cfg.radius, balanced, cfg.seed, "evidence").fit(X, y, days=days)
+    ram = _sdm(blocks, 0.0, balanced, cfg.seed, "evidence").fit(X, y, days=days)
+    tuned = _sdm(blocks, cfg.radius, weight, cfg.seed, combine).fit(X, y)
+    nn = NearestNeighbourRooms(blocks, vision_weight=balanced, combine="evidence").fit(
+        X, y, days=days
+    )
     nn_l1 = NearestNeighbourRooms(
+        blocks, vision_weight=balanced, combine="evidence", metric="manhattan"
+    ).fit(X, y, days=days)
+    nn_l1_tuned = NearestNeighbourRooms(
         blocks, vision_weight=nn_weight, combine=nn_combine, metric="manhattan"
     ).fit(X, y)
     counts = {f"sdm_{c}": _per_day(sdm, Xt, yt, tdays, c) for c in CUES}
     counts |= {f"nn_{c}": _per_day(nn, Xt, yt, tdays, c) for c in CUES}
     counts |= {f"nn_l1_{c}": _per_day(nn_l1, Xt, yt, tdays, c) for c in CUES}
     counts["ram_crossmodal"] = _per_day(ram, Xt, yt, tdays, "crossmodal")
-    sdm.combine = other
-    counts["sdm_other"] = _per_day(sdm, Xt, yt, tdays, "crossmodal")
-    sdm.combine = combine
+    counts["sdm_tuned"] = _per_day(tuned, Xt, yt, tdays, "crossmodal")
+    tuned.combine = other
+    counts["sdm_other"] = _per_day(tuned, Xt, yt, tdays, "crossmodal")
+    tuned.combine = combine
+    counts["nn_l1_tuned"] = _per_day(nn_l1_tuned, Xt, yt, tdays, "crossmodal")
 
     print(
         f"\n## Fig. 8.6: rooms localised correctly, of {n_rooms}, per test day (day {TEST_DAY0}..)"
@@ -235,14 +259,23 @@ def main(cfg: EvalLocalisationConfig) -> int:
         + "    mean   thesis (of 18)"
     )
     for c in CUES:
-        label = f"SDM {c}" + (" only" if c != "crossmodal" else f" ({combine})")
+        label = f"SDM {c}" + (" only" if c != "crossmodal" else " (evidence)")
         print(_row(label, counts[f"sdm_{c}"], THESIS[c]))
-    print(_row(f"SDM crossmodal ({other})", counts["sdm_other"]))
+    print(_row(f"SDM crossmodal ({combine}, w {weight:g})", counts["sdm_tuned"]))
+    print(_row(f"SDM crossmodal ({other}, w {weight:g})", counts["sdm_other"]))
     print(_row("SDM radius 0 crossmodal (= L1 NN)", counts["ram_crossmodal"]))
     for name, key in (("euclidean", "nn"), ("manhattan", "nn_l1")):
         for c in CUES:
             print(_row(f"NN ({name}) {c}", counts[f"{key}_{c}"]))
+    print(_row(f"NN (manhattan) {nn_combine}, w {nn_weight:g}", counts["nn_l1_tuned"]))
     print(f"chance: 1 room of {n_rooms} per day")
+    print(
+        "evidence rule: crossmodal error = w_laser theta_laser + w_vision theta_vision, w = mean /"
+        " variance of each partial cue's margin (best wrong room - true room) by leave-one-day-out"
+        " on the training visits"
+    )
+    print(_evidence_line("  SDM", sdm))
+    print(_evidence_line("  NN (manhattan)", nn_l1))
     print(
         f"SDM: {np.mean([len(m.rows) for m in sdm.memories_]):.1f} hard locations per room,"
         f" radius {sdm.radius_:.0f} = {cfg.radius:g} x noise {sdm.noise_:.0f}"
@@ -273,7 +306,11 @@ def main(cfg: EvalLocalisationConfig) -> int:
         "nn_manhattan_laser_rooms": round(float(np.mean(counts["nn_l1_laser"])), 2),
         "nn_manhattan_vision_rooms": round(float(np.mean(counts["nn_l1_vision"])), 2),
         "radius0_rooms": round(float(np.mean(counts["ram_crossmodal"])), 2),
+        f"crossmodal_{combine}_rooms": round(float(np.mean(counts["sdm_tuned"])), 2),
         f"crossmodal_{other}_rooms": round(float(np.mean(counts["sdm_other"])), 2),
+        "nn_manhattan_tuned_rooms": round(float(np.mean(counts["nn_l1_tuned"])), 2),
+        "crossmodal_rule": "evidence",
+        "evidence_ratio": round(sdm.evidence_["vision"] / max(sdm.evidence_["laser"], 1e-300), 3),
         "n_rooms": n_rooms,
         "test_days": n_test,
         "per_day": {k: counts[k] for k in ("sdm_laser", "sdm_vision", "sdm_crossmodal")},
@@ -282,6 +319,7 @@ def main(cfg: EvalLocalisationConfig) -> int:
         "locations_per_room": round(float(np.mean([len(m.rows) for m in sdm.memories_])), 2),
         "combine": combine,
         "vision_weight": weight,
+        "memory_vision_weight": round(balanced, 3),
         "nn_combine": nn_combine,
         "nn_vision_weight": nn_weight,
         "paired": wins,
@@ -326,7 +364,11 @@ def _weight_table(
         "laser 722 dims, vision 36: at weight 1 the laser portion outweighs vision ~20x by length;"
         " the beliefs rule uses the weight only in the memory's distances (allocation, radius)"
     )
-    print(f"{'vision weight':<22} " + " ".join(f"{c:>15}" for c in COMBINES))
+    print(
+        "evidence: test only (its weights come from the margins, not from this table; the vision"
+        " weight is then the memory's own, for allocation and radius)"
+    )
+    print(f"{'vision weight':<22} " + " ".join(f"{c:>15}" for c in COMBINES) + f" {'evidence':>9}")
     out: dict[str, dict[str, float]] = {}
     for w in (0.0, *cfg.sweep_weights):
         model = _sdm(blocks, cfg.radius, w, cfg.seed).fit(X, y)
@@ -335,6 +377,11 @@ def _weight_table(
         for c in COMBINES:
             model.combine = c
             on_test[c] = float(np.mean(_per_day(model, Xt, yt, tdays, cue)))
+        if w == 0:
+            on_test["evidence"] = on_test[COMBINES[0]]  # no vision portion: the laser alone
+        else:
+            ev = _sdm(blocks, cfg.radius, w, cfg.seed, "evidence").fit(X, y, days=days)
+            on_test["evidence"] = float(np.mean(_per_day(ev, Xt, yt, tdays, cue)))
         if cfg.quick:
             val = dict.fromkeys(COMBINES, float("nan"))
         elif all((c, w) in sdm_val for c in COMBINES):
@@ -343,8 +390,12 @@ def _weight_table(
             make = functools.partial(_sdm, blocks, cfg.radius, w, cfg.seed)
             val = leave_one_day_out(make, X, y, days, cue, COMBINES)  # type: ignore[assignment]
         label = "0 (laser only)" if w == 0 else f"{w:g}" + (" (thesis)" if w == 60 else "")
-        print(f"{label:<22} " + " ".join(f"{val[c]:>7.1f} {on_test[c]:>7.1f}" for c in COMBINES))
-        out[f"{w:g}"] = {c: round(on_test[c], 2) for c in COMBINES}
+        print(
+            f"{label:<22} "
+            + " ".join(f"{val[c]:>7.1f} {on_test[c]:>7.1f}" for c in COMBINES)
+            + f" {on_test['evidence']:>9.1f}"
+        )
+        out[f"{w:g}"] = {c: round(v, 2) for c, v in on_test.items()}
     return out
 
 

@@ -3,10 +3,13 @@
 Every room's SDM learns the crossmodal vectors of Eq. 8.4 (laser ranges, then omni edge slices)
 of its training visits. A trigger is read by every SDM with a partial cue (Sect. 8.2.3): the
 laser portion, the vision portion, or both with modality weights; theta is the distance to what
-an SDM recalls (Algorithm 1) and the beliefs are Eq. 8.5 (``combine="beliefs"``: the crossmodal
-belief is the mean of the two unimodal ones). The radius comes from the data's noise (Sect. 6.2:
-the mean distance between visits of one place). :class:`NearestNeighbourRooms` is the baseline
-on the same features, weights and rule.
+an SDM recalls (Algorithm 1) and the beliefs are Eq. 8.5. Three crossmodal rules:
+``combine="vector"`` reads the weighted crossmodal vector (Sect. 8.2.3), ``"beliefs"`` averages
+the two unimodal Eq. 8.5 beliefs, ``"evidence"`` adds the two partial cues' errors, each weighted
+by its reliability on the training visits (:func:`evidence_weights`: the mean over the variance
+of its leave-one-day-out margin). The radius comes from the data's noise (Sect. 6.2: the mean
+distance between visits of one place). :class:`NearestNeighbourRooms` is the baseline on the
+same features, weights and rule.
 """
 
 from __future__ import annotations
@@ -23,18 +26,23 @@ from telesdm.memory.sdm import SDM
 from telesdm.memory.spaces import BinarySpace, RealSpace
 
 __all__ = [
+    "COMBINE_RULES",
     "CUES",
     "MultiSDMLocaliser",
     "NearestNeighbourRooms",
     "balanced_vision_weight",
     "belief",
     "cue_weights",
+    "evidence_weights",
+    "margins",
     "noise_level",
 ]
 
 Cue = Literal["laser", "vision", "crossmodal"]
 CUES: tuple[Cue, ...] = ("laser", "vision", "crossmodal")
-Combine = Literal["vector", "beliefs"]
+Combine = Literal["vector", "beliefs", "evidence"]
+COMBINE_RULES: tuple[Combine, ...] = ("vector", "beliefs", "evidence")
+MODALITIES: tuple[Cue, ...] = ("laser", "vision")
 
 
 def belief(theta: ArrayLike) -> NDArray[np.float64]:
@@ -111,22 +119,119 @@ def cue_weights(
     return w
 
 
+def margins(theta: NDArray[np.float64], true: NDArray[np.intp]) -> NDArray[np.float64]:
+    """Per trigger: the error of the best wrong room minus the true room's (> 0: right)."""
+    n = np.arange(len(theta))
+    wrong = np.array(theta, dtype=np.float64)
+    wrong[n, true] = np.inf
+    return wrong.min(axis=1) - theta[n, true]
+
+
+def evidence_weights(margin: Mapping[str, ArrayLike]) -> dict[str, float]:
+    """Each modality's weight in the crossmodal error: ``mean(m) / var(m)`` of its margins.
+
+    A partial cue's margin ``m`` (the best wrong room's error minus the true room's, on
+    triggers the memory has not learnt) says how reliably it separates the rooms: its mean is
+    the evidence, its variance the noise. Adding independent, normally distributed evidences
+    with the weights ``mean / var`` maximises the mean over the spread of the summed margin
+    (inverse-variance weighting); the weights do not depend on a modality's unit or length. A
+    modality whose mean margin is not positive gets weight 0; if none is positive, all get 1.
+
+    Args:
+        margin: ``{"laser": margins, "vision": margins}`` (non-finite values are ignored).
+
+    Returns:
+        ``{"laser": w_laser, "vision": w_vision}``.
+
+    >>> evidence_weights({"laser": [1.0, 3.0], "vision": [1.0, 1.5]})
+    {'laser': 2.0, 'vision': 20.0}
+    """
+    out: dict[str, float] = {}
+    for k, m in margin.items():
+        m = np.asarray(m, dtype=np.float64)
+        m = m[np.isfinite(m)]
+        if len(m) < 2 or not m.mean() > 0:
+            out[k] = 0.0
+            continue
+        out[k] = float(m.mean() / max(float(m.var()), 1e-12 * m.mean() ** 2))
+    if not any(v > 0 for v in out.values()):
+        out = dict.fromkeys(out, 1.0)
+    return out
+
+
 class _RoomModel:
     """What both localisers share: the classes, the per-modality scale, the cue weights and
     the crossmodal rule: ``"vector"`` reads the weighted crossmodal vector (Sect. 8.2.3),
     ``"beliefs"`` averages the Eq. 8.5 beliefs of the two unimodal cues (each modality's
-    errors normalised by their own sum, so neither dominates by length or unit)."""
+    errors normalised by their own sum, so neither dominates by length or unit),
+    ``"evidence"`` reads the two partial cues and adds their errors with the weights of
+    :func:`evidence_weights`, estimated by leave-one-day-out on the training visits
+    (``fit(X, y, days=...)``) or given as ``evidence``."""
 
     def __init__(
-        self, blocks: Mapping[str, slice], vision_weight: float, combine: Combine = "vector"
+        self,
+        blocks: Mapping[str, slice],
+        vision_weight: float,
+        combine: Combine = "vector",
+        evidence: Mapping[str, float] | None = None,
     ) -> None:
         if not vision_weight >= 0:
             raise ConfigError("vision_weight", vision_weight, "must be >= 0")
-        if combine not in ("vector", "beliefs"):
-            raise ConfigError("combine", combine, "expected vector or beliefs")
+        if combine not in COMBINE_RULES:
+            raise ConfigError("combine", combine, f"expected one of {list(COMBINE_RULES)}")
+        if evidence is not None and (
+            set(evidence) != set(MODALITIES) or min(evidence.values()) < 0
+        ):
+            raise ConfigError("evidence", dict(evidence), "need laser and vision weights >= 0")
         self.blocks = dict(blocks)
         self.vision_weight = float(vision_weight)
         self.combine = combine
+        self.evidence: dict[str, float] | None = (
+            None if evidence is None else {str(k): float(evidence[k]) for k in MODALITIES}
+        )
+
+    def _clone(self) -> _RoomModel:
+        raise NotImplementedError
+
+    def fit(self, X: ArrayLike, y: ArrayLike, days: ArrayLike | None = None) -> _RoomModel:
+        """Learn the training visits (see the subclasses)."""
+        raise NotImplementedError
+
+    def _fit_evidence(self, X: ArrayLike, y: ArrayLike, days: ArrayLike | None) -> None:
+        """Set ``evidence_`` (the weights of the evidence rule) from the training visits.
+
+        Each training day is read by a model of the other days (the same settings); the
+        unimodal margins of its visits give :func:`evidence_weights`. Days holding a room no
+        other day has are skipped (their true room could not win).
+        """
+        if self.evidence is not None:
+            self.evidence_ = dict(self.evidence)
+            return
+        if days is None:
+            if self.combine == "evidence":
+                raise ConfigError(
+                    "days", None, "the evidence rule needs fit(X, y, days=...) or evidence="
+                )
+            return
+        X, y, days = np.asarray(X, dtype=np.float64), np.asarray(y), np.asarray(days)
+        if len(days) != len(y):
+            raise ConfigError("days", np.shape(days), f"expected {len(y)} days")
+        classes = np.unique(y)
+        found: dict[str, list[NDArray[np.float64]]] = {k: [] for k in MODALITIES}
+        for d in np.unique(days):
+            train, held = days != d, days == d
+            if len(np.unique(y[train])) < len(classes):
+                continue
+            model = self._clone()
+            model.evidence = {str(k): 1.0 for k in MODALITIES}  # no nested estimate
+            model.fit(X[train], y[train])
+            true = np.searchsorted(model.classes_, y[held])
+            for k in MODALITIES:
+                found[k].append(margins(model.theta(X[held], k), true))
+        self.validation_margins_ = {
+            k: np.concatenate(v) if v else np.zeros(0) for k, v in found.items()
+        }
+        self.evidence_ = evidence_weights(self.validation_margins_)
 
     def _fit_scale(self, X: ArrayLike, y: ArrayLike) -> tuple[NDArray[np.float64], NDArray]:
         X = np.asarray(X, dtype=np.float64)
@@ -165,14 +270,28 @@ class _RoomModel:
     def theta(self, X: ArrayLike, cue: Cue = "crossmodal") -> NDArray[np.float64]:
         raise NotImplementedError
 
+    def crossmodal_theta(self, X: ArrayLike) -> NDArray[np.float64]:
+        """The evidence rule's error: ``w_laser theta_laser + w_vision theta_vision``."""
+        if not hasattr(self, "evidence_"):
+            raise NotFittedError(
+                f"{type(self).__name__} has no evidence weights: fit(X, y, days=...) first"
+            )
+        return sum(  # type: ignore[return-value]
+            self.evidence_[k] * self.theta(X, k) for k in MODALITIES if self.evidence_[k] > 0
+        )
+
     def predict_proba(self, X: ArrayLike, cue: Cue = "crossmodal") -> NDArray[np.float64]:
         """Beliefs (Eq. 8.5), shape (n_visits, n_rooms), columns in ``classes_`` order.
 
         With ``combine="beliefs"`` the crossmodal cue's beliefs are the mean of the laser
-        cue's and the vision cue's.
+        cue's and the vision cue's; with ``"evidence"`` they are Eq. 8.5 of
+        :meth:`crossmodal_theta`.
         """
         if cue == "crossmodal" and self.combine == "beliefs":
             return (belief(self.theta(X, "laser")) + belief(self.theta(X, "vision"))) / 2
+        if cue == "crossmodal" and self.combine == "evidence":
+            self._check(X)  # NotFittedError before the evidence check
+            return belief(self.crossmodal_theta(X))
         return belief(self.theta(X, cue))
 
     def predict(self, X: ArrayLike, cue: Cue = "crossmodal") -> NDArray:
@@ -192,7 +311,10 @@ class MultiSDMLocaliser(_RoomModel):
         blocks: Where the modalities lie in the vector (``laser``, ``vision``).
         vision_weight: Weight of the vision portion per dimension (laser: 1); the vectors are
             first scaled to unit spread per modality (:func:`balanced_vision_weight`: 20).
-        combine: The crossmodal rule, ``"vector"`` or ``"beliefs"`` (see ``_RoomModel``).
+        combine: The crossmodal rule, ``"vector"``, ``"beliefs"`` or ``"evidence"`` (see
+            ``_RoomModel``).
+        evidence: Fixed weights of the evidence rule, ``{"laser": w, "vision": w}``; None:
+            estimated in ``fit`` by leave-one-day-out when ``days`` are given.
         mode: ``"sum"``: every dimension in sum code (Sect. 5.2.1.3) with
             ``levels_per_std`` levels per unit of spread, Hamming distance (the L1 distance of
             the levels), Kanerva counters (a recall is the per-dimension median of the active
@@ -214,6 +336,7 @@ class MultiSDMLocaliser(_RoomModel):
         *,
         vision_weight: float = 20.0,
         combine: Combine = "vector",
+        evidence: Mapping[str, float] | None = None,
         mode: Literal["sum", "arithmetic"] = "sum",
         radius: float = 1.2,
         min_active: int = 1,
@@ -221,7 +344,7 @@ class MultiSDMLocaliser(_RoomModel):
         levels_per_std: int = 10,
         seed: int = 0,
     ) -> None:
-        super().__init__(blocks, vision_weight, combine)
+        super().__init__(blocks, vision_weight, combine, evidence)
         if mode not in ("sum", "arithmetic"):
             raise ConfigError("mode", mode, "expected sum or arithmetic")
         if not radius >= 0:
@@ -260,9 +383,29 @@ class MultiSDMLocaliser(_RoomModel):
         w = self.weights(cue)
         return w if self.encoder_ is None else self.encoder_.bit_weights(w)
 
+    def _clone(self) -> MultiSDMLocaliser:
+        return MultiSDMLocaliser(
+            self.blocks,
+            vision_weight=self.vision_weight,
+            combine=self.combine,
+            evidence=self.evidence,
+            mode=self.mode,
+            radius=self.radius,
+            min_active=self.min_active,
+            theta=self.theta_mode,
+            levels_per_std=self.levels_per_std,
+            seed=self.seed,
+        )
+
     # -- fit / theta -------------------------------------------------------------------------
-    def fit(self, X: ArrayLike, y: ArrayLike) -> MultiSDMLocaliser:
-        """Learn every room's visits into its own SDM (resets the memories)."""
+    def fit(self, X: ArrayLike, y: ArrayLike, days: ArrayLike | None = None) -> MultiSDMLocaliser:
+        """Learn every room's visits into its own SDM (resets the memories).
+
+        ``days`` (the day of each visit) lets the evidence rule estimate its weights by
+        leave-one-day-out (``evidence_``, ``validation_margins_``); the memories themselves
+        learn every visit.
+        """
+        self._fit_evidence(X, y, days)
         Z, y = self._fit_scale(X, y)
         self._fit_code(Z)
         codes = self._codes(Z)
@@ -313,7 +456,8 @@ class NearestNeighbourRooms(_RoomModel):
     """The baseline: the room of the nearest training visit, on the same features and weights.
 
     Its ``theta`` is the distance to each room's nearest visit, so its beliefs follow Eq. 8.5
-    too, and ``combine`` is the SDM's crossmodal rule. ``metric="manhattan"`` is the distance the sum-code SDM measures (its Hamming
+    too, and ``combine`` is the SDM's crossmodal rule (the evidence rule's weights estimated
+    on its own leave-one-day-out margins). ``metric="manhattan"`` is the distance the sum-code SDM measures (its Hamming
     distance is the L1 distance of the levels); ``"euclidean"`` the usual one.
     """
 
@@ -323,15 +467,28 @@ class NearestNeighbourRooms(_RoomModel):
         *,
         vision_weight: float = 20.0,
         combine: Combine = "vector",
+        evidence: Mapping[str, float] | None = None,
         metric: Literal["euclidean", "manhattan"] = "euclidean",
     ) -> None:
-        super().__init__(blocks, vision_weight, combine)
+        super().__init__(blocks, vision_weight, combine, evidence)
         if metric not in ("euclidean", "manhattan"):
             raise ConfigError("metric", metric, "expected euclidean or manhattan")
         self.metric = metric
 
-    def fit(self, X: ArrayLike, y: ArrayLike) -> NearestNeighbourRooms:
-        """Keep the scaled training visits."""
+    def _clone(self) -> NearestNeighbourRooms:
+        return NearestNeighbourRooms(
+            self.blocks,
+            vision_weight=self.vision_weight,
+            combine=self.combine,
+            evidence=self.evidence,
+            metric=self.metric,
+        )
+
+    def fit(
+        self, X: ArrayLike, y: ArrayLike, days: ArrayLike | None = None
+    ) -> NearestNeighbourRooms:
+        """Keep the scaled training visits (``days``: as :meth:`MultiSDMLocaliser.fit`)."""
+        self._fit_evidence(X, y, days)
         self.Z_, self.y_ = self._fit_scale(X, y)
         return self
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from telesdm.errors import NotFittedError
+from telesdm.errors import ConfigError, NotFittedError
 from telesdm.mobile.layout import SIMILAR_ROOMS
 from telesdm.mobile.localisation import (
     MultiSDMLocaliser,
@@ -13,6 +13,8 @@ from telesdm.mobile.localisation import (
     balanced_vision_weight,
     belief,
     cue_weights,
+    evidence_weights,
+    margins,
 )
 from telesdm.mobile.visits import Sensing, collect, modality_blocks
 from telesdm.mobile.world import OfficeWorld
@@ -79,6 +81,85 @@ def test_the_beliefs_rule_is_the_mean_of_the_unimodal_beliefs_and_ignores_the_we
     assert balanced_vision_weight(BLOCKS) == 2.0
 
 
+def test_evidence_weights_are_mean_over_variance_of_the_margins_and_unit_free() -> None:
+    rng = np.random.default_rng(3)
+    laser, vision = rng.normal(2.0, 4.0, 200), rng.normal(1.0, 0.5, 200)
+    w = evidence_weights({"laser": laser, "vision": vision})
+    assert w["laser"] == pytest.approx(laser.mean() / laser.var())
+    assert w["vision"] > 10 * w["laser"]  # the steadier margin counts more
+    scaled = evidence_weights({"laser": 1000.0 * laser, "vision": vision})
+    assert scaled["laser"] == pytest.approx(w["laser"] / 1000.0)  # metres or millimetres
+    assert evidence_weights({"laser": -np.abs(laser), "vision": vision})["laser"] == 0.0
+    assert evidence_weights({"laser": [-1.0, -2.0], "vision": [0.0, -1.0]}) == {
+        "laser": 1.0,
+        "vision": 1.0,
+    }
+    theta = np.array([[3.0, 1.0, 2.0], [1.0, 5.0, 4.0]])
+    np.testing.assert_allclose(margins(theta, np.array([1, 1])), [1.0, -4.0])
+
+
+def _toy_days(seed: int, informative: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Three rooms on eight days; one modality tells them apart, the other barely does."""
+    rng = np.random.default_rng(seed)
+    y = np.tile(["a", "b", "c"], 8)
+    days = np.repeat(np.arange(8), 3)
+    X = rng.normal(5.0, 1.0, (24, 6))
+    good, bad = (
+        (slice(4, 6), slice(0, 4)) if informative == "vision" else (slice(0, 4), slice(4, 6))
+    )
+    for k, room in enumerate("abc"):
+        X[y == room, good] += 2.5 * k
+        X[y == room, bad] += 0.3 * k
+    return np.abs(X), y, days
+
+
+@pytest.mark.parametrize("informative", ["vision", "laser"])
+def test_the_evidence_rule_weights_each_cue_by_its_leave_one_day_out_margins(
+    informative: str,
+) -> None:
+    X, y, days = _toy_days(0, informative)
+    Xt, yt, _ = _toy_days(1, informative)
+    clf = MultiSDMLocaliser(BLOCKS, combine="evidence", radius=0.0).fit(X, y, days=days)
+    other = "laser" if informative == "vision" else "vision"
+    assert clf.evidence_[informative] > clf.evidence_[other]
+    assert len(clf.validation_margins_["laser"]) == len(y)  # every day held out once
+    expected = sum(clf.evidence_[k] * clf.theta(Xt, k) for k in ("laser", "vision"))
+    np.testing.assert_allclose(clf.crossmodal_theta(Xt), expected)
+    np.testing.assert_allclose(clf.predict_proba(Xt), belief(expected))
+    assert clf.score(Xt, yt) >= clf.score(Xt, yt, informative) >= 0.9
+    assert clf.score(Xt, yt) > clf.score(Xt, yt, other)
+    fixed = MultiSDMLocaliser(
+        BLOCKS, combine="evidence", radius=0.0, evidence={"laser": 1.0, "vision": 0.0}
+    ).fit(X, y)
+    np.testing.assert_array_equal(fixed.predict(Xt), fixed.predict(Xt, "laser"))
+
+
+def test_the_evidence_rule_does_not_depend_on_the_vision_weight() -> None:
+    """The partial cues' errors are rescaled with the weight; the margins' weights undo it."""
+    X, y, days = _toy_days(2, "vision")
+    Xt, _, _ = _toy_days(3, "vision")
+    probas = [
+        NearestNeighbourRooms(BLOCKS, vision_weight=w, combine="evidence", metric="manhattan")
+        .fit(X, y, days=days)
+        .predict_proba(Xt)
+        for w in (1.0, 60.0)
+    ]
+    np.testing.assert_allclose(probas[0], probas[1])
+
+
+def test_the_evidence_rule_needs_days_or_weights() -> None:
+    X, y, _ = _toy_days(0, "vision")
+    with pytest.raises(ConfigError, match="days"):
+        MultiSDMLocaliser(BLOCKS, combine="evidence").fit(X, y)
+    with pytest.raises(ConfigError, match="evidence"):
+        NearestNeighbourRooms(BLOCKS, combine="evidence", evidence={"laser": 1.0})
+    with pytest.raises(ConfigError, match="combine"):
+        NearestNeighbourRooms(BLOCKS, combine="product")  # type: ignore[arg-type]
+    clf = NearestNeighbourRooms(BLOCKS, combine="evidence", evidence={"laser": 1, "vision": 1})
+    with pytest.raises(NotFittedError):
+        clf.predict(X)
+
+
 def test_the_radius_is_set_from_the_noise_of_one_place() -> None:
     """Radius 0 keeps every visit (an L1 nearest neighbour); 1.2 x the mean distance between
     two visits of one room merges them into fewer prototypes (Sect. 6.2)."""
@@ -95,12 +176,14 @@ def test_the_radius_is_set_from_the_noise_of_one_place() -> None:
 
 def test_the_sdm_localiser_beats_chance_and_nearest_neighbour_on_a_small_office() -> None:
     """Eight rooms (similar offices, archives, hallways), four training days each, three
-    test days of each room across two seeds of the world."""
+    test days of each room across two seeds of the world; the evidence rule's crossmodal
+    reading is at least as right as either partial cue of the same memory."""
     sensing = Sensing()
     sdm_right = nn_right = total = 0
+    right = dict.fromkeys(("laser", "vision", "crossmodal"), 0)
     for seed in (0, 1):
         with OfficeWorld(seed=seed) as world:
-            X, y, _ = collect(world, sensing, {r: range(4) for r in ROOMS})
+            X, y, train = collect(world, sensing, {r: range(4) for r in ROOMS})
             Xt, yt, _ = collect(world, sensing, {r: range(50, 53) for r in ROOMS})
         blocks = modality_blocks(sensing)
         sdm = MultiSDMLocaliser(blocks, seed=seed).fit(X, y)
@@ -108,5 +191,10 @@ def test_the_sdm_localiser_beats_chance_and_nearest_neighbour_on_a_small_office(
         sdm_right += int((sdm.predict(Xt) == yt).sum())
         nn_right += int((nn.predict(Xt) == yt).sum())
         total += len(yt)
+        days = np.array([v.day for v in train])
+        ev = MultiSDMLocaliser(blocks, seed=seed, combine="evidence").fit(X, y, days=days)
+        for cue in right:
+            right[cue] += int((ev.predict(Xt, cue) == yt).sum())  # type: ignore[arg-type]
     assert sdm_right >= 0.8 * total > 6 * total / len(ROOMS)  # chance is 1 in 8
     assert sdm_right >= nn_right
+    assert right["crossmodal"] >= max(right["laser"], right["vision"])
