@@ -51,6 +51,7 @@ STEP_M = 0.025  # how far the gizmo moves per pointer update while a person drag
 ARROW_M = 0.3  # the gizmo's arrows (its scale)
 GRIPS = (0.7, 0.55, 0.85, 0.4)  # where along an arrow the mouse tries to take it
 IMG = SCREENSHOT.parent
+RECORD = os.environ.get("TELESDM_PERSON_RECORD", "")  # a file: the drag's states and estimates
 
 
 @dataclass
@@ -62,6 +63,8 @@ class Watch:
     state: ArmState | None = None
     task: str = ""
     touched_at: float | None = None
+    states: list[tuple[float, ArmState]] = field(default_factory=list)
+    windows: list[tuple[str, float, float | None, float]] = field(default_factory=list)
     lock: threading.Lock = field(default_factory=threading.Lock)
 
     def on_estimate(self, est: IntentEstimate) -> None:
@@ -70,6 +73,9 @@ class Watch:
 
     def on_state(self, st: ArmState) -> None:
         self.state = st
+        if RECORD:
+            with self.lock:
+                self.states.append((time.monotonic(), st))
         if self.task and self.touched_at is None:
             if self.scene.task_done(self.task, st.touched, st.side):
                 self.touched_at = time.monotonic()
@@ -212,6 +218,36 @@ def _go(page: Any, cam: Camera, watch: Watch, target: np.ndarray, step: float) -
         _settle(watch)
 
 
+def _save(watch: Watch, path: Path) -> None:
+    """The states and estimates the second session saw, and each task's window, as ``.npz``
+    (for replaying a person's drag through the classifier offline)."""
+    with watch.lock:
+        states, ests = list(watch.states), list(watch.estimates)
+    np.savez_compressed(
+        path,
+        t=np.array([t for t, _ in states]),
+        q=np.array([s.q for _, s in states]),
+        dq=np.array([s.dq for _, s in states]),
+        tool_pos=np.array([s.tool_pos for _, s in states]),
+        stamp_ns=np.array([s.stamp_ns for _, s in states]),
+        cmd_seq=np.array([s.cmd_seq for _, s in states]),
+        touched=np.array([s.touched for _, s in states]),
+        side=np.array([s.side for _, s in states]),
+        mode=np.array([s.mode for _, s in states]),
+        est_t=np.array([t for t, _ in ests]),
+        est_label=np.array([e.label for _, e in ests]),
+        est_offer=np.array([e.offer for _, e in ests]),
+        est_conf=np.array([e.confidence for _, e in ests]),
+        est_progress=np.array([e.progress for _, e in ests]),
+        est_traj=np.array([e.trajectory for _, e in ests]),
+        est_kf=np.array([e.keyframes for _, e in ests]),
+        windows=np.array(
+            [(w[0], w[1], -1.0 if w[2] is None else w[2], w[3]) for w in watch.windows],
+            dtype=object,
+        ),
+    )
+
+
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, str]]:
     """``telesdm demo`` with an empty cache: its URL and its bus endpoint."""
@@ -298,10 +334,13 @@ def test_a_persons_drag_is_offered_the_right_task_before_the_touch(
                 "touched_s": None if touched is None else round(touched - t0, 1),
                 "offered_s": None if first is None else round(first - t0, 1),
             }
+            watch.windows.append((task, t0, touched, t_end))
             page.screenshot(path=str(out / f"person_{task}.png"), timeout=60_000)
             page.get_by_role("button", name="Home").click(timeout=30_000)
             page.get_by_text("Home: at home").first.wait_for(timeout=60_000)
             _settle(watch)
+    if RECORD:
+        _save(watch, Path(RECORD))
     right = [t for t, (ok, _) in results.items() if ok]
     wrong = {t: [o for o in offers if o != t] for t, (_, offers) in results.items()}
     wrong = {t: o for t, o in wrong.items() if o}
