@@ -28,6 +28,7 @@ P_HELP = (
 
 REASON_WORDS = {
     "threshold": "no task is likely enough yet",
+    "reach": "the motion is not yet near enough the leading task's end, nor nearer to it than to the others'",
     "consecutive keyframes": "the leading task has not led for long enough yet",
     "novelty gate": "the motion is less like the leading task than its demonstrations were",
     "unknown": "the motion is like none of the learnt tasks",

@@ -41,6 +41,11 @@ GROUPS = ("populations", "cross_population", "public", "many_tasks", "scale", "u
 PUBLIC_KEYFRAMES = (40, 160, 400, 1000)
 """Keyframe densities a public set's fit chooses from by cross-validated log loss."""
 
+PUBLIC_VELOCITY = (0.0, 1.0)
+"""Weights of the motion columns (``MultiSDMClassifier(velocity=...)``) a public set's fit
+chooses from with the density: its signals may be one-dimensional, where a level alone does not
+tell where the signal goes next."""
+
 
 def arm_fit(modalities: Sequence[str], seed: int) -> Fit:
     """Fit the arm's classifier (:func:`~telesdm.intent.arm.arm_classifier`) with its defaults,
@@ -54,13 +59,21 @@ def arm_fit(modalities: Sequence[str], seed: int) -> Fit:
     return fit
 
 
-def public_fit(seed: int, keyframes: Sequence[int] = PUBLIC_KEYFRAMES) -> Fit:
-    """Fit a default :class:`MultiSDMClassifier` for each keyframe density and keep the one with
-    the lowest cross-validated log loss on the training fold."""
+def public_fit(
+    seed: int,
+    keyframes: Sequence[int] = PUBLIC_KEYFRAMES,
+    velocity: Sequence[float] = PUBLIC_VELOCITY,
+) -> Fit:
+    """Fit a default :class:`MultiSDMClassifier` for each keyframe density and motion weight
+    and keep the one with the lowest cross-validated log loss on the training fold."""
 
     def fit(train: list[Demo]) -> MultiSDMClassifier:
         X, y = [d.x for d in train], [d.task for d in train]
-        fits = [MultiSDMClassifier(seed=seed, n_keyframes=n).fit(X, y) for n in keyframes]
+        fits = [
+            MultiSDMClassifier(seed=seed, n_keyframes=n, velocity=v).fit(X, y)
+            for n in keyframes
+            for v in velocity
+        ]
         return min(fits, key=lambda c: c.calibration_.cv_log_loss)
 
     return fit

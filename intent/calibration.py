@@ -38,12 +38,12 @@ class Calibration:
         error_ref, motion_ref, aligned_ref, bag_ref, nearest_ref: The median of the true
             task's error, motion error, aligned cost, bag cost and nearest-location distance on
             held-out keyframes (the scale of "a known motion").
-        commit_threshold: The smallest probability, from ``commit_precision`` on (a commit
-            is never less sure than the precision asked of it), from which on every higher
-            threshold's commits on the held-out trajectories (with the novelty gate and the
-            minimum evidence) are right with at least ``commit_precision`` (0.999 if none
-            is); with ``commit_precision=None`` the one of highest harmonic mean of accuracy
-            and 1 - earliness (``commit_mode``). The probabilities of a held-out trajectory
+        commit_threshold: The smallest probability, from ``commit_precision`` on (without a
+            reach margin: a commit is never less sure than the precision asked of it; with
+            one, from ``MARGIN_FLOOR``, 0.8), from which on every higher threshold's commits on the held-out
+            trajectories (with the gates and the minimum evidence) are right with at least
+            ``commit_precision`` (0.999 if none is); with ``commit_precision=None`` the one
+            of highest harmonic mean of accuracy and 1 - earliness (``commit_mode``). The probabilities of a held-out trajectory
             come from weights fitted on the other half of them.
         commit_mode: ``"precision"`` or ``"harmonic mean"``: which rule chose the threshold.
         commit_error_max, commit_nearest_max: The novelty gate: the ``typicality`` quantile
@@ -57,6 +57,24 @@ class Calibration:
             trajectory (or no later than without the gate), no less precise: the delay a
             decision can afford, spent on caution against motions that head for one task's
             end and turn to another (an operator the memory never saw).
+        commit_margin: The reach margin: no commit to a task before the motion's share still to
+            go to its learnt ends is at most this times the least share of any other task (its
+            relative progress towards the label dominates every other task's). Fitted per
+            task (``commit_margins``; this is then their least, the strictest): for each task
+            the largest of ``MARGIN_GRID`` (0.1 .. 0.5) whose held-out commits to it at the
+            floor threshold, and those of every smaller margin, are right with at least
+            ``commit_precision`` -- a task far from every other can be committed to early, one
+            beside a twin (the same object from the other side) only when the motion has
+            chosen between them. Then ``commit_threshold`` is the smallest from the floor
+            (``MARGIN_FLOOR``, 0.8) that keeps that precision (the probabilities of an operator the memory never
+            saw are tempered by its novelty, the margin is not) and there is no reach gate
+            (the margin holds a commit at home, where every task's share is 1). 0.5, the
+            threshold at 0.8, when nothing could be cross-validated; ``inf``: no margin (``commit_precision=None``,
+            no ``remaining`` recorded, margins that would hold back more than 5 % of the right
+            commits, as where motions do not end nearer their own task's ends -- the
+            threshold then starts at ``commit_precision`` -- or an archive from before it).
+        commit_margins: The margin per task (in ``classes_`` order); empty: ``commit_margin``
+            for every task (and for a task learnt after the calibration).
         novelty_threshold: ``xi`` of Eq. 7.2: 3 x the 95th percentile of the novelty over all
             held-out keyframes of known tasks.
         novelty_typical: The 95th percentile of the novelty over all held-out keyframes: the
@@ -88,6 +106,8 @@ class Calibration:
     commit_error_max: float = math.inf
     commit_nearest_max: float = math.inf
     commit_reach: float = math.inf
+    commit_margin: float = math.inf
+    commit_margins: tuple[float, ...] = ()
     novelty_threshold: float = math.inf
     novelty_typical: float = math.inf
     cv_brier: float = math.nan
@@ -187,23 +207,61 @@ class Calibration:
             nearest[rows, top] <= self.commit_nearest_max
         )
 
+    def reached(self, remaining: np.ndarray, top: np.ndarray) -> np.ndarray:
+        """The reach gate and the reach margin of the commit rule: has the motion come near
+        enough to the top task's learnt ends, and nearer than to any other task's?
+
+        Args:
+            remaining: Per task, the share of the distance to its learnt ends still to go
+                (:attr:`KeyframeRecord.remaining`), array of shape (n_keyframes, n_classes).
+            top: Index of the top task per keyframe, int array of shape (n_keyframes,).
+
+        Returns:
+            Bool array of shape (n_keyframes,): the top task's share is at most
+            ``commit_reach`` and at most its margin (:meth:`margin_of`) times the least share
+            of the others.
+        """
+        rem = np.asarray(remaining, dtype=float)
+        top = np.asarray(top, dtype=int)
+        rows = np.arange(len(top))
+        own = rem[rows, top]
+        ok = own <= self.commit_reach
+        if rem.shape[1] > 1:
+            margin = np.array([self.margin_of(int(k)) for k in top], dtype=float)
+            others = np.where(np.arange(rem.shape[1]) == top[:, None], np.inf, rem)
+            bound = np.where(np.isfinite(margin), margin * others.min(axis=1), np.inf)
+            ok &= own <= bound
+        return ok
+
+    def margin_of(self, k: int) -> float:
+        """The reach margin of task ``k``: ``commit_margins[k]``, else (no per-task margins, or
+        a task added after the calibration by ``partial_fit``) ``commit_margin``, the least."""
+        return float(self.commit_margins[k]) if k < len(self.commit_margins) else self.commit_margin
+
     def to_meta(self) -> dict[str, Any]:
         """JSON-able form (infinities and NaN as strings)."""
-        return {
-            k: (repr(v) if isinstance(v, float) and not math.isfinite(v) else v)
-            for k, v in asdict(self).items()
-        }
+        return {k: _json_float(v) for k, v in asdict(self).items()}
 
     @classmethod
     def from_meta(cls, meta: dict[str, Any]) -> Calibration:
         """Inverse of :meth:`to_meta` (fields it does not name keep their defaults)."""
         kinds = {f.name: type(f.default) for f in fields(cls)}
-        values: dict[str, Any] = {
-            k: (float(v) if isinstance(v, str) and kinds[k] is float else v)
-            for k, v in meta.items()
-            if k in kinds
-        }
+        values: dict[str, Any] = {}
+        for k, v in meta.items():
+            if k not in kinds:
+                continue
+            if kinds[k] is tuple:
+                values[k] = tuple(float(x) for x in v)
+            else:
+                values[k] = float(v) if isinstance(v, str) and kinds[k] is float else v
         return cls(**values)
+
+
+def _json_float(v: Any) -> Any:
+    """``v`` with infinite and NaN floats (also inside a tuple) as their ``repr`` strings."""
+    if isinstance(v, tuple):
+        return [_json_float(x) for x in v]
+    return repr(v) if isinstance(v, float) and not math.isfinite(v) else v
 
 
 @dataclass(frozen=True)

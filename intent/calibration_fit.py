@@ -4,8 +4,8 @@
 :class:`~telesdm.intent.calibration.Calibration` from per-keyframe records of held-out training
 trajectories (:class:`~telesdm.intent.calibration.KeyframeRecord`, made by
 :mod:`telesdm.intent.cross_validation`): the reference scales, the weights of the evidence in
-the logits (a conditional-logit regression by Newton's method), the novelty gate, threshold
-and reach gate of the commit rule, and the unknown-task threshold.
+the logits (a conditional-logit regression by Newton's method), the novelty gate, reach
+margin, threshold and reach gate of the commit rule, and the unknown-task threshold.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from telesdm.intent.calibration import (
     _softmax,
 )
 
-__all__ = ["REACH_GRID", "fit_calibration"]
+__all__ = ["MARGIN_FLOOR", "MARGIN_GRID", "REACH_GRID", "fit_calibration", "uncalibrated"]
 
 
 def _fit_weights(
@@ -89,7 +89,7 @@ def fit_calibration(
     """Fit the :class:`Calibration` from cross-validation records (see its attributes)."""
     usable = [r for r in records if len(r.errors)]
     if not usable:
-        return Calibration()
+        return uncalibrated(max(commit_floor, MARGIN_FLOOR))
     base = _reference_scales(usable)
     pooled_nov = np.concatenate([r.novelty for r in usable]) / base.nearest_ref
     base = replace(base, novelty_typical=_positive(float(np.quantile(pooled_nov, 0.95))))
@@ -131,12 +131,37 @@ def fit_calibration(
             ]
         )
     )
+    tops = [np.argmax(p, axis=1) for p in held]
+    gates = [cal.typical(r.errors, r.nearest, t) for r, t in zip(usable, tops, strict=True)]
+    floor = max(commit_floor, MARGIN_FLOOR)  # where a threshold with margins starts
+    margins = _commit_margins(
+        usable, held, gates, commit_precision, commit_keyframes, commit_min_keyframes, floor
+    )
+    margin = min(margins, default=math.inf)
+    cal = replace(cal, commit_margin=margin, commit_margins=margins)
+    if math.isfinite(margin):
+        gates = [g & _reached(cal, r, t) for g, r, t in zip(gates, usable, tops, strict=True)]
     threshold, precision, decided, mode = _commit_threshold(
-        cal, usable, held, commit_precision, commit_keyframes, commit_min_keyframes, commit_floor
+        usable,
+        held,
+        gates,
+        commit_precision,
+        commit_keyframes,
+        commit_min_keyframes,
+        floor if math.isfinite(margin) else commit_floor,
+        from_floor=math.isfinite(margin),
     )
-    reach, precision, decided = _commit_reach(
-        cal, usable, held, threshold, commit_keyframes, commit_min_keyframes, (precision, decided)
-    )
+    reach = math.inf  # with a margin there is no reach gate: it holds commits at home already
+    if not math.isfinite(margin):
+        reach, precision, decided = _commit_reach(
+            usable,
+            held,
+            gates,
+            threshold,
+            commit_keyframes,
+            commit_min_keyframes,
+            (precision, decided),
+        )
     # Unknown-task threshold xi of Eq. 7.2.
     values = [
         r.novelty[min_keyframes:] / cal.nearest_ref
@@ -243,30 +268,31 @@ _SLOTS_OF = {
 
 
 def _commit_threshold(
-    cal: Calibration,
     records: list[KeyframeRecord],
     probas: list[np.ndarray],
+    gates: list[np.ndarray],
     precision: float | None,
     n_stable: int,
     min_kf: int,
     floor: float,
+    from_floor: bool = False,
 ) -> tuple[float, float, float, str]:
     """The commit threshold on held-out trajectories, ``(threshold, precision of its commits,
-    share of trajectories committed, mode)``.
+    share of trajectories committed, mode)``; ``gates`` say per record and keyframe whether
+    the gates of the commit rule let it fire.
 
-    ``"precision"``: the smallest threshold from ``max(floor, precision)`` from which on every
-    higher threshold's commits reach ``precision`` (a lucky low threshold alone is not
-    enough); 0.999 if none does. ``precision=None``, ``"harmonic mean"``: the threshold of
-    highest harmonic mean of the commit's accuracy and 1 - earliness (a trajectory never
-    committed counts its last label, at earliness 1).
+    ``"precision"``: the smallest threshold from ``max(floor, precision)`` (``from_floor``:
+    from ``floor``) from which on every higher threshold's commits reach ``precision`` (a
+    lucky low threshold alone is not enough); 0.999 if none does. ``precision=None``,
+    ``"harmonic mean"``: the threshold of highest harmonic mean of the commit's accuracy and
+    1 - earliness (a trajectory never committed counts its last label, at earliness 1).
     """
     grid = np.linspace(floor, 0.999, 120)
     first = np.full((len(records), len(grid)), -1)
     right = np.zeros((len(records), len(grid)), bool)
     final = np.zeros(len(records), bool)
     length = np.array([len(p) for p in probas], dtype=float)
-    for i, (p, r) in enumerate(zip(probas, records, strict=True)):
-        gate = cal.typical(r.errors, r.nearest, np.argmax(p, axis=1))
+    for i, (p, r, gate) in enumerate(zip(probas, records, gates, strict=True)):
         level = np.maximum.accumulate(_commit_levels(p, n_stable, gate, min_kf))
         j = np.searchsorted(level, grid, side="left")  # first keyframe reaching each level
         hit = j < len(level)
@@ -277,9 +303,10 @@ def _commit_threshold(
     n_dec = decided.sum(axis=0)
     prec = np.where(n_dec > 0, right.sum(axis=0) / np.maximum(n_dec, 1), 0.0)
     if precision is not None:
-        good = (n_dec == 0) | (prec >= precision) | (grid < precision)
+        start = floor if from_floor else precision
+        good = (n_dec == 0) | (prec >= precision) | (grid < start)
         bad = np.flatnonzero(~good)
-        k = max(int(bad[-1]) + 1 if len(bad) else 0, int(np.searchsorted(grid, precision)))
+        k = max(int(bad[-1]) + 1 if len(bad) else 0, int(np.searchsorted(grid, start)))
         if k >= len(grid) or n_dec[k] == 0:  # none is enough: the highest, as precise as it is
             return 0.999, float(prec[-1]), float(n_dec[-1] / len(records)), "precision"
         return float(grid[k]), float(prec[k]), float(n_dec[k] / len(records)), "precision"
@@ -295,9 +322,9 @@ REACH_GRID = tuple(np.round(np.arange(0.1, 1.0001, 0.05), 2))
 
 
 def _commit_reach(
-    cal: Calibration,
     records: list[KeyframeRecord],
     probas: list[np.ndarray],
+    gates: list[np.ndarray],
     threshold: float,
     n_stable: int,
     min_kf: int,
@@ -311,10 +338,10 @@ def _commit_reach(
 
     n = max(1, int(n_stable))
     fire, far = [], []  # per record: where the gateless rule fires; the window's farthest reach
-    for p, r in zip(probas, records, strict=True):
+    for p, r, gate in zip(probas, records, gates, strict=True):
         top = np.argmax(p, axis=1)
         assert r.remaining is not None
-        level = _commit_levels(p, n, cal.typical(r.errors, r.nearest, top), min_kf)
+        level = _commit_levels(p, n, gate, min_kf)
         rem = r.remaining[np.arange(len(top)), top]
         wmax = np.full(len(top), np.inf)
         if len(top) >= n:
@@ -340,6 +367,90 @@ def _commit_reach(
         if dec > 0 and dec >= 0.95 * dec0 and early <= max(0.4, early0) and prec >= prec0:
             return float(reach), prec, dec
     return math.inf, prec0, dec0
+
+
+MARGIN_GRID = tuple(np.round(np.arange(0.1, 0.5001, 0.05), 2))
+"""The reach margins :func:`_commit_margins` chooses from. At most 0.5 -- twice as near to
+the label's learnt ends (over the start) as to any other task's, not merely nearer: held-out
+operators vouch for a margin only against motions like their own, and an operator of another
+kind may head for one object and turn to a neighbouring one (a cap of the design: with a cap
+of 0.8, Experiment F's quick sets decided 77 of 120 runs of other kinds, 18 of them wrongly,
+against 67 and 4 at 0.5)."""
+
+
+MARGIN_FLOOR = 0.8
+"""The least commit threshold with reach margins: the label four times as likely as every
+other task together. The margins hold back what a high threshold held back before, so the
+threshold can be lower for operators the memory never saw (their probabilities are tempered by
+their novelty), but not as low as 0.5: on the way to one task a motion may pass by another's
+learnt end, where a probability near 0.5 and the margin are both met (the live fault test's
+memory offered ``middle_object_2`` at p = 0.55 on the way to ``bottom_object`` in 1 of 3 runs
+at 0.5, in none of 8 at 0.8; Experiment F's quick sets decided 67 of 120 runs of other kinds,
+4 wrongly, at 0.5 and 62, 4 wrongly, at 0.8)."""
+
+
+def uncalibrated(floor: float = MARGIN_FLOOR) -> Calibration:
+    """The calibration when there is nothing to cross-validate: the default weights, the
+    largest reach margin of :data:`MARGIN_GRID` and the commit threshold at ``floor``: the
+    margin, not the uncalibrated probability, holds a commit back."""
+    return Calibration(commit_threshold=floor, commit_margin=MARGIN_GRID[-1])
+
+
+def _commit_margins(
+    records: list[KeyframeRecord],
+    probas: list[np.ndarray],
+    gates: list[np.ndarray],
+    precision: float | None,
+    n_stable: int,
+    min_kf: int,
+    floor: float,
+) -> tuple[float, ...]:
+    """The reach margin of each task (:attr:`Calibration.commit_margins`) on held-out
+    trajectories: the largest of :data:`MARGIN_GRID` whose commits to that task at the
+    ``floor`` threshold, and those of every smaller margin, are right with at least
+    ``precision`` (the smallest of the grid if none is; a task never committed to keeps the
+    largest). ``()`` -- no margin -- when the margins would keep fewer than half of the right
+    commits made there without one (they are to hold the wrong ones back, not the right ones:
+    where the motions do not end nearer their own task's learnt ends than the others', as in
+    gestures, they hold nearly all), when ``precision`` is ``None`` or a record has no
+    ``remaining``."""
+    if precision is None or not records or any(r.remaining is None for r in records):
+        return ()
+    n_classes = records[0].errors.shape[1]
+    tops = [np.argmax(p, axis=1) for p in probas]
+    others = []  # per record: the least share still to go of any task but the top one
+    for r, top in zip(records, tops, strict=True):
+        assert r.remaining is not None
+        rem = np.where(np.arange(n_classes) == top[:, None], np.inf, r.remaining)
+        others.append((r.remaining[np.arange(len(top)), top], rem.min(axis=1)))
+
+    def commits(k: int, margin: float) -> tuple[int, int]:
+        """Held-out commits to task ``k`` (decided, right) with ``margin`` for it."""
+        n_dec = n_right = 0
+        for p, r, g, top, (own, least) in zip(probas, records, gates, tops, others, strict=True):
+            ok = g & (top == k) & ((own <= margin * least) | math.isinf(margin))
+            if _commit_levels(p, n_stable, ok, min_kf).max(initial=-1.0) >= floor:
+                n_dec += 1
+                n_right += int(r.label == k)
+        return n_dec, n_right
+
+    margins, kept, loose = [], 0, 0
+    for k in range(n_classes):
+        best, right = float(MARGIN_GRID[0]), commits(k, float(MARGIN_GRID[0]))[1]
+        for m in MARGIN_GRID:
+            n_dec, n_right = commits(k, float(m))
+            if n_dec and n_right < precision * n_dec:
+                break
+            best, right = float(m), n_right
+        margins.append(best)
+        kept += right
+        loose += commits(k, math.inf)[1]
+    return tuple(margins) if kept >= 0.5 * loose else ()
+
+
+def _reached(cal: Calibration, r: KeyframeRecord, top: np.ndarray) -> np.ndarray:
+    """:meth:`Calibration.reached` on a record's ``remaining`` (all keyframes pass without)."""
+    return np.ones(len(top), bool) if r.remaining is None else cal.reached(r.remaining, top)
 
 
 def _positive(v: float) -> float:

@@ -81,6 +81,11 @@ class MultiSDMClassifier:
             the demonstrations' start, periodic activity) rather than at its beginning.
         warp: How the aligned reading may warp time: ``"dtw"`` (any speed ratio) or
             ``"slope"`` (at most twice as fast; see :class:`~telesdm.intent.reading.Alignment`).
+        velocity: Weight of the motion columns (0 = none): every sample is followed by its
+            motion over the time keyframe stride (:func:`~telesdm.intent.features.embed`), so
+            that an SDM address tells where the motion goes next even where the states alone
+            do not (a one-dimensional signal passes every level going up and going down, and
+            Eq. 7.1's prediction from the level alone averages both).
 
     Example:
         >>> from telesdm.experiments.synthetic import make_tasks
@@ -116,6 +121,7 @@ class MultiSDMClassifier:
         direction: float | None = None,
         open_begin: bool = True,
         warp: str = "dtw",
+        velocity: float = 0.0,
     ) -> None:
         self.horizon = horizon
         self.n_keyframes = n_keyframes
@@ -138,6 +144,7 @@ class MultiSDMClassifier:
         self.direction = direction
         self.open_begin = open_begin
         self.warp = warp
+        self.velocity = velocity
 
     # ------------------------------------------------------------------------------ fitting
 
@@ -236,23 +243,33 @@ class MultiSDMClassifier:
             raise IntentInputError("warp", f"{self.warp!r}; have dtw, slope")
         if self.direction is not None and not (np.isfinite(self.direction) and self.direction >= 0):
             raise IntentInputError("direction", f"{self.direction!r}: must be >= 0 or None")
+        if not (np.isfinite(self.velocity) and self.velocity >= 0):
+            raise IntentInputError("velocity", f"{self.velocity!r}: must be >= 0")
 
     def _init_from(
         self, trajs: list[np.ndarray], labels: list[str], groups: Sequence[Any] | None
     ) -> None:
         self.n_features_in_ = trajs[0].shape[1]
-        self.blocks_ = Blocks.from_spec(self.blocks, self.weights, self.n_features_in_)
-        self.scaler_ = Scaler.fit(
-            trajs, self.blocks_, labels if self.relevance else None, periodic=self.periodic
-        )
         median_len = float(np.median([len(t) for t in trajs]))
+        self.time_stride_ = max(1, round(median_len / self.n_keyframes))
+        lag = self.time_stride_ if self.velocity > 0 else 0
+        self.blocks_ = Blocks.from_spec(self.blocks, self.weights, self.n_features_in_)
+        if lag:
+            self.blocks_ = self.blocks_.with_motion(self.n_features_in_)
+        self.scaler_ = Scaler.fit(
+            trajs,
+            self.blocks_,
+            labels if self.relevance else None,
+            periodic=self.periodic,
+            lag=lag,
+            velocity=self.velocity,
+        )
         window = self.smoothing * median_len
         self.alpha_ = float(2.0 / (window + 1.0)) if window > 1.0 else 1.0
         w = self.blocks_.feature_weights()
         cols = self.blocks_.columns
         paths = np.array([block_path_lengths(self.scaler_.transform(t), w, cols) for t in trajs])
         self.step_ = np.maximum(np.median(paths, axis=0) / self.n_keyframes, 1e-9)  # per block
-        self.time_stride_ = max(1, round(median_len / self.n_keyframes))
         self.keyframing_, self.direction_, self.dir_scale_ = select_reading(
             self, trajs, labels, groups
         )
@@ -418,7 +435,7 @@ class MultiSDMClassifier:
             for mem, cols in zip(self.memories_[label], self.blocks_.columns, strict=True)
         ]
         n = max(len(p) for p in parts)
-        out = np.zeros((n, self.n_features_in_))
+        out = np.zeros((n, z.shape[1]))  # the states and their motion columns, if any
         for p, cols in zip(parts, self.blocks_.columns, strict=True):
             padded = np.concatenate([p, np.repeat(p[-1:], n - len(p), axis=0)]) if len(p) < n else p
             out[:, list(cols)] = padded
@@ -452,6 +469,7 @@ class MultiSDMClassifier:
                 "direction",
                 "open_begin",
                 "warp",
+                "velocity",
             )
         }
 

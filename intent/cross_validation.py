@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any, cast
 import numpy as np
 
 from telesdm.intent.calibration import Calibration, KeyframeRecord
-from telesdm.intent.calibration_fit import fit_calibration
+from telesdm.intent.calibration_fit import fit_calibration, uncalibrated
 from telesdm.intent.features import Keyframer
 from telesdm.intent.reading import Alignment, Episodes, MemoryUnion, addresses
 from telesdm.intent.task_memory import TaskMemory
@@ -42,11 +42,12 @@ def cross_validated_calibration(
     labels: list[str],
     groups: Sequence[Any] | None,
 ) -> Calibration:
-    """The calibration of ``clf`` (fitted on ``trajs``) from its held-out records; the default
-    :class:`~telesdm.intent.calibration.Calibration` when there are too few to cross-validate."""
+    """The calibration of ``clf`` (fitted on ``trajs``) from its held-out records;
+    :func:`~telesdm.intent.calibration_fit.uncalibrated` when there are too few to
+    cross-validate."""
     records = held_out_records(clf, trajs, labels, groups)
     if records is None:
-        return Calibration()
+        return uncalibrated()
     return fit_calibration(
         records,
         commit_precision=clf.commit_precision,

@@ -2,7 +2,8 @@
 
 A trajectory, an array of shape (n_steps, n_features) in its own units (rad, m, N, ...), is
 split into weighted modality blocks (:class:`Blocks`, Sect. 8.2.3), standardised per feature
-with scales learnt from the training data (:class:`Scaler`; angles wrapped onto one turn), and
+with scales learnt from the training data (:class:`Scaler`; angles wrapped onto one turn; each
+sample optionally followed by its recent motion, :func:`embed`), and
 low-pass filtered and resampled by arc length into keyframes (:class:`Keyframer`): keyframes make
 the memories indifferent to the operator's speed and pauses, and the horizon ``h`` of
 Algorithms 2 and 3 counts them. ``docs/intention.md`` explains each step.
@@ -20,8 +21,10 @@ from telesdm.intent.errors import IntentInputError
 __all__ = [
     "Blocks",
     "Keyframer",
+    "ScaledStream",
     "Scaler",
     "block_path_lengths",
+    "embed",
     "keyframes",
     "wrap_centers",
 ]
@@ -67,6 +70,12 @@ class Blocks:
             raise IntentInputError("weights", f"{w}: must be finite, >= 0, not all 0")
         return cls(names, cols, w)
 
+    def with_motion(self, n_features: int) -> Blocks:
+        """The same blocks over features followed by their motion (:func:`embed`): column
+        ``c`` of a block brings column ``n_features + c`` along."""
+        cols = tuple(c + tuple(n_features + i for i in c) for c in self.columns)
+        return Blocks(self.names, cols, self.weights)
+
     def feature_weights(self, mask: Sequence[str] | None = None) -> np.ndarray:
         """Per-column block weights, array of shape (n_features,), zero for blocks not in
         ``mask`` (``None``: every block). Scaled features already carry 1/sqrt(block width)."""
@@ -101,6 +110,7 @@ class Scaler:
         periodic: Columns that are angles in rad (period 2 pi).
         wrap_center: Centre of the turn each periodic column is wrapped onto, array of shape
             (len(periodic),).
+        lag: Samples over which the motion columns are taken (0: none; see :func:`embed`).
 
     Example:
         >>> import numpy as np
@@ -115,6 +125,7 @@ class Scaler:
     block_scale: np.ndarray
     periodic: tuple[int, ...] = ()
     wrap_center: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    lag: int = 0
 
     @classmethod
     def fit(
@@ -123,6 +134,8 @@ class Scaler:
         blocks: Blocks,
         y: Sequence[str] | None = None,
         periodic: Sequence[int] = (),
+        lag: int = 0,
+        velocity: float = 1.0,
     ) -> Scaler:
         """Learn centre and scale from trajectories of shape (n_steps_i, n_features).
 
@@ -137,6 +150,10 @@ class Scaler:
             blocks: The modality blocks.
             y: Task labels (for the relevance weights), or ``None``.
             periodic: Columns that are angles in rad, wrapped onto one turn first.
+            lag: With ``lag >= 1`` every sample is followed by its motion over the last
+                ``lag`` samples, ``x_t - x_{t-lag}`` (see :func:`embed`); ``blocks`` must then
+                cover those columns too (:meth:`Blocks.with_motion`).
+            velocity: Weight of the motion columns against the states (with ``lag``).
         """
         periodic = tuple(int(c) for c in periodic)
         n = np.asarray(X[0]).shape[1]
@@ -146,23 +163,35 @@ class Scaler:
             )
         data = np.concatenate([np.asarray(x, dtype=float) for x in X], axis=0)
         centers = wrap_centers(data[:, list(periodic)])
-        X = [_wrap(np.asarray(x, dtype=float), periodic, centers) for x in X]
-        data = _wrap(data, periodic, centers)
+        X = [embed(_wrap(np.asarray(x, dtype=float), periodic, centers), lag) for x in X]
+        data = np.concatenate(X, axis=0)
         center = data.mean(axis=0)
         scale = data.std(axis=0)
         floor = max(1e-9, 1e-6 * float(scale.max(initial=0.0)))
         scale = np.where(scale > floor, scale, 1.0)  # constant columns: leave them unscaled
         if y is not None and len(set(y)) >= 2:
             scale = scale / _relevance(X, y, blocks)
+        if lag:
+            scale[n:] /= max(float(velocity), 1e-12)
         block_scale = np.zeros(data.shape[1])
         for cols in blocks.columns:
             block_scale[list(cols)] = 1.0 / np.sqrt(len(cols))
-        return cls(center, scale, block_scale, periodic, centers)
+        return cls(center, scale, block_scale, periodic, centers, int(lag))
 
     def transform(self, x: np.ndarray) -> np.ndarray:
-        """Scaled features: ``(wrap(x) - center) / scale / sqrt(block width)``; same shape."""
+        """Scaled features of a trajectory (n_steps, n) or, without ``lag``, of one sample
+        (n,): ``(embed(wrap(x)) - center) / scale / sqrt(block width)``, of width ``2 n``
+        with ``lag`` (one sample at a time: :meth:`stream`), else ``n``."""
         x = _wrap(np.asarray(x, dtype=float), self.periodic, self.wrap_center)
+        if self.lag:
+            if x.ndim != 2:
+                raise IntentInputError("x", "a scaler with motion columns reads trajectories")
+            x = embed(x, self.lag)
         return (x - self.center) / self.scale * self.block_scale
+
+    def stream(self) -> ScaledStream:
+        """A transform of one sample at a time that remembers the last ``lag`` samples."""
+        return ScaledStream(self)
 
     def inverse(self, z: np.ndarray, like: np.ndarray | None = None) -> np.ndarray:
         """Back to the caller's units: the inverse of :meth:`transform`.
@@ -174,7 +203,9 @@ class Scaler:
                 (so a completion continues from where the joints actually are). ``None``:
                 periodic columns stay on the wrapped turn.
         """
-        x = np.asarray(z, dtype=float) / self.block_scale * self.scale + self.center
+        n = len(self.center) // 2 if self.lag else len(self.center)
+        z = np.asarray(z, dtype=float)[:, :n]  # the states; the motion columns follow them
+        x = z / self.block_scale[:n] * self.scale[:n] + self.center[:n]
         if like is None or not self.periodic:
             return x
         cols = list(self.periodic)
@@ -182,6 +213,45 @@ class Scaler:
         path = np.concatenate([ref[None], x[:, cols]], axis=0)
         x[:, cols] = np.unwrap(path, axis=0)[1:]
         return x
+
+
+class ScaledStream:
+    """:meth:`Scaler.transform` one sample at a time (see :meth:`Scaler.stream`): the motion
+    columns need the sample ``lag`` steps back, before the first sample the first one.
+
+    Args:
+        scaler: The fitted scaler.
+    """
+
+    def __init__(self, scaler: Scaler) -> None:
+        self.scaler = scaler
+        self._past: list[np.ndarray] = []
+
+    def push(self, x: np.ndarray) -> np.ndarray:
+        """Scaled features of the next sample (n,), shape (n,) or (2 n,) with ``lag``."""
+        sc = self.scaler
+        w = _wrap(np.asarray(x, dtype=float), sc.periodic, sc.wrap_center)
+        if sc.lag:
+            self._past.append(w)
+            if len(self._past) > sc.lag + 1:
+                del self._past[0]
+            w = np.concatenate([w, w - self._past[0]])
+        return (w - sc.center) / sc.scale * sc.block_scale
+
+
+def embed(x: np.ndarray, lag: int) -> np.ndarray:
+    """Each sample of a trajectory (n_steps, n) followed by its motion over ``lag`` samples,
+    ``x_t - x_{t-lag}`` (``x_0`` before the start), shape (n_steps, 2 n); ``x`` itself when
+    ``lag`` is 0. A state alone does not tell where a one-dimensional signal goes next (it
+    passes every level going up and going down); with its motion it does (a delay embedding).
+
+    >>> embed(np.array([[0.0], [1.0], [3.0]]), 1).tolist()
+    [[0.0, 0.0], [1.0, 1.0], [3.0, 2.0]]
+    """
+    if not lag:
+        return x
+    past = np.concatenate([np.repeat(x[:1], lag, axis=0), x], axis=0)[: len(x)]
+    return np.concatenate([x, x - past], axis=1)
 
 
 def wrap_centers(angles: np.ndarray) -> np.ndarray:

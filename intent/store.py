@@ -92,6 +92,7 @@ def save_classifier(
             "columns": [list(c) for c in clf.blocks_.columns],
             "weights": list(clf.blocks_.weights),
         },
+        "scaler_lag": int(clf.scaler_.lag),
         "step": [float(v) for v in clf.step_],
         "alpha": clf.alpha_,
         "reading": {
@@ -143,6 +144,7 @@ def _read(path: str | os.PathLike[str]) -> tuple[MultiSDMClassifier, dict[str, A
             arrays["scaler_block_scale"],
             tuple(int(c) for c in clf.periodic),  # archives before 0.2 have none
             arrays.get("scaler_wrap_center", np.zeros(0)),
+            int(meta.get("scaler_lag", 0)),  # motion columns (velocity); none before 0.3
         )
         if len(clf.scaler_.wrap_center) != len(clf.scaler_.periodic):
             raise ValueError("periodic columns and wrap centres differ in number")

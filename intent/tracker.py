@@ -28,7 +28,7 @@ __all__ = ["REASONS", "Estimate", "IntentTracker", "Trace"]
 
 _EVIDENCE = ("errors", "motion", "nearest", "aligned", "bag", "novelty", "remaining")
 
-REASONS = ("threshold", "consecutive keyframes", "novelty gate", "unknown", "")
+REASONS = ("threshold", "reach", "consecutive keyframes", "novelty gate", "unknown", "")
 """Why an estimate is not decided (:attr:`Estimate.reason`); ``""`` when it is."""
 
 
@@ -49,8 +49,9 @@ class Estimate:
             for ``commit_keyframes`` keyframes in a row, from the ``commit_min_keyframes``-th
             keyframe on, once the distance to the closest end of the label's learnt
             sequences is at most ``commit_reach`` times what it was at the first keyframe
-            (the reach gate, ``remaining``; after the commit it is withheld while the
-            motion is farther from those ends than at the commit and nearer to another
+            (the reach gate, ``remaining``) and at most ``commit_margin`` times the least such
+            share of any other task (the reach margin; after the commit it is withheld while
+            the motion is farther from those ends than at the commit and nearer to another
             task's, a re-target), while the motion is typical of the label's memory (the novelty gate,
             :class:`~telesdm.intent.calibration.Calibration`) and never while ``unknown``;
             once decided it stays decided while the label holds (and the motion does not turn
@@ -67,9 +68,11 @@ class Estimate:
         reason: Why it is not decided, one of :data:`REASONS`: ``"unknown"`` (the motion is
             unlike every task), ``"threshold"`` (``confidence`` below the commit threshold),
             ``"novelty gate"`` (the label's memory explains the motion less well than it
-            explained every held-out training motion), ``"consecutive keyframes"`` (above the
-            threshold, but not yet for ``commit_keyframes`` keyframes in a row, fewer than
-            ``commit_min_keyframes`` seen, or not past the reach gate); ``""`` when decided.
+            explained every held-out training motion), ``"reach"`` (the motion has not yet
+            come near enough to the label's learnt ends, or not enough nearer to them than to
+            any other task's: the reach gate and margin), ``"consecutive keyframes"`` (above
+            the threshold and past every gate, but not yet for ``commit_keyframes`` keyframes
+            in a row, or fewer than ``commit_min_keyframes`` seen); ``""`` when decided.
     """
 
     proba: np.ndarray
@@ -135,6 +138,7 @@ class IntentTracker:
         # Scaled features already carry 1/sqrt(block width): apply the block weight only.
         self._err_w = clf.blocks_.feature_weights(mask)
         self._kf = Keyframer(clf.step_, clf.alpha_, self._err_w, clf.blocks_.columns, clf.stride_)
+        self._scaled = clf.scaler_.stream()
         self._history: list[np.ndarray] = []
         self._index = clf._index()
         self._align = Alignment(
@@ -147,19 +151,20 @@ class IntentTracker:
         self._aligned = np.zeros(n)
         self._bag = np.zeros(n)
         self._nearest_seen: list[float] = []  # distance to the closest location of any task
-        self._ends, self._end_class = _episode_ends(self._index.episodes, clf.n_features_in_)
+        width = self._index.n_features  # the features and their motion columns, if any
+        self._ends, self._end_class = _episode_ends(self._index.episodes, width)
         self._end_dist0 = np.zeros(0)  # distance of the first keyframe to each task's ends
         self._remaining = np.ones(n)  # the share of that distance still to go, per task
         self._theta = np.zeros(n)  # Eq. 7.1 numerator per class (absolute error)
         self._theta_mot = np.zeros(n)  # the same for the error of the predicted motion
-        self._pred_origin = np.zeros((n, clf.n_features_in_))
+        self._pred_origin = np.zeros((n, width))
         self._novel_run = 0
         self._novel_kf = -1
         self._near = np.zeros(n)  # squared distance of the keyframe to each task's locations
         self._norm = 0.0  # sum of interval weights over compared keyframes
         self._q = 0  # index of the current interval
         self._steps: list[np.ndarray] = []  # predictions of interval q, (n_classes, n_features)
-        self._next_origin = np.zeros((n, clf.n_features_in_))
+        self._next_origin = np.zeros((n, width))
         self._pred_start = 0
         self._n = 0
         self._stable = 0
@@ -188,7 +193,7 @@ class IntentTracker:
         if not np.isfinite(x).all():
             raise IntentInputError("x_t", "holds NaN or inf")
         self._n += 1
-        key = self._kf.push(self.clf.scaler_.transform(x))
+        key = self._kf.push(self._scaled.push(x))
         if key is None:
             self._est = _with_samples(self._est, self._n)
             return self._est
@@ -316,9 +321,9 @@ class IntentTracker:
         unknown = bool(above and self._novel_run >= 2)
         # Commit rule with a latch.
         typical = bool(cal.typical(errors[None], self._near[None], np.array([k]))[0])
-        evidence = n_kf >= clf.commit_min_keyframes and bool(self._remaining[k] <= cal.commit_reach)
+        reached = bool(cal.reached(self._remaining[None], np.array([k]))[0])
         above_t = conf >= cal.commit_threshold
-        if above_t and typical and evidence and not unknown:
+        if above_t and typical and reached and n_kf >= clf.commit_min_keyframes and not unknown:
             prev = self._est.label if hasattr(self, "_est") else None
             self._stable = self._stable + 1 if prev == label else 1
         else:
@@ -341,6 +346,8 @@ class IntentTracker:
             if not above_t
             else "novelty gate"
             if not typical
+            else "reach"
+            if not reached
             else "consecutive keyframes"
         )
         length = clf.path_length_.get(label, 0.0)

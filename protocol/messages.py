@@ -204,8 +204,9 @@ class IntentEstimate(Message):
             unique across restarts of the service (``<random prefix>-<count>``); ``""`` from
             a service older than the field.
         keyframes: Keyframes the tracker has read in this trajectory (grows with the motion).
-        reason: ``""`` when ``decided``; else why not: ``threshold``, ``consecutive
-            keyframes``, ``novelty gate`` or ``unknown`` (``docs/intention.md``).
+        reason: ``""`` when ``decided``; else why not: ``threshold``, ``reach``,
+            ``consecutive keyframes``, ``novelty gate`` or ``unknown``
+            (``docs/intention.md``); a client shows a reason it does not know as it is.
     """
 
     TYPE: ClassVar[str] = "intent"

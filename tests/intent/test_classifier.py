@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 from dataclasses import replace
 
 import numpy as np
@@ -16,6 +17,7 @@ from telesdm.intent.calibration_fit import fit_calibration
 from telesdm.intent.classifier import MultiSDMClassifier
 from telesdm.intent.cross_validation import fold_of
 from telesdm.intent.errors import IntentInputError, UnknownTaskError
+from telesdm.intent.store import load_classifier, save_classifier
 
 
 @pytest.fixture(scope="module")
@@ -37,7 +39,7 @@ def test_fitted_attributes(clf, data) -> None:
     assert clf.n_features_in_ == 6
     assert set(clf.memories_) == set(clf.classes_)
     assert clf.calibration_.n_trajectories == len(X)
-    assert 0.5 < clf.calibration_.commit_threshold < 1.0
+    assert 0.5 <= clf.calibration_.commit_threshold < 1.0
 
 
 def test_not_fitted_and_bad_input() -> None:
@@ -313,7 +315,7 @@ def test_no_commit_before_the_reach_gate(data) -> None:
                 if est.decided and not prev.decided:
                     assert est.remaining[list(clf.classes_).index(est.label)] <= reach
                     at = min(at, i)
-                if not est.decided and est.reason == "consecutive keyframes":
+                if not est.decided and est.reason in ("reach", "consecutive keyframes"):
                     assert est.confidence >= clf.calibration_.commit_threshold
                 prev = est
             first[reach].append(at)
@@ -324,7 +326,10 @@ def test_no_commit_before_the_reach_gate(data) -> None:
 def test_the_reach_gate_is_chosen_for_the_decision_targets() -> None:
     """On held-out records the gate is the most cautious one that keeps the decisions (95 % of
     them), the median decision before 40 % of the run and the precision: here the records are
-    sure from the first keyframe, and their learnt end comes nearer linearly."""
+    sure from the first keyframe and every task's learnt end comes nearer alike, so no reach
+    margin is met (the label's end is never nearer than the other's) and there is none; with
+    the other task's end going farther (from 1 to 3 times its start) the margin 0.5 is met
+    from keyframe 10 on (1 - j / 39 <= 0.5 (1 + 2 j / 39)) and replaces the gate."""
     n_kf, records = 40, []
     for label in (0, 1) * 10:
         e = np.ones((n_kf, 2))
@@ -337,6 +342,14 @@ def test_the_reach_gate_is_chosen_for_the_decision_targets() -> None:
     # (j + 1) / 40 of the run: the latest at most 40 % is j = 15, which needs keyframe 14 past
     # the gate, 1 - 14 / 39 = 0.64: the gate 0.65 of the grid.
     assert cal.commit_reach == pytest.approx(0.65)
+    assert np.isinf(cal.commit_margin) and cal.commit_margins == ()
+    apart = []
+    for r in records:
+        rem = r.remaining.copy()
+        rem[:, 1 - r.label] = np.linspace(1.0, 3.0, n_kf)
+        apart.append(replace(r, remaining=rem))
+    cal = fit_calibration(apart, commit_precision=0.95, commit_keyframes=2, min_keyframes=0)
+    assert cal.commit_margins == (0.5, 0.5) and np.isinf(cal.commit_reach)
     no_record = [replace(r, remaining=None) for r in records]
     loose = fit_calibration(no_record, commit_precision=0.95, commit_keyframes=2, min_keyframes=0)
     assert np.isinf(loose.commit_reach)
@@ -345,17 +358,29 @@ def test_the_reach_gate_is_chosen_for_the_decision_targets() -> None:
 def test_a_commit_is_withheld_when_the_motion_turns_to_another_task(clf, data) -> None:
     """A re-target -- most of the way to one task, then across to another's path: while the
     motion goes farther from the committed label's learnt ends than at the commit and nearer
-    to another task's, the commit is withheld (the service stops offering it)."""
+    to another task's, the commit is withheld (the service stops offering it). The latch is
+    seen on its own, without the reach gate and margin (and the threshold then from the
+    precision asked, 0.99); with them, fewer of these runs are offered the first task."""
     _, _, Xt, yt = data
+    cal = clf.calibration_
+    latch = copy.copy(clf)
+    latch.calibration_ = replace(
+        cal,
+        commit_margin=np.inf,
+        commit_margins=(),
+        commit_reach=np.inf,
+        commit_threshold=max(0.99, cal.commit_threshold),
+    )
     classes = list(clf.classes_)
-    withheld = 0
-    for i, j in [(i, j) for i in range(len(Xt)) for j in range(len(Xt)) if yt[i] != yt[j]][:12]:
+    withheld, first_task = 0, {id(clf): 0, id(latch): 0}
+    pairs = [(i, j) for i in range(len(Xt)) for j in range(len(Xt)) if yt[i] != yt[j]][:12]
+    for model, (i, j) in [(c, p) for c in (latch, clf) for p in pairs]:
         a, b = Xt[i], Xt[j]
         m, m2 = int(0.6 * len(a)), int(0.6 * len(b))
         bridge = np.linspace(a[m - 1], b[m2], 40)
-        tracker = clf.tracker()
+        tracker = model.tracker()
         prev, at = tracker.estimate, None
-        for row in np.concatenate([a[:m], bridge, b[m2:]]):
+        for n, row in enumerate(np.concatenate([a[:m], bridge, b[m2:]])):
             est = tracker.update(row)
             k = classes.index(est.label)
             others = float(np.delete(est.remaining, k).min())
@@ -363,8 +388,59 @@ def test_a_commit_is_withheld_when_the_motion_turns_to_another_task(clf, data) -
                 at = None
             if est.decided and at is None:  # a commit to this label
                 at = (float(est.remaining[k]), others)
+                first_task[id(model)] += n < m and est.label == yt[i]
             if est.decided:
                 assert not (est.remaining[k] > at[0] and others < at[1])
-            withheld += prev.decided and not est.decided and est.label == prev.label
+            withheld += (
+                model is latch and prev.decided and not est.decided and est.label == prev.label
+            )
             prev = est
     assert withheld >= 1
+    assert first_task[id(clf)] < first_task[id(latch)]
+
+
+def _waves(n: int, seed: int) -> tuple[list[np.ndarray], np.ndarray]:
+    """A one-dimensional signal, sin or -sin over a period: every level is passed going up
+    and going down, so the level alone does not tell where the signal goes next."""
+    rng = np.random.default_rng(seed)
+    X, y = [], []
+    for name, sign in (("up_first", 1.0), ("down_first", -1.0)):
+        for _ in range(n):
+            m = int(rng.integers(90, 130))
+            t = np.linspace(0, 2 * np.pi, m) * rng.uniform(0.95, 1.05)
+            X.append((sign * np.sin(t) + rng.normal(scale=0.02, size=m))[:, None])
+            y.append(name)
+    return X, np.array(y)
+
+
+def test_motion_columns_let_eq_7_1_read_a_one_dimensional_signal() -> None:
+    """Θ alone from the level alone is at chance halfway through; with the motion columns
+    the memories predict where the signal goes and Θ tells the tasks apart."""
+    X, y = _waves(6, 0)
+    Xt, yt = _waves(5, 1)
+    halves = [x[: len(x) // 2] for x in Xt]
+    plain = MultiSDMClassifier(seed=0, decision="theta").fit(X, y)
+    moving = MultiSDMClassifier(seed=0, decision="theta", velocity=1.0).fit(X, y)
+    assert (plain.predict(halves) == yt).mean() <= 0.7
+    assert (moving.predict(halves) == yt).mean() == 1.0
+    assert (moving.predict(Xt) == yt).mean() == 1.0
+    assert moving.scaler_.lag == moving.time_stride_ and moving.n_features_in_ == 1
+
+
+def test_motion_columns_stream_as_they_fit_and_survive_the_archive(tmp_path) -> None:
+    """The tracker's sample-by-sample transform gives the keyframes of the whole-trajectory
+    one, a completion comes back in the caller's columns, and a saved memory reads alike."""
+    X, y = _waves(4, 2)
+    clf = MultiSDMClassifier(seed=0, velocity=1.0).fit(X, y)
+    tracker = clf.tracker()
+    for row in X[0]:
+        tracker.update(row)
+    offline = clf.tracker().evidence(X[0])
+    assert len(offline["errors"]) == tracker.estimate.n_keyframes
+    np.testing.assert_allclose(offline["errors"][-1], tracker.estimate.errors)
+    assert clf.complete(X[0][:40]).shape[1] == 1
+    save_classifier(clf, tmp_path / "m.tsdm")
+    again = load_classifier(tmp_path / "m.tsdm")
+    np.testing.assert_allclose(again.predict_proba(X[:3]), clf.predict_proba(X[:3]))
+    with pytest.raises(IntentInputError):
+        MultiSDMClassifier(velocity=-1.0).fit(X, y)

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from telesdm.experiments.synthetic import make_tasks
+from telesdm.intent.calibration_fit import MARGIN_FLOOR
 from telesdm.intent.classifier import MultiSDMClassifier
 from telesdm.intent.errors import IntentInputError
 from telesdm.intent.reading import Alignment, Episodes
@@ -121,6 +122,11 @@ def test_an_undecided_estimate_says_why(clf, data) -> None:
                 assert est.confidence < cal.commit_threshold
             if est.reason == "unknown":
                 assert est.unknown
+            if est.reason in ("reach", "consecutive keyframes"):  # past threshold and gate
+                k = list(clf.classes_).index(est.label)
+                reached = cal.reached(est.remaining[None], np.array([k]))[0]
+                assert est.confidence >= cal.commit_threshold
+                assert reached == (est.reason == "consecutive keyframes")
             seen.add(est.reason)
     assert {"", "threshold"} <= seen
 
@@ -133,11 +139,13 @@ def test_bad_reading_parameters_are_refused(data) -> None:
 
 
 def test_the_commit_objective(clf, data) -> None:
-    """By default the threshold is chosen for precision (never below it); without a precision
-    asked, for the best held-out harmonic mean of accuracy and 1 - earliness."""
+    """By default the threshold is chosen for precision (never below it without a reach
+    margin, from 0.5 with one); without a precision asked, for the best held-out harmonic mean
+    of accuracy and 1 - earliness."""
     X, y, _, _ = data
     cal = clf.calibration_
-    assert cal.commit_mode == "precision" and cal.commit_threshold >= clf.commit_precision
+    floor = MARGIN_FLOOR if np.isfinite(cal.commit_margin) else clf.commit_precision
+    assert cal.commit_mode == "precision" and cal.commit_threshold >= floor
     assert cal.cv_commit_precision >= clf.commit_precision
     hm = MultiSDMClassifier(seed=0, keyframing="path", commit_precision=None).fit(X, y)
     assert hm.calibration_.commit_mode == "harmonic mean"

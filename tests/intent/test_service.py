@@ -145,7 +145,7 @@ def _drive_until_offered(rig: Rig, trigger: np.ndarray) -> float:
             last = rig.estimates[-1] if rig.estimates else None
             if last is not None and last.offer and last.label == TASK:
                 return i / len(trigger)
-    raise AssertionError([(e.label, e.confidence) for e in rig.estimates[-3:]])
+    raise AssertionError([(e.label, e.confidence, e.reason) for e in rig.estimates[-3:]])
 
 
 def _ask(rig: Rig, action: str, seq: int, task: str = "") -> AssistReply:
