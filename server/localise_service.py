@@ -3,8 +3,10 @@
 :class:`LocaliseService` holds a fitted :class:`~telesdm.mobile.localisation.MultiSDMLocaliser`,
 pairs each :class:`~telesdm.protocol.mobile.LaserScan` with the
 :class:`~telesdm.protocol.mobile.EdgeSlices` of the same ``seq``, reads all the rooms' SDMs
-with the crossmodal vector (Eq. 8.4) and publishes a
-:class:`~telesdm.protocol.mobile.RoomBelief` (Eq. 8.5). Its callbacks only decode and hand
+with the crossmodal cue and publishes a :class:`~telesdm.protocol.mobile.RoomBelief` (Eq. 8.5).
+The crossmodal reading is the file's rule: the evidence rule of ``telesdm eval localisation``
+(the laser and vision cues' errors weighted by their leave-one-day-out reliability), or the
+weighted crossmodal vector (Eq. 8.4) of a version-1 file. Its callbacks only decode and hand
 over; one worker thread reads the memories, always the newest pair (older ones are dropped
 and counted). :func:`trained_rooms` loads, or trains and writes, the localiser file.
 """
@@ -53,7 +55,12 @@ def trained_rooms(cfg: LocaliseConfig, sensing: Sensing) -> TrainedRooms:
     path = None if cfg.localiser is None else Path(cfg.localiser).expanduser()
     if path is not None and path.exists() and not cfg.retrain:
         trained = load_localiser(path, sensing)
-        log.info("room localiser of %s loaded from %s", trained.rooms, path)
+        log.info(
+            "room localiser of %s loaded from %s (crossmodal rule %s)",
+            trained.rooms,
+            path,
+            trained.combine,
+        )
         return trained
     by_name = {r.name: r for r in ROOMS}
     for name in cfg.rooms:
@@ -68,8 +75,14 @@ def trained_rooms(cfg: LocaliseConfig, sensing: Sensing) -> TrainedRooms:
             days=cfg.train_days or None,
             vision_weight=cfg.vision_weight,
             radius=cfg.radius,
+            combine=cfg.combine,
         )
-    log.info("room localiser trained on %d visits of %d rooms", len(trained.y), len(rooms))
+    log.info(
+        "room localiser trained on %d visits of %d rooms (crossmodal rule %s)",
+        len(trained.y),
+        len(rooms),
+        trained.combine,
+    )
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
         save_localiser(path, trained)
@@ -85,9 +98,17 @@ def belief_message(
     headers: Headers,
     cue: Cue = "crossmodal",
 ) -> RoomBelief:
-    """The room belief of one capture (its scan and its edge slices)."""
+    """The room belief of one capture (its scan and its edge slices).
+
+    The crossmodal cue is read with ``localiser.combine``: with ``"evidence"`` theta is
+    :meth:`~telesdm.mobile.localisation.MultiSDMLocaliser.crossmodal_theta` (the two partial
+    cues' errors, weighted), else the error of the weighted crossmodal vector.
+    """
     x = crossmodal_vector(sensing, scan.ranges, scan.heading_deg, edges.counts)
-    theta = localiser.theta(x, cue)[0]  # (n_rooms,); inf: an SDM recalled nothing
+    if cue == "crossmodal" and localiser.combine == "evidence":
+        theta = localiser.crossmodal_theta(x)[0]
+    else:
+        theta = localiser.theta(x, cue)[0]  # (n_rooms,); inf: an SDM recalled nothing
     theta = np.minimum(theta, np.finfo(np.float32).max / (4 * len(theta)))
     order = np.argsort(theta, kind="stable")
     best = float(theta[order[0]])
@@ -168,11 +189,12 @@ class LocaliseService:
         self._thread = threading.Thread(target=self._work, name="localise", daemon=True)
         self._thread.start()
         log.info(
-            "room localiser %s up: robot=%s, %d rooms, cue %s",
+            "room localiser %s up: robot=%s, %d rooms, cue %s (crossmodal rule %s)",
             self.ident,
             self.cfg.bus.robot,
             len(self.trained.rooms),
             self.cfg.cue,
+            self.localiser.combine,
         )
         return self
 

@@ -88,6 +88,14 @@ class LocaliseConfig:
         default=0.0,
         metadata={"help": "SDM radius, units of the median within-room distance"},
     )
+    combine: Literal["evidence", "vector"] = field(
+        default="evidence",
+        metadata={
+            "help": "crossmodal rule when training: evidence (each cue's error weighted by its"
+            " leave-one-day-out reliability, as telesdm eval localisation) or vector (the"
+            " weighted vector, Sect. 8.2.3); a loaded file keeps its own"
+        },
+    )
     cue: Literal["crossmodal", "laser", "vision"] = field(
         default="crossmodal", metadata={"help": "the partial cue read (Sect. 8.2.3)"}
     )

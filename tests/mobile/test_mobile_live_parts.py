@@ -5,17 +5,20 @@ from __future__ import annotations
 import doctest
 import importlib
 import itertools
+import logging
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from telesdm.errors import ConfigError
 from telesdm.memory.errors import CorruptMemoryFile
-from telesdm.memory.persistence import save_archive
+from telesdm.memory.persistence import load_archive, save_archive
 from telesdm.mobile.layout import ROOMS, SIMILAR_ROOMS, place_of
-from telesdm.mobile.localiser_file import TrainedRooms, load_localiser, save_localiser
+from telesdm.mobile.localisation import MultiSDMLocaliser
+from telesdm.mobile.localiser_file import KIND, TrainedRooms, load_localiser, save_localiser
 from telesdm.mobile.tour import Tour
-from telesdm.mobile.visits import Sensing
+from telesdm.mobile.visits import Sensing, modality_blocks
 
 N_FEATURES = 722 + 36
 
@@ -52,12 +55,30 @@ def test_the_tour_turns_at_every_capture_point_in_order_and_keeps_its_speed() ->
     assert tour.pose_at(0.0) == tour.pose_at(tour.duration_s)  # it repeats
 
 
-def _trained(seed: int = 0) -> TrainedRooms:
+def _trained(seed: int = 0, *, days: bool = False) -> TrainedRooms:
+    """Nine visits of three rooms (three days of each room with ``days``)."""
     rng = np.random.default_rng(seed)
     rooms = np.array(["Lab 1", "Office 1", "Office 3"])
     X = np.abs(rng.normal(3.0, 1.0, (9, N_FEATURES)))
     X[:, 722:] *= 40.0  # edge counts
-    return TrainedRooms(X, rooms[np.arange(9) % 3], office_seed=seed, vision_weight=20.0)
+    X[:, :722] += np.arange(9)[:, None] % 3  # each room its own offsets: both modalities tell
+    X[:, 722:] += 40.0 * (np.arange(9)[:, None] % 3)
+    day = 10 + np.arange(9) // 3 if days else None
+    return TrainedRooms(X, rooms[np.arange(9) % 3], office_seed=seed, vision_weight=20.0, days=day)
+
+
+def _old_file(path: Path, trained: TrainedRooms) -> None:
+    """What a version-1 ``save_localiser`` wrote: no days, no rule."""
+    labels = np.array([trained.rooms.index(r) for r in trained.y.tolist()], dtype=np.int32)
+    meta = {
+        "kind": KIND,
+        "version": 1,
+        "rooms": trained.rooms,
+        "office_seed": trained.office_seed,
+        "vision_weight": trained.vision_weight,
+        "radius": trained.radius,
+    }
+    save_archive(path, {"X": trained.X, "y": labels}, meta)
 
 
 def test_a_saved_localiser_loads_with_the_same_beliefs(tmp_path: Path) -> None:
@@ -72,6 +93,106 @@ def test_a_saved_localiser_loads_with_the_same_beliefs(tmp_path: Path) -> None:
     b = loaded.localiser().predict_proba(queries)
     assert np.array_equal(a, b)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["rooms.tsdm"]  # no temporary left
+
+
+def test_a_localiser_file_keeps_the_days_and_reads_crossmodal_with_the_evidence_rule(
+    tmp_path: Path,
+) -> None:
+    trained = _trained(days=True)
+    assert trained.combine == "evidence"  # the default with days
+    path = tmp_path / "rooms.tsdm"
+    save_localiser(path, trained)
+    arrays, meta = load_archive(path)
+    assert meta["version"] == 2 and meta["combine"] == "evidence"
+    assert arrays["days"].tolist() == [10, 10, 10, 11, 11, 11, 12, 12, 12]
+    loaded = load_localiser(path)
+    assert loaded.combine == "evidence" and loaded.days is not None
+    assert np.array_equal(loaded.days, trained.days) and loaded.days.dtype == np.int64
+    assert np.array_equal(loaded.X, trained.X) and np.array_equal(loaded.y, trained.y)
+    save_localiser(tmp_path / "again.tsdm", loaded)  # a second round trip changes nothing
+    assert (tmp_path / "again.tsdm").read_bytes() == path.read_bytes()
+
+    # the loaded localiser is the evidence rule fitted on the days, as eval localisation reads
+    live = loaded.localiser()
+    ref = MultiSDMLocaliser(
+        modality_blocks(Sensing()), vision_weight=20.0, radius=0.0, seed=0, combine="evidence"
+    ).fit(trained.X, trained.y, days=trained.days)
+    queries = _trained(seed=1).X
+    assert live.combine == "evidence" and live.evidence_ == ref.evidence_
+    assert min(live.evidence_.values()) > 0  # both cues weigh in
+    assert np.array_equal(live.predict_proba(queries), ref.predict_proba(queries))
+    assert np.array_equal(live.predict_proba(queries), trained.localiser().predict_proba(queries))
+    vector = MultiSDMLocaliser(
+        modality_blocks(Sensing()), vision_weight=20.0, radius=0.0, seed=0
+    ).fit(trained.X, trained.y)
+    assert not np.allclose(live.predict_proba(queries), vector.predict_proba(queries))
+
+
+def test_an_old_localiser_file_loads_with_the_vector_rule_and_says_so(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    trained = _trained()
+    old = tmp_path / "old.tsdm"
+    _old_file(old, trained)
+    with caplog.at_level(logging.WARNING, logger="telesdm.mobile.localiser_file"):
+        loaded = load_localiser(old)
+    assert loaded.combine == "vector" and loaded.days is None
+    assert (loaded.office_seed, loaded.vision_weight, loaded.radius) == (0, 20.0, 0.0)
+    said = [r.getMessage() for r in caplog.records]
+    assert any(str(old) in m and "version-1" in m and "vector rule" in m for m in said), said
+    queries = _trained(seed=1).X
+    vector = MultiSDMLocaliser(
+        modality_blocks(Sensing()), vision_weight=20.0, radius=0.0, seed=0, combine="vector"
+    ).fit(trained.X, trained.y)
+    assert np.array_equal(loaded.localiser().predict_proba(queries), vector.predict_proba(queries))
+    save_localiser(tmp_path / "new.tsdm", loaded)  # rewritten: version 2, still the vector rule
+    again = load_localiser(tmp_path / "new.tsdm")
+    assert again.combine == "vector" and again.days is None
+
+
+def test_a_localiser_without_days_cannot_take_the_evidence_rule() -> None:
+    t = _trained()
+    with pytest.raises(ConfigError, match=r"days.*evidence rule needs"):
+        TrainedRooms(t.X, t.y, 0, combine="evidence")
+    with pytest.raises(ConfigError, match="one training day"):
+        TrainedRooms(t.X, t.y, 0, days=np.zeros(9, np.int64))
+    with pytest.raises(ConfigError, match=r"days=\(8,\).*one day per visit"):
+        TrainedRooms(t.X, t.y, 0, days=np.arange(8))
+    with pytest.raises(ConfigError, match="combine='beliefs'"):
+        TrainedRooms(t.X, t.y, 0, days=np.arange(9), combine="beliefs")  # type: ignore[arg-type]
+
+
+def test_a_localiser_file_with_a_bad_rule_or_bad_days_is_refused_naming_the_field(
+    tmp_path: Path,
+) -> None:
+    good = tmp_path / "rooms.tsdm"
+    save_localiser(good, _trained(days=True))
+    arrays, meta = load_archive(good)
+    arrays = {k: np.array(v) for k, v in arrays.items()}
+    cases = {
+        "no_days": ({k: v for k, v in arrays.items() if k != "days"}, meta, "days: missing"),
+        "short_days": (arrays | {"days": arrays["days"][:5]}, meta, r"days: shape \(5,\)"),
+        "float_days": (arrays | {"days": arrays["days"] + 0.5}, meta, "days: dtype float64"),
+        "one_day": (arrays | {"days": np.zeros(9, np.int64)}, meta, "days: one training day"),
+        "no_rule": (arrays, {k: v for k, v in meta.items() if k != "combine"}, "combine: None"),
+        "bad_rule": (arrays, meta | {"combine": "beliefs"}, "combine: 'beliefs'"),
+        "future": (arrays, meta | {"version": 3}, r"version 3, this telesdm reads \[1, 2\]"),
+    }
+    for label, (a, m, problem) in cases.items():
+        path = tmp_path / f"{label}.tsdm"
+        save_archive(path, a, m)
+        with pytest.raises(CorruptMemoryFile, match=problem) as info:
+            load_localiser(path)
+        assert info.value.path == str(path)
+    # the checksum covers the days: flip a bit of the last day (the last array, before the
+    # 32-byte digest)
+    raw = bytearray(good.read_bytes())
+    raw[-32 - 8] ^= 0x01
+    flipped = tmp_path / "flipped_day.tsdm"
+    flipped.write_bytes(bytes(raw))
+    with pytest.raises(CorruptMemoryFile, match="checksum"):
+        load_localiser(flipped)
+    assert np.array_equal(load_localiser(good).days, arrays["days"])  # the good one is unharmed
 
 
 def test_a_corrupt_or_foreign_localiser_file_is_refused_by_name(tmp_path: Path) -> None:
