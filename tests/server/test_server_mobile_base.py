@@ -13,14 +13,20 @@ import pytest
 
 from telesdm.cli import parse
 from telesdm.mobile.layout import HALLWAY_REACH_M, ROOMS, SIMILAR_ROOMS
-from telesdm.mobile.localiser_file import TrainedRooms, save_localiser, train_rooms
-from telesdm.mobile.visits import Sensing
+from telesdm.mobile.localisation import MultiSDMLocaliser
+from telesdm.mobile.localiser_file import (
+    TrainedRooms,
+    load_localiser,
+    save_localiser,
+    train_rooms,
+)
+from telesdm.mobile.visits import Sensing, capture, collect, crossmodal_vector, modality_blocks
 from telesdm.mobile.world import OfficeWorld
-from telesdm.protocol import decode
+from telesdm.protocol import Headers, decode, encode
 from telesdm.protocol.bus import BusConfig, open_session, zenoh
 from telesdm.protocol.mobile import BaseState, EdgeSlices, LaserScan, MobileKeys, RoomBelief
 from telesdm.server.config import ServerConfig
-from telesdm.server.localise_service import LocaliseService
+from telesdm.server.localise_service import LocaliseService, trained_rooms
 from telesdm.server.mobile_base import MobileBaseServer
 from telesdm.server.mobile_config import LocaliseConfig, OfficeConfig
 from tests.support.processes import start_cli, stop_process
@@ -155,6 +161,77 @@ def test_the_localiser_names_the_true_room_for_most_of_a_tour(
         assert b.belief.sum() == pytest.approx(1.0, abs=1e-5)
         assert b.best == b.rooms[int(np.argmin(b.theta))]
         assert 0.0 <= b.confidence <= 1.0
+
+
+def test_the_live_localiser_reads_crossmodal_with_the_evidence_rule(
+    endpoint: str, tmp_path: Path
+) -> None:
+    """``LocaliseService`` trains 4 rooms x 3 days (writing the file) and answers captures of a
+    test day on the bus: each belief's theta and best room are those of
+    ``MultiSDMLocaliser(combine="evidence")`` fitted on the same visits with their days, not
+    the vector rule's; the file it wrote loads with the same rule and days."""
+    names = SIMILAR_ROOMS[:4]
+    sensing = Sensing()
+    path = tmp_path / "rooms.tsdm"
+    listen = BusConfig(robot=ROBOT, listen=(endpoint,))
+    cfg = LocaliseConfig(
+        bus=BusConfig(robot=ROBOT, connect=(endpoint,)), localiser=path, rooms=names, train_days=3
+    )
+    with OfficeWorld(seed=cfg.office_seed) as world:  # the same visits, taken again
+        X, y, visits = collect(world, sensing, {n: range(3) for n in names})
+        world.set_day(1000)
+        caps = [
+            capture(world, sensing, world.visit(n, k), np.random.default_rng(k))
+            for k in range(2)
+            for n in names
+        ]
+    days = [v.day for v in visits]
+    settings = {"vision_weight": cfg.vision_weight, "radius": cfg.radius, "seed": 0}
+    blocks = modality_blocks(sensing)
+    ref = MultiSDMLocaliser(blocks, combine="evidence", **settings).fit(X, y, days=days)
+    vector = MultiSDMLocaliser(blocks, combine="vector", **settings).fit(X, y)
+    k, headers = MobileKeys(ROBOT), Headers(ROBOT)
+    sent: list[tuple[int, np.ndarray]] = []
+    with open_session(listen) as session:
+        inbox = Inbox(session, {"belief": k.belief})
+        scans, edges = session.declare_publisher(k.scan), session.declare_publisher(k.edges)
+
+        def send(cap) -> int:  # type: ignore[no-untyped-def]
+            head = headers.next()
+            ranges, counts = cap.ranges.astype(np.float32), cap.slices.astype(np.float32)
+            edges.put(encode(EdgeSlices(**head, counts=counts, heading_deg=cap.heading_deg)))
+            scans.put(encode(LaserScan(**head, ranges=ranges, heading_deg=cap.heading_deg)))
+            sent.append((head["seq"], crossmodal_vector(sensing, ranges, cap.heading_deg, counts)))
+            return head["seq"]
+
+        def answered(seq: int):  # type: ignore[no-untyped-def]
+            return lambda got: any(b.scan_seq == seq for b in got["belief"])
+
+        try:
+            with LocaliseService(cfg) as service:  # trains and writes the file
+                assert service.localiser.combine == "evidence"
+                while not inbox.wait(answered(send(caps[0])), 0.5):  # until it is subscribed
+                    assert len(sent) < 60, "the localiser never answered"
+                for cap in caps[1:]:
+                    assert inbox.wait(answered(send(cap)), 20.0)
+        finally:
+            inbox.close()
+    by_seq = {b.scan_seq: b for b in inbox.got["belief"]}
+    answers = [(by_seq[seq], x) for seq, x in sent if seq in by_seq]
+    assert len(answers) >= len(caps)
+    for b, x in answers:
+        assert b.cue == "crossmodal" and b.rooms == sorted(names)
+        assert b.best == ref.predict(x)[0]
+        assert np.allclose(b.theta, ref.crossmodal_theta(x)[0], rtol=1e-5)
+        assert not np.allclose(b.theta, vector.theta(x)[0], rtol=1e-2)
+    right = np.mean([b.best == names[i % len(names)] for i, (b, _) in enumerate(answers[-8:])])
+    print(f"evidence rule live: {right:.2f} of the last 8 test captures named the true room")
+    loaded = load_localiser(path, sensing)
+    assert loaded.combine == "evidence" and loaded.days is not None
+    assert sorted(loaded.days.tolist()) == sorted(days)
+    again = trained_rooms(cfg, sensing).localiser(sensing)  # the file, loaded
+    xs = np.stack([x for _, x in answers])
+    assert np.array_equal(again.crossmodal_theta(xs), ref.crossmodal_theta(xs))
 
 
 def test_a_corrupt_localiser_file_is_refused_by_name(tmp_path: Path) -> None:
