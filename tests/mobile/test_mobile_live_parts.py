@@ -150,6 +150,29 @@ def test_an_old_localiser_file_loads_with_the_vector_rule_and_says_so(
     assert again.combine == "vector" and again.days is None
 
 
+def test_a_localiser_file_of_the_vector_rule_keeps_its_days_and_its_rule(tmp_path: Path) -> None:
+    t = _trained(days=True)
+    vector = TrainedRooms(t.X, t.y, 0, vision_weight=20.0, days=t.days, combine="vector")
+    save_localiser(tmp_path / "vector.tsdm", vector)
+    loaded = load_localiser(tmp_path / "vector.tsdm")
+    assert loaded.combine == "vector" and np.array_equal(loaded.days, t.days)
+    queries = _trained(seed=1).X
+    read = loaded.localiser()
+    assert read.combine == "vector" and not hasattr(read, "evidence_")  # no days-out fits
+    old = TrainedRooms(t.X, t.y, 0, vision_weight=20.0).localiser()
+    assert np.array_equal(read.predict_proba(queries), old.predict_proba(queries))
+
+
+def test_two_training_days_are_enough_for_the_evidence_rule() -> None:
+    t = _trained(days=True)
+    assert t.days is not None
+    two = t.days < 12  # days 10 and 11: six visits, each room twice
+    few = TrainedRooms(t.X[two], t.y[two], 0, vision_weight=20.0, days=t.days[two])
+    model = few.localiser()
+    assert len(model.validation_margins_["laser"]) == 6  # every visit read once, held out
+    assert (model.predict(t.X[~two]) == t.y[~two]).all()  # day 12, never learnt
+
+
 def test_a_localiser_without_days_cannot_take_the_evidence_rule() -> None:
     t = _trained()
     with pytest.raises(ConfigError, match=r"days.*evidence rule needs"):

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from telesdm.cli import parse
+from telesdm.memory.persistence import load_archive, save_archive
 from telesdm.mobile.layout import HALLWAY_REACH_M, ROOMS, SIMILAR_ROOMS
 from telesdm.mobile.localisation import MultiSDMLocaliser
 from telesdm.mobile.localiser_file import (
@@ -234,13 +235,22 @@ def test_the_live_localiser_reads_crossmodal_with_the_evidence_rule(
     assert np.array_equal(again.crossmodal_theta(xs), ref.crossmodal_theta(xs))
 
 
-def test_a_corrupt_localiser_file_is_refused_by_name(tmp_path: Path) -> None:
+@pytest.mark.parametrize("damage", ["a_bit_of_the_vectors", "the_days_taken_out"])
+def test_a_corrupt_localiser_file_is_refused_by_name(tmp_path: Path, damage: str) -> None:
     bad = tmp_path / "rooms.tsdm"
     rng = np.random.default_rng(0)
-    save_localiser(bad, TrainedRooms(rng.random((4, 758)), np.array(["a", "b"] * 2), 0))
-    raw = bytearray(bad.read_bytes())
-    raw[-100] ^= 0x01  # one bit of the vectors
-    bad.write_bytes(bytes(raw))
+    days = np.array([0, 0, 1, 1])
+    save_localiser(bad, TrainedRooms(rng.random((4, 758)), np.array(["a", "b"] * 2), 0, days=days))
+    if damage == "a_bit_of_the_vectors":
+        raw = bytearray(bad.read_bytes())
+        raw[-100 - 8 * len(days)] ^= 0x01  # one bit of the vectors (the days come after them)
+        bad.write_bytes(bytes(raw))
+        problem = "checksum mismatch"
+    else:  # a whole, checksummed file of the evidence rule without its days
+        arrays, meta = load_archive(bad)
+        save_archive(bad, {k: v for k, v in arrays.items() if k != "days"}, meta)
+        problem = "days: missing"
+    before = bad.read_bytes()
     out = subprocess.run(
         [sys.executable, "-m", "telesdm.cli", "localise", "--localiser", str(bad)],
         capture_output=True,
@@ -248,8 +258,8 @@ def test_a_corrupt_localiser_file_is_refused_by_name(tmp_path: Path) -> None:
         timeout=60,
     )
     assert out.returncode == 1
-    assert f"{bad}: checksum mismatch" in out.stderr, out.stderr[-2000:]
-    assert bad.read_bytes() == bytes(raw)  # refused, not replaced by a retrained one
+    assert f"{bad}: {problem}" in out.stderr, out.stderr[-2000:]
+    assert bad.read_bytes() == before  # refused, not replaced by a retrained one
 
 
 @pytest.mark.parametrize(
