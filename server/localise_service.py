@@ -61,6 +61,14 @@ def trained_rooms(cfg: LocaliseConfig, sensing: Sensing) -> TrainedRooms:
             path,
             trained.combine,
         )
+        if trained.combine != cfg.combine:
+            log.warning(
+                "%s reads crossmodal with the %s rule, not --combine %s (which applies when "
+                "training: --retrain)",
+                path,
+                trained.combine,
+                cfg.combine,
+            )
         return trained
     by_name = {r.name: r for r in ROOMS}
     for name in cfg.rooms:

@@ -5,9 +5,12 @@ Usage::
     telesdm localise --robot base --connect tcp/127.0.0.1:7447
     telesdm localise --localiser ~/.cache/telesdm/rooms.tsdm    # loaded, or trained and written
     telesdm localise --train-only --localiser rooms.tsdm --rooms "Office 1" "Lab 1"
+    telesdm localise --combine vector    # the weighted vector, not the evidence rule
 
 It publishes a room belief per scan of ``telesdm server --scene office`` on
-telesdm/<robot>/base/belief (docs/mobile.md); a corrupt localiser file is refused by name.
+telesdm/<robot>/base/belief (docs/mobile.md), reading crossmodal with the evidence rule of
+``telesdm eval localisation`` (a version-1 file: the vector rule); a corrupt localiser file is
+refused by name.
 """
 
 from __future__ import annotations

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import subprocess
 import sys
 import threading
@@ -233,6 +234,28 @@ def test_the_live_localiser_reads_crossmodal_with_the_evidence_rule(
     again = trained_rooms(cfg, sensing).localiser(sensing)  # the file, loaded
     xs = np.stack([x for _, x in answers])
     assert np.array_equal(again.crossmodal_theta(xs), ref.crossmodal_theta(xs))
+
+
+def test_the_live_localiser_reads_an_old_file_with_the_vector_rule_and_says_so(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    rng = np.random.default_rng(0)
+    X, labels = rng.random((6, 758)), np.arange(6, dtype=np.int32) % 2
+    old = tmp_path / "rooms.tsdm"
+    meta = {"kind": "telesdm.mobile.room_localiser", "version": 1, "rooms": ["a", "b"]}
+    save_archive(
+        old, {"X": X, "y": labels}, meta | {"office_seed": 0, "vision_weight": 60.0, "radius": 0.0}
+    )
+    before = old.read_bytes()
+    with caplog.at_level(logging.WARNING):
+        service = LocaliseService(LocaliseConfig(localiser=old))  # loads; no bus until start
+    assert service.trained.combine == "vector" and service.localiser.combine == "vector"
+    said = " ".join(r.getMessage() for r in caplog.records)
+    assert "version-1" in said and "vector rule" in said and "not --combine evidence" in said
+    vector = MultiSDMLocaliser(modality_blocks(Sensing()), vision_weight=60.0, radius=0.0)
+    vector.fit(X, np.array(["a", "b"])[labels])
+    assert np.array_equal(service.localiser.theta(X[:2]), vector.theta(X[:2]))
+    assert old.read_bytes() == before  # read, not rewritten
 
 
 @pytest.mark.parametrize("damage", ["a_bit_of_the_vectors", "the_days_taken_out"])
