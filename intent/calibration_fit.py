@@ -416,36 +416,63 @@ def _commit_margins(
     ``remaining``."""
     if precision is None or not records or any(r.remaining is None for r in records):
         return ()
-    n_classes = records[0].errors.shape[1]
-    tops = [np.argmax(p, axis=1) for p in probas]
-    others = []  # per record: the least share still to go of any task but the top one
-    for r, top in zip(records, tops, strict=True):
-        assert r.remaining is not None
-        rem = np.where(np.arange(n_classes) == top[:, None], np.inf, r.remaining)
-        others.append((r.remaining[np.arange(len(top)), top], rem.min(axis=1)))
-
-    def commits(k: int, margin: float) -> tuple[int, int]:
-        """Held-out commits to task ``k`` (decided, right) with ``margin`` for it."""
-        n_dec = n_right = 0
-        for p, r, g, top, (own, least) in zip(probas, records, gates, tops, others, strict=True):
-            ok = g & (top == k) & ((own <= margin * least) | math.isinf(margin))
-            if _commit_levels(p, n_stable, ok, min_kf).max(initial=-1.0) >= floor:
-                n_dec += 1
-                n_right += int(r.label == k)
-        return n_dec, n_right
-
+    need, ever = _margins_needed(records, probas, gates, n_stable, min_kf, floor)
+    labels = np.array([r.label for r in records])
     margins, kept, loose = [], 0, 0
-    for k in range(n_classes):
-        best, right = float(MARGIN_GRID[0]), commits(k, float(MARGIN_GRID[0]))[1]
+    for k in range(need.shape[1]):
+        best, right = float(MARGIN_GRID[0]), 0
         for m in MARGIN_GRID:
-            n_dec, n_right = commits(k, float(m))
+            dec = need[:, k] <= m
+            n_dec, n_right = int(dec.sum()), int((dec & (labels == k)).sum())
+            if m == MARGIN_GRID[0]:
+                right = n_right
             if n_dec and n_right < precision * n_dec:
                 break
             best, right = float(m), n_right
         margins.append(best)
         kept += right
-        loose += commits(k, math.inf)[1]
+        loose += int((ever[:, k] & (labels == k)).sum())
     return tuple(margins) if kept >= 0.5 * loose else ()
+
+
+def _margins_needed(
+    records: list[KeyframeRecord],
+    probas: list[np.ndarray],
+    gates: list[np.ndarray],
+    n_stable: int,
+    min_kf: int,
+    floor: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per held-out record and task, the least reach margin with which the commit rule at the
+    ``floor`` threshold commits the record to that task (``inf``: none does), and whether it
+    commits there without a margin; both of shape (n_records, n_classes).
+
+    The rule fires at keyframe ``j`` for task ``k`` when the ``n_stable`` keyframes up to
+    ``j`` all have ``k`` on top, at least ``floor`` likely, past the gates and the minimum
+    evidence; a margin ``m`` lets it when each of them is within ``m`` of the least share of
+    the other tasks, so the margin it needs there is the window's largest share ratio.
+    """
+    n_classes = records[0].errors.shape[1]
+    n = max(1, int(n_stable))
+    need = np.full((len(records), n_classes), np.inf)
+    ever = np.zeros((len(records), n_classes), bool)
+    for i, (p, r, g) in enumerate(zip(probas, records, gates, strict=True)):
+        assert r.remaining is not None
+        if len(p) < n:
+            continue
+        top = np.argmax(p, axis=1)
+        rows = np.arange(len(top))
+        own = r.remaining[rows, top]
+        least = np.where(np.arange(n_classes) == top[:, None], np.inf, r.remaining).min(axis=1)
+        ratio = np.divide(own, least, out=np.where(own > 0, np.inf, 0.0), where=least > 0)
+        ok = np.asarray(g, bool) & (p[rows, top] >= floor)
+        ok[: max(0, min_kf - 1)] = False  # keyframe j is the (j + 1)-th one seen
+        win = np.lib.stride_tricks.sliding_window_view
+        fires = win(ok, n).all(axis=1) & (win(top, n) == top[n - 1 :, None]).all(axis=1)
+        task = top[n - 1 :][fires]
+        np.minimum.at(need[i], task, win(ratio, n).max(axis=1)[fires])
+        ever[i, task] = True
+    return need, ever
 
 
 def _reached(cal: Calibration, r: KeyframeRecord, top: np.ndarray) -> np.ndarray:
