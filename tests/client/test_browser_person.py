@@ -5,8 +5,9 @@ touch, and never a wrong one?
 starts from the shipped memory); Debian chromium opens its page; the test drags the gizmo's
 arrows with the mouse as a person does -- slowly, one arrow at a time, a detour first, a pause,
 an imprecise move towards the object, a correction, a slow final approach -- towards each task
-in turn, pressing *Home* between them. A second Zenoh session follows the estimates and the
-arm's state. The screenshots go to the test's tmp_path, or with ``TELESDM_UPDATE_SCREENSHOT=1``
+in turn, pressing *Home* between them (``TELESDM_PERSON_TASKS=a,b``: only those, with a
+screenshot before every step). A second Zenoh session follows the estimates and the arm's
+state. The screenshots go to the test's tmp_path, or with ``TELESDM_UPDATE_SCREENSHOT=1``
 to docs/img/ (``viewer.png``, the README's picture, is the first offer).
 """
 
@@ -52,6 +53,7 @@ ARROW_M = 0.3  # the gizmo's arrows (its scale)
 GRIPS = (0.7, 0.55, 0.85, 0.4)  # where along an arrow the mouse tries to take it
 IMG = SCREENSHOT.parent
 RECORD = os.environ.get("TELESDM_PERSON_RECORD", "")  # a file: the drag's states and estimates
+TASKS = [t for t in os.environ.get("TELESDM_PERSON_TASKS", "").split(",") if t]  # a subset
 
 
 @dataclass
@@ -308,13 +310,15 @@ def test_a_persons_drag_is_offered_the_right_task_before_the_touch(
         assert _wait(lambda: watch.state is not None and cam.seen > 0, 60)
         time.sleep(3.0)  # the page renders its first frames
         shot_taken = False
-        for task in scene.task_names:
+        for task in TASKS or scene.task_names:
             watch.task, watch.touched_at = task, None
             t0 = time.monotonic()
             start = np.asarray(watch.state.tool_pos, float)  # type: ignore[union-attr]
-            for step in _plan(scene, task, start, rng):
+            for k, step in enumerate(_plan(scene, task, start, rng)):
                 if watch.touched_at is not None:
                     break
+                if TASKS:  # a subset is a look at what goes wrong: a picture of every step
+                    page.screenshot(path=str(out / f"person_{task}_{k}.png"), timeout=60_000)
                 if isinstance(step, float):
                     time.sleep(step)
                 elif isinstance(step, tuple):
@@ -348,6 +352,6 @@ def test_a_persons_drag_is_offered_the_right_task_before_the_touch(
                for t, (ok, offers) in results.items()}  # fmt: skip
     print("person's drag:", summary, timing)
     assert not wrong, f"wrong offers: {wrong}; all: {summary}; {timing}"
-    assert len(right) >= 4, (
+    assert len(right) >= (4 if not TASKS else len(TASKS)), (
         f"right offers before the touch for {len(right)} of 5: {summary}; {timing}"
     )
