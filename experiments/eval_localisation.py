@@ -30,14 +30,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from telesdm.errors import ConfigError
+from telesdm.mobile.cues import CUES, balanced_vision_weight
 from telesdm.mobile.layout import ROOMS, SIMILAR_ROOMS, Room
-from telesdm.mobile.localisation import (
-    CUES,
-    Combine,
-    MultiSDMLocaliser,
-    NearestNeighbourRooms,
-    balanced_vision_weight,
-)
+from telesdm.mobile.localisation import Combine, MultiSDMLocaliser, NearestNeighbourRooms
 from telesdm.mobile.visits import Sensing, collect, modality_blocks
 from telesdm.mobile.world import OfficeWorld
 

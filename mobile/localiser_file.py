@@ -83,7 +83,7 @@ class TrainedRooms:
             visits of one room (0: every visit its own hard location).
         days: The training day of each visit, shape (n_visits,), or None.
         combine: The crossmodal rule: ``"evidence"`` (needs ``days``; the partial cues' errors
-            weighted by :func:`~telesdm.mobile.localisation.evidence_weights` of their
+            weighted by :func:`~telesdm.mobile.cues.evidence_weights` of their
             leave-one-day-out margins) or ``"vector"`` (the weighted crossmodal vector, Sect.
             8.2.3); None: evidence with ``days``, else vector.
 

@@ -22,8 +22,9 @@ from typing import Any
 import numpy as np
 
 from telesdm.errors import ConfigError
+from telesdm.mobile.cues import Cue, belief
 from telesdm.mobile.layout import ROOMS
-from telesdm.mobile.localisation import Cue, MultiSDMLocaliser, belief
+from telesdm.mobile.localisation import MultiSDMLocaliser
 from telesdm.mobile.localiser_file import (
     TrainedRooms,
     load_localiser,

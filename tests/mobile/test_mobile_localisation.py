@@ -6,16 +6,15 @@ import numpy as np
 import pytest
 
 from telesdm.errors import ConfigError, NotFittedError
-from telesdm.mobile.layout import SIMILAR_ROOMS
-from telesdm.mobile.localisation import (
-    MultiSDMLocaliser,
-    NearestNeighbourRooms,
+from telesdm.mobile.cues import (
     balanced_vision_weight,
     belief,
     cue_weights,
     evidence_weights,
     margins,
 )
+from telesdm.mobile.layout import SIMILAR_ROOMS
+from telesdm.mobile.localisation import MultiSDMLocaliser, NearestNeighbourRooms
 from telesdm.mobile.visits import Sensing, collect, modality_blocks
 from telesdm.mobile.world import OfficeWorld
 
