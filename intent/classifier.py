@@ -11,6 +11,7 @@ the commit rule are cross-validated on the training data only. scikit-learn's co
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -444,34 +445,8 @@ class MultiSDMClassifier:
     # ------------------------------------------------------------------------- conventions
 
     def get_params(self, deep: bool = True) -> dict[str, Any]:
-        """Hyperparameters, as scikit-learn's ``get_params``."""
-        return {
-            k: getattr(self, k)
-            for k in (
-                "horizon",
-                "n_keyframes",
-                "smoothing",
-                "folds",
-                "k_active",
-                "blocks",
-                "weights",
-                "commit_precision",
-                "commit_keyframes",
-                "commit_min_keyframes",
-                "commit_typicality",
-                "cv_folds",
-                "relevance",
-                "periodic",
-                "max_locations",
-                "seed",
-                "decision",
-                "keyframing",
-                "direction",
-                "open_begin",
-                "warp",
-                "velocity",
-            )
-        }
+        """Hyperparameters, as scikit-learn's ``get_params``: the arguments of ``__init__``."""
+        return {k: getattr(self, k) for k in _PARAM_NAMES}
 
     def set_params(self, **params: Any) -> MultiSDMClassifier:
         """Set hyperparameters, as scikit-learn's ``set_params``."""
@@ -485,6 +460,10 @@ class MultiSDMClassifier:
     def __repr__(self) -> str:
         fitted = f", classes={list(self.classes_)}" if self._fitted else ""
         return f"MultiSDMClassifier(horizon={self.horizon}, n_keyframes={self.n_keyframes}{fitted})"
+
+
+_PARAM_NAMES = tuple(inspect.signature(MultiSDMClassifier.__init__).parameters)[1:]
+"""The hyperparameters: ``__init__`` stores each under its own name (scikit-learn's rule)."""
 
 
 def _path_length(z: np.ndarray, w: np.ndarray) -> float:
