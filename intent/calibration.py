@@ -227,7 +227,8 @@ class Calibration:
         own = rem[rows, top]
         ok = own <= self.commit_reach
         if rem.shape[1] > 1:
-            margin = np.array([self.margin_of(int(k)) for k in top], dtype=float)
+            per_task = np.array([self.margin_of(k) for k in range(rem.shape[1])], dtype=float)
+            margin = per_task[top]
             others = np.where(np.arange(rem.shape[1]) == top[:, None], np.inf, rem)
             bound = np.where(np.isfinite(margin), margin * others.min(axis=1), np.inf)
             ok &= own <= bound
