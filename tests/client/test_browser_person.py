@@ -53,6 +53,19 @@ ARROW_M = 0.3  # the gizmo's arrows (its scale)
 GRIPS = (0.7, 0.55, 0.85, 0.4)  # where along an arrow the mouse tries to take it
 IMG = SCREENSHOT.parent
 RECORD = os.environ.get("TELESDM_PERSON_RECORD", "")  # a file: the drag's states and estimates
+STATE_FIELDS = (
+    "q",
+    "dq",
+    "tool_pos",
+    "tool_quat",
+    "stamp_ns",
+    "cmd_seq",
+    "touched",
+    "side",
+    "mode",
+)
+EST_FIELDS = {"label": "label", "offer": "offer", "conf": "confidence", "progress": "progress"}
+EST_FIELDS |= {"traj": "trajectory", "kf": "keyframes", "reason": "reason"}  # the saved names
 TASKS = [t for t in os.environ.get("TELESDM_PERSON_TASKS", "").split(",") if t]  # a subset
 
 
@@ -228,21 +241,9 @@ def _save(watch: Watch, path: Path) -> None:
     np.savez_compressed(
         path,
         t=np.array([t for t, _ in states]),
-        q=np.array([s.q for _, s in states]),
-        dq=np.array([s.dq for _, s in states]),
-        tool_pos=np.array([s.tool_pos for _, s in states]),
-        stamp_ns=np.array([s.stamp_ns for _, s in states]),
-        cmd_seq=np.array([s.cmd_seq for _, s in states]),
-        touched=np.array([s.touched for _, s in states]),
-        side=np.array([s.side for _, s in states]),
-        mode=np.array([s.mode for _, s in states]),
+        **{f: np.array([getattr(s, f) for _, s in states]) for f in STATE_FIELDS},
         est_t=np.array([t for t, _ in ests]),
-        est_label=np.array([e.label for _, e in ests]),
-        est_offer=np.array([e.offer for _, e in ests]),
-        est_conf=np.array([e.confidence for _, e in ests]),
-        est_progress=np.array([e.progress for _, e in ests]),
-        est_traj=np.array([e.trajectory for _, e in ests]),
-        est_kf=np.array([e.keyframes for _, e in ests]),
+        **{f"est_{k}": np.array([getattr(e, f) for _, e in ests]) for k, f in EST_FIELDS.items()},
         windows=np.array(
             [(w[0], w[1], -1.0 if w[2] is None else w[2], w[3]) for w in watch.windows],
             dtype=object,
