@@ -11,6 +11,7 @@ Algorithms 2 and 3 counts them. ``docs/intention.md`` explains each step.
 
 from __future__ import annotations
 
+import collections
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
@@ -204,7 +205,7 @@ class Scaler:
                 periodic columns stay on the wrapped turn.
         """
         n = len(self.center) // 2 if self.lag else len(self.center)
-        z = np.asarray(z, dtype=float)[:, :n]  # the states; the motion columns follow them
+        z = np.asarray(z, dtype=float)[..., :n]  # the states; the motion columns follow them
         x = z / self.block_scale[:n] * self.scale[:n] + self.center[:n]
         if like is None or not self.periodic:
             return x
@@ -225,7 +226,7 @@ class ScaledStream:
 
     def __init__(self, scaler: Scaler) -> None:
         self.scaler = scaler
-        self._past: list[np.ndarray] = []
+        self._past: collections.deque[np.ndarray] = collections.deque(maxlen=scaler.lag + 1)
 
     def push(self, x: np.ndarray) -> np.ndarray:
         """Scaled features of the next sample (n,), shape (n,) or (2 n,) with ``lag``."""
@@ -233,8 +234,6 @@ class ScaledStream:
         w = _wrap(np.asarray(x, dtype=float), sc.periodic, sc.wrap_center)
         if sc.lag:
             self._past.append(w)
-            if len(self._past) > sc.lag + 1:
-                del self._past[0]
             w = np.concatenate([w, w - self._past[0]])
         return (w - sc.center) / sc.scale * sc.block_scale
 

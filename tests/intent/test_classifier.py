@@ -439,6 +439,9 @@ def test_motion_columns_stream_as_they_fit_and_survive_the_archive(tmp_path) -> 
     assert len(offline["errors"]) == tracker.estimate.n_keyframes
     np.testing.assert_allclose(offline["errors"][-1], tracker.estimate.errors)
     assert clf.complete(X[0][:40]).shape[1] == 1
+    z = clf.scaler_.transform(X[0])
+    np.testing.assert_allclose(clf.scaler_.inverse(z)[:, 0], X[0][:, 0], atol=1e-9)
+    np.testing.assert_allclose(clf.scaler_.inverse(z[5]), X[0][5], atol=1e-9)  # one sample
     save_classifier(clf, tmp_path / "m.tsdm")
     again = load_classifier(tmp_path / "m.tsdm")
     np.testing.assert_allclose(again.predict_proba(X[:3]), clf.predict_proba(X[:3]))
