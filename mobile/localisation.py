@@ -77,22 +77,31 @@ class _RoomModel:
         """Learn the training visits (see the subclasses)."""
         raise NotImplementedError
 
-    def _fit_evidence(self, X: ArrayLike, y: ArrayLike, days: ArrayLike | None) -> None:
-        """Set ``evidence_`` (the weights of the evidence rule) from the training visits.
+    def fit_evidence(
+        self, X: ArrayLike, y: ArrayLike, days: ArrayLike | None
+    ) -> dict[str, float] | None:
+        """Set and return ``evidence_`` (the weights of the evidence rule) from the training
+        visits, without learning them (:meth:`fit` calls it first).
 
         Each training day is read by a model of the other days (the same settings); the
-        unimodal margins of its visits give :func:`evidence_weights`. Days holding a room no
-        other day has are skipped (their true room could not win).
+        unimodal margins of its visits give :func:`evidence_weights` (kept in
+        ``validation_margins_``). Days holding a room no other day has are skipped (their true
+        room could not win). With fixed ``evidence`` weights these are taken as they are; with
+        neither those nor ``days`` there are none (None; the evidence rule refuses).
+
+        Raises:
+            ConfigError: The evidence rule without ``days`` or ``evidence``, or ``days`` not
+                one per visit.
         """
         if self.evidence is not None:
             self.evidence_ = dict(self.evidence)
-            return
+            return self.evidence_
         if days is None:
             if self.combine == "evidence":
                 raise ConfigError(
                     "days", None, "the evidence rule needs fit(X, y, days=...) or evidence="
                 )
-            return
+            return None
         X, y, days = np.asarray(X, dtype=np.float64), np.asarray(y), np.asarray(days)
         if len(days) != len(y):
             raise ConfigError("days", np.shape(days), f"expected {len(y)} days")
@@ -112,6 +121,7 @@ class _RoomModel:
             k: np.concatenate(v) if v else np.zeros(0) for k, v in found.items()
         }
         self.evidence_ = evidence_weights(self.validation_margins_)
+        return self.evidence_
 
     def _fit_scale(self, X: ArrayLike, y: ArrayLike) -> tuple[NDArray[np.float64], NDArray]:
         X = np.asarray(X, dtype=np.float64)
@@ -285,7 +295,7 @@ class MultiSDMLocaliser(_RoomModel):
         leave-one-day-out (``evidence_``, ``validation_margins_``); the memories themselves
         learn every visit.
         """
-        self._fit_evidence(X, y, days)
+        self.fit_evidence(X, y, days)
         Z, y = self._fit_scale(X, y)
         self._fit_code(Z)
         codes = self._codes(Z)
@@ -368,7 +378,7 @@ class NearestNeighbourRooms(_RoomModel):
         self, X: ArrayLike, y: ArrayLike, days: ArrayLike | None = None
     ) -> NearestNeighbourRooms:
         """Keep the scaled training visits (``days``: as :meth:`MultiSDMLocaliser.fit`)."""
-        self._fit_evidence(X, y, days)
+        self.fit_evidence(X, y, days)
         self.Z_, self.y_ = self._fit_scale(X, y)
         return self
 

@@ -1,4 +1,4 @@
-"""A trained room localiser as a file: the training visits and settings, refitted on load.
+"""A trained room localiser as a file: the training visits, settings and evidence weights.
 
 :func:`train_rooms` visits every room on its training days (Table 8.1) and returns
 :class:`TrainedRooms`; :func:`save_localiser` writes it as a ``.tsdm`` archive
@@ -9,17 +9,22 @@ loaded localiser gives the saved one's beliefs exactly.
 
 The crossmodal rule is the evidence rule of ``telesdm eval localisation`` (each partial cue's
 error weighted by its leave-one-day-out reliability, :func:`~telesdm.mobile.localisation.
-evidence_weights`), so the file keeps each visit's training day (version 2: the array ``days``
-and ``meta["combine"]``). A version-1 file has no days: it still loads, with the vector rule it
-was made for, and says so in a log line.
+evidence_weights`), so the file keeps each visit's training day (since version 2: the array
+``days`` and ``meta["combine"]``) and, since version 3, the weights that leave-one-day-out
+fitted (``meta["evidence"]``, ``{"laser": w, "vision": w}``, under the checksum like the rest):
+a load then fits the memories once instead of once more per training day (0.8 s instead of
+2.6 s for the 91 visits of the 18 rooms). A version-2 file has no weights: it still loads and
+its localiser refits them, as it always did. A version-1 file has no days: it still loads, with
+the vector rule it was made for, and says so in a log line.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import os
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
 from typing import Any, Literal, get_args
 
 import numpy as np
@@ -28,6 +33,7 @@ from numpy.typing import NDArray
 from telesdm.errors import ConfigError
 from telesdm.memory.errors import CorruptMemoryFile
 from telesdm.memory.persistence import load_archive, save_archive
+from telesdm.mobile.cues import MODALITIES
 from telesdm.mobile.layout import Room
 from telesdm.mobile.localisation import MultiSDMLocaliser
 from telesdm.mobile.visits import Sensing, collect, modality_blocks
@@ -46,9 +52,10 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 KIND = "telesdm.mobile.room_localiser"
-VERSION = 2
-"""Written; version 1 (no ``days``, no ``combine``: the vector rule) is still read."""
-READS = (1, 2)
+VERSION = 3
+"""Written; version 2 (no ``evidence``: refitted) and 1 (no ``days``, no ``combine``: the
+vector rule) are still read."""
+READS = (1, 2, 3)
 
 LiveRule = Literal["evidence", "vector"]
 LIVE_RULES: tuple[LiveRule, ...] = get_args(LiveRule)
@@ -70,6 +77,23 @@ def _rule_problem(combine: object, days: NDArray[np.int64] | None, n: int) -> tu
     return "", ""
 
 
+def _evidence_problem(combine: object, evidence: object) -> str:
+    """The problem of stored evidence weights (``evidence``: None or a mapping), or ``""``."""
+    if evidence is None:
+        return ""
+    if combine != "evidence":
+        return f"{evidence!r} with the {combine} rule: only the evidence rule has weights"
+    if not isinstance(evidence, Mapping) or sorted(evidence) != sorted(MODALITIES):
+        return f"{evidence!r}, expected {{'laser': w, 'vision': w}}"
+    for k in MODALITIES:
+        w = evidence[k]
+        if isinstance(w, bool) or not isinstance(w, (int, float)):
+            return f"{k} weight {w!r}: not a number"
+        if not (math.isfinite(w) and w >= 0):
+            return f"{k} weight {w!r}: expected a finite weight >= 0"
+    return ""
+
+
 @dataclass(frozen=True)
 class TrainedRooms:
     """What a localiser file holds: the training visits and the localiser's settings.
@@ -86,10 +110,14 @@ class TrainedRooms:
             weighted by :func:`~telesdm.mobile.cues.evidence_weights` of their
             leave-one-day-out margins) or ``"vector"`` (the weighted crossmodal vector, Sect.
             8.2.3); None: evidence with ``days``, else vector.
+        evidence: The evidence rule's weights as leave-one-day-out fitted them on ``days``
+            (``{"laser": w, "vision": w}``, :meth:`with_evidence`), or None: :meth:`localiser`
+            fits them (one fit per training day more).
 
     Raises:
-        ConfigError: ``combine`` is not a rule, or ``days`` does not fit it (one per visit;
-            the evidence rule needs them, from two days at least).
+        ConfigError: ``combine`` is not a rule, ``days`` does not fit it (one per visit;
+            the evidence rule needs them, from two days at least), or ``evidence`` is not
+            two finite weights >= 0 of the evidence rule.
     """
 
     X: NDArray[np.float64]
@@ -99,6 +127,7 @@ class TrainedRooms:
     radius: float = 0.0
     days: NDArray[np.int64] | None = None
     combine: LiveRule | None = None
+    evidence: Mapping[str, float] | None = None
 
     def __post_init__(self) -> None:
         if self.days is not None:
@@ -109,25 +138,43 @@ class TrainedRooms:
         if field:
             value = self.combine if field == "combine" else getattr(self.days, "shape", None)
             raise ConfigError(field, value, problem)
+        problem = _evidence_problem(self.combine, self.evidence)
+        if problem:
+            raise ConfigError("evidence", self.evidence, problem)
+        if self.evidence is not None:
+            object.__setattr__(self, "evidence", {k: float(self.evidence[k]) for k in MODALITIES})
 
     @property
     def rooms(self) -> list[str]:
         """The rooms, sorted (the localiser's ``classes_``)."""
         return sorted(set(self.y.tolist()))
 
-    def localiser(self, sensing: Sensing | None = None) -> MultiSDMLocaliser:
-        """The multi-SDM fitted on these visits (sum code, one SDM per room), reading
-        crossmodal with ``combine`` (the evidence rule's weights by leave-one-day-out over
-        ``days``: one fit per training day more)."""
-        blocks = modality_blocks(sensing or Sensing())
-        evidence = self.combine == "evidence"
+    def _model(self, sensing: Sensing | None) -> MultiSDMLocaliser:
         return MultiSDMLocaliser(
-            blocks,
+            modality_blocks(sensing or Sensing()),
             vision_weight=self.vision_weight,
             radius=self.radius,
             seed=self.office_seed,
-            combine="evidence" if evidence else "vector",
-        ).fit(self.X, self.y, days=self.days if evidence else None)
+            combine="evidence" if self.combine == "evidence" else "vector",
+            evidence=self.evidence,
+        )
+
+    def localiser(self, sensing: Sensing | None = None) -> MultiSDMLocaliser:
+        """The multi-SDM fitted on these visits (sum code, one SDM per room), reading
+        crossmodal with ``combine``: the evidence rule with the stored ``evidence`` weights,
+        or without them the weights of leave-one-day-out over ``days`` (one fit per training
+        day more; :meth:`with_evidence` keeps them)."""
+        evidence = self.combine == "evidence" and self.evidence is None
+        return self._model(sensing).fit(self.X, self.y, days=self.days if evidence else None)
+
+    def with_evidence(self, sensing: Sensing | None = None) -> TrainedRooms:
+        """These visits with the evidence rule's weights fitted (leave-one-day-out over
+        ``days``, without learning the memories); itself if it has them or reads with the
+        vector rule. Its :meth:`localiser` is this one's, without the days-out fits."""
+        if self.combine != "evidence" or self.evidence is not None:
+            return self
+        weights = self._model(sensing).fit_evidence(self.X, self.y, self.days)
+        return replace(self, evidence=weights)
 
 
 def train_rooms(
@@ -141,15 +188,21 @@ def train_rooms(
     combine: LiveRule = "evidence",
 ) -> TrainedRooms:
     """Visit each room on days ``0..n-1`` (``n``: Table 8.1's count, or ``days``); the
-    visits keep their days, whichever ``combine`` reads them."""
+    visits keep their days, whichever ``combine`` reads them, and the evidence rule its
+    fitted weights (:meth:`TrainedRooms.with_evidence`)."""
     plan = {r.name: range(r.n_train if days is None else days) for r in rooms}
     X, y, visits = collect(world, sensing, plan)
     day = np.array([v.day for v in visits], dtype=np.int64)
-    return TrainedRooms(X, y, world.seed, vision_weight, radius, days=day, combine=combine)
+    trained = TrainedRooms(X, y, world.seed, vision_weight, radius, days=day, combine=combine)
+    return trained.with_evidence(sensing)
 
 
-def save_localiser(path: str | os.PathLike[str], trained: TrainedRooms) -> None:
-    """Write ``trained`` to ``path`` atomically (its folder must exist)."""
+def save_localiser(
+    path: str | os.PathLike[str], trained: TrainedRooms, sensing: Sensing | None = None
+) -> None:
+    """Write ``trained`` to ``path`` atomically (its folder must exist), with the evidence
+    rule's weights (fitted here on ``sensing``'s modalities if ``trained`` has none)."""
+    trained = trained.with_evidence(sensing)
     rooms = trained.rooms
     labels = np.array([rooms.index(r) for r in trained.y.tolist()], dtype=np.int32)
     meta = {
@@ -161,6 +214,8 @@ def save_localiser(path: str | os.PathLike[str], trained: TrainedRooms) -> None:
         "radius": trained.radius,
         "combine": trained.combine,
     }
+    if trained.evidence is not None:
+        meta["evidence"] = dict(trained.evidence)
     arrays: dict[str, NDArray[Any]] = {"X": np.asarray(trained.X, np.float64), "y": labels}
     if trained.days is not None:
         arrays["days"] = trained.days
@@ -168,13 +223,13 @@ def save_localiser(path: str | os.PathLike[str], trained: TrainedRooms) -> None:
 
 
 def load_localiser(path: str | os.PathLike[str], sensing: Sensing | None = None) -> TrainedRooms:
-    """Read a file of :func:`save_localiser` (version 2, or a version-1 file: no days, the
-    vector rule, logged).
+    """Read a file of :func:`save_localiser` (version 3; a version-2 file: no evidence
+    weights, the localiser refits them; a version-1 file: no days, the vector rule, logged).
 
     Raises:
         CorruptMemoryFile: The file is missing, truncated or corrupted, is another kind of
-            archive, its vectors do not fit ``sensing``, or its rule or days are missing or
-            inconsistent (``path``, the field and the problem named).
+            archive, its vectors do not fit ``sensing``, or its rule, days or evidence
+            weights are missing or inconsistent (``path``, the field and the problem named).
     """
     name = str(path)
     arrays, meta = load_archive(path)
@@ -204,6 +259,7 @@ def load_localiser(path: str | os.PathLike[str], sensing: Sensing | None = None)
         raise CorruptMemoryFile(name, "labels outside the room list, or non-finite vectors")
     y = np.array(rooms)[labels]
     days: NDArray[np.int64] | None = None
+    evidence: object = None
     if version == 1:
         combine: object = "vector"
         log.warning(
@@ -223,6 +279,14 @@ def load_localiser(path: str | os.PathLike[str], sensing: Sensing | None = None)
         field, problem = _rule_problem(combine, days, len(X))
         if field:
             raise CorruptMemoryFile(name, f"{field}: {problem}")
+        if version >= 3:
+            evidence = meta.get("evidence")
+            if evidence is None and combine == "evidence":
+                problem = "missing: a version-3 file of the evidence rule keeps its weights"
+            else:
+                problem = _evidence_problem(combine, evidence)
+            if problem:
+                raise CorruptMemoryFile(name, f"evidence: {problem}")
     return TrainedRooms(
         np.array(X, np.float64),
         y,
@@ -231,4 +295,5 @@ def load_localiser(path: str | os.PathLike[str], sensing: Sensing | None = None)
         radius,
         days=days,
         combine=combine,  # type: ignore[arg-type]  # checked by _rule_problem
+        evidence=evidence,  # type: ignore[arg-type]  # checked by _evidence_problem
     )

@@ -103,7 +103,7 @@ def test_a_localiser_file_keeps_the_days_and_reads_crossmodal_with_the_evidence_
     path = tmp_path / "rooms.tsdm"
     save_localiser(path, trained)
     arrays, meta = load_archive(path)
-    assert meta["version"] == 2 and meta["combine"] == "evidence"
+    assert meta["version"] == 3 and meta["combine"] == "evidence"
     assert arrays["days"].tolist() == [10, 10, 10, 11, 11, 11, 12, 12, 12]
     loaded = load_localiser(path)
     assert loaded.combine == "evidence" and loaded.days is not None
@@ -199,7 +199,7 @@ def test_a_localiser_file_with_a_bad_rule_or_bad_days_is_refused_naming_the_fiel
         "one_day": (arrays | {"days": np.zeros(9, np.int64)}, meta, "days: one training day"),
         "no_rule": (arrays, {k: v for k, v in meta.items() if k != "combine"}, "combine: None"),
         "bad_rule": (arrays, meta | {"combine": "beliefs"}, "combine: 'beliefs'"),
-        "future": (arrays, meta | {"version": 3}, r"version 3, this telesdm reads \[1, 2\]"),
+        "future": (arrays, meta | {"version": 4}, r"version 4, this telesdm reads \[1, 2, 3\]"),
     }
     for label, (a, m, problem) in cases.items():
         path = tmp_path / f"{label}.tsdm"
@@ -242,3 +242,102 @@ def test_a_corrupt_or_foreign_localiser_file_is_refused_by_name(tmp_path: Path) 
             load_localiser(path, Sensing())
         assert info.value.path == str(path)
         assert str(path) in str(info.value)
+
+
+def _v2_file(path: Path, v3: Path) -> None:
+    """What a version-2 ``save_localiser`` wrote: days and rule, no evidence weights."""
+    arrays, meta = load_archive(v3)
+    old = {k: v for k, v in meta.items() if k != "evidence"} | {"version": 2}
+    save_archive(path, {k: np.array(v) for k, v in arrays.items()}, old)
+
+
+def test_a_localiser_file_keeps_the_evidence_weights_and_loads_without_refitting(
+    tmp_path: Path,
+) -> None:
+    trained = _trained(days=True)
+    assert trained.evidence is None
+    fitted = MultiSDMLocaliser(
+        modality_blocks(Sensing()), vision_weight=20.0, radius=0.0, seed=0, combine="evidence"
+    ).fit(trained.X, trained.y, days=trained.days)
+    path = tmp_path / "rooms.tsdm"
+    save_localiser(path, trained)  # fits the weights it writes
+    _, meta = load_archive(path)
+    assert meta["evidence"] == fitted.evidence_  # exactly: JSON keeps a float's digits
+    loaded = load_localiser(path)
+    assert loaded.evidence == fitted.evidence_
+    live = loaded.localiser()
+    assert live.evidence_ == fitted.evidence_
+    assert not hasattr(live, "validation_margins_")  # no leave-one-day-out fits on load
+    queries = _trained(seed=1).X
+    assert np.array_equal(live.predict_proba(queries), fitted.predict_proba(queries))
+    assert np.array_equal(
+        live.predict_proba(queries, "laser"), fitted.predict_proba(queries, "laser")
+    )
+    # the weights are what with_evidence fits, and a second round trip keeps them
+    assert trained.with_evidence().evidence == fitted.evidence_
+    save_localiser(tmp_path / "again.tsdm", loaded)
+    assert (tmp_path / "again.tsdm").read_bytes() == path.read_bytes()
+
+
+def test_a_version_2_localiser_file_still_loads_and_refits_its_weights(tmp_path: Path) -> None:
+    v3 = tmp_path / "rooms.tsdm"
+    save_localiser(v3, _trained(days=True))
+    v2 = tmp_path / "v2.tsdm"
+    _v2_file(v2, v3)
+    old = load_localiser(v2)
+    assert old.combine == "evidence" and old.evidence is None and old.days is not None
+    refit = old.localiser()
+    assert hasattr(refit, "validation_margins_")  # refitted by leave-one-day-out
+    new = load_localiser(v3)
+    assert refit.evidence_ == new.evidence
+    queries = _trained(seed=1).X
+    assert np.array_equal(refit.predict_proba(queries), new.localiser().predict_proba(queries))
+    # rewritten, it is a version-3 file with the weights
+    save_localiser(tmp_path / "rewritten.tsdm", old)
+    assert (tmp_path / "rewritten.tsdm").read_bytes() == v3.read_bytes()
+
+
+def test_a_localiser_file_with_bad_evidence_weights_is_refused_naming_the_field(
+    tmp_path: Path,
+) -> None:
+    good = tmp_path / "rooms.tsdm"
+    save_localiser(good, _trained(days=True))
+    arrays, meta = load_archive(good)
+    arrays = {k: np.array(v) for k, v in arrays.items()}
+    w = meta["evidence"]
+    assert min(w.values()) > 0
+    no_weights = {k: v for k, v in meta.items() if k != "evidence"}
+    vector = TrainedRooms(_trained().X, _trained().y, 0, vision_weight=20.0)
+    assert vector.combine == "vector"
+    cases = {
+        "missing": (no_weights, "evidence: missing"),
+        "a_list": (meta | {"evidence": [1.0, 2.0]}, r"evidence: \[1.0, 2.0\], expected"),
+        "one_cue": (meta | {"evidence": {"laser": 1.0}}, r"evidence: \{'laser': 1.0\}, expected"),
+        "a_string": (meta | {"evidence": w | {"vision": "0.5"}}, "evidence: vision weight '0.5'"),
+        "a_bool": (meta | {"evidence": w | {"laser": True}}, "evidence: laser weight True"),
+        "negative": (meta | {"evidence": w | {"laser": -1.0}}, "evidence: laser weight -1.0"),
+        "nan": (meta | {"evidence": w | {"vision": float("nan")}}, "evidence: vision weight nan"),
+        "vector_rule": (meta | {"combine": "vector"}, "evidence: .* with the vector rule"),
+    }
+    for label, (m, problem) in cases.items():
+        path = tmp_path / f"{label}.tsdm"
+        save_archive(path, arrays, m)
+        with pytest.raises(CorruptMemoryFile, match=problem) as info:
+            load_localiser(path)
+        assert info.value.path == str(path)
+    # the checksum covers the weights: change one digit of the laser weight in the header
+    raw = bytearray(good.read_bytes())
+    at = raw.index(repr(w["laser"]).encode()) + len(repr(w["laser"])) - 1
+    raw[at] = ord("1") if raw[at] != ord("1") else ord("2")
+    changed = tmp_path / "changed_weight.tsdm"
+    changed.write_bytes(bytes(raw))
+    with pytest.raises(CorruptMemoryFile, match="checksum"):
+        load_localiser(changed)
+    assert load_localiser(good).evidence == w  # the good one is unharmed
+    # nor can one be made: weights only for the evidence rule, two of them, finite and >= 0
+    t = _trained(days=True)
+    with pytest.raises(ConfigError, match="only the evidence rule"):
+        TrainedRooms(t.X, t.y, 0, days=t.days, combine="vector", evidence=w)
+    with pytest.raises(ConfigError, match="laser weight -1"):
+        TrainedRooms(t.X, t.y, 0, days=t.days, evidence=w | {"laser": -1.0})
+    assert vector.with_evidence() is vector  # the vector rule has none to fit
