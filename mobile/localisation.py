@@ -14,7 +14,7 @@ same features, weights and rule.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Literal
 
 import numpy as np
@@ -115,8 +115,9 @@ class _RoomModel:
             model.evidence = {str(k): 1.0 for k in MODALITIES}  # no nested estimate
             model.fit(X[train], y[train])
             true = np.searchsorted(model.classes_, y[held])
+            both = model.thetas(X[held], MODALITIES)
             for k in MODALITIES:
-                found[k].append(margins(model.theta(X[held], k), true))
+                found[k].append(margins(both[k], true))
         self.validation_margins_ = {
             k: np.concatenate(v) if v else np.zeros(0) for k, v in found.items()
         }
@@ -158,17 +159,24 @@ class _RoomModel:
         )
 
     def theta(self, X: ArrayLike, cue: Cue = "crossmodal") -> NDArray[np.float64]:
+        """Each room's error for each trigger under ``cue``, shape (n_visits, n_rooms)."""
+        return self.thetas(X, (cue,))[cue]
+
+    def thetas(self, X: ArrayLike, cues: Sequence[Cue]) -> dict[Cue, NDArray[np.float64]]:
+        """:meth:`theta` of each of ``cues`` in one pass over the triggers (each trigger
+        prepared once for all of them): ``{cue: (n_visits, n_rooms)}``, the same values."""
         raise NotImplementedError
 
     def crossmodal_theta(self, X: ArrayLike) -> NDArray[np.float64]:
-        """The evidence rule's error: ``w_laser theta_laser + w_vision theta_vision``."""
+        """The evidence rule's error: ``w_laser theta_laser + w_vision theta_vision`` (the two
+        partial cues read in one pass, :meth:`thetas`)."""
         if not hasattr(self, "evidence_"):
             raise NotFittedError(
                 f"{type(self).__name__} has no evidence weights: fit(X, y, days=...) first"
             )
-        return sum(  # type: ignore[return-value]
-            self.evidence_[k] * self.theta(X, k) for k in MODALITIES if self.evidence_[k] > 0
-        )
+        used = [k for k in MODALITIES if self.evidence_[k] > 0]
+        theta = self.thetas(X, used)
+        return sum(self.evidence_[k] * theta[k] for k in used)  # type: ignore[return-value]
 
     def predict_proba(self, X: ArrayLike, cue: Cue = "crossmodal") -> NDArray[np.float64]:
         """Beliefs (Eq. 8.5), shape (n_visits, n_rooms), columns in ``classes_`` order.
@@ -178,7 +186,8 @@ class _RoomModel:
         :meth:`crossmodal_theta`.
         """
         if cue == "crossmodal" and self.combine == "beliefs":
-            return (belief(self.theta(X, "laser")) + belief(self.theta(X, "vision"))) / 2
+            theta = self.thetas(X, MODALITIES)
+            return (belief(theta["laser"]) + belief(theta["vision"])) / 2
         if cue == "crossmodal" and self.combine == "evidence":
             self._check(X)  # NotFittedError before the evidence check
             return belief(self.crossmodal_theta(X))
@@ -319,26 +328,30 @@ class MultiSDMLocaliser(_RoomModel):
             self.memories_.append(mem)
         return self
 
-    def theta(self, X: ArrayLike, cue: Cue = "crossmodal") -> NDArray[np.float64]:
-        """Each SDM's error for each trigger, shape (n_visits, n_rooms)."""
+    def thetas(self, X: ArrayLike, cues: Sequence[Cue]) -> dict[Cue, NDArray[np.float64]]:
+        """Each SDM's error for each trigger under each of ``cues``: ``{cue: (n_visits,
+        n_rooms)}``. The triggers are encoded and packed once and each cue's weight masks
+        made once for all of them; each SDM is then read once per cue (its activation depends
+        on the cue's weights), so the values are :meth:`theta`'s, cue by cue."""
         codes = self._codes(self._check(X))
-        w = self._address_weights(cue)
         space = self.memories_[0].space
-        masks = space.weight_masks(w)  # once per cue, not per trigger
         rows = [space.to_row(code) for code in codes]
-        out = np.empty((len(codes), len(self.memories_)))
+        weights = {cue: self._address_weights(cue) for cue in cues}
+        masks = {cue: space.weight_masks(w) for cue, w in weights.items()}
+        out = {cue: np.empty((len(codes), len(self.memories_))) for cue in cues}
         for j, mem in enumerate(self.memories_):
-            if self.theta_mode == "location":
-                out[:, j] = [float(space.distances(mem.rows, row, masks).min()) for row in rows]  # type: ignore[arg-type]
-                continue
-            for i, (row, recalled) in enumerate(
-                zip(rows, mem.read_many(codes, weights=w), strict=True)
-            ):
-                if recalled is None:
-                    out[i, j] = np.inf
+            for cue in cues:
+                m = masks[cue]
+                if self.theta_mode == "location":
+                    out[cue][:, j] = [float(space.distances(mem.rows, r, m).min()) for r in rows]  # type: ignore[arg-type]
                     continue
-                back = space.to_row(recalled)[None, ...]
-                out[i, j] = float(space.distances(back, row, masks)[0])  # type: ignore[arg-type]
+                recalls = mem.read_many(codes, weights=weights[cue])
+                for i, (row, recalled) in enumerate(zip(rows, recalls, strict=True)):
+                    if recalled is None:
+                        out[cue][i, j] = np.inf
+                        continue
+                    back = space.to_row(recalled)[None, ...]
+                    out[cue][i, j] = float(space.distances(back, row, m)[0])  # type: ignore[arg-type]
         return out
 
 
@@ -382,15 +395,22 @@ class NearestNeighbourRooms(_RoomModel):
         self.Z_, self.y_ = self._fit_scale(X, y)
         return self
 
-    def theta(self, X: ArrayLike, cue: Cue = "crossmodal") -> NDArray[np.float64]:
-        """Distance to each room's nearest training visit, shape (n_visits, n_rooms)."""
+    def thetas(self, X: ArrayLike, cues: Sequence[Cue]) -> dict[Cue, NDArray[np.float64]]:
+        """Distance to each room's nearest training visit under each of ``cues``: ``{cue:
+        (n_visits, n_rooms)}`` (each trigger's differences to the visits taken once)."""
         Z = self._check(X)
-        w = self.weights(cue)
-        d = np.empty((len(Z), len(self.Z_)))  # (n, n_train)
+        weights = {cue: self.weights(cue) for cue in cues}
+        d = {cue: np.empty((len(Z), len(self.Z_))) for cue in cues}  # (n, n_train)
         for i, z in enumerate(Z):
             diff = np.abs(self.Z_ - z)
-            d[i] = diff @ w if self.metric == "manhattan" else np.sqrt(diff**2 @ w)
-        return np.stack([d[:, self.y_ == c].min(axis=1) for c in self.classes_], axis=1)
+            if self.metric == "euclidean":
+                diff = diff**2
+            for cue, w in weights.items():
+                d[cue][i] = diff @ w if self.metric == "manhattan" else np.sqrt(diff @ w)
+        return {
+            cue: np.stack([dc[:, self.y_ == c].min(axis=1) for c in self.classes_], axis=1)
+            for cue, dc in d.items()
+        }
 
 
 def noise_level(

@@ -197,3 +197,38 @@ def test_the_sdm_localiser_beats_chance_and_nearest_neighbour_on_a_small_office(
     assert sdm_right >= 0.8 * total > 6 * total / len(ROOMS)  # chance is 1 in 8
     assert sdm_right >= nn_right
     assert right["crossmodal"] >= max(right["laser"], right["vision"])
+
+
+@pytest.mark.parametrize(
+    "model",
+    [
+        MultiSDMLocaliser(BLOCKS, radius=1.2),
+        MultiSDMLocaliser(BLOCKS, radius=0.0, theta="location"),
+        MultiSDMLocaliser(BLOCKS, mode="arithmetic", radius=1.2),
+        NearestNeighbourRooms(BLOCKS, metric="euclidean"),
+        NearestNeighbourRooms(BLOCKS, metric="manhattan"),
+    ],
+    ids=["sum", "location", "arithmetic", "nn_euclidean", "nn_manhattan"],
+)
+def test_the_cues_read_in_one_pass_give_each_cue_its_own_errors(model) -> None:  # type: ignore[no-untyped-def]
+    """``thetas`` shares the triggers' preparation, never a cue's weights: every cue's errors
+    are those it has read alone, and they differ from cue to cue."""
+    X, y, days = _toy_days(4, "vision")
+    Xt, _, _ = _toy_days(5, "vision")
+    model.fit(X, y)
+    cues = ("laser", "vision", "crossmodal")
+    together = model.thetas(Xt, cues)
+    assert list(together) == list(cues)
+    for cue in cues:
+        np.testing.assert_array_equal(together[cue], model.theta(Xt, cue))
+    assert not np.allclose(together["laser"], together["vision"])
+    if isinstance(model, NearestNeighbourRooms):  # against the distances written out
+        w = model.weights("vision")
+        Z, Zt = X / model.scale_, Xt / model.scale_
+        diff = np.abs(Zt[:, None, :] - Z[None, :, :])
+        d = diff @ w if model.metric == "manhattan" else np.sqrt(diff**2 @ w)
+        want = np.stack([d[:, y == c].min(axis=1) for c in model.classes_], axis=1)
+        np.testing.assert_allclose(together["vision"], want)
+    evidence = type(model)(BLOCKS, combine="evidence").fit(X, y, days=days)
+    alone = sum(evidence.evidence_[k] * evidence.theta(Xt, k) for k in ("laser", "vision"))
+    np.testing.assert_array_equal(evidence.crossmodal_theta(Xt), alone)
