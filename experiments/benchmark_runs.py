@@ -91,6 +91,9 @@ def run_benchmarks(
                 cross.setdefault(b, []).extend(part)
         for kind in sets:  # one pooled row per test kind: what every other kind taught
             figures[f"F:others->{kind}"] = summary(cross.get(kind, []))
+        for bench in suite.leave_one_kind_out(sets, fit):  # every other kind at once
+            runs, cost = evaluate(bench, baselines)
+            figures[bench.name] = {**summary(runs), **cost}
     if figures:
         print_benchmarks(figures)
     if cells:

@@ -1,7 +1,8 @@
 """The benchmarks of ``telesdm eval intention`` beyond Table 7.1, built with their folds.
 
 ``populations``: each operator kind's set, leave one subject out. ``cross_population``
-(experiment F): train on one kind, test on every other. ``public``: the public human-motion sets
+(experiment F): train on one kind, test on every other; and leave one kind out: train on all
+the others, test on it. ``public``: the public human-motion sets
 of the wheels, on their own train/test split. ``many_tasks``: the recorded 23-task scene, leave
 one operator (of four kinds) out. ``scale``: synthetic 5 / 30 / 100 tasks sharing first halves.
 Every fit sees its training fold only; docs/intention.md's Benchmarks section has the tables.
@@ -24,6 +25,7 @@ __all__ = [
     "arm_fit",
     "cross_population",
     "kind_of",
+    "leave_one_kind_out",
     "leave_one_operator_out",
     "many_tasks",
     "population_sets",
@@ -111,6 +113,21 @@ def cross_population(sets: dict[str, list[Demo]], fit: Fit) -> list[Benchmark]:
             [(demos, [d for other, ds in sets.items() if other != name for d in ds])],
             fit,
             f"train {name}, test the others",
+        )
+        for name, demos in sets.items()
+    ]
+
+
+def leave_one_kind_out(sets: dict[str, list[Demo]], fit: Fit) -> list[Benchmark]:
+    """Experiment F, leave one kind out: per kind, one fold training on every other kind's
+    runs together and testing on its own -- operators of a kind no training run came from,
+    after training on as varied operators as there are (how the shipped memory is trained)."""
+    return [
+        Benchmark(
+            f"F:rest->{name}",
+            [([d for other, ds in sets.items() if other != name for d in ds], demos)],
+            fit,
+            f"train every other kind, test {name}",
         )
         for name, demos in sets.items()
     ]

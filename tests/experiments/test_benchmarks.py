@@ -140,6 +140,7 @@ def test_eval_intention_quick_json_has_every_benchmark_figure(
     assert all(line[e] is not None for e in "ABCDE") and "median_time_to_correct" in line
     names = set(line["benchmarks"])
     assert {"table_7_1", "scale:5", "population:one", "F:one->two", "F:two->one"} <= names
+    assert {"F:rest->one", "F:rest->two"} <= names
     for name, figures in line["benchmarks"].items():
         assert all(k in figures for k in BRIEF_FIELDS), name
     assert set(line["experiment_F"]) == {"one->two", "two->one"}
@@ -161,3 +162,20 @@ def test_dtw_distance_curve_in_one_kernel_call_equals_one_call_per_prefix() -> N
         finite = np.isfinite(single)
         np.testing.assert_allclose(batched[finite], single[finite], rtol=1e-12)
         assert np.isinf(batched[:, 2]).all()
+
+
+def test_leaving_one_kind_out_trains_on_every_other_kind_and_tests_on_it_alone() -> None:
+    """Each fold of ``F:rest-><kind>`` tests every run of that kind, trains on every run of the
+    others, and no operator is on both sides."""
+    demos = scale_demos(5, seed=2)
+    sets = {
+        k: [d for d in demos if d.operator in ops]
+        for k, ops in {"a": "A", "b": "BC", "c": "D"}.items()
+    }
+    benches = suite.leave_one_kind_out(sets, fit=lambda train: None)  # type: ignore[arg-type,return-value]
+    assert [b.name for b in benches] == ["F:rest->a", "F:rest->b", "F:rest->c"]
+    for bench, (kind, own) in zip(benches, sets.items(), strict=True):
+        [(train, test)] = bench.folds
+        assert test == own
+        assert len(train) == sum(len(ds) for k, ds in sets.items() if k != kind)
+        assert not {d.operator for d in train} & {d.operator for d in test}
