@@ -4,16 +4,22 @@ The same captures the live base publishes -- its tour of the office on a test da
 no people -- taken every ``--step-s`` of tour time, without the bus (the live pipeline is the
 same code: ``capture``, ``crossmodal_vector``, the localiser's ``theta``). Each scan in a place
 (``BaseState.room``) is read by the multi-SDM of ``telesdm localise`` (sum code, radius 0,
-vision weight 60, Table 8.1's training visits) and, on the same features, by the Euclidean and
-Manhattan nearest neighbours (the baselines). Scores by where on the tour the scan was taken:
-turning at a capture point, within 1 m of it, anywhere in the place.
+vision weight 60, Table 8.1's training visits, the evidence rule) and, on the same features, by
+the Euclidean and Manhattan nearest neighbours (the baselines) under both crossmodal rules: the
+weighted vector (``NN (euclidean)``, ``NN (manhattan)``, as before) and the evidence rule (``NN
+(euclidean, evidence rule)``, ...: the two partial cues' errors added with the weights of the
+mean over the variance of each cue's leave-one-day-out margin, fitted on the NN's own margins
+over the same training days, as the SDM's are on its own). Scores by where on the tour the
+scan was taken: turning at a capture point, within 1 m of it, anywhere in the place.
 
 Usage::
 
     python benchmarks/bench_tour.py                  # 18 rooms, the 609 s tour, ~2-5 min
     python benchmarks/bench_tour.py --quick          # the 8 rooms of --quick, 3 days each
 
-Prints a table, then one JSON line.
+Prints a table, then one JSON line: per localiser ``{"turning", "near", "in_place"}``, the
+weights of each evidence rule (``evidence_weights``), ``n_scans``, ``sdm_read_ms``,
+``seconds``.
 """
 
 from __future__ import annotations
@@ -52,11 +58,18 @@ def main() -> None:
         sdm = trained.localiser(sensing)
         blocks = modality_blocks(sensing)
         nns = {
-            metric: NearestNeighbourRooms(blocks, vision_weight=60.0, metric=metric).fit(
+            f"NN ({metric})": NearestNeighbourRooms(blocks, vision_weight=60.0, metric=metric).fit(
                 trained.X, trained.y
             )
             for metric in ("euclidean", "manhattan")
         }
+        if trained.combine == "evidence":  # the SDM's rule, on the same training days
+            nns |= {
+                f"NN ({metric}, evidence rule)": NearestNeighbourRooms(
+                    blocks, vision_weight=60.0, metric=metric, combine="evidence"
+                ).fit(trained.X, trained.y, days=trained.days)
+                for metric in ("euclidean", "manhattan")
+            }
         world.set_day(args.day)
         world.clear_people()
         for room in ROOMS:
@@ -81,24 +94,36 @@ def main() -> None:
     t_read = time.perf_counter()
     preds = {"multi-SDM (telesdm localise)": sdm.predict(X)}
     read_ms = (time.perf_counter() - t_read) / len(X) * 1e3
-    preds |= {f"NN ({m})": nn.predict(X) for m, nn in nns.items()}
+    preds |= {name: nn.predict(X) for name, nn in nns.items()}
     masks = [phase == 0, phase <= 1, phase <= 2]
     print(
         f"# {len(tour.rooms)} rooms, tour {tour.duration_s:.0f} s on day {args.day}, "
-        f"{len(y)} scans in a place ({args.step_s:g} s apart), {len(trained.y)} training visits"
+        f"{len(y)} scans in a place ({args.step_s:g} s apart), {len(trained.y)} training visits, "
+        f"crossmodal rule of the SDM: {trained.combine}"
     )
-    print(f"{'right room, share of scans':<32}" + "".join(f"{p:>32}" for p in PHASES))
-    print(f"{'(scans)':<32}" + "".join(f"{int(m.sum()):>32}" for m in masks))
+    print(f"{'right room, share of scans':<34}" + "".join(f"{p:>32}" for p in PHASES))
+    print(f"{'(scans)':<34}" + "".join(f"{int(m.sum()):>32}" for m in masks))
     out: dict[str, object] = {}
     for name, pred in preds.items():
         shares = [float(np.mean(pred[m] == y[m])) if m.any() else float("nan") for m in masks]
-        print(f"{name:<32}" + "".join(f"{s:>32.3f}" for s in shares))
+        print(f"{name:<34}" + "".join(f"{s:>32.3f}" for s in shares))
         out[name] = dict(zip(("turning", "near", "in_place"), shares, strict=True))
     sdm_all = out["multi-SDM (telesdm localise)"]["in_place"]  # type: ignore[index]
-    nn_all = out["NN (euclidean)"]["in_place"]  # type: ignore[index]
-    print(f"multi-SDM / Euclidean NN, in the place: {sdm_all / nn_all:.3f}")
+    for nn in [n for n in nns if n.startswith("NN (euclidean")]:
+        nn_all = out[nn]["in_place"]  # type: ignore[index]
+        print(f"multi-SDM / {nn}, in the place: {sdm_all / nn_all:.3f}")
+    weights = {"multi-SDM (telesdm localise)": getattr(sdm, "evidence_", None)}
+    weights |= {n: nn.evidence_ for n, nn in nns.items() if nn.combine == "evidence"}
+    for name, w in weights.items():
+        if w is not None:
+            print(f"evidence weights, {name}: laser {w['laser']:.4g}, vision {w['vision']:.4g}")
     print(f"SDM read: {read_ms:.0f} ms per scan")
-    out |= {"n_scans": len(y), "sdm_read_ms": read_ms, "seconds": time.perf_counter() - t0}
+    out |= {
+        "evidence_weights": weights,
+        "n_scans": len(y),
+        "sdm_read_ms": read_ms,
+        "seconds": time.perf_counter() - t0,
+    }
     print(json.dumps(out))
 
 
