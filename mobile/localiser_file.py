@@ -287,6 +287,12 @@ def load_localiser(path: str | os.PathLike[str], sensing: Sensing | None = None)
                 problem = _evidence_problem(combine, evidence)
             if problem:
                 raise CorruptMemoryFile(name, f"evidence: {problem}")
+        elif combine == "evidence":
+            log.info(
+                "%s: a version-2 room localiser (no evidence weights): they are refitted by "
+                "leave-one-day-out on each load; save it again to keep them",
+                name,
+            )
     return TrainedRooms(
         np.array(X, np.float64),
         y,

@@ -279,12 +279,21 @@ def test_a_localiser_file_keeps_the_evidence_weights_and_loads_without_refitting
     assert (tmp_path / "again.tsdm").read_bytes() == path.read_bytes()
 
 
-def test_a_version_2_localiser_file_still_loads_and_refits_its_weights(tmp_path: Path) -> None:
+def test_a_version_2_localiser_file_still_loads_and_refits_its_weights(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
     v3 = tmp_path / "rooms.tsdm"
     save_localiser(v3, _trained(days=True))
     v2 = tmp_path / "v2.tsdm"
     _v2_file(v2, v3)
-    old = load_localiser(v2)
+    with caplog.at_level(logging.INFO, logger="telesdm.mobile.localiser_file"):
+        old = load_localiser(v2)
+        load_localiser(v3)
+    said = [r.getMessage() for r in caplog.records]
+    assert [m for m in said if "refitted" in m] == [
+        f"{v2}: a version-2 room localiser (no evidence weights): they are refitted by "
+        "leave-one-day-out on each load; save it again to keep them"
+    ]
     assert old.combine == "evidence" and old.evidence is None and old.days is not None
     refit = old.localiser()
     assert hasattr(refit, "validation_margins_")  # refitted by leave-one-day-out
