@@ -41,11 +41,13 @@ class IntentConfig:
             " to <file>.corrupt and the last good copy is used"
         },
     )
-    data: Path | None = field(
-        default=None,
+    data: tuple[Path, ...] = field(
+        default=(),
         metadata={
-            "help": "data set to train from when there is no memory yet (default: the one in"
-            " the cache, recorded first if missing; a --data that is not a data set is an error)"
+            "metavar": "PATH",
+            "help": "data sets to train from, together, when there is no memory yet (default:"
+            " the one in the cache, recorded first if missing; a --data that is not a data set"
+            " is an error)",
         },
     )
     demos: Path | None = field(
@@ -112,7 +114,7 @@ class IntentConfig:
     )
 
     def __post_init__(self) -> None:
-        if self.train_only and (self.data is None or self.memory is None):
+        if self.train_only and (not self.data or self.memory is None):
             raise ConfigError(
                 "train_only", self.train_only, "needs --data (a data set) and --memory (the file)"
             )

@@ -29,6 +29,7 @@ __all__ = [
     "Recorder",
     "check_data_dir",
     "learnt_copy",
+    "load_data_sets",
     "load_or_train",
     "load_shipped",
     "shipped_memory_path",
@@ -72,8 +73,9 @@ def load_or_train(
     """The service's memory at start, the first of:
 
     1. the stored one (``store``; the last good copy if the file is refused);
-    2. one trained on ``cfg.data`` (and saved to ``store``); a ``cfg.data`` that is not a data
-       set is an error (never recorded into: more likely a typo than a new folder);
+    2. one trained on the data sets ``cfg.data`` together (and saved to ``store``); a
+       ``cfg.data`` that is not a data set is an error (never recorded into: more likely a typo
+       than a new folder);
     3. one trained on the data set in the cache (``telesdm record``'s), if there is one; a
        damaged one is an error (never recorded over);
     4. the memory shipped for the default scene (:func:`load_shipped`, with
@@ -90,12 +92,25 @@ def load_or_train(
     if clf is not None:
         log.info("memory loaded from %s: %s", store.path, list(clf.classes_))
         return clf
+    demos = (
+        load_data_sets(cfg.data, cfg.modalities) if cfg.data else _from_cache(cfg, store, record)
+    )
+    if isinstance(demos, MultiSDMClassifier):  # the shipped one
+        return demos
+    clf = train(demos, cfg.modalities)
+    store.save(clf)
+    log.info("memory trained on %d demonstrations, saved to %s", len(demos), store.path)
+    return clf
+
+
+def _from_cache(
+    cfg: IntentConfig, store: MemoryStore, record: Recorder | None
+) -> list[Demo] | MultiSDMClassifier:
+    """Steps 3-5 of :func:`load_or_train`: the demonstrations of the data set in the cache;
+    without one, the shipped memory (:func:`load_shipped`), else the set recorded first."""
     try:
-        demos = load_demos(check_data_dir(cfg.data), cfg.modalities)
+        return load_demos(None, cfg.modalities)
     except DatasetError as exc:
-        if cfg.data is not None:
-            why = exc.reason if exc.path == Path(cfg.data) else str(exc)
-            raise ConfigError("data", str(cfg.data), f"no data set there ({why})") from exc
         if not isinstance(exc, MissingDatasetError):  # a damaged set is never recorded over
             raise DatasetError(
                 exc.path, f"{exc.reason}; `telesdm record --replace` records the set anew"
@@ -121,11 +136,24 @@ def load_or_train(
             out,
         )
         record(out)  # its own session and server
-        demos = load_demos(out, cfg.modalities)
-    clf = train(demos, cfg.modalities)
-    store.save(clf)
-    log.info("memory trained on %d demonstrations, saved to %s", len(demos), store.path)
-    return clf
+        return load_demos(out, cfg.modalities)
+
+
+def load_data_sets(folders: Sequence[Path], modalities: Sequence[str]) -> list[Demo]:
+    """The demonstrations of every data set in ``folders``, in order (``--data``).
+
+    Raises:
+        ConfigError: A folder is no data set (missing, a file, empty or damaged); the error
+            names it.
+    """
+    demos: list[Demo] = []
+    for folder in folders:
+        try:
+            demos += load_demos(check_data_dir(folder), modalities)
+        except DatasetError as exc:
+            why = exc.reason if exc.path == Path(folder) else str(exc)
+            raise ConfigError("data", str(folder), f"no data set there ({why})") from exc
+    return demos
 
 
 def train(demos: Sequence[Demo], modalities: Sequence[str]) -> MultiSDMClassifier:

@@ -3,7 +3,7 @@
 Usage::
 
     telesdm intent --connect tcp/127.0.0.1:7447 --publish-hz 20
-    telesdm intent --train-only --data data/rec --memory intent/data/memory.tsdm
+    telesdm intent --train-only --data data/rec data/pop --memory intent/data/memory.tsdm
 
 It follows the robot's state, publishes the estimate on telesdm/<robot>/intent, offers to
 complete a recognised task and completes it when accepted (docs/intention.md). Without a memory
@@ -15,9 +15,8 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-from telesdm.intent.arm import load_demos
 from telesdm.intent.config import IntentConfig
-from telesdm.intent.learning import check_data_dir, train
+from telesdm.intent.learning import load_data_sets, train
 from telesdm.intent.service import IntentService
 from telesdm.intent.store import save_classifier
 from telesdm.recording import record_dataset
@@ -37,10 +36,10 @@ def main(cfg: IntentConfig) -> int:
 
 
 def _train_only(cfg: IntentConfig) -> int:
-    """Train on ``cfg.data`` and write the memory to ``cfg.memory`` (nothing else is written:
-    no last-good copy beside it)."""
-    assert cfg.data is not None and cfg.memory is not None  # IntentConfig checks it
-    demos = load_demos(check_data_dir(cfg.data), cfg.modalities)
+    """Train on the data sets ``cfg.data`` together and write the memory to ``cfg.memory``
+    (nothing else is written: no last-good copy beside it)."""
+    assert cfg.data and cfg.memory is not None  # IntentConfig checks it
+    demos = load_data_sets(cfg.data, cfg.modalities)
     clf = train(demos, cfg.modalities)
     out = Path(cfg.memory).expanduser()
     out.parent.mkdir(parents=True, exist_ok=True)

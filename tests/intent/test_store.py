@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -142,7 +143,7 @@ def test_service_memory_survives_restarts(tmp_path) -> None:
     X, y = make_tasks(4, n_tasks=3, seed=5)
     data = tmp_path / "data"
     save_dataset(data, [_trajectory(x, str(label)) for x, label in zip(X, y, strict=True)])
-    cfg = IntentConfig(memory=tmp_path / "m.tsdm", data=data, record_if_missing=False)
+    cfg = IntentConfig(memory=tmp_path / "m.tsdm", data=(data,), record_if_missing=False)
     first = IntentService(cfg).load_memory()  # trained from the data set and saved
     assert (tmp_path / "m.tsdm").exists() and list(first.classes_) == ["task_0", "task_1", "task_2"]
     (data / "index.json").unlink()  # the data set is gone: the memory must come from disk
@@ -164,7 +165,33 @@ def test_an_explicit_data_that_is_no_data_set_is_an_error_not_recorded_into(
         raise AssertionError("recorded a data set into the --data path")
 
     existed = not_a_data_set.exists()
-    cfg = IntentConfig(memory=tmp_path / "m.tsdm", data=not_a_data_set)  # record_if_missing
+    cfg = IntentConfig(memory=tmp_path / "m.tsdm", data=(not_a_data_set,))  # record_if_missing
     with pytest.raises(ConfigError, match=r"data=.*typo.*no data set there"):
         IntentService(cfg, record=no_recording).load_memory()
     assert existed or not not_a_data_set.exists()
+
+
+def test_several_data_sets_are_trained_on_together_and_a_bad_one_is_named(
+    tmp_path, not_a_data_set: Path
+) -> None:
+    """``--data a b``: the memory knows the tasks of both sets; a folder among them that is no
+    data set is an error that names it, and nothing is saved."""
+    from telesdm.errors import ConfigError
+    from telesdm.intent.config import IntentConfig
+    from telesdm.intent.service import IntentService
+    from telesdm.protocol.dataset import save_dataset
+
+    X, y = make_tasks(4, n_tasks=4, seed=7)
+    folders = [tmp_path / "a", tmp_path / "b"]
+    for folder, keep in zip(folders, ({"task_0", "task_1"}, {"task_2", "task_3"}), strict=True):
+        runs = [_trajectory(x, str(k)) for x, k in zip(X, y, strict=True) if str(k) in keep]
+        save_dataset(folder, runs)
+    cfg = IntentConfig(memory=tmp_path / "m.tsdm", data=tuple(folders), record_if_missing=False)
+    clf = IntentService(cfg).load_memory()
+    assert list(clf.classes_) == ["task_0", "task_1", "task_2", "task_3"]
+    bad = IntentConfig(memory=tmp_path / "n.tsdm", data=(folders[0], not_a_data_set))
+    with pytest.raises(
+        ConfigError, match=re.escape(f"data={str(not_a_data_set)!r}: no data set there")
+    ):
+        IntentService(bad).load_memory()
+    assert not (tmp_path / "n.tsdm").exists()
