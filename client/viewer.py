@@ -27,7 +27,7 @@ from telesdm.client.teach import DemoRecorder
 from telesdm.client.teleop import ServerNotFoundError, TeleopConfig, TeleopLoop
 from telesdm.client.viewer_control import ViewerControl, ViewerIntent
 from telesdm.client.viewer_panel import Panel
-from telesdm.client.viewer_scene import SceneView, frame_camera
+from telesdm.client.viewer_scene import SceneView, frame_camera, reset_view
 from telesdm.errors import ConfigError
 from telesdm.kinematics import RobotModel, StylusMapping
 from telesdm.protocol import ArmState, AssistReply, IntentEstimate, Keys
@@ -108,6 +108,7 @@ class Viewer:
             one passed in, or ``None``.
         intent: The viewer's client of the intention service.
         assist_replies: Replies received for accept requests (newest last).
+        framing: The camera every tab starts with and *Reset view* returns to.
     """
 
     def __init__(
@@ -156,7 +157,7 @@ class Viewer:
             self.cfg.force_scale_m_per_n,
             self.cfg.force_max_m,
         )
-        frame_camera(self.server, self.scene)
+        self.framing = frame_camera(self.server, self.scene)
         self.assist_replies: list[AssistReply] = []
         self._driver: int | None = None
         self.stylus = BrowserStylus()
@@ -232,6 +233,12 @@ class Viewer:
         )
         self.gizmo.on_update(self.on_gizmo)
         self.server.on_client_disconnect(self._on_disconnect)
+
+    def reset_view(self, client: Any) -> None:
+        """Put the camera of one tab (``client``, a viser client) back on the work cell, where
+        every tab starts (:attr:`framing`); the other tabs keep their views."""
+        if client is not None:
+            reset_view(client, self.framing)
 
     def set_rotation(self, enabled: bool) -> None:
         """Show the gizmo's rotation rings (turn the tool) or hide them (move it only: the

@@ -1,4 +1,5 @@
-"""The viewer's GUI panel: who drives, Home / New attempt, intention bars, accept, teach."""
+"""The viewer's GUI panel: who drives, Home / New attempt / Reset view, intention bars, accept,
+teach."""
 
 from __future__ import annotations
 
@@ -71,6 +72,9 @@ class Panel:
             self.again = gui.add_button(
                 "New attempt", hint="the intention estimate starts again where the arm is"
             )
+            self.reset = gui.add_button(
+                "Reset view", hint="this tab's camera back on the work cell, where it started"
+            )
             self.rotate = gui.add_checkbox(
                 "Turn the tool", initial_value=False, hint="show the gizmo's rotation rings"
             )
@@ -84,6 +88,7 @@ class Panel:
             viewer.control.new_attempt()
 
         self.home.on_click(home)
+        self.reset.on_click(lambda ev: viewer.reset_view(getattr(ev, "client", None)))
         self.again.on_click(new_attempt)
         self.rotate.on_update(lambda ev: viewer.set_rotation(bool(self.rotate.value)))
         self.home.disabled = not viewer.gizmo_drives

@@ -4,13 +4,15 @@
 short arrow at its touch point along the approach -- and poses the arm from each
 :class:`~telesdm.protocol.ArmState`: the actual joints, the commanded ones (``q_cmd``) as a
 translucent ghost, the tool tip's recent path (:class:`ToolTrail`) and the contact force as an
-arrow of bounded length (:func:`force_arrow_m`). :func:`frame_camera` frames the work cell.
+arrow of bounded length (:func:`force_arrow_m`). :func:`framing` is the camera that frames the work cell: every tab
+starts there (:func:`frame_camera`) and *Reset view* brings one tab back (:func:`reset_view`).
 """
 
 from __future__ import annotations
 
 import time
 from collections import deque
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +23,16 @@ from viser.extras import ViserUrdf
 from telesdm.protocol import ArmState
 from telesdm.protocol.scene import Scene
 
-__all__ = ["SceneView", "ToolTrail", "force_arrow_m", "frame_camera", "task_marks"]
+__all__ = [
+    "Framing",
+    "SceneView",
+    "ToolTrail",
+    "force_arrow_m",
+    "frame_camera",
+    "framing",
+    "reset_view",
+    "task_marks",
+]
 
 MARK_M = 0.08
 """Length of the arrow showing each task's approach (its label sits at its start), m."""
@@ -85,10 +96,23 @@ def _anchor(outwards: np.ndarray, right: np.ndarray, up: np.ndarray) -> str:
     return "center-left" if x > 0 else "center-right"
 
 
-def frame_camera(server: viser.ViserServer, scene: Scene, base_m: float = 0.4) -> None:
-    """Start every new tab's camera on the work cell: the objects, the fixtures and the arm's
-    base (``base_m`` around the origin), seen from the front left, above, at a distance that
-    fits them in the view (:data:`VIEW`)."""
+@dataclass(frozen=True)
+class Framing:
+    """A camera pose that frames the work cell (:func:`framing`): where the camera is, the
+    point it looks at, its up direction (world frame, metres) and its vertical field of view,
+    radians."""
+
+    position: tuple[float, float, float]
+    look_at: tuple[float, float, float]
+    up: tuple[float, float, float]
+    fov: float
+
+
+def framing(scene: Scene, base_m: float = 0.4) -> Framing:
+    """The camera that frames the work cell: the objects, the fixtures and the arm's base
+    (``base_m`` around the origin), seen from the front left, above (:data:`VIEW`), at a
+    distance that fits them in the view. Every new tab starts there (:func:`frame_camera`)
+    and *Reset view* goes back there (:func:`reset_view`)."""
     pts = [np.asarray(o.center) for o in scene.objects]
     for fx in scene.fixtures:
         half = np.asarray(fx.size) / 2
@@ -98,13 +122,35 @@ def frame_camera(server: viser.ViserServer, scene: Scene, base_m: float = 0.4) -
     centre = (lo + hi) / 2
     radius = float(np.linalg.norm(hi - lo) / 2)
     view = np.asarray(VIEW, float) / np.linalg.norm(VIEW)
-    fov = np.radians(FOV_DEG)
-    dist = radius / np.sin(fov / 2) * 0.8
-    server.initial_camera.fov = float(fov)
-    server.initial_camera.up = (0.0, 0.0, 1.0)
-    eye = centre + dist * view
-    server.initial_camera.look_at = (float(centre[0]), float(centre[1]), float(centre[2]))
-    server.initial_camera.position = (float(eye[0]), float(eye[1]), float(eye[2]))
+    fov = float(np.radians(FOV_DEG))
+    eye = centre + radius / np.sin(fov / 2) * 0.8 * view
+    return Framing(_xyz(eye), _xyz(centre), (0.0, 0.0, 1.0), fov)
+
+
+def _xyz(v: np.ndarray) -> tuple[float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
+def frame_camera(server: viser.ViserServer, scene: Scene, base_m: float = 0.4) -> Framing:
+    """Start every new tab's camera on the work cell (:func:`framing`); the framing."""
+    f = framing(scene, base_m)
+    cam = server.initial_camera
+    cam.fov = f.fov
+    cam.up = f.up
+    cam.look_at = f.look_at
+    cam.position = f.position
+    return f
+
+
+def reset_view(client: viser.ClientHandle, f: Framing) -> None:
+    """Put one tab's camera (``client``, a viser client) back on the framing ``f``: the
+    other tabs keep theirs."""
+    cam = client.camera
+    with client.atomic():
+        cam.up_direction = f.up
+        cam.fov = f.fov
+        cam.position = f.position  # viser moves the look-at with it: set the look-at after
+        cam.look_at = f.look_at
 
 
 class ToolTrail:

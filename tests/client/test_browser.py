@@ -85,6 +85,70 @@ def _canvas_stats(png: bytes) -> tuple[float, int]:
     return float(img.std()), colours
 
 
+class Camera:
+    """A tab's camera, as the page itself reports it (viser's ``?logCamera``: a console line
+    on every change, so a drag that turns the view is followed). ``page.on("console",
+    cam.on_console)`` feeds it; ``w`` x ``h`` is the page's viewport."""
+
+    PATTERN = re.compile(
+        r"initialCameraPosition=([-\d.]+),([-\d.]+),([-\d.]+)"
+        r"&initialCameraLookAt=([-\d.]+),([-\d.]+),([-\d.]+)"
+        r"&initialCameraUp=([-\d.]+),([-\d.]+),([-\d.]+)&initialCameraFov=([-\d.]+)"
+    )
+
+    def __init__(self, w: int = W, h: int = H) -> None:
+        self.w, self.h = w, h
+        self.seen = 0  # how many camera lines so far
+        self.last_at = 0.0  # when the last one came (time.monotonic)
+        self.position = self.look_at = self.up = np.zeros(3)
+        self.fov = 1.0
+
+    def on_console(self, msg: Any) -> None:
+        m = self.PATTERN.search(msg.text)
+        if m is None:
+            return
+        v = [float(x) for x in m.groups()]
+        self.position, self.look_at, self.up = np.array(v[0:3]), np.array(v[3:6]), np.array(v[6:9])
+        self.fov = v[9]
+        self.seen += 1
+        self.last_at = time.monotonic()
+
+    def pixel(self, point: np.ndarray) -> np.ndarray:
+        """The viewport pixel of a world point."""
+        f = (self.look_at - self.position) / np.linalg.norm(self.look_at - self.position)
+        r = np.cross(f, self.up)
+        r /= np.linalg.norm(r)
+        u = np.cross(r, f)
+        d = np.asarray(point) - self.position
+        th = np.tan(self.fov / 2)
+        z = float(d @ f)
+        return np.array(
+            [
+                ((d @ r) / (z * th * self.w / self.h) + 1) / 2 * self.w,
+                (1 - (d @ u) / (z * th)) / 2 * self.h,
+            ]
+        )
+
+    def off(self, framing: Any) -> float:
+        """How far the camera is from ``framing`` (a :class:`Framing`): the largest of the
+        position's and the look-at's distances (m), the up direction's (unit) and the fov's
+        (rad)."""
+        return max(
+            float(np.linalg.norm(self.position - np.asarray(framing.position))),
+            float(np.linalg.norm(self.look_at - np.asarray(framing.look_at))),
+            float(np.linalg.norm(self.up / np.linalg.norm(self.up) - np.asarray(framing.up))),
+            abs(self.fov - framing.fov),
+        )
+
+    def framed(self, framing: Any, tol: float = 0.01) -> bool:
+        """Whether the page reported a camera within ``tol`` of ``framing`` (:meth:`off`)."""
+        return self.seen > 0 and self.off(framing) < tol
+
+    def quiet(self, s: float) -> bool:
+        """Whether the camera has not changed for ``s`` seconds (a turn's damping is over)."""
+        return self.seen > 0 and time.monotonic() - self.last_at > s
+
+
 class FakeIntentService:
     """Publishes estimates with an offer and records the AssistRequests it receives."""
 
@@ -157,6 +221,19 @@ def _wait(cond: Callable[[], bool], timeout_s: float) -> bool:
         if time.monotonic() > deadline:
             return False
         time.sleep(0.05)
+
+
+def _page_wait(page: Any, cond: Callable[[], bool], timeout_s: float) -> bool:
+    """:func:`_wait` that lets ``page``'s events in while it waits: playwright's sync API
+    calls its handlers (``page.on("console", ...)``: :class:`Camera`) only inside its own
+    calls, never during a ``time.sleep``."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        if cond():
+            return True
+        if time.monotonic() > deadline:
+            return False
+        page.wait_for_timeout(50)
 
 
 @contextmanager
@@ -458,3 +535,53 @@ def test_two_tabs_one_driver(tmp_path: Path) -> None:
         assert viewer.link.state().controller == viewer.client_id
         _drives(viewer, tab_a, gizmo, sign=1.0)
         page_a.get_by_text(f"(tab {ida}) drives").wait_for(timeout=15_000)
+
+
+def test_reset_view_puts_the_tab_camera_back_on_the_work_cell(tmp_path: Path) -> None:
+    """A drag on empty space turns the view (viser keeps it turned); *Reset view* puts this
+    tab's camera back where every tab starts, on the work cell (``Viewer.framing``), as the
+    page itself reports its camera (``?logCamera``)."""
+    from telesdm.client.viewer import Viewer, ViewerConfig
+    from telesdm.client.viewer_scene import framing
+
+    cfg = ViewerConfig(port=free_port(), demo_dir=tmp_path / "demos", update_hz=10.0)
+    cam = Camera()
+    with (
+        robot(lockstep=False) as (session, _server),
+        Viewer(session, cfg) as viewer,
+        _chromium(tmp_path / "chromium-profile") as ctx,
+    ):
+        assert viewer.framing == framing(viewer.scene)  # the one computation of the framing
+        page = ctx.new_page()
+        page.on("console", cam.on_console)
+        page.goto(viewer.url + "/?logCamera", timeout=60_000)
+        page.get_by_text(re.compile(r"this tab \(tab \d+\)")).first.wait_for(timeout=60_000)
+        # Until viser's software-rendering notice is closed the canvas ignores the mouse.
+        page.locator("#webgl-software-rendering .mantine-Notification-closeButton").click(
+            timeout=60_000
+        )
+        assert _page_wait(page, lambda: cam.framed(viewer.framing), 60), (
+            "not framed at first",
+            cam.off(viewer.framing),
+        )
+        st = viewer.link.state()
+        assert st is not None
+        # Empty space: the upper left of the canvas, far from the gizmo at the tool.
+        a = np.array([0.12 * W, 0.12 * H])
+        assert np.linalg.norm(a - cam.pixel(np.asarray(st.tool_pos, float))) > 250
+        seen = cam.seen
+        page.mouse.move(*a)
+        page.mouse.down()
+        for k in range(1, 11):
+            page.mouse.move(*(a + k * np.array([25.0, 8.0])))
+        page.mouse.up()
+        assert _page_wait(page, lambda: cam.seen > seen and cam.quiet(0.5), 30), (
+            "the drag did not turn the view"
+        )
+        turned = cam.off(viewer.framing)
+        assert turned > 0.1, f"the drag turned the view by {turned:.3f} only"
+        button = page.get_by_role("button", name="Reset view")
+        _retry(lambda: button.click(timeout=30_000))
+        assert _page_wait(page, lambda: cam.framed(viewer.framing), 30), (
+            f"not back: off by {cam.off(viewer.framing):.3f} (turned {turned:.3f})"
+        )

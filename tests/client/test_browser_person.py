@@ -5,8 +5,10 @@ touch, and never a wrong one?
 starts from the shipped memory); Debian chromium opens its page; the test drags the gizmo's
 arrows with the mouse as a person does -- slowly, one arrow at a time, a detour first, a pause,
 an imprecise move towards the object, a correction, a slow final approach -- towards each task
-in turn, pressing *Home* between them (``TELESDM_PERSON_TASKS=a,b``: only those, with a
-screenshot before every step). A second Zenoh session follows the estimates and the arm's
+in turn, pressing *Home* and *Reset view* between them, and *Reset view* whenever a press
+missed the arrow and turned the view (``TELESDM_PERSON_TASKS=a,b``: only those, with a
+screenshot before every step). It prints each press (taken, or missed: the view turned, or
+the tool did not follow) and each step's time and tool position. A second Zenoh session follows the estimates and the arm's
 state. The screenshots go to the test's tmp_path, or with ``TELESDM_UPDATE_SCREENSHOT=1``
 to docs/img/ (``viewer.png``, the README's picture, is the first offer).
 """
@@ -29,12 +31,19 @@ import numpy as np
 import pytest
 
 from telesdm.client.devices.base import quat_to_matrix
+from telesdm.client.viewer_scene import Framing, framing
 from telesdm.protocol import ArmState, IntentEstimate
 from telesdm.protocol.bus import BusConfig, open_session
 from telesdm.protocol.intent_link import IntentClient
 from telesdm.protocol.robot_link import RobotLink
 from telesdm.protocol.scene import Scene
-from tests.client.test_browser import SCREENSHOT, UPDATE_SCREENSHOT, _chromium, _wait
+from tests.client.test_browser import (
+    SCREENSHOT,
+    UPDATE_SCREENSHOT,
+    Camera,
+    _chromium,
+    _page_wait,
+)
 from tests.support import free_port
 
 pytestmark = [
@@ -51,6 +60,7 @@ UPDATE_S = 0.5  # the page sends about two pointer updates a second at fixedDpr 
 STEP_M = 0.025  # how far the gizmo moves per pointer update while a person drags
 ARROW_M = 0.3  # the gizmo's arrows (its scale)
 GRIPS = (0.7, 0.55, 0.85, 0.4)  # where along an arrow the mouse tries to take it
+NOT_TAKEN_STEPS = 4  # a drag whose tool has not come 5 mm after this many updates missed
 IMG = SCREENSHOT.parent
 RECORD = os.environ.get("TELESDM_PERSON_RECORD", "")  # a file: the drag's states and estimates
 STATE_FIELDS = (
@@ -111,44 +121,6 @@ class Watch:
             )
 
 
-class Camera:
-    """The tab's camera, as the page itself reports it (viser's ``logCamera``: a console line
-    on every change, so a drag that misses the gizmo and turns the view is followed)."""
-
-    PATTERN = re.compile(
-        r"initialCameraPosition=([-\d.]+),([-\d.]+),([-\d.]+)"
-        r"&initialCameraLookAt=([-\d.]+),([-\d.]+),([-\d.]+)"
-        r"&initialCameraUp=([-\d.]+),([-\d.]+),([-\d.]+)&initialCameraFov=([-\d.]+)"
-    )
-
-    def __init__(self) -> None:
-        self.seen = 0  # how many camera lines so far
-        self.position = self.look_at = self.up = np.zeros(3)
-        self.fov = 1.0
-
-    def on_console(self, msg: Any) -> None:
-        m = self.PATTERN.search(msg.text)
-        if m is None:
-            return
-        v = [float(x) for x in m.groups()]
-        self.position, self.look_at, self.up = np.array(v[0:3]), np.array(v[3:6]), np.array(v[6:9])
-        self.fov = v[9]
-        self.seen += 1
-
-    def pixel(self, point: np.ndarray) -> np.ndarray:
-        """The viewport pixel of a world point."""
-        f = (self.look_at - self.position) / np.linalg.norm(self.look_at - self.position)
-        r = np.cross(f, self.up)
-        r /= np.linalg.norm(r)
-        u = np.cross(r, f)
-        d = np.asarray(point) - self.position
-        th = math.tan(self.fov / 2)
-        z = float(d @ f)
-        return np.array(
-            [((d @ r) / (z * th * W / H) + 1) / 2 * W, (1 - (d @ u) / (z * th)) / 2 * H]
-        )
-
-
 def _plan(scene: Scene, task: str, start: np.ndarray, rng: np.random.Generator) -> list[Any]:
     """A person's way from ``start`` to the task's touch: waypoints (3,) m and pauses (s).
 
@@ -172,39 +144,90 @@ def _close_notice(page: Any) -> None:
     )
 
 
-def _drag(page: Any, cam: Camera, watch: Watch, axis: np.ndarray, dist: float, step: float) -> bool:
+COUNTS = {"presses": 0, "missed": 0, "resets": 0}  # the current task's presses, for the report
+
+
+def _reset_view(page: Any, cam: Camera, view: Framing) -> None:
+    """Press *Reset view* (a person who turned the view by mistake) and wait until the page
+    reports the framed camera and has stopped moving it."""
+    page.get_by_role("button", name="Reset view").click(timeout=30_000)
+    assert _page_wait(page, lambda: cam.framed(view) and cam.quiet(0.3), 30), cam.off(view)
+    COUNTS["resets"] += 1
+
+
+def _framed(page: Any, cam: Camera, view: Framing) -> None:
+    """Before a press: the camera on the framing, and no camera line on its way (a line that
+    came in during the press would read as a miss)."""
+    _page_wait(page, lambda: cam.quiet(0.3), 10)
+    if not cam.framed(view):
+        _reset_view(page, cam, view)
+
+
+def _drag(
+    page: Any,
+    cam: Camera,
+    view: Framing,
+    watch: Watch,
+    axis: np.ndarray,
+    dist: float,
+    step: float,
+) -> bool:
     """Drag the gizmo's arrow ``axis`` (a unit vector, world frame) by ``dist`` metres, one
     pointer update at a time, as a person does. The gizmo sits at the tool (within the 1-2 cm
-    the arm lags behind it); a press that turns the view instead (the camera moved: it missed
-    the arrow) is let go and tried further along the arrow. Whether the arrow was taken."""
+    the arm lags behind it); a press that turns the view instead (the page reports a camera
+    change: it missed the arrow) or moves nothing (the tool has not come 5 mm after
+    :data:`NOT_TAKEN_STEPS` updates: it took something else) is let go, the view reset
+    (*Reset view*) and the arrow tried further along. Whether the arrow was taken."""
     assert watch.state is not None
     centre = np.asarray(watch.state.tool_pos, float)
     n = max(1, math.ceil(abs(dist) / step))
     for frac in GRIPS:
+        _framed(page, cam, view)
         grip = centre + frac * ARROW_M * axis
         a, b = cam.pixel(grip), cam.pixel(grip + 0.05 * axis)
         if np.linalg.norm(b - a) < 8:  # the arrow points at the camera: not this one
             return False
         seen = cam.seen
+        start = np.asarray(watch.state.tool_pos, float)
+        COUNTS["presses"] += 1
         page.mouse.move(*a)
         page.mouse.down()
+        why = ""
         try:
             page.mouse.move(*(a + 3 * (b - a) / np.linalg.norm(b - a)))
-            time.sleep(2 * UPDATE_S)
-            if cam.seen != seen:
-                continue  # turned the view: missed
+            page.wait_for_timeout(2000 * UPDATE_S)  # lets the page's camera lines in
             for k in range(1, n + 1):
-                page.mouse.move(*cam.pixel(grip + axis * dist * k / n), steps=2)
-                time.sleep(UPDATE_S)
-                if watch.touched_at is not None:
+                if cam.seen != seen:
+                    why = "the view turned"
+                elif k > NOT_TAKEN_STEPS and _along(watch, start, axis, dist) < 0.005:
+                    why = "the tool did not follow"  # the press took something else (a label)
+                if why or watch.touched_at is not None:
                     break
-            return True
+                page.mouse.move(*cam.pixel(grip + axis * dist * k / n), steps=2)
+                page.wait_for_timeout(1000 * UPDATE_S)
         finally:
             page.mouse.up()
+        if cam.seen != seen:
+            why = "the view turned"
+        print(
+            f"  press at {frac:.2f} of the arrow {np.round(axis, 2)} ({dist:+.3f} m):"
+            f" {'missed, ' + why if why else 'took'};"
+            f" moved {_along(watch, start, axis, dist):+.3f} m"
+        )
+        if not why:
+            return True
+        COUNTS["missed"] += 1
+    _framed(page, cam, view)
     return False
 
 
-def _settle(watch: Watch, timeout_s: float = 5.0) -> None:
+def _along(watch: Watch, start: np.ndarray, axis: np.ndarray, dist: float) -> float:
+    """How far the tool has come from ``start`` along ``axis`` in the drag's direction, m."""
+    assert watch.state is not None
+    return float((np.asarray(watch.state.tool_pos, float) - start) @ axis * np.sign(dist))
+
+
+def _settle(page: Any, watch: Watch, timeout_s: float = 5.0) -> None:
     """Wait until the tool has stopped (a person looks where the arm went)."""
     last, since = None, time.monotonic()
     deadline = since + timeout_s
@@ -216,10 +239,12 @@ def _settle(watch: Watch, timeout_s: float = 5.0) -> None:
         last = pos
         if time.monotonic() - since > 0.4:
             return
-        time.sleep(0.1)
+        page.wait_for_timeout(100)
 
 
-def _go(page: Any, cam: Camera, watch: Watch, target: np.ndarray, step: float) -> None:
+def _go(
+    page: Any, cam: Camera, view: Framing, watch: Watch, target: np.ndarray, step: float
+) -> None:
     """Move the tool to ``target`` arrow by arrow (the biggest move first), as seen."""
     assert watch.state is not None
     rot = quat_to_matrix(watch.state.tool_quat)  # the gizmo's axes: the tool's (no rotation)
@@ -229,8 +254,8 @@ def _go(page: Any, cam: Camera, watch: Watch, target: np.ndarray, step: float) -
         d = float((target - np.asarray(watch.state.tool_pos, float)) @ rot[:, a])
         if abs(d) < 0.008 or watch.touched_at is not None:
             continue
-        _drag(page, cam, watch, rot[:, a], d, step)
-        _settle(watch)
+        _drag(page, cam, view, watch, rot[:, a], d, step)
+        _settle(page, watch)
 
 
 def _save(watch: Watch, path: Path) -> None:
@@ -289,7 +314,8 @@ def test_a_persons_drag_is_offered_the_right_task_before_the_touch(
 ) -> None:
     url, ep = demo
     scene = Scene.load()
-    cam = Camera()
+    cam = Camera(W, H)
+    view = framing(scene)  # the viewer's first camera, and where Reset view goes back to
     watch = Watch(scene)
     rng = np.random.default_rng(14)
     out = IMG if UPDATE_SCREENSHOT else tmp_path
@@ -308,11 +334,13 @@ def test_a_persons_drag_is_offered_the_right_task_before_the_touch(
         page.goto(url + "/?fixedDpr=0.4&logCamera", timeout=120_000)
         page.get_by_text(re.compile(r"this tab \(tab \d+\)")).first.wait_for(timeout=120_000)
         _close_notice(page)
-        assert _wait(lambda: watch.state is not None and cam.seen > 0, 60)
-        time.sleep(3.0)  # the page renders its first frames
+        assert _page_wait(page, lambda: watch.state is not None and cam.seen > 0, 60)
+        assert _page_wait(page, lambda: cam.framed(view), 60), cam.off(view)  # the framing
         shot_taken = False
         for task in TASKS or scene.task_names:
             watch.task, watch.touched_at = task, None
+            _reset_view(page, cam, view)  # a person starts again from the first view
+            COUNTS.update(presses=0, missed=0, resets=0)
             t0 = time.monotonic()
             start = np.asarray(watch.state.tool_pos, float)  # type: ignore[union-attr]
             for k, step in enumerate(_plan(scene, task, start, rng)):
@@ -320,12 +348,14 @@ def test_a_persons_drag_is_offered_the_right_task_before_the_touch(
                     break
                 if TASKS:  # a subset is a look at what goes wrong: a picture of every step
                     page.screenshot(path=str(out / f"person_{task}_{k}.png"), timeout=60_000)
+                tool = np.round(np.asarray(watch.state.tool_pos, float), 3)  # type: ignore[union-attr]
+                print(f"{task} step {k} at {time.monotonic() - t0:.1f} s, tool at {tool}")
                 if isinstance(step, float):
-                    time.sleep(step)
+                    page.wait_for_timeout(1000 * step)  # a person's pause
                 elif isinstance(step, tuple):
-                    _go(page, cam, watch, step[1], STEP_M / 2.5)
+                    _go(page, cam, view, watch, step[1], STEP_M / 2.5)
                 else:
-                    _go(page, cam, watch, step, STEP_M)
+                    _go(page, cam, view, watch, step, STEP_M)
                 offered = watch.first_offer(task, t0)
                 if offered is not None and not shot_taken and UPDATE_SCREENSHOT:
                     page.screenshot(path=str(out / "viewer.png"), timeout=60_000)
@@ -338,12 +368,14 @@ def test_a_persons_drag_is_offered_the_right_task_before_the_touch(
             timing[task] = {
                 "touched_s": None if touched is None else round(touched - t0, 1),
                 "offered_s": None if first is None else round(first - t0, 1),
+                "took_s": round(time.monotonic() - t0, 1),
+                **COUNTS,
             }
             watch.windows.append((task, t0, touched, t_end))
             page.screenshot(path=str(out / f"person_{task}.png"), timeout=60_000)
             page.get_by_role("button", name="Home").click(timeout=30_000)
             page.get_by_text("Home: at home").first.wait_for(timeout=60_000)
-            _settle(watch)
+            _settle(page, watch)
     if RECORD:
         _save(watch, Path(RECORD))
     right = [t for t, (ok, _) in results.items() if ok]
