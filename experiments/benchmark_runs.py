@@ -38,6 +38,7 @@ def run_benchmarks(
     baselines: bool = True,
     plots: Path | None = None,
     first: dict[str, dict[str, float]] | None = None,
+    read: Sequence[str] | None = None,
 ) -> dict[str, Any]:
     """Evaluate the benchmark ``groups`` (of :data:`~telesdm.experiments.suite.GROUPS`).
 
@@ -49,6 +50,7 @@ def run_benchmarks(
         baselines: Run 1-NN DTW and 1-NN Euclid beside every benchmark.
         plots: Folder for ``belief_populations.png`` (``None``: no plots).
         first: Figures of benchmarks evaluated elsewhere, listed first (Table 7.1's).
+        read: The state fields the recorded sets' memories read (``None``: every modality).
 
     Returns:
         ``{"benchmarks": {name: figures}, "experiment_F": {"a->b": figures},
@@ -59,7 +61,7 @@ def run_benchmarks(
     cross: dict[str, list[Run]] = {}
     cells: dict[tuple[str, str], dict[str, float]] = {}
     success: dict[str, float] = {}
-    fit = suite.arm_fit(modalities, seed)
+    fit = suite.arm_fit(modalities, seed, read)
     sets = {}
     if "populations" in groups or "cross_population" in groups:
         sets = suite.population_sets(quick, modalities)

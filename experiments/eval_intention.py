@@ -46,6 +46,7 @@ from telesdm.experiments.studies import (
 from telesdm.experiments.suite import GROUPS, arm_fit
 from telesdm.experiments.synthetic import synthetic_demos
 from telesdm.intent.arm import (
+    LAYOUT,
     Demo,
     arm_classifier,
     blocks_for,
@@ -101,6 +102,15 @@ class EvalIntentionConfig:
         default=("joints", "tool_pose"),
         metadata={"help": "feature blocks: joints, tool_pose, stylus, force (recorded data only)"},
     )
+    read: tuple[str, ...] = field(
+        default=(),
+        metadata={
+            "metavar": "FIELD",
+            "help": "the recorded benchmarks' memories read only these state fields (q,"
+            " tool_pos, tool_quat, ...; the live service reads tool_pos) and store the rest"
+            " (default: every modality read)",
+        },
+    )
     select: bool = field(
         default=True,
         metadata={
@@ -115,6 +125,9 @@ class EvalIntentionConfig:
         known = ("joints", "tool_pose", "stylus", "force")
         if not self.modalities or not set(self.modalities) <= set(known):
             raise ConfigError("modalities", self.modalities, f"a non-empty subset of {known}")
+        fields = {f for m in self.modalities for f, _ in LAYOUT[m]}
+        if not set(self.read) <= fields:
+            raise ConfigError("read", self.read, f"a subset of the fields {sorted(fields)}")
         if not set(self.benchmarks) <= set(GROUPS):
             raise ConfigError("benchmarks", self.benchmarks, f"a subset of {GROUPS}")
 
@@ -366,6 +379,7 @@ def main(cfg: EvalIntentionConfig) -> int:
         baselines=cfg.baselines,
         plots=cfg.plots,
         first={"table_7_1": bench_summary(thesis_runs)},
+        read=cfg.read or None,
     )
     bm = bench["benchmarks"].get("public:BasicMotions")
     unknown_auroc: dict[str, dict[str, float]] = {}

@@ -49,12 +49,13 @@ chooses from with the density: its signals may be one-dimensional, where a level
 tell where the signal goes next."""
 
 
-def arm_fit(modalities: Sequence[str], seed: int) -> Fit:
-    """Fit the arm's classifier (:func:`~telesdm.intent.arm.arm_classifier`) with its defaults,
-    calibrated leaving one operator of the training fold out."""
+def arm_fit(modalities: Sequence[str], seed: int, read: Sequence[str] | None = None) -> Fit:
+    """Fit the arm's classifier (:func:`~telesdm.intent.arm.arm_classifier`, reading the state
+    fields ``read``; ``None``: every modality) with its defaults, calibrated leaving one
+    operator of the training fold out."""
 
     def fit(train: list[Demo]) -> MultiSDMClassifier:
-        return arm_classifier(modalities, seed).fit(
+        return arm_classifier(modalities, seed, read).fit(
             [d.x for d in train], [d.task for d in train], groups=[d.operator for d in train]
         )
 

@@ -25,13 +25,16 @@ __all__ = [
     "ARM_PERIODIC",
     "LAYOUT",
     "MODALITIES",
+    "SERVICE_MODALITIES",
     "Demo",
     "arm_classifier",
     "arm_features",
     "blocks_for",
     "check_memory",
     "features_of_state",
+    "field_blocks",
     "load_demos",
+    "modalities_of",
     "n_features",
     "periodic_for",
 ]
@@ -57,12 +60,14 @@ class Demo:
         task: Task label.
         operator: Who demonstrated it (``"A"`` .. ``"E"``).
         skilled: Whether the operator is skilled.
+        rate_hz: The rate it was sampled at, Hz (``None``: unknown).
     """
 
     x: np.ndarray
     task: str
     operator: str
     skilled: bool
+    rate_hz: float | None = None
 
 
 def _columns(source: Any, modalities: Sequence[str]) -> np.ndarray:
@@ -106,6 +111,17 @@ def blocks_for(modalities: Sequence[str]) -> dict[str, tuple[int, ...]]:
     return out
 
 
+def field_blocks(modalities: Sequence[str]) -> dict[str, tuple[int, ...]]:
+    """One block per state field (name -> columns) of :func:`arm_features` with these
+    modalities: ``q``, ``tool_pos``, ``tool_quat``, ... (finer than :func:`blocks_for`)."""
+    out, start = {}, 0
+    for m in modalities:
+        for name, width in LAYOUT[m]:
+            out[name] = tuple(range(start, start + width))
+            start += width
+    return out
+
+
 def periodic_for(modalities: Sequence[str]) -> tuple[int, ...]:
     """Columns of :func:`arm_features` with these modalities that are angles (the joints, rad),
     for :class:`~telesdm.intent.classifier.MultiSDMClassifier`'s ``periodic``."""
@@ -134,11 +150,53 @@ def check_memory(clf: MultiSDMClassifier, modalities: Sequence[str]) -> None:
         )
 
 
-def arm_classifier(modalities: Sequence[str], seed: int = 0) -> MultiSDMClassifier:
-    """An unfitted classifier for :func:`arm_features` columns with these modalities: one
-    modality block each (one block if there is one modality), the joints periodic."""
-    blocks = blocks_for(modalities) if len(modalities) > 1 else None
-    return MultiSDMClassifier(seed=seed, blocks=blocks, periodic=periodic_for(modalities))
+SERVICE_MODALITIES = (("joints",), ("joints", "tool_pose"))
+"""The feature layouts the live service can serve (joints first: completion replays them)."""
+
+
+def modalities_of(clf: MultiSDMClassifier, preferred: Sequence[str]) -> tuple[str, ...]:
+    """The layout a fitted memory was built on: ``preferred`` if its width fits, else the one of
+    :data:`SERVICE_MODALITIES` that does (a memory stored before the default changed keeps its
+    own).
+
+    Raises:
+        ConfigError: No layout the service serves has the memory's width.
+    """
+    for mods in (tuple(preferred), *SERVICE_MODALITIES):
+        if clf.n_features_in_ == n_features(mods):
+            return mods
+    check_memory(clf, preferred)  # raises, naming the widths
+    return tuple(preferred)
+
+
+def arm_classifier(
+    modalities: Sequence[str], seed: int = 0, read: Sequence[str] | None = None
+) -> MultiSDMClassifier:
+    """An unfitted classifier for :func:`arm_features` columns with these modalities, the
+    joints periodic.
+
+    Args:
+        modalities: Subset of :data:`MODALITIES`, joints first.
+        seed: Its seed.
+        read: State fields whose memories are read (block weight 1, Sect. 8.2.3); every other
+            field is stored and completed but weighs nothing in recognition -- e.g.
+            ``("tool_pos",)``: the task is read off where the tool goes, whatever the arm's
+            posture and the tool's orientation, while the joints are kept for completion.
+            ``None``: one block per modality (one block if there is one), all read.
+
+    Raises:
+        ConfigError: ``read`` names no field of ``modalities``.
+    """
+    if read is None:
+        blocks = blocks_for(modalities) if len(modalities) > 1 else None
+        return MultiSDMClassifier(seed=seed, blocks=blocks, periodic=periodic_for(modalities))
+    fine = field_blocks(modalities)
+    if not read or not set(read) <= set(fine):
+        raise ConfigError("read", tuple(read), f"a non-empty subset of the fields {tuple(fine)}")
+    weights = {name: 1.0 if name in read else 0.0 for name in fine}
+    return MultiSDMClassifier(
+        seed=seed, blocks=fine, weights=weights, periodic=periodic_for(modalities)
+    )
 
 
 def load_demos(
@@ -156,7 +214,7 @@ def load_demos(
     """
     trajs = load_dataset(directory or default_dataset_dir())
     return [
-        Demo(arm_features(t, modalities), t.task, t.operator, t.skill == "skilled")
+        Demo(arm_features(t, modalities), t.task, t.operator, t.skill == "skilled", t.rate_hz)
         for t in trajs
         if len(t.q) >= 2
     ]

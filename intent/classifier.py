@@ -87,6 +87,10 @@ class MultiSDMClassifier:
             that an SDM address tells where the motion goes next even where the states alone
             do not (a one-dimensional signal passes every level going up and going down, and
             Eq. 7.1's prediction from the level alone averages both).
+        sample_hz: The rate the trajectories were sampled at, Hz, if known: whoever feeds
+            a live motion to :meth:`tracker` samples it at this rate (the intention service
+            does), so that a memory read by time sees it at the pace it learnt (``None``:
+            unknown; every sample is taken as it comes). Not used by the fit.
 
     Example:
         >>> from telesdm.experiments.synthetic import make_tasks
@@ -123,6 +127,7 @@ class MultiSDMClassifier:
         open_begin: bool = True,
         warp: str = "dtw",
         velocity: float = 0.0,
+        sample_hz: float | None = None,
     ) -> None:
         self.horizon = horizon
         self.n_keyframes = n_keyframes
@@ -146,6 +151,7 @@ class MultiSDMClassifier:
         self.open_begin = open_begin
         self.warp = warp
         self.velocity = velocity
+        self.sample_hz = sample_hz
 
     # ------------------------------------------------------------------------------ fitting
 

@@ -107,7 +107,20 @@ class IntentConfig:
     )
     modalities: tuple[str, ...] = field(
         default=("joints",),
-        metadata={"help": "state features the memory uses: joints (the thesis), tool_pose"},
+        metadata={
+            "help": "state features a new memory stores: joints (the thesis'; completion"
+            " replays them), tool_pose (a stored memory keeps its own)"
+        },
+    )
+    read: tuple[str, ...] = field(
+        default=(),
+        metadata={
+            "metavar": "FIELD",
+            "help": "state fields a new memory reads to recognise the task (q, tool_pos,"
+            " tool_quat); the others are stored for completion only (default: all of them)."
+            " --modalities joints tool_pose --read tool_pos reads where the tool goes,"
+            " whatever the arm's posture and the tool's orientation",
+        },
     )
     learn_confirmed: bool = field(
         default=True, metadata={"help": "learn trajectories whose completion succeeded"}
@@ -132,3 +145,10 @@ class IntentConfig:
             or not set(self.modalities) <= {"joints", "tool_pose"}
         ):
             raise ConfigError("modalities", self.modalities, "joints first, optionally tool_pose")
+        fields = {"q"} | ({"tool_pos", "tool_quat"} if "tool_pose" in self.modalities else set())
+        if not set(self.read) <= fields:
+            raise ConfigError("read", self.read, f"a subset of {sorted(fields)}")
+
+    def reading(self) -> tuple[str, ...] | None:
+        """The fields a new memory reads: ``read``; ``None``: every modality."""
+        return self.read or None

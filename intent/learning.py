@@ -97,7 +97,7 @@ def load_or_train(
     )
     if isinstance(demos, MultiSDMClassifier):  # the shipped one
         return demos
-    clf = train(demos, cfg.modalities)
+    clf = train(demos, cfg.modalities, cfg.reading())
     store.save(clf)
     log.info("memory trained on %d demonstrations, saved to %s", len(demos), store.path)
     return clf
@@ -156,11 +156,23 @@ def load_data_sets(folders: Sequence[Path], modalities: Sequence[str]) -> list[D
     return demos
 
 
-def train(demos: Sequence[Demo], modalities: Sequence[str]) -> MultiSDMClassifier:
+def train(
+    demos: Sequence[Demo], modalities: Sequence[str], read: Sequence[str] | None = None
+) -> MultiSDMClassifier:
     """A memory fitted on ``demos`` (:func:`~telesdm.intent.arm.load_demos`), each operator
-    one group of the calibration's cross-validation. Deterministic: the same demonstrations
-    give the same memory, byte for byte once saved."""
-    return arm_classifier(modalities).fit(
+    one group of the calibration's cross-validation, reading the fields ``read``
+    (:func:`~telesdm.intent.arm.arm_classifier`), with the demonstrations' sample rate (if
+    they share one) for the live service. Deterministic: the same demonstrations give the
+    same memory, byte for byte once saved."""
+    clf = arm_classifier(modalities, read=read)
+    rates = {d.rate_hz for d in demos}
+    if len(rates) == 1:
+        clf.sample_hz = rates.pop()
+    else:
+        log.warning(
+            "the demonstrations were sampled at different rates %s", sorted(map(str, rates))
+        )
+    return clf.fit(
         [d.x for d in demos], [d.task for d in demos], groups=[d.operator for d in demos]
     )
 

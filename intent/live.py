@@ -165,6 +165,11 @@ class Reply:
 class Segmenter:
     """Cuts the arm's states into trajectories and tracks the current one.
 
+    A state is a sample of the trajectory once ``1 / clf.sample_hz`` of the arm's time (its
+    stamps) has passed since the last sample, so that a memory that reads by time sees a live
+    motion at the pace of its demonstrations whatever rate the server publishes at (a memory
+    of unknown rate: every state); the home and rest checks see every state.
+
     A new trajectory starts when the arm, having left its home pose by more than
     ``2 * home_rad`` on some joint, is back within ``home_rad`` on every joint and at rest
     (never during a completion), or when the trajectory reaches ``max_samples``. Not locked:
@@ -199,6 +204,8 @@ class Segmenter:
     ) -> None:
         check_memory(clf, modalities)
         self.clf = clf
+        self._period_ns = 0
+        self._taken_ns: int | None = None  # the stamp of the last state taken as a sample
         self.id_prefix = secrets.token_hex(4) if id_prefix is None else str(id_prefix)
         self._n_trajectories = 0
         self.trajectory_id = ""
@@ -229,6 +236,9 @@ class Segmenter:
         self._tracker: IntentTracker = self.clf.tracker()
         self._samples = []
         self._last = None
+        self._taken_ns = None
+        hz = self.clf.sample_hz
+        self._period_ns = round(1e9 / hz) if hz else 0
         self.estimate: Estimate = self._tracker.estimate
         self._left_home = False
         self.completed = False
@@ -285,6 +295,9 @@ class Segmenter:
             self.reset()
         if d_home > 2 * self.home_rad:
             self._left_home = True
+        if self._taken_ns is not None and 0 <= st.stamp_ns - self._taken_ns < self._period_ns:
+            return self.estimate  # between two samples at the memory's rate
+        self._taken_ns = st.stamp_ns
         x = features_of_state(st, self.modalities)
         self._samples.append(x)
         self.estimate = self._tracker.update(x)

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from telesdm.intent.arm import check_memory
+from telesdm.intent.arm import modalities_of
 from telesdm.intent.assist.completion import CompletionRunner
 from telesdm.intent.assist.plan import CompletionPlan
 from telesdm.intent.classifier import MultiSDMClassifier
@@ -88,6 +88,7 @@ class IntentService:
         self._session = session
         self.store = MemoryStore(cfg.memory or default_memory_path())
         self._clf = classifier
+        self.modalities: tuple[str, ...] = tuple(cfg.modalities)  # the memory's, once loaded
         self._record = record
         self._learn_lock = threading.Lock()  # one learner at a time
         self._stop = threading.Event()
@@ -145,7 +146,9 @@ class IntentService:
 
     def _start(self) -> None:
         clf = self._clf if self._clf is not None else self.load_memory()
-        check_memory(clf, self.cfg.modalities)  # before joining the bus
+        self.modalities = modalities_of(clf, self.cfg.modalities)  # before joining the bus
+        if self.modalities != tuple(self.cfg.modalities):
+            log.info("the memory stores %s: reading the states as such", self.modalities)
         self._clf = clf
         bus = self.cfg.bus
         if self._session is None:
@@ -158,7 +161,10 @@ class IntentService:
             self.cfg, self.link, self._trajectory, self._report, self._on_completion_end, self._stop
         )
         self.live = LiveIntent(
-            clf, self.completion, modalities=self.cfg.modalities, home_rad=self.cfg.home_rad
+            clf,
+            self.completion,
+            modalities=self.modalities,
+            home_rad=self.cfg.home_rad,
         )
         self._pub = s.declare_publisher(self.keys.intent)
         self._status_pub = s.declare_publisher(self.keys.assist_status)
@@ -181,7 +187,7 @@ class IntentService:
                 exc,
             )
         self.link.on_state(self._on_state)
-        self._watcher = DemoWatcher(self.cfg.demos, self.store, self.cfg.modalities)
+        self._watcher = DemoWatcher(self.cfg.demos, self.store, self.modalities)
         for target, name in (
             (self._publish_loop, "intent-pub"),
             (self._demo_loop, "intent-demos"),

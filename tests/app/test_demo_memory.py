@@ -77,7 +77,7 @@ def _replay(live: LiveIntent, traj: Trajectory, scene: Scene) -> tuple[list[str]
         st = ArmState(
             robot="pa10",
             seq=i,
-            stamp_ns=0,
+            stamp_ns=round(traj.t[i] * 1e9),  # the service samples at the memory's rate
             q=traj.q[i],
             dq=traj.dq[i],
             q_cmd=traj.q_cmd[i],

@@ -9,6 +9,7 @@ it needs a robot link).
 
 from __future__ import annotations
 
+import copy
 import threading
 from collections.abc import Iterator
 from dataclasses import dataclass, replace
@@ -465,3 +466,32 @@ def test_states_queued_before_a_reset_stay_out_of_the_new_trajectory(
     live.request(req)
     live.observe(replace(_state(HOME + 1.0), stamp_ns=t - 6_000_000_000))  # another clock
     assert len(live.trajectory()) == 1
+
+
+def test_states_are_sampled_at_the_memorys_rate_whatever_rate_they_come_at(
+    synthetic_classifier: MultiSDMClassifier,
+) -> None:
+    """States every 2 ms (500 Hz) into a segmenter of a memory sampled at 50 Hz give the
+    trajectory and the estimate of that motion fed at 50 Hz; a memory of unknown rate takes
+    every state."""
+    X, _ = make_tasks(1, 5, 6, seed=3)
+    x = X[0]
+    fine = np.repeat(x, 10, axis=0)  # each 50 Hz sample held for 10 states of 2 ms
+    states = [
+        replace(st, stamp_ns=2_000_000 * i, q_cmd=st.q, cmd_seq=i)
+        for i, st in enumerate(_states(fine))
+    ]
+    at_rate = copy.copy(synthetic_classifier)
+    at_rate.sample_hz = RATE_HZ
+    seg = Segmenter(at_rate, home_rad=HOME_RAD)
+    for st in states:
+        est = seg.push(st)
+    np.testing.assert_array_equal(seg.trajectory(), x)
+    ref = Segmenter(synthetic_classifier, home_rad=HOME_RAD)
+    for st in _states(x):
+        ref_est = ref.push(st)
+    np.testing.assert_allclose(est.proba, ref_est.proba)
+    every = Segmenter(synthetic_classifier, home_rad=HOME_RAD)
+    for st in states:
+        every.push(st)
+    assert len(every.trajectory()) == len(fine)

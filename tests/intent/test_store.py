@@ -143,7 +143,9 @@ def test_service_memory_survives_restarts(tmp_path) -> None:
     X, y = make_tasks(4, n_tasks=3, seed=5)
     data = tmp_path / "data"
     save_dataset(data, [_trajectory(x, str(label)) for x, label in zip(X, y, strict=True)])
-    cfg = IntentConfig(memory=tmp_path / "m.tsdm", data=(data,), record_if_missing=False)
+    cfg = IntentConfig(
+        memory=tmp_path / "m.tsdm", data=(data,), record_if_missing=False, modalities=("joints",)
+    )
     first = IntentService(cfg).load_memory()  # trained from the data set and saved
     assert (tmp_path / "m.tsdm").exists() and list(first.classes_) == ["task_0", "task_1", "task_2"]
     (data / "index.json").unlink()  # the data set is gone: the memory must come from disk
@@ -174,8 +176,9 @@ def test_an_explicit_data_that_is_no_data_set_is_an_error_not_recorded_into(
 def test_several_data_sets_are_trained_on_together_and_a_bad_one_is_named(
     tmp_path, not_a_data_set: Path
 ) -> None:
-    """``--data a b``: the memory knows the tasks of both sets; a folder among them that is no
-    data set is an error that names it, and nothing is saved."""
+    """``--data a b``: the memory knows the tasks of both sets and the rate they were sampled
+    at; a folder among them that is no data set is an error that names it, and nothing is
+    saved."""
     from telesdm.errors import ConfigError
     from telesdm.intent.config import IntentConfig
     from telesdm.intent.service import IntentService
@@ -189,6 +192,7 @@ def test_several_data_sets_are_trained_on_together_and_a_bad_one_is_named(
     cfg = IntentConfig(memory=tmp_path / "m.tsdm", data=tuple(folders), record_if_missing=False)
     clf = IntentService(cfg).load_memory()
     assert list(clf.classes_) == ["task_0", "task_1", "task_2", "task_3"]
+    assert clf.sample_hz == load_classifier(tmp_path / "m.tsdm").sample_hz == 10.0  # the sets'
     bad = IntentConfig(memory=tmp_path / "n.tsdm", data=(folders[0], not_a_data_set))
     with pytest.raises(
         ConfigError, match=re.escape(f"data={str(not_a_data_set)!r}: no data set there")
