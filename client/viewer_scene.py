@@ -37,10 +37,15 @@ __all__ = [
 MARK_M = 0.08
 """Length of the arrow showing each task's approach (its label sits at its start), m."""
 
-VIEW = (-0.65, 0.2, 0.85)
+VIEW = (-0.65, 0.7, 0.85)
 """Where the first camera looks from, relative to the work cell's centre: behind the arm, on
 its left, above -- the way the arm looks, so the robot's left is the screen's left, and both
-the front and the left side of the left object are seen."""
+the front and the left side of the left object are seen. Far enough to the left (the camera
+at y = 1.04 m) that the gizmo's arrows stand apart on the screen wherever a task takes the
+tool (a grip 70 % along one arrow is >= 30 px from the others at home, 10 and 3 cm in front
+of each touch and 30 cm above): seen from (-0.65, 0.2, 0.85) (the camera at y = 0.35 m) the
+arrow down and the arrow towards the viewer lay within 3 px of each other in front of the
+left object, and a press there took either."""
 
 FOV_DEG = 55.0
 """The first camera's vertical field of view, degrees."""

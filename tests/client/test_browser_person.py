@@ -24,6 +24,7 @@ import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -176,8 +177,9 @@ def _drag(
     pointer update at a time, as a person does. The gizmo sits at the tool (within the 1-2 cm
     the arm lags behind it); a press that turns the view instead (the page reports a camera
     change: it missed the arrow) or moves nothing (the tool has not come 5 mm after
-    :data:`NOT_TAKEN_STEPS` updates: it took something else) is let go, the view reset
-    (*Reset view*) and the arrow tried further along. Whether the arrow was taken."""
+    :data:`NOT_TAKEN_STEPS` updates, nor half-way 3 s after the drag: it took something else)
+    is let go, the view reset (*Reset view*) and the arrow tried further along. Whether the
+    arrow was taken."""
     assert watch.state is not None
     centre = np.asarray(watch.state.tool_pos, float)
     n = max(1, math.ceil(abs(dist) / step))
@@ -207,6 +209,9 @@ def _drag(
                 page.wait_for_timeout(1000 * UPDATE_S)
         finally:
             page.mouse.up()
+        if not why and watch.touched_at is None:  # a short drag: the tool catches up, or not
+            if not _page_wait(page, partial(_caught_up, watch, start, axis, dist), 3.0):
+                why = "the tool did not follow"
         if cam.seen != seen:
             why = "the view turned"
         print(
@@ -219,6 +224,11 @@ def _drag(
         COUNTS["missed"] += 1
     _framed(page, cam, view)
     return False
+
+
+def _caught_up(watch: Watch, start: np.ndarray, axis: np.ndarray, dist: float) -> bool:
+    """Whether the tool has come half of a drag's ``dist`` from ``start`` along ``axis``."""
+    return _along(watch, start, axis, dist) > 0.5 * abs(dist)
 
 
 def _along(watch: Watch, start: np.ndarray, axis: np.ndarray, dist: float) -> float:
@@ -386,5 +396,5 @@ def test_a_persons_drag_is_offered_the_right_task_before_the_touch(
     print("person's drag:", summary, timing)
     assert not wrong, f"wrong offers: {wrong}; all: {summary}; {timing}"
     assert len(right) >= (4 if not TASKS else len(TASKS)), (
-        f"right offers before the touch for {len(right)} of 5: {summary}; {timing}"
+        f"right offers before the touch for {len(right)} of {len(results)}: {summary}; {timing}"
     )
