@@ -105,7 +105,6 @@ class EvalIntentionConfig:
     read: tuple[str, ...] = field(
         default=(),
         metadata={
-            "metavar": "FIELD",
             "help": "the recorded benchmarks' memories read only these state fields (q,"
             " tool_pos, tool_quat, ...; the live service reads tool_pos) and store the rest"
             " (default: every modality read)",

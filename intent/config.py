@@ -115,11 +115,18 @@ class IntentConfig:
     read: tuple[str, ...] = field(
         default=(),
         metadata={
-            "metavar": "FIELD",
             "help": "state fields a new memory reads to recognise the task (q, tool_pos,"
             " tool_quat); the others are stored for completion only (default: all of them)."
             " --modalities joints tool_pose --read tool_pos reads where the tool goes,"
             " whatever the arm's posture and the tool's orientation",
+        },
+    )
+    keyframes: int = field(
+        default=40,
+        metadata={
+            "help": "keyframes per demonstration of a new memory (MultiSDMClassifier"
+            " n_keyframes): more keep a completion closer to the demonstrated path when the"
+            " demonstrations are long (the shipped memory: 80)"
         },
     )
     learn_confirmed: bool = field(
@@ -131,6 +138,8 @@ class IntentConfig:
             raise ConfigError(
                 "train_only", self.train_only, "needs --data (a data set) and --memory (the file)"
             )
+        if self.keyframes < 2:
+            raise ConfigError("keyframes", self.keyframes, "must be >= 2")
         if not self.publish_hz > 0:
             raise ConfigError("publish_hz", self.publish_hz, "must be > 0")
         if not self.lease_ms > 0:

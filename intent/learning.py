@@ -97,7 +97,7 @@ def load_or_train(
     )
     if isinstance(demos, MultiSDMClassifier):  # the shipped one
         return demos
-    clf = train(demos, cfg.modalities, cfg.reading())
+    clf = train(demos, cfg.modalities, cfg.reading(), cfg.keyframes)
     store.save(clf)
     log.info("memory trained on %d demonstrations, saved to %s", len(demos), store.path)
     return clf
@@ -157,14 +157,19 @@ def load_data_sets(folders: Sequence[Path], modalities: Sequence[str]) -> list[D
 
 
 def train(
-    demos: Sequence[Demo], modalities: Sequence[str], read: Sequence[str] | None = None
+    demos: Sequence[Demo],
+    modalities: Sequence[str],
+    read: Sequence[str] | None = None,
+    keyframes: int = 40,
 ) -> MultiSDMClassifier:
     """A memory fitted on ``demos`` (:func:`~telesdm.intent.arm.load_demos`), each operator
     one group of the calibration's cross-validation, reading the fields ``read``
-    (:func:`~telesdm.intent.arm.arm_classifier`), with the demonstrations' sample rate (if
-    they share one) for the live service. Deterministic: the same demonstrations give the
-    same memory, byte for byte once saved."""
+    (:func:`~telesdm.intent.arm.arm_classifier`) with ``keyframes`` keyframes per
+    demonstration, with the demonstrations' sample rate (if they share one) for the live
+    service. Deterministic: the same demonstrations give the same memory, byte for byte once
+    saved."""
     clf = arm_classifier(modalities, read=read)
+    clf.n_keyframes = int(keyframes)
     rates = {d.rate_hz for d in demos}
     if len(rates) == 1:
         clf.sample_hz = rates.pop()

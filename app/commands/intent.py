@@ -40,7 +40,7 @@ def _train_only(cfg: IntentConfig) -> int:
     (nothing else is written: no last-good copy beside it)."""
     assert cfg.data and cfg.memory is not None  # IntentConfig checks it
     demos = load_data_sets(cfg.data, cfg.modalities)
-    clf = train(demos, cfg.modalities, cfg.reading())
+    clf = train(demos, cfg.modalities, cfg.reading(), cfg.keyframes)
     out = Path(cfg.memory).expanduser()
     out.parent.mkdir(parents=True, exist_ok=True)
     save_classifier(clf, out)
