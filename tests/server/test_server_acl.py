@@ -142,8 +142,10 @@ def test_the_shipped_acl_lets_only_the_holders_users_command_and_the_robot_answe
 
                 with connect(bus("intent")) as s_int:
                     sniffer = Sniffer(s_int)
-                    for _ in range(3):
+                    for _ in range(50):  # until its subscription has reached the router
                         op.step(home, timeout_s=5.0)
+                        if len(sniffer.commands) >= 3:
+                            break
                     sniffer.wait_commands(3)
                     sniffer.read_leases(recorded)
                     accepted = op.health().counters["accepted"]
