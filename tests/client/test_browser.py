@@ -212,28 +212,28 @@ def _retry(fn, attempts: int = 3) -> None:  # type: ignore[no-untyped-def]
             time.sleep(2.0)
 
 
-def _wait(cond: Callable[[], bool], timeout_s: float) -> bool:
-    """Poll ``cond`` until it holds (True) or ``timeout_s`` passed (False)."""
+def _wait(
+    cond: Callable[[], bool], timeout_s: float, pause: Callable[[], None] | None = None
+) -> bool:
+    """Poll ``cond`` every 50 ms (``pause``, default a sleep) until it holds (True) or
+    ``timeout_s`` passed (False)."""
     deadline = time.monotonic() + timeout_s
     while True:
         if cond():
             return True
         if time.monotonic() > deadline:
             return False
-        time.sleep(0.05)
+        if pause is None:
+            time.sleep(0.05)
+        else:
+            pause()
 
 
 def _page_wait(page: Any, cond: Callable[[], bool], timeout_s: float) -> bool:
     """:func:`_wait` that lets ``page``'s events in while it waits: playwright's sync API
     calls its handlers (``page.on("console", ...)``: :class:`Camera`) only inside its own
     calls, never during a ``time.sleep``."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        if cond():
-            return True
-        if time.monotonic() > deadline:
-            return False
-        page.wait_for_timeout(50)
+    return _wait(cond, timeout_s, lambda: page.wait_for_timeout(50))
 
 
 @contextmanager

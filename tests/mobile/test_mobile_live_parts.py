@@ -7,6 +7,7 @@ import importlib
 import itertools
 import logging
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -53,6 +54,14 @@ def test_the_tour_turns_at_every_capture_point_in_order_and_keeps_its_speed() ->
     steps = [np.hypot(b.x_m - a.x_m, b.y_m - a.y_m) for a, b in itertools.pairwise(poses)]
     assert max(steps) <= 0.8 * dt + 1e-9
     assert tour.pose_at(0.0) == tour.pose_at(tour.duration_s)  # it repeats
+
+
+def _good_archive(tmp_path: Path) -> tuple[Path, dict[str, np.ndarray], dict[str, Any]]:
+    """A localiser file of visits with days, and its arrays (writable copies) and metadata."""
+    good = tmp_path / "rooms.tsdm"
+    save_localiser(good, _trained(days=True))
+    arrays, meta = load_archive(good)
+    return good, {k: np.array(v) for k, v in arrays.items()}, meta
 
 
 def _trained(seed: int = 0, *, days: bool = False) -> TrainedRooms:
@@ -188,10 +197,7 @@ def test_a_localiser_without_days_cannot_take_the_evidence_rule() -> None:
 def test_a_localiser_file_with_a_bad_rule_or_bad_days_is_refused_naming_the_field(
     tmp_path: Path,
 ) -> None:
-    good = tmp_path / "rooms.tsdm"
-    save_localiser(good, _trained(days=True))
-    arrays, meta = load_archive(good)
-    arrays = {k: np.array(v) for k, v in arrays.items()}
+    good, arrays, meta = _good_archive(tmp_path)
     cases = {
         "no_days": ({k: v for k, v in arrays.items() if k != "days"}, meta, "days: missing"),
         "short_days": (arrays | {"days": arrays["days"][:5]}, meta, r"days: shape \(5,\)"),
@@ -309,10 +315,7 @@ def test_a_version_2_localiser_file_still_loads_and_refits_its_weights(
 def test_a_localiser_file_with_bad_evidence_weights_is_refused_naming_the_field(
     tmp_path: Path,
 ) -> None:
-    good = tmp_path / "rooms.tsdm"
-    save_localiser(good, _trained(days=True))
-    arrays, meta = load_archive(good)
-    arrays = {k: np.array(v) for k, v in arrays.items()}
+    good, arrays, meta = _good_archive(tmp_path)
     w = meta["evidence"]
     assert min(w.values()) > 0
     no_weights = {k: v for k, v in meta.items() if k != "evidence"}
